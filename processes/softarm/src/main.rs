@@ -1,0 +1,2 @@
+//! The `softarm` command.
+fn main() {}

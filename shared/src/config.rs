@@ -1,0 +1,479 @@
+//! Typed, validated parameters of the arm, the simulated plant, the actuator and the camera.
+//!
+//! Every physical constant lives in one TOML file (`launch/arm.toml`); nothing is a literal in
+//! code. A file is read with `deny_unknown_fields` and validated once: a bad value is a
+//! [`ConfigError`] that names the file, the key and the allowed range.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Errors of loading or validating a parameter file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// File that was read.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this structure (unknown key, wrong type, missing key).
+    #[error("{path}: {message}")]
+    Parse {
+        /// File that was read.
+        path: PathBuf,
+        /// What the TOML parser said, with the key and line.
+        message: String,
+    },
+    /// A value is outside its allowed range.
+    #[error("{path}: key `{key}` = {value} is out of range: must be {allowed}")]
+    OutOfRange {
+        /// File that was read (or `<inline>`).
+        path: PathBuf,
+        /// Dotted key, e.g. `arm.p_max_pa`.
+        key: String,
+        /// The offending value, printed.
+        value: String,
+        /// The allowed range, in words.
+        allowed: String,
+    },
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, ConfigError>;
+
+/// Collects range violations while a structure is validated.
+pub struct Validator<'a> {
+    path: &'a Path,
+    prefix: &'a str,
+}
+
+impl<'a> Validator<'a> {
+    /// A validator for the table `prefix` of the file `path`.
+    pub fn new(path: &'a Path, prefix: &'a str) -> Self {
+        Self { path, prefix }
+    }
+
+    fn fail(&self, key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
+        ConfigError::OutOfRange {
+            path: self.path.to_path_buf(),
+            key: format!("{}.{}", self.prefix, key),
+            value: value.to_string(),
+            allowed: allowed.to_string(),
+        }
+    }
+
+    /// `value` must be finite and strictly positive.
+    pub fn positive(&self, key: &str, value: f64) -> Result<()> {
+        if value.is_finite() && value > 0.0 {
+            Ok(())
+        } else {
+            Err(self.fail(key, value, "a finite number > 0"))
+        }
+    }
+
+    /// `value` must be finite and >= 0.
+    pub fn non_negative(&self, key: &str, value: f64) -> Result<()> {
+        if value.is_finite() && value >= 0.0 {
+            Ok(())
+        } else {
+            Err(self.fail(key, value, "a finite number >= 0"))
+        }
+    }
+
+    /// `value` must lie in the closed interval `[lo, hi]`.
+    pub fn within(&self, key: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
+        if value.is_finite() && value >= lo && value <= hi {
+            Ok(())
+        } else {
+            Err(self.fail(key, value, &format!("in [{lo}, {hi}]")))
+        }
+    }
+
+    /// Integer `value` must lie in `[lo, hi]`.
+    pub fn count(&self, key: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+        if (lo..=hi).contains(&value) {
+            Ok(())
+        } else {
+            Err(self.fail(key, value, &format!("an integer in [{lo}, {hi}]")))
+        }
+    }
+
+    /// A free-form condition, with its description as the allowed range.
+    pub fn require(
+        &self,
+        key: &str,
+        ok: bool,
+        value: impl std::fmt::Display,
+        allowed: &str,
+    ) -> Result<()> {
+        if ok {
+            Ok(())
+        } else {
+            Err(self.fail(key, value, allowed))
+        }
+    }
+}
+
+/// The physical arm (MODEL.md section 1). SI units throughout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmParams {
+    /// Number of physical sections in series (the paper's arm has 2).
+    pub sections: usize,
+    /// Natural length L0 of each section, unloaded and unpressurised, m (0.23).
+    pub section_natural_length_m: f64,
+    /// Total mass m of the arm, kg (2.5).
+    pub mass_kg: f64,
+    /// Gravitational acceleration g along +z of the base frame, m/s^2 (9.81).
+    pub gravity_m_s2: f64,
+    /// Elastic modulus E of the silicone, Pa (0.6e6, Table 1).
+    pub elastic_modulus_pa: f64,
+    /// Effective inner area A_d of one chamber, m^2 (3.14e-4, Table 1).
+    pub chamber_area_m2: f64,
+    /// Annular solid area A_s of one chamber wall, m^2 (3.93e-4, Table 1).
+    pub solid_area_m2: f64,
+    /// Bending moment of inertia I of a section cross-section, m^4 (8.17e-7; MODEL.md section 1:
+    /// three chamber tubes moved to r_d by the parallel-axis rule).
+    pub bending_inertia_m4: f64,
+    /// Cross-section radius r_s of the arm, used for contact, m (0.05, Table 1).
+    pub contact_radius_m: f64,
+    /// Radius r_d of the chamber axes from the section axis, m (0.035).
+    pub chamber_radius_m: f64,
+    /// Angles beta_j of the three chambers about the section axis, degrees (90, 210, 330).
+    pub chamber_angles_deg: [f64; 3],
+    /// Arm length at the start pose, m (0.56: the paper's start point (0, 0.56)).
+    pub work_length_m: f64,
+    /// Lowest chamber gauge pressure p_min, Pa (0).
+    pub p_min_pa: f64,
+    /// Highest chamber gauge pressure p_max, Pa (1.2e6).
+    pub p_max_pa: f64,
+}
+
+impl ArmParams {
+    fn validate(&self, path: &Path) -> Result<()> {
+        let v = Validator::new(path, "arm");
+        v.count("sections", self.sections, 1, 16)?;
+        v.positive("section_natural_length_m", self.section_natural_length_m)?;
+        v.positive("mass_kg", self.mass_kg)?;
+        v.non_negative("gravity_m_s2", self.gravity_m_s2)?;
+        v.positive("elastic_modulus_pa", self.elastic_modulus_pa)?;
+        v.positive("chamber_area_m2", self.chamber_area_m2)?;
+        v.positive("solid_area_m2", self.solid_area_m2)?;
+        v.positive("bending_inertia_m4", self.bending_inertia_m4)?;
+        v.positive("contact_radius_m", self.contact_radius_m)?;
+        v.positive("chamber_radius_m", self.chamber_radius_m)?;
+        v.require(
+            "chamber_radius_m",
+            self.chamber_radius_m < self.contact_radius_m,
+            self.chamber_radius_m,
+            "smaller than contact_radius_m (the chambers lie inside the arm)",
+        )?;
+        for (j, a) in self.chamber_angles_deg.iter().enumerate() {
+            v.within(&format!("chamber_angles_deg[{j}]"), *a, -360.0, 360.0)?;
+        }
+        // The three chambers must span the plane, or B (MODEL.md section 3) is singular.
+        let b = crate::model::actuation::chamber_matrix(self.chamber_radius_m, self.beta_rad());
+        let det = b.determinant().abs() / self.chamber_radius_m.powi(2);
+        v.require(
+            "chamber_angles_deg",
+            det > 1e-3,
+            format!("{:?}", self.chamber_angles_deg),
+            "three distinct directions that span the cross-section (B invertible)",
+        )?;
+        v.positive("work_length_m", self.work_length_m)?;
+        v.non_negative("p_min_pa", self.p_min_pa)?;
+        v.require(
+            "p_max_pa",
+            self.p_max_pa.is_finite() && self.p_max_pa > self.p_min_pa,
+            self.p_max_pa,
+            "a finite number > p_min_pa",
+        )?;
+        Ok(())
+    }
+
+    /// Chamber angles beta_j in radians.
+    pub fn beta_rad(&self) -> [f64; 3] {
+        self.chamber_angles_deg.map(f64::to_radians)
+    }
+
+    /// Weight G = m g of the whole arm, N.
+    pub fn weight_n(&self) -> f64 {
+        self.mass_kg * self.gravity_m_s2
+    }
+
+    /// Number of chambers (3 per section).
+    pub fn chambers(&self) -> usize {
+        3 * self.sections
+    }
+}
+
+/// The simulated plant (MODEL.md section 6): discretisation, damping, integration step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantParams {
+    /// Model segments per physical section; they share the section's three chambers (2).
+    pub segments_per_section: usize,
+    /// Point masses per model segment, at arc fractions (k - 1/2)/count (4).
+    pub mass_points_per_segment: usize,
+    /// Fixed integration step of the classical Runge-Kutta scheme, s.
+    pub dt_s: f64,
+    /// Joint damping of each segment's length coordinate, N s/m.
+    pub axial_damping_n_s_per_m: f64,
+    /// Joint damping of each segment's bending coordinates ux, uy, N m s/rad.
+    pub bending_damping_n_m_s_per_rad: f64,
+}
+
+impl PlantParams {
+    fn validate(&self, path: &Path) -> Result<()> {
+        let v = Validator::new(path, "plant");
+        v.count("segments_per_section", self.segments_per_section, 1, 8)?;
+        v.count(
+            "mass_points_per_segment",
+            self.mass_points_per_segment,
+            1,
+            16,
+        )?;
+        v.within("dt_s", self.dt_s, 1e-6, 5e-3)?;
+        v.non_negative("axial_damping_n_s_per_m", self.axial_damping_n_s_per_m)?;
+        v.non_negative(
+            "bending_damping_n_m_s_per_rad",
+            self.bending_damping_n_m_s_per_rad,
+        )?;
+        Ok(())
+    }
+}
+
+/// Penalty contact between the arm's backbone spheres and obstacles (MODEL.md section 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactParams {
+    /// Normal penalty stiffness k_c, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Normal penalty damping d_c, N s/m (acts only while penetrating).
+    pub damping_n_s_per_m: f64,
+    /// Coulomb friction coefficient mu.
+    pub friction_coefficient: f64,
+    /// Slip speed below which friction is regularised linearly, m/s.
+    pub friction_slip_speed_m_s: f64,
+}
+
+impl ContactParams {
+    fn validate(&self, path: &Path) -> Result<()> {
+        let v = Validator::new(path, "contact");
+        v.positive("stiffness_n_per_m", self.stiffness_n_per_m)?;
+        v.non_negative("damping_n_s_per_m", self.damping_n_s_per_m)?;
+        v.within("friction_coefficient", self.friction_coefficient, 0.0, 2.0)?;
+        v.positive("friction_slip_speed_m_s", self.friction_slip_speed_m_s)?;
+        Ok(())
+    }
+}
+
+/// The pressure actuator between command and chamber (MODEL.md section 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorParams {
+    /// Time constant of the first-order lag, s (0.03).
+    pub lag_s: f64,
+    /// Largest rate of pressure change, Pa/s (1e7 = 10 MPa/s).
+    pub rate_limit_pa_per_s: f64,
+    /// Full width of the play-type hysteresis band, Pa (5e3).
+    pub hysteresis_pa: f64,
+}
+
+impl ActuatorParams {
+    fn validate(&self, path: &Path) -> Result<()> {
+        let v = Validator::new(path, "actuator");
+        v.non_negative("lag_s", self.lag_s)?;
+        v.positive("rate_limit_pa_per_s", self.rate_limit_pa_per_s)?;
+        v.non_negative("hysteresis_pa", self.hysteresis_pa)?;
+        Ok(())
+    }
+}
+
+/// The camera that tracks the tip marker (MODEL.md section 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraParams {
+    /// Frame rate, Hz (120).
+    pub rate_hz: f64,
+    /// Standard deviation of the position noise per axis, m (0.5e-3).
+    pub noise_m: f64,
+    /// Transport delay from capture to delivery, s (0.008).
+    pub delay_s: f64,
+    /// Probability that a frame is dropped, in [0, 1).
+    pub drop_probability: f64,
+}
+
+impl CameraParams {
+    fn validate(&self, path: &Path) -> Result<()> {
+        let v = Validator::new(path, "camera");
+        v.within("rate_hz", self.rate_hz, 1.0, 10_000.0)?;
+        v.non_negative("noise_m", self.noise_m)?;
+        v.within("delay_s", self.delay_s, 0.0, 1.0)?;
+        v.within("drop_probability", self.drop_probability, 0.0, 0.99)?;
+        Ok(())
+    }
+}
+
+/// The static feedforward solver (MODEL.md section 4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedforwardParams {
+    /// Margin kept from both pressure limits by the holding pressures, Pa (5e4).
+    pub pressure_margin_pa: f64,
+    /// Tip residual below which a solve has converged, m.
+    pub tolerance_m: f64,
+    /// Iteration cap of one solve.
+    pub max_iterations: usize,
+}
+
+impl FeedforwardParams {
+    fn validate(&self, path: &Path, arm: &ArmParams) -> Result<()> {
+        let v = Validator::new(path, "feedforward");
+        v.within(
+            "pressure_margin_pa",
+            self.pressure_margin_pa,
+            0.0,
+            0.25 * (arm.p_max_pa - arm.p_min_pa),
+        )?;
+        v.within("tolerance_m", self.tolerance_m, 1e-15, 1e-3)?;
+        v.count("max_iterations", self.max_iterations, 1, 10_000)?;
+        Ok(())
+    }
+}
+
+/// Everything `launch/arm.toml` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// The physical arm.
+    pub arm: ArmParams,
+    /// The simulated plant.
+    pub plant: PlantParams,
+    /// Plant contact.
+    pub contact: ContactParams,
+    /// The pressure actuator.
+    pub actuator: ActuatorParams,
+    /// The camera.
+    pub camera: CameraParams,
+    /// The static feedforward solver.
+    pub feedforward: FeedforwardParams,
+}
+
+/// The project's default parameter file, compiled in so that tests and the CLI agree with
+/// `launch/arm.toml` without a path.
+pub const DEFAULT_ARM_TOML: &str = include_str!("../../launch/arm.toml");
+
+impl Params {
+    /// Parses and validates parameters from TOML text; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
+        let params: Params = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        params.validate(path)?;
+        Ok(params)
+    }
+
+    /// Reads, parses and validates a parameter file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// The project's default parameters (`launch/arm.toml`).
+    pub fn default_arm() -> Self {
+        match Self::from_toml_str(DEFAULT_ARM_TOML, Path::new("launch/arm.toml")) {
+            Ok(p) => p,
+            // The file is compiled in and covered by a test: failing here is a build defect.
+            Err(e) => panic!("the compiled-in launch/arm.toml is invalid: {e}"),
+        }
+    }
+
+    /// Validates every table.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        self.arm.validate(path)?;
+        self.plant.validate(path)?;
+        self.contact.validate(path)?;
+        self.actuator.validate(path)?;
+        self.camera.validate(path)?;
+        self.feedforward.validate(path, &self.arm)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_file_loads_and_matches_model_md() {
+        let p = Params::default_arm();
+        assert_eq!(p.arm.sections, 2);
+        assert_eq!(p.arm.elastic_modulus_pa, 0.6e6);
+        assert_eq!(p.arm.chamber_area_m2, 3.14e-4);
+        assert_eq!(p.arm.solid_area_m2, 3.93e-4);
+        assert_eq!(p.arm.contact_radius_m, 0.05);
+        assert_eq!(p.arm.mass_kg, 2.5);
+        assert!((p.arm.weight_n() - 24.5).abs() < 0.05);
+        // I = 3 I_tube + 3/2 A_s r_d^2 with the tube radii implied by A_d and A_s.
+        let r_i = (p.arm.chamber_area_m2 / std::f64::consts::PI).sqrt();
+        let r_o = ((p.arm.chamber_area_m2 + p.arm.solid_area_m2) / std::f64::consts::PI).sqrt();
+        let i_tube = std::f64::consts::PI * (r_o.powi(4) - r_i.powi(4)) / 4.0;
+        let i = 3.0 * i_tube + 1.5 * p.arm.solid_area_m2 * p.arm.chamber_radius_m.powi(2);
+        assert!((i - p.arm.bending_inertia_m4).abs() / i < 0.01, "I = {i}");
+    }
+
+    fn with_replaced(from: &str, to: &str) -> Result<Params> {
+        assert!(
+            DEFAULT_ARM_TOML.contains(from),
+            "fixture text `{from}` not found"
+        );
+        Params::from_toml_str(&DEFAULT_ARM_TOML.replacen(from, to, 1), Path::new("t.toml"))
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_name() {
+        let e = with_replaced("[arm]\n", "[arm]\nstiffnes = 3\n").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("t.toml") && msg.contains("stiffnes"), "{msg}");
+    }
+
+    #[test]
+    fn wrong_type_is_refused() {
+        let e = with_replaced("mass_kg = 2.5", "mass_kg = \"heavy\"").unwrap_err();
+        assert!(matches!(e, ConfigError::Parse { .. }), "{e}");
+        assert!(e.to_string().contains("mass_kg"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_names_key_and_range() {
+        let e = with_replaced("p_max_pa = 1.2e6", "p_max_pa = -1.0").unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("arm.p_max_pa") && msg.contains("> p_min_pa"),
+            "{msg}"
+        );
+        let e =
+            with_replaced("elastic_modulus_pa = 0.6e6", "elastic_modulus_pa = 0.0").unwrap_err();
+        assert!(e.to_string().contains("arm.elastic_modulus_pa"), "{e}");
+        let e = with_replaced("dt_s = ", "dt_s = 1.0 #").unwrap_err();
+        assert!(e.to_string().contains("plant.dt_s"), "{e}");
+    }
+
+    #[test]
+    fn degenerate_chamber_angles_are_refused() {
+        let e = with_replaced(
+            "chamber_angles_deg = [90.0, 210.0, 330.0]",
+            "chamber_angles_deg = [90.0, 90.0, 330.0]",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("arm.chamber_angles_deg"), "{e}");
+    }
+}

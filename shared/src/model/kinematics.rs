@@ -1,0 +1,544 @@
+//! Piecewise-constant-curvature kinematics in singularity-free coordinates (MODEL.md section 2).
+//!
+//! Segment `i` has coordinates `q_i = [l_i, ux_i, uy_i]` with `ux = theta cos(phi)`,
+//! `uy = theta sin(phi)`: the paper's `(l, theta, phi)` of eq. 1 without the singularity of phi
+//! at theta = 0. Its transform is the paper's eq. 2 with the undefined twist tau = 0: a rotation
+//! by theta about `w/theta`, `w = [-uy, ux, 0]` (Rodrigues), and the chord
+//!
+//! ```text
+//! R = Id + (sin t / t) [w]x + ((1 - cos t)/t^2) [w]x^2
+//! p = l [ux (1 - cos t)/t^2, uy (1 - cos t)/t^2, sin t / t],   t = theta = |w|
+//! ```
+//!
+//! The scalar functions are evaluated by their series near t = 0, so every quantity here is
+//! smooth everywhere, straight configurations included. The local formulas are generic over
+//! num-dual's dual numbers: first and second derivatives are exact (forward mode), and the
+//! chain rule along the arm is applied analytically.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use num_dual::{Dual2_64, Dual64, DualNum};
+
+/// Number of coordinates of one segment (`l, ux, uy`).
+pub const COORDS_PER_SEGMENT: usize = 3;
+
+/// A real or dual scalar: `f64`, or a num-dual number over `f64` for exact derivatives.
+pub trait Scalar: DualNum<Primitive = f64> + Copy {}
+impl<T: DualNum<Primitive = f64> + Copy> Scalar for T {}
+
+/// Below this theta^2 the series of sin(t)/t and (1 - cos t)/t^2 are used (truncation error
+/// below 1e-20).
+const SERIES_THETA2: f64 = 1e-2;
+
+/// `(sin t / t, (1 - cos t) / t^2)` as functions of `t2 = t^2`, exact for dual numbers.
+#[inline]
+fn curvature_functions<D: Scalar>(t2: D) -> (D, D) {
+    if t2.re() < SERIES_THETA2 {
+        // Horner forms of the Taylor series in t2 up to t^10.
+        let f1 = ((((t2 * (-1.0 / 39_916_800.0) + 1.0 / 362_880.0) * t2 - 1.0 / 5040.0) * t2
+            + 1.0 / 120.0)
+            * t2
+            - 1.0 / 6.0)
+            * t2
+            + 1.0;
+        let f2 = ((((t2 * (-1.0 / 479_001_600.0) + 1.0 / 3_628_800.0) * t2 - 1.0 / 40_320.0) * t2
+            + 1.0 / 720.0)
+            * t2
+            - 1.0 / 24.0)
+            * t2
+            + 0.5;
+        (f1, f2)
+    } else {
+        let t = t2.sqrt();
+        let half = (t * 0.5).sin();
+        (t.sin() / t, half * half * 2.0 / t2)
+    }
+}
+
+/// A rigid transform over a generic scalar: rotation `r` (row-major) and translation `p`.
+#[derive(Debug, Clone, Copy)]
+pub struct Pose<D> {
+    /// Rotation matrix, `r[row][col]`.
+    pub r: [[D; 3]; 3],
+    /// Translation.
+    pub p: [D; 3],
+}
+
+/// The transform of a constant-curvature arc with coordinates `(l, ux, uy)`: the paper's eq. 2
+/// with tau = 0, from the arc's base frame to its distal frame.
+#[inline]
+pub fn arc_pose<D: Scalar>(l: D, ux: D, uy: D) -> Pose<D> {
+    let t2 = ux * ux + uy * uy;
+    let (f1, f2) = curvature_functions(t2);
+    let one = D::one();
+    let xy = -(f2 * ux * uy);
+    Pose {
+        r: [
+            [one - f2 * ux * ux, xy, f1 * ux],
+            [xy, one - f2 * uy * uy, f1 * uy],
+            [-(f1 * ux), -(f1 * uy), one - f2 * t2],
+        ],
+        p: [l * f2 * ux, l * f2 * uy, l * f1],
+    }
+}
+
+/// The chord of the arc `(l, ux, uy)` only (the translation of [`arc_pose`]).
+#[inline]
+pub fn arc_point<D: Scalar>(l: D, ux: D, uy: D) -> [D; 3] {
+    let (f1, f2) = curvature_functions(ux * ux + uy * uy);
+    [l * f2 * ux, l * f2 * uy, l * f1]
+}
+
+/// Converts the paper's `(l, theta, phi)` (eq. 1) to the coordinates `(l, ux, uy)`.
+pub fn from_paper(l: f64, theta: f64, phi: f64) -> [f64; 3] {
+    [l, theta * phi.cos(), theta * phi.sin()]
+}
+
+/// Converts `(l, ux, uy)` to the paper's `(l, theta, phi)`, with `theta >= 0` and
+/// `phi in (-pi, pi]` (phi = 0 for a straight segment, where the paper leaves it undefined).
+pub fn to_paper(l: f64, ux: f64, uy: f64) -> [f64; 3] {
+    let theta = ux.hypot(uy);
+    let phi = if theta > 0.0 { uy.atan2(ux) } else { 0.0 };
+    [l, theta, phi]
+}
+
+/// Curvature components `(kx, ky) = (ux / l, uy / l)` of a segment (paper eq. 27), 1/m.
+pub fn curvature(l: f64, ux: f64, uy: f64) -> [f64; 2] {
+    [ux / l, uy / l]
+}
+
+/// A point on the backbone: the arc fraction `fraction` in [0, 1] of segment `segment`
+/// (0-based from the base).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BackbonePoint {
+    /// Segment index, 0-based from the base.
+    pub segment: usize,
+    /// Arc fraction along the segment, 0 at its base, 1 at its tip.
+    pub fraction: f64,
+}
+
+impl BackbonePoint {
+    /// The tip of segment `segment`.
+    pub fn segment_tip(segment: usize) -> Self {
+        Self {
+            segment,
+            fraction: 1.0,
+        }
+    }
+}
+
+fn mat3<D: Copy>(r: &[[D; 3]; 3], f: impl Fn(D) -> f64) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| f(r[i][j]))
+}
+
+fn vec3<D: Copy>(p: &[D; 3], f: impl Fn(D) -> f64) -> Vector3<f64> {
+    Vector3::new(f(p[0]), f(p[1]), f(p[2]))
+}
+
+fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
+    Vector3::new(m[(2, 1)], m[(0, 2)], m[(1, 0)])
+}
+
+/// Dual numbers `(s l, s ux, s uy)` with the derivative seeded on coordinate `a`.
+#[inline]
+fn seed(l: f64, ux: f64, uy: f64, s: f64, a: usize) -> (Dual64, Dual64, Dual64) {
+    let e = |c: usize| if c == a { s } else { 0.0 };
+    (
+        Dual64::new(s * l, e(0)),
+        Dual64::new(s * ux, e(1)),
+        Dual64::new(s * uy, e(2)),
+    )
+}
+
+/// Global frame of a segment end and its first two time derivatives along a velocity.
+#[derive(Debug, Clone, Copy)]
+struct FrameMotion {
+    r: Matrix3<f64>,
+    o: Vector3<f64>,
+    rd: Matrix3<f64>,
+    od: Vector3<f64>,
+    rdd: Matrix3<f64>,
+    odd: Vector3<f64>,
+}
+
+impl FrameMotion {
+    fn base() -> Self {
+        Self {
+            r: Matrix3::identity(),
+            o: Vector3::zeros(),
+            rd: Matrix3::zeros(),
+            od: Vector3::zeros(),
+            rdd: Matrix3::zeros(),
+            odd: Vector3::zeros(),
+        }
+    }
+}
+
+/// Forward kinematics of an `n`-segment chain at a set of backbone points: positions, exact
+/// Jacobians `J_k = dx_k/dq` (eq. 5) and, on request, velocities `J_k q'` and the velocity-product
+/// accelerations `dJ_k/dt q'` (MODEL.md section 6). Allocates once; [`Kinematics::update`] reuses
+/// its buffers.
+#[derive(Debug, Clone)]
+pub struct Kinematics {
+    segments: usize,
+    points: Vec<BackbonePoint>,
+    /// Position of each point in the base frame, m.
+    pub positions: Vec<Vector3<f64>>,
+    /// Stacked Jacobians: rows `3k..3k+3` are `J_k`, 3 x 3n each.
+    pub jacobians: DMatrix<f64>,
+    /// Velocity `J_k q'` of each point (valid after an update with a velocity), m/s.
+    pub velocities: Vec<Vector3<f64>>,
+    /// Velocity-product acceleration `dJ_k/dt q'` of each point (valid after an update with a
+    /// velocity), m/s^2.
+    pub bias_accelerations: Vec<Vector3<f64>>,
+    // Per segment: end frame and its twist columns.
+    frames: Vec<FrameMotion>,
+    twists: Vec<[(Vector3<f64>, Vector3<f64>); 3]>,
+}
+
+impl Kinematics {
+    /// A kinematics evaluator for `segments` segments at the given backbone points.
+    pub fn new(segments: usize, points: Vec<BackbonePoint>) -> Self {
+        assert!(segments > 0, "a chain needs at least one segment");
+        for p in &points {
+            assert!(
+                p.segment < segments && (0.0..=1.0).contains(&p.fraction),
+                "backbone point {p:?} is not on a {segments}-segment chain"
+            );
+        }
+        let k = points.len();
+        Self {
+            segments,
+            positions: vec![Vector3::zeros(); k],
+            jacobians: DMatrix::zeros(3 * k, COORDS_PER_SEGMENT * segments),
+            velocities: vec![Vector3::zeros(); k],
+            bias_accelerations: vec![Vector3::zeros(); k],
+            frames: vec![FrameMotion::base(); segments + 1],
+            twists: vec![[(Vector3::zeros(), Vector3::zeros()); 3]; segments],
+            points,
+        }
+    }
+
+    /// Number of segments.
+    pub fn segments(&self) -> usize {
+        self.segments
+    }
+
+    /// The backbone points evaluated.
+    pub fn points(&self) -> &[BackbonePoint] {
+        &self.points
+    }
+
+    /// The Jacobian `J_k` (3 x 3n) of point `k` after an update.
+    pub fn jacobian(&self, k: usize) -> nalgebra::DMatrixView<'_, f64> {
+        self.jacobians.rows(3 * k, 3)
+    }
+
+    /// Evaluates positions and Jacobians at `q` (length 3n); with `qd`, also velocities and the
+    /// accelerations `dJ/dt q'`.
+    pub fn update(&mut self, q: &DVector<f64>, qd: Option<&DVector<f64>>) {
+        let n = self.segments;
+        assert_eq!(q.len(), COORDS_PER_SEGMENT * n, "q must have 3n entries");
+        if let Some(v) = qd {
+            assert_eq!(v.len(), q.len(), "q' must have 3n entries");
+        }
+        // Forward pass over the segments: global frames (with time derivatives along q') and the
+        // twists (omega, v) of each coordinate, so that dx/dq_ja = v + omega x (x - o_j).
+        for j in 0..n {
+            let prev = self.frames[j];
+            let (l, ux, uy) = (q[3 * j], q[3 * j + 1], q[3 * j + 2]);
+            let pose = arc_pose(l, ux, uy);
+            let r_loc = mat3(&pose.r, |x| x);
+            let p_loc = vec3(&pose.p, |x| x);
+            for a in 0..3 {
+                let (dl, dux, duy) = seed(l, ux, uy, 1.0, a);
+                let dpose = arc_pose(dl, dux, duy);
+                let dr = mat3(&dpose.r, |x| x.eps);
+                let dp = vec3(&dpose.p, |x| x.eps);
+                let omega_loc = vee(&(dr * r_loc.transpose()));
+                self.twists[j][a] = (prev.r * omega_loc, prev.r * dp);
+            }
+            let mut next = FrameMotion {
+                r: prev.r * r_loc,
+                o: prev.o + prev.r * p_loc,
+                ..FrameMotion::base()
+            };
+            if let Some(v) = qd {
+                let t = |x: f64, xd: f64| Dual2_64::new(x, xd, 0.0);
+                let pt = arc_pose(t(l, v[3 * j]), t(ux, v[3 * j + 1]), t(uy, v[3 * j + 2]));
+                let (r1, r2) = (mat3(&pt.r, |x| x.v1), mat3(&pt.r, |x| x.v2));
+                let (p1, p2) = (vec3(&pt.p, |x| x.v1), vec3(&pt.p, |x| x.v2));
+                next.rd = prev.rd * r_loc + prev.r * r1;
+                next.rdd = prev.rdd * r_loc + 2.0 * prev.rd * r1 + prev.r * r2;
+                next.od = prev.od + prev.rd * p_loc + prev.r * p1;
+                next.odd = prev.odd + prev.rdd * p_loc + 2.0 * prev.rd * p1 + prev.r * p2;
+            }
+            self.frames[j + 1] = next;
+        }
+        // Points.
+        for (k, bp) in self.points.iter().enumerate() {
+            let i = bp.segment;
+            let s = bp.fraction;
+            let base = self.frames[i];
+            let (l, ux, uy) = (q[3 * i], q[3 * i + 1], q[3 * i + 2]);
+            let p_loc = vec3(&arc_point(s * l, s * ux, s * uy), |x| x);
+            let x = base.o + base.r * p_loc;
+            self.positions[k] = x;
+            let mut jac = self.jacobians.rows_mut(3 * k, 3);
+            for j in 0..i {
+                let o_j = self.frames[j + 1].o;
+                for a in 0..3 {
+                    let (w, v) = self.twists[j][a];
+                    jac.set_column(3 * j + a, &(v + w.cross(&(x - o_j))));
+                }
+            }
+            for a in 0..3 {
+                let (dl, dux, duy) = seed(l, ux, uy, s, a);
+                let dp = vec3(&arc_point(dl, dux, duy), |x| x.eps);
+                jac.set_column(3 * i + a, &(base.r * dp));
+            }
+            for j in (i + 1)..n {
+                for a in 0..3 {
+                    jac.set_column(3 * j + a, &Vector3::zeros());
+                }
+            }
+            if let Some(v) = qd {
+                let t = |x: f64, xd: f64| Dual2_64::new(x * s, xd * s, 0.0);
+                let pt = arc_point(t(l, v[3 * i]), t(ux, v[3 * i + 1]), t(uy, v[3 * i + 2]));
+                let (p1, p2) = (vec3(&pt, |x| x.v1), vec3(&pt, |x| x.v2));
+                self.velocities[k] = base.od + base.rd * p_loc + base.r * p1;
+                self.bias_accelerations[k] =
+                    base.odd + base.rdd * p_loc + 2.0 * base.rd * p1 + base.r * p2;
+            }
+        }
+    }
+}
+
+/// Position of backbone point `point` at configuration `q` (3n entries), m.
+pub fn backbone_position(q: &DVector<f64>, point: BackbonePoint) -> Vector3<f64> {
+    let n = q.len() / COORDS_PER_SEGMENT;
+    assert!(
+        point.segment < n,
+        "segment {} beyond a {n}-segment chain",
+        point.segment
+    );
+    let mut r = Matrix3::identity();
+    let mut o = Vector3::zeros();
+    for j in 0..point.segment {
+        let pose = arc_pose(q[3 * j], q[3 * j + 1], q[3 * j + 2]);
+        o += r * vec3(&pose.p, |x| x);
+        r *= mat3(&pose.r, |x| x);
+    }
+    let i = point.segment;
+    let s = point.fraction;
+    let p = arc_point(s * q[3 * i], s * q[3 * i + 1], s * q[3 * i + 2]);
+    o + r * vec3(&p, |x| x)
+}
+
+/// Tip position `X = f_gx(q)` (paper eq. 3), m.
+pub fn tip_position(q: &DVector<f64>) -> Vector3<f64> {
+    let n = q.len() / COORDS_PER_SEGMENT;
+    backbone_position(q, BackbonePoint::segment_tip(n - 1))
+}
+
+/// Global frame (rotation, origin) at backbone point `point`: the frame of the paper's
+/// `0H_i` products, evaluated part-way along a segment.
+pub fn backbone_frame(q: &DVector<f64>, point: BackbonePoint) -> (Matrix3<f64>, Vector3<f64>) {
+    let mut r = Matrix3::identity();
+    let mut o = Vector3::zeros();
+    for j in 0..point.segment {
+        let pose = arc_pose(q[3 * j], q[3 * j + 1], q[3 * j + 2]);
+        o += r * vec3(&pose.p, |x| x);
+        r *= mat3(&pose.r, |x| x);
+    }
+    let i = point.segment;
+    let s = point.fraction;
+    let pose = arc_pose(s * q[3 * i], s * q[3 * i + 1], s * q[3 * i + 2]);
+    (r * mat3(&pose.r, |x| x), o + r * vec3(&pose.p, |x| x))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The paper's eq. 2 with tau = 0, in (l, theta, phi), for theta != 0.
+    fn paper_transform(l: f64, th: f64, ph: f64) -> (Matrix3<f64>, Vector3<f64>) {
+        let (ct, st, cp, sp) = (th.cos(), th.sin(), ph.cos(), ph.sin());
+        let r = Matrix3::new(
+            cp * cp * (ct - 1.0) + 1.0,
+            cp * sp * (ct - 1.0),
+            cp * st,
+            cp * sp * (ct - 1.0),
+            ct - cp * cp * (ct - 1.0),
+            sp * st,
+            -cp * st,
+            -sp * st,
+            ct,
+        );
+        let p = Vector3::new(
+            -l * cp * (ct - 1.0) / th,
+            -l * sp * (ct - 1.0) / th,
+            l * st / th,
+        );
+        (r, p)
+    }
+
+    fn random_q(n: usize, seed: u64, straight: bool) -> DVector<f64> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        DVector::from_fn(3 * n, |i, _| {
+            if i % 3 == 0 {
+                rng.random_range(0.15..0.35)
+            } else if straight {
+                0.0
+            } else {
+                rng.random_range(-1.2..1.2)
+            }
+        })
+    }
+
+    fn all_points(n: usize) -> Vec<BackbonePoint> {
+        let mut pts = Vec::new();
+        for segment in 0..n {
+            for fraction in [0.0, 0.3, 0.5, 1.0] {
+                pts.push(BackbonePoint { segment, fraction });
+            }
+        }
+        pts
+    }
+
+    proptest! {
+        /// Eq. 2 with tau = 0 is reproduced at random non-straight configurations.
+        #[test]
+        fn arc_pose_reproduces_paper_eq2(l in 0.1..0.4f64, th in 0.01..2.5f64, ph in -3.1..3.1f64) {
+            let [_, ux, uy] = from_paper(l, th, ph);
+            let pose = arc_pose(l, ux, uy);
+            let (r, p) = paper_transform(l, th, ph);
+            let rm = mat3(&pose.r, |x| x);
+            let pm = vec3(&pose.p, |x| x);
+            prop_assert!((rm - r).abs().max() < 1e-12, "R {rm} vs {r}");
+            prop_assert!((pm - p).abs().max() < 1e-12, "p {pm} vs {p}");
+            prop_assert!((rm.transpose() * rm - Matrix3::identity()).abs().max() < 1e-12);
+        }
+
+        /// Converting to the paper's coordinates and back is the identity.
+        #[test]
+        fn paper_coordinates_round_trip(l in 0.1..0.4f64, ux in -2.0..2.0f64, uy in -2.0..2.0f64) {
+            let [l2, th, ph] = to_paper(l, ux, uy);
+            let [l3, ux3, uy3] = from_paper(l2, th, ph);
+            prop_assert!((l3 - l).abs() < 1e-15 && (ux3 - ux).abs() < 1e-12 && (uy3 - uy).abs() < 1e-12);
+        }
+    }
+
+    /// The transform is continuous (and smooth) through theta = 0 and across the switch from the
+    /// series to the closed form.
+    #[test]
+    fn transform_is_continuous_across_theta_zero() {
+        let l = 0.23;
+        let straight = arc_pose(l, 0.0, 0.0);
+        assert_eq!(vec3(&straight.p, |x| x), Vector3::new(0.0, 0.0, l));
+        for phi in [0.0, 0.7, 2.0, -2.5] {
+            for eps in [1e-9, 1e-6, 1e-4] {
+                let [_, ux, uy] = from_paper(l, eps, phi);
+                let pose = arc_pose(l, ux, uy);
+                let dp = (vec3(&pose.p, |x| x) - vec3(&straight.p, |x| x)).norm();
+                let dr = (mat3(&pose.r, |x| x) - Matrix3::identity()).abs().max();
+                assert!(dp <= l * eps, "phi {phi} eps {eps}: |dp| = {dp}");
+                assert!(dr <= 1.01 * eps, "phi {phi} eps {eps}: |dR| = {dr}");
+            }
+        }
+        let t_switch = SERIES_THETA2.sqrt();
+        for phi in [0.3, 1.9] {
+            let below = arc_pose(
+                l,
+                (t_switch * (1.0 - 1e-12)) * f64::cos(phi),
+                (t_switch * (1.0 - 1e-12)) * f64::sin(phi),
+            );
+            let above = arc_pose(
+                l,
+                (t_switch * (1.0 + 1e-12)) * f64::cos(phi),
+                (t_switch * (1.0 + 1e-12)) * f64::sin(phi),
+            );
+            let dp = (vec3(&below.p, |x| x) - vec3(&above.p, |x| x)).norm();
+            assert!(dp < 1e-13, "jump at the series switch: {dp}");
+        }
+    }
+
+    fn fd_check(n: usize, q: &DVector<f64>, qd: &DVector<f64>) {
+        let pts = all_points(n);
+        let mut kin = Kinematics::new(n, pts.clone());
+        kin.update(q, Some(qd));
+        let h = 1e-6;
+        for (k, bp) in pts.iter().enumerate() {
+            assert!((kin.positions[k] - backbone_position(q, *bp)).norm() < 1e-14);
+            for c in 0..3 * n {
+                let mut qp = q.clone();
+                let mut qm = q.clone();
+                qp[c] += h;
+                qm[c] -= h;
+                let fd = (backbone_position(&qp, *bp) - backbone_position(&qm, *bp)) / (2.0 * h);
+                let an = kin.jacobian(k).column(c).into_owned();
+                assert!(
+                    (&fd - &an).norm() < 1e-8,
+                    "point {bp:?} coord {c}: fd {fd} vs {an}"
+                );
+            }
+            // Velocity and dJ/dt q' against finite differences along q'.
+            let v = kin.jacobian(k) * qd;
+            assert!((v - kin.velocities[k]).norm() < 1e-12);
+            let hs = 1e-4;
+            let xp = backbone_position(&(q + qd * hs), *bp);
+            let xm = backbone_position(&(q - qd * hs), *bp);
+            let x0 = backbone_position(q, *bp);
+            let acc_fd = (xp - 2.0 * x0 + xm) / (hs * hs);
+            assert!(
+                (acc_fd - kin.bias_accelerations[k]).norm() < 1e-5 * (1.0 + acc_fd.norm()),
+                "point {bp:?}: dJ/dt q' fd {acc_fd} vs {}",
+                kin.bias_accelerations[k]
+            );
+        }
+    }
+
+    /// J = dX/dq and dJ/dt q' match central finite differences at random configurations.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        for n in [1, 2, 4] {
+            for seed in 0..8 {
+                let q = random_q(n, seed, false);
+                let qd = random_q(n, seed + 100, false) * 0.7;
+                fd_check(n, &q, &qd);
+            }
+        }
+    }
+
+    /// ... and at exactly straight configurations, where the paper's Jacobian loses rank.
+    #[test]
+    fn jacobian_matches_finite_differences_when_straight() {
+        for n in [1, 2, 4] {
+            let q = random_q(n, 7, true);
+            let qd = random_q(n, 8, false);
+            fd_check(n, &q, &qd);
+            let mut kin = Kinematics::new(n, vec![BackbonePoint::segment_tip(n - 1)]);
+            kin.update(&q, None);
+            let jjt = kin.jacobian(0) * kin.jacobian(0).transpose();
+            assert!(
+                jjt.determinant() > 1e-6,
+                "tip Jacobian has full rank when straight"
+            );
+        }
+    }
+
+    #[test]
+    fn straight_chain_tip_is_sum_of_lengths() {
+        let q = DVector::from_vec(vec![0.2, 0.0, 0.0, 0.3, 0.0, 0.0]);
+        assert!((tip_position(&q) - Vector3::new(0.0, 0.0, 0.5)).norm() < 1e-15);
+    }
+
+    /// Positive ux bends the segment toward +x (the tip moves to +x and up).
+    #[test]
+    fn positive_ux_bends_toward_plus_x() {
+        let q = DVector::from_vec(vec![0.23, 0.5, 0.0]);
+        let x = tip_position(&q);
+        assert!(x.x > 0.0 && x.y.abs() < 1e-15 && x.z < 0.23);
+    }
+}

@@ -1,0 +1,1 @@
+//! softarm integration tests: the commands and processes as a user runs them.
