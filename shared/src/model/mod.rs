@@ -1,4 +1,6 @@
 //! The arm's model: kinematics, actuation, statics, dynamics and contact (MODEL.md sections 2-6).
 
 pub mod actuation;
+pub mod arm;
 pub mod kinematics;
+pub mod statics;

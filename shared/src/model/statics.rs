@@ -1,0 +1,655 @@
+//! Static solves: the forward equilibrium (pressures to shape) and `f_xg` with the redundancy
+//! resolved physically (MODEL.md section 4).
+//!
+//! * [`solve_equilibrium`]: given chamber pressures `p`, the shape `q` with `A p = N(q)`, by
+//!   Newton's method on the total potential `Pi(q) = U_e + U_g - q^T A p` with a backtracking
+//!   line search on `Pi` (the pressure work is linear in q because `B` is constant).
+//! * [`InverseStatics`]: `f_xg(X)`. Among the configurations with the tip at X, the one whose
+//!   holding pressures `f_gp(q)` have the smallest norm while staying inside
+//!   `[p_min + margin, p_max - margin]`. The tip is an equality constraint; the pressure norm and
+//!   a stiff quadratic penalty on leaving the margin band form a least-squares objective. Each
+//!   iteration solves the Gauss-Newton KKT system of that constrained least-squares problem with
+//!   Levenberg damping in the metric `W` and accepts steps on an exact-penalty merit function.
+//!   An unreachable target (no equilibrium inside the hard limits has the tip there) falls back
+//!   to the nearest reachable equilibrium (tip error minimised with the hard limits as a stiff
+//!   penalty) and is flagged; the result is never NaN.
+
+use nalgebra::{DMatrix, DVector, Vector3};
+
+use super::arm::{ArmModel, Statics};
+use crate::config::FeedforwardParams;
+
+/// Outcome of a forward equilibrium solve.
+#[derive(Debug, Clone)]
+pub struct Equilibrium {
+    /// The equilibrium configuration.
+    pub q: DVector<f64>,
+    /// Newton iterations used.
+    pub iterations: usize,
+    /// Largest entry of `N(q) - A p` at the end, N or N m.
+    pub residual: f64,
+    /// True if the residual reached the tolerance.
+    pub converged: bool,
+}
+
+/// Solves `A p = N(q)` for `q` from `q0` (MODEL.md section 4; the test of f_gp).
+pub fn solve_equilibrium(
+    st: &mut Statics,
+    pressures: &[f64],
+    q0: &DVector<f64>,
+    tolerance: f64,
+    max_iterations: usize,
+) -> Equilibrium {
+    let n = st.model.coords();
+    let mut ap = DVector::zeros(n);
+    st.model.add_pressure_force(pressures, &mut ap);
+    let mut q = q0.clone();
+    let potential = |st: &mut Statics, q: &DVector<f64>| {
+        st.update(q);
+        st.potential_energy(q) - q.dot(&ap)
+    };
+    let mut pi = potential(st, &q);
+    let mut residual = f64::INFINITY;
+    for it in 0..max_iterations {
+        let g = st.static_load() - &ap;
+        residual = g.amax();
+        if residual < tolerance {
+            return Equilibrium {
+                q,
+                iterations: it,
+                residual,
+                converged: true,
+            };
+        }
+        let mut k = st.stiffness(&q);
+        // Newton direction; if the stiffness is not positive definite, damp it until it is.
+        let mut damping = 0.0;
+        let dir = loop {
+            let mut kd = k.clone();
+            for d in 0..n {
+                kd[(d, d)] += damping;
+            }
+            if let Some(ch) = kd.cholesky() {
+                break -ch.solve(&g);
+            }
+            damping = if damping == 0.0 {
+                1e-3 * k.diagonal().amax()
+            } else {
+                damping * 10.0
+            };
+            if !damping.is_finite() {
+                k.fill_with_identity();
+                damping = 1.0;
+            }
+        };
+        // Backtracking on the potential (Armijo).
+        let slope = g.dot(&dir);
+        let mut step = 1.0;
+        let mut accepted = false;
+        for _ in 0..40 {
+            let trial = &q + &dir * step;
+            let pt = potential(st, &trial);
+            // Near convergence the potential's change drowns in rounding: then accept a step that
+            // reduces the residual instead.
+            let better_residual = (st.static_load() - &ap).amax() < (1.0 - 1e-4 * step) * residual;
+            if pt.is_finite() && (pt <= pi + 1e-4 * step * slope || better_residual) {
+                q = trial;
+                pi = pt;
+                accepted = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            st.update(&q);
+            let g = st.static_load() - &ap;
+            return Equilibrium {
+                q,
+                iterations: it + 1,
+                residual: g.amax(),
+                converged: g.amax() < tolerance,
+            };
+        }
+    }
+    st.update(&q);
+    residual = residual.min((st.static_load() - &ap).amax());
+    Equilibrium {
+        converged: residual < tolerance,
+        q,
+        iterations: max_iterations,
+        residual,
+    }
+}
+
+/// Result of `f_xg`.
+#[derive(Debug, Clone)]
+pub struct InverseSolution {
+    /// The configuration q = f_xg(X).
+    pub q: DVector<f64>,
+    /// Its holding pressures f_gp(q), Pa.
+    pub pressures_pa: DVector<f64>,
+    /// Tip position f_gx(q), m.
+    pub tip_m: Vector3<f64>,
+    /// |f_gx(q) - X|, m.
+    pub residual_m: f64,
+    /// True if a chamber sits on (or beyond) the margin band.
+    pub bound_active: bool,
+    /// False if X is not a reachable equilibrium inside the hard pressure limits: `q` is then the
+    /// nearest reachable one.
+    pub reachable: bool,
+    /// Iterations used.
+    pub iterations: usize,
+}
+
+/// `f_xg` with the redundancy resolved physically (MODEL.md section 4), warm-startable.
+#[derive(Debug, Clone)]
+pub struct InverseStatics {
+    st: Statics,
+    params: FeedforwardParams,
+    metric: DVector<f64>,
+    /// Weight of the margin-band penalty relative to the pressure norm.
+    band_weight: f64,
+}
+
+impl InverseStatics {
+    /// A solver on `model` (one segment per section).
+    pub fn new(model: ArmModel, params: FeedforwardParams) -> Self {
+        assert_eq!(
+            model.segments_per_section, 1,
+            "f_xg works on the controller's model"
+        );
+        let metric = Self::metric_of(&model);
+        Self {
+            st: Statics::new(model),
+            params,
+            metric,
+            band_weight: 1e6,
+        }
+    }
+
+    /// The metric W (diagonal) of configuration steps: `1/l0^2` on lengths, 1 on the bending
+    /// coordinates (rad), so that metres and radians are not mixed.
+    pub fn metric(&self) -> &DVector<f64> {
+        &self.metric
+    }
+
+    fn metric_of(model: &ArmModel) -> DVector<f64> {
+        DVector::from_fn(model.coords(), |i, _| {
+            if i % 3 == 0 {
+                1.0 / model.natural_length_m[i / 3].powi(2)
+            } else {
+                1.0
+            }
+        })
+    }
+
+    /// The model solved on.
+    pub fn model(&self) -> &ArmModel {
+        &self.st.model
+    }
+
+    /// Mutable access to the statics evaluator (shared with callers that need N(q) or J).
+    pub fn statics(&mut self) -> &mut Statics {
+        &mut self.st
+    }
+
+    fn band(&self) -> (f64, f64) {
+        let m = &self.st.model;
+        (
+            m.p_min_pa + self.params.pressure_margin_pa,
+            m.p_max_pa - self.params.pressure_margin_pa,
+        )
+    }
+
+    /// Least-squares residual and Jacobian of the pressure objective at the current update:
+    /// rows `p/ps` and `sqrt(w) (p - band)/ps` for chambers outside `[lo, hi]`.
+    fn objective(
+        &mut self,
+        q: &DVector<f64>,
+        lo: f64,
+        hi: f64,
+        w: f64,
+    ) -> (DVector<f64>, DMatrix<f64>, DVector<f64>) {
+        let m = self.st.model.chambers();
+        let ps = self.st.model.p_max_pa - self.st.model.p_min_pa;
+        let load = self.st.static_load().clone();
+        let p = self.st.model.holding_pressures(&load);
+        let k = self.st.stiffness(q);
+        // dp/dq = blockdiag((A_d B^T)^-1) dN/dq.
+        let mut dp = DMatrix::zeros(m, q.len());
+        for c in 0..q.len() {
+            let col = DVector::from_fn(q.len(), |r, _| k[(r, c)]);
+            let pc = self.st.model.holding_pressures(&col);
+            dp.set_column(c, &pc);
+        }
+        let sw = w.sqrt();
+        let mut r = DVector::zeros(2 * m);
+        let mut jr = DMatrix::zeros(2 * m, q.len());
+        for j in 0..m {
+            r[j] = p[j] / ps;
+            jr.row_mut(j).copy_from(&(dp.row(j) / ps));
+            let v = if p[j] > hi {
+                p[j] - hi
+            } else if p[j] < lo {
+                p[j] - lo
+            } else {
+                0.0
+            };
+            if v != 0.0 {
+                r[m + j] = sw * v / ps;
+                jr.row_mut(m + j).copy_from(&(dp.row(j) * (sw / ps)));
+            }
+        }
+        (r, jr, p)
+    }
+
+    /// `f_xg(target)`, warm-started at `q0`.
+    pub fn solve(&mut self, target: &Vector3<f64>, q0: &DVector<f64>) -> InverseSolution {
+        let (lo, hi) = self.band();
+        let bad_start = q0.iter().any(|v| !v.is_finite()) || q0.len() != self.st.model.coords();
+        let q_start = if bad_start {
+            self.st.model.straight(target.norm().max(0.1))
+        } else {
+            q0.clone()
+        };
+        if target.iter().any(|v| !v.is_finite()) {
+            return self.finish(q_start, target, 0, false);
+        }
+        let (q, iterations, ok) = self.constrained(target, &q_start, lo, hi);
+        let sol = self.finish(q.clone(), target, iterations, ok);
+        if sol.reachable {
+            return sol;
+        }
+        // Nearest reachable equilibrium: minimise the tip error with the hard limits as a stiff
+        // penalty band.
+        let qf = self.nearest(target, &q);
+        let mut out = self.finish(qf, target, iterations + self.params.max_iterations, false);
+        out.reachable = false;
+        out
+    }
+
+    fn finish(
+        &mut self,
+        q: DVector<f64>,
+        target: &Vector3<f64>,
+        iterations: usize,
+        ok: bool,
+    ) -> InverseSolution {
+        self.st.update(&q);
+        let tip = self.st.tip();
+        let load = self.st.static_load().clone();
+        let p = self.st.model.holding_pressures(&load);
+        let (lo, hi) = self.band();
+        let tol = 1.0; // Pa
+        let bound_active = p.iter().any(|&v| v <= lo + 1e3 || v >= hi - 1e3);
+        let within_hard = p
+            .iter()
+            .all(|&v| v >= self.st.model.p_min_pa - tol && v <= self.st.model.p_max_pa + tol);
+        let residual = if target.iter().all(|v| v.is_finite()) {
+            (tip - target).norm()
+        } else {
+            f64::INFINITY
+        };
+        InverseSolution {
+            reachable: ok && within_hard && residual <= 1e-9 && p.iter().all(|v| v.is_finite()),
+            q,
+            pressures_pa: p,
+            tip_m: tip,
+            residual_m: residual,
+            bound_active,
+            iterations,
+        }
+    }
+
+    /// Moves `q` back onto the manifold `f_gx(q) = target` by Newton steps of minimum norm in the
+    /// metric W. Leaves the statics updated at the result.
+    fn restore(&mut self, target: &Vector3<f64>, q: &mut DVector<f64>) -> bool {
+        let n = q.len();
+        self.st.update(q);
+        let mut err = (target - self.st.tip()).norm();
+        for _ in 0..30 {
+            if err < self.params.tolerance_m {
+                return true;
+            }
+            let j = self.st.tip_jacobian().into_owned();
+            let c = target - self.st.tip();
+            let winv = self.metric.map(|m| 1.0 / m);
+            let jw = DMatrix::from_fn(3, n, |r, k| j[(r, k)] * winv[k]);
+            let Some(y) = (&jw * j.transpose()).cholesky().map(|ch| ch.solve(&c)) else {
+                return false;
+            };
+            let dq = jw.transpose() * y;
+            let mut step = 1.0;
+            let mut moved = false;
+            for _ in 0..20 {
+                let trial = &*q + &dq * step;
+                if trial.iter().all(|v| v.is_finite()) && (0..n / 3).all(|i| trial[3 * i] > 0.0) {
+                    self.st.update(&trial);
+                    let e = (target - self.st.tip()).norm();
+                    if e < err {
+                        *q = trial;
+                        err = e;
+                        moved = true;
+                        break;
+                    }
+                }
+                step *= 0.5;
+            }
+            if !moved {
+                self.st.update(q);
+                return err < self.params.tolerance_m;
+            }
+        }
+        err < self.params.tolerance_m
+    }
+
+    /// Feasible-path Gauss-Newton: a KKT step of the linearised problem, then restoration onto
+    /// the tip manifold; accepted when the objective decreases (Levenberg damping otherwise).
+    fn constrained(
+        &mut self,
+        target: &Vector3<f64>,
+        q0: &DVector<f64>,
+        lo: f64,
+        hi: f64,
+    ) -> (DVector<f64>, usize, bool) {
+        let n = q0.len();
+        let mut q = q0.clone();
+        if !self.restore(target, &mut q) {
+            return (q, 0, false);
+        }
+        let w = self.band_weight;
+        let mut mu = 1e-8;
+        let (mut r, mut jr, _) = self.objective(&q, lo, hi, w);
+        for it in 0..self.params.max_iterations {
+            self.st.update(&q);
+            let jt = self.st.tip_jacobian().into_owned();
+            let c = target - self.st.tip();
+            let h = jr.transpose() * &jr;
+            let g = jr.transpose() * &r;
+            let f0 = r.norm_squared();
+            let mut accepted = None;
+            for _ in 0..25 {
+                let mut kkt = DMatrix::zeros(n + 3, n + 3);
+                kkt.view_mut((0, 0), (n, n)).copy_from(&h);
+                for d in 0..n {
+                    kkt[(d, d)] += mu * self.metric[d];
+                }
+                kkt.view_mut((n, 0), (3, n)).copy_from(&jt);
+                kkt.view_mut((0, n), (n, 3)).copy_from(&jt.transpose());
+                let mut rhs = DVector::zeros(n + 3);
+                rhs.rows_mut(0, n).copy_from(&(-&g));
+                rhs.rows_mut(n, 3).copy_from(&c);
+                let Some(sol) = kkt.lu().solve(&rhs) else {
+                    mu *= 10.0;
+                    continue;
+                };
+                let mut trial = &q + sol.rows(0, n);
+                if !self.restore(target, &mut trial) {
+                    mu *= 10.0;
+                    continue;
+                }
+                let (rt, jrt, _) = self.objective(&trial, lo, hi, w);
+                let ft = rt.norm_squared();
+                if ft <= f0 {
+                    let dq = &trial - &q;
+                    let step_w = dq
+                        .iter()
+                        .zip(self.metric.iter())
+                        .map(|(d, m)| d * d * m)
+                        .sum::<f64>()
+                        .sqrt();
+                    accepted = Some((trial, rt, jrt, step_w, f0 - ft));
+                    break;
+                }
+                mu *= 10.0;
+            }
+            let Some((trial, rt, jrt, step_w, decrease)) = accepted else {
+                // No descent left at any damping: a stationary point of the objective.
+                return (q, it + 1, true);
+            };
+            q = trial;
+            r = rt;
+            jr = jrt;
+            mu = (mu / 10.0).max(1e-12);
+            if step_w < 1e-9 || decrease <= 1e-13 * f0 {
+                return (q, it + 1, true);
+            }
+        }
+        (q, self.params.max_iterations, true)
+    }
+
+    fn nearest(&mut self, target: &Vector3<f64>, q0: &DVector<f64>) -> DVector<f64> {
+        self.st.update(q0);
+        let p0 = self.st.model.holding_pressures(self.st.static_load());
+        nearest_equilibrium(
+            &mut self.st,
+            target,
+            p0.as_slice(),
+            q0,
+            self.params.max_iterations.min(60),
+        )
+        .q
+    }
+}
+
+/// Outcome of [`nearest_equilibrium`].
+#[derive(Debug, Clone)]
+pub struct NearestEquilibrium {
+    /// Chamber pressures, inside the hard limits, Pa.
+    pub pressures_pa: DVector<f64>,
+    /// Their equilibrium configuration.
+    pub q: DVector<f64>,
+    /// Distance from the equilibrium's tip to the target, m.
+    pub tip_error_m: f64,
+}
+
+/// The nearest reachable equilibrium of any model (the plant's too): chamber pressures inside
+/// the hard limits whose equilibrium puts the tip as close as possible to `target`, by
+/// projected Gauss-Newton in pressure space with the tip sensitivity `J K^-1 A` (implicit
+/// function theorem), started at pressures `p0` (clamped) and shape `q0`.
+pub fn nearest_equilibrium(
+    st: &mut Statics,
+    target: &Vector3<f64>,
+    p0: &[f64],
+    q0: &DVector<f64>,
+    max_iterations: usize,
+) -> NearestEquilibrium {
+    let (p_min, p_max) = (st.model.p_min_pa, st.model.p_max_pa);
+    let model = st.model.clone();
+    let a = model.pressure_matrix();
+    let mut p = DVector::from_fn(model.chambers(), |j, _| {
+        let v = p0.get(j).copied().unwrap_or(p_min);
+        if v.is_finite() {
+            v.clamp(p_min, p_max)
+        } else {
+            p_min
+        }
+    });
+    let eq_tol = 1e-9;
+    let mut q = solve_equilibrium(st, p.as_slice(), q0, eq_tol, 100).q;
+    if q.iter().any(|v| !v.is_finite()) {
+        q = model.straight(model.natural_length_m.iter().sum());
+    }
+    let target = if target.iter().all(|v| v.is_finite()) {
+        *target
+    } else {
+        st.update(&q);
+        st.tip()
+    };
+    let mut mu = 1e-12;
+    for _ in 0..max_iterations {
+        st.update(&q);
+        let e = st.tip() - target;
+        let err0 = e.norm();
+        let k = st.stiffness(&q);
+        let Some(kinv_a) = k.clone().lu().solve(&a) else {
+            break;
+        };
+        let s = st.tip_jacobian() * kinv_a; // 3 x chambers
+        // Free chambers: not at a bound that the descent direction pushes through.
+        let grad = s.transpose() * e;
+        let free: Vec<usize> = (0..p.len())
+            .filter(|&j| !((p[j] <= p_min && grad[j] > 0.0) || (p[j] >= p_max && grad[j] < 0.0)))
+            .collect();
+        if free.is_empty() {
+            break;
+        }
+        let sf = DMatrix::from_fn(3, free.len(), |r, c| s[(r, free[c])]);
+        let mut improved = false;
+        for _ in 0..20 {
+            let mut h = sf.transpose() * &sf;
+            for d in 0..free.len() {
+                h[(d, d)] += mu + 1e-18;
+            }
+            let Some(ch) = h.cholesky() else {
+                mu = mu.max(1e-15) * 10.0;
+                continue;
+            };
+            let dp = -ch.solve(&(sf.transpose() * e));
+            let mut pt = p.clone();
+            for (c, &j) in free.iter().enumerate() {
+                pt[j] = (p[j] + dp[c]).clamp(p_min, p_max);
+            }
+            let eq = solve_equilibrium(st, pt.as_slice(), &q, eq_tol, 100);
+            if eq.q.iter().all(|v| v.is_finite()) {
+                st.update(&eq.q);
+                let et = (st.tip() - target).norm();
+                if et < err0 {
+                    improved = err0 - et > 1e-13;
+                    p = pt;
+                    q = eq.q;
+                    mu = (mu / 10.0).max(1e-15);
+                    break;
+                }
+            }
+            mu = mu.max(1e-15) * 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    st.update(&q);
+    NearestEquilibrium {
+        tip_error_m: (st.tip() - target).norm(),
+        pressures_pa: p,
+        q,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Params;
+    use crate::model::kinematics::tip_position;
+
+    fn solver() -> (Params, InverseStatics) {
+        let p = Params::default_arm();
+        let s = InverseStatics::new(ArmModel::controller(&p.arm), p.feedforward.clone());
+        (p, s)
+    }
+
+    /// Every waypoint of the paper's runs (MODEL.md section 8), as (x, y, z).
+    pub(crate) fn paper_waypoints() -> Vec<Vector3<f64>> {
+        let mut pts = vec![
+            Vector3::new(0.0, 0.0, 0.56),
+            Vector3::new(0.16, 0.0, 0.53),
+            Vector3::new(0.1, 0.0, 0.57),
+            Vector3::new(0.2, 0.0, 0.53),
+            Vector3::new(-0.2, 0.0, 0.53),
+        ];
+        for k in 0..8 {
+            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+            pts.push(Vector3::new(0.12 * a.cos(), 0.12 * a.sin(), 0.53));
+        }
+        pts
+    }
+
+    /// f_xg then f_gx returns the target within 1e-9 m, with the holding pressures inside the
+    /// hard limits and at least half the margin from them, for every waypoint of the paper's
+    /// runs. (Where the full margin band is infeasible at a target, as on part of the circle,
+    /// the solver minimises the violation of the band: the margin is a soft objective, the
+    /// limits are hard.)
+    #[test]
+    fn inverse_statics_round_trips_paper_waypoints() {
+        let (p, mut s) = solver();
+        let lo = p.arm.p_min_pa + 0.5 * p.feedforward.pressure_margin_pa;
+        let hi = p.arm.p_max_pa - 0.5 * p.feedforward.pressure_margin_pa;
+        let q0 = s.model().straight(0.56);
+        for x in paper_waypoints() {
+            let sol = s.solve(&x, &q0);
+            assert!(sol.reachable, "{x:?} unreachable: {sol:?}");
+            let back = tip_position(&sol.q);
+            assert!((back - x).norm() < 1e-9, "{x:?}: tip {back:?}");
+            for &pr in sol.pressures_pa.iter() {
+                assert!(pr >= lo && pr <= hi, "{x:?}: pressure {pr} outside band");
+            }
+        }
+    }
+
+    /// A forward static solve (pressures -> shape) followed by f_gp returns the same pressures.
+    #[test]
+    fn forward_static_solve_then_f_gp_returns_pressures() {
+        let (_, mut s) = solver();
+        let pressures = [2.0e5, 3.5e5, 1.2e5, 1.5e5, 2.5e5, 4.0e5];
+        let model = s.model().clone();
+        let st = s.statics();
+        let eq = solve_equilibrium(st, &pressures, &model.straight(0.5), 1e-9, 100);
+        assert!(eq.converged, "{eq:?}");
+        st.update(&eq.q);
+        let back = model.holding_pressures(st.static_load());
+        for (a, b) in back.iter().zip(pressures.iter()) {
+            assert!((a - b).abs() < 1e-3, "{back:?} vs {pressures:?}");
+        }
+    }
+
+    /// An unreachable target gives the nearest reachable equilibrium, flagged, never NaN.
+    #[test]
+    fn unreachable_target_is_flagged_and_finite() {
+        let (p, mut s) = solver();
+        let q0 = s.model().straight(0.56);
+        for x in [
+            Vector3::new(0.0, 0.0, 2.0),
+            Vector3::new(1.5, 0.0, 0.3),
+            Vector3::new(0.0, 1.0, -1.0),
+            Vector3::new(f64::NAN, 0.0, 0.5),
+        ] {
+            let sol = s.solve(&x, &q0);
+            assert!(!sol.reachable, "{x:?} should be unreachable");
+            assert!(sol.q.iter().all(|v| v.is_finite()), "{x:?}: {sol:?}");
+            assert!(sol.pressures_pa.iter().all(|v| v.is_finite()));
+            for &pr in sol.pressures_pa.iter() {
+                assert!(
+                    pr >= p.arm.p_min_pa - 1e3 && pr <= p.arm.p_max_pa + 1e3,
+                    "{x:?}: {pr}"
+                );
+            }
+        }
+        // The far target along the axis: the nearest equilibrium is straight and as long as the
+        // limits allow, so the tip points at the target.
+        let sol = s.solve(&Vector3::new(0.0, 0.0, 2.0), &q0);
+        assert!(sol.tip_m.x.abs() < 1e-3 && sol.tip_m.z > 0.6, "{sol:?}");
+    }
+
+    /// Every waypoint of the paper's runs is also reachable by the plant (n = 4, 16 masses):
+    /// some pressures inside the limits hold its tip there.
+    #[test]
+    fn paper_waypoints_are_reachable_by_the_plant() {
+        let (p, mut s) = solver();
+        let plant = ArmModel::plant(&p.arm, &p.plant);
+        let mut st = Statics::new(plant.clone());
+        let q0 = s.model().straight(0.56);
+        for x in paper_waypoints() {
+            let ff = s.solve(&x, &q0);
+            let start = plant.straight(0.56);
+            let near = nearest_equilibrium(&mut st, &x, ff.pressures_pa.as_slice(), &start, 60);
+            assert!(
+                near.tip_error_m < 1e-7,
+                "{x:?}: plant misses by {} m",
+                near.tip_error_m
+            );
+            for &pr in near.pressures_pa.iter() {
+                assert!(pr >= p.arm.p_min_pa && pr <= p.arm.p_max_pa);
+            }
+        }
+    }
+}
