@@ -220,10 +220,12 @@ pub struct PlantParams {
     pub mass_points_per_segment: usize,
     /// Fixed integration step of the classical Runge-Kutta scheme, s.
     pub dt_s: f64,
-    /// Joint damping of each segment's length coordinate, N s/m.
-    pub axial_damping_n_s_per_m: f64,
-    /// Joint damping of each segment's bending coordinates ux, uy, N m s/rad.
-    pub bending_damping_n_m_s_per_rad: f64,
+    /// Mass-proportional part alpha of the diagonal joint damping
+    /// `D = alpha diag(M(q_ref)) + beta diag(K_e)`, 1/s (`q_ref`: straight at natural length).
+    /// Damps the low (pendulum) modes: zeta ~ alpha / (2 omega).
+    pub damping_mass_rate_per_s: f64,
+    /// Stiffness-proportional part beta of the joint damping, s: zeta ~ beta omega / 2.
+    pub damping_stiffness_time_s: f64,
 }
 
 impl PlantParams {
@@ -237,10 +239,17 @@ impl PlantParams {
             16,
         )?;
         v.within("dt_s", self.dt_s, 1e-6, 5e-3)?;
-        v.non_negative("axial_damping_n_s_per_m", self.axial_damping_n_s_per_m)?;
-        v.non_negative(
-            "bending_damping_n_m_s_per_rad",
-            self.bending_damping_n_m_s_per_rad,
+        v.within(
+            "damping_mass_rate_per_s",
+            self.damping_mass_rate_per_s,
+            0.0,
+            100.0,
+        )?;
+        v.within(
+            "damping_stiffness_time_s",
+            self.damping_stiffness_time_s,
+            0.0,
+            0.1,
         )?;
         Ok(())
     }

@@ -218,6 +218,16 @@ impl Kinematics {
         }
     }
 
+    /// Moves evaluated point `k` to `point` (takes effect at the next update).
+    pub fn set_point(&mut self, k: usize, point: BackbonePoint) {
+        assert!(
+            point.segment < self.segments && (0.0..=1.0).contains(&point.fraction),
+            "backbone point {point:?} is not on a {}-segment chain",
+            self.segments
+        );
+        self.points[k] = point;
+    }
+
     /// Number of segments.
     pub fn segments(&self) -> usize {
         self.segments

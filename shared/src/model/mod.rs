@@ -2,5 +2,6 @@
 
 pub mod actuation;
 pub mod arm;
+pub mod dynamics;
 pub mod kinematics;
 pub mod statics;

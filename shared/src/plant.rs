@@ -1,0 +1,589 @@
+//! The simulated plant (MODEL.md section 6): the n = 4 point-mass arm with joint damping,
+//! penalty contact with obstacles, a point disturbance, and the pressure actuator, integrated
+//! with a documented fixed-step scheme. A plain struct: command and dt in, state out; no IO.
+//!
+//! Integration: the actuator is advanced by exact-exponential steps of `h` (its own model), and
+//! the mechanics by the classical fourth-order Runge-Kutta scheme over the same `h` with the
+//! chamber pressures of the step held constant (zero-order hold). `h = dt / ceil(dt / dt_s)`
+//! where `dt_s` is the configured plant step, so any outer step (a control period) is split into
+//! equal plant steps.
+
+use nalgebra::{DVector, Vector3};
+
+use crate::config::{ContactParams, Params};
+use crate::model::arm::ArmModel;
+use crate::model::dynamics::{Dynamics, PointForce};
+use crate::model::kinematics::{BackbonePoint, COORDS_PER_SEGMENT};
+
+/// A rigid obstacle surface that the arm's backbone spheres can touch.
+pub trait Surface: std::fmt::Debug + Send {
+    /// Penetration of the sphere (`centre`, `radius`): `Some((depth, outward unit normal))` if
+    /// the sphere overlaps the obstacle, depth > 0 in m.
+    fn sphere_contact(&self, centre: &Vector3<f64>, radius: f64) -> Option<(f64, Vector3<f64>)>;
+}
+
+/// A time-windowed point force at the arc-length midpoint (paper Fig. 8).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// Force in the base frame, N.
+    pub force_n: Vector3<f64>,
+    /// Switch-on time, s.
+    pub start_s: f64,
+    /// Switch-off time, s (infinite: stays on).
+    pub end_s: f64,
+    /// Arc-length fraction of the whole backbone where it acts (0.5: midpoint).
+    pub arc_fraction: f64,
+}
+
+/// The plant's observable state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantState {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// Configuration q (3 per segment: l, ux, uy).
+    pub q: DVector<f64>,
+    /// Velocity q'.
+    pub qd: DVector<f64>,
+    /// Tip position, m.
+    pub tip_m: Vector3<f64>,
+    /// Tip velocity, m/s.
+    pub tip_velocity_m_s: Vector3<f64>,
+    /// Actual chamber pressures, Pa.
+    pub chamber_pa: Vec<f64>,
+    /// Sum of the contact forces on the arm, N.
+    pub contact_force_n: Vector3<f64>,
+    /// Deepest penetration of a backbone sphere into an obstacle, m (0 without contact).
+    pub max_penetration_m: f64,
+}
+
+/// Errors of the plant.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// The mass matrix lost positive definiteness or the state became non-finite: the
+    /// integration diverged (step too large for the stiffness, or a degenerate shape).
+    #[error("plant integration diverged at t = {t_s} s")]
+    Diverged {
+        /// Time of the failure, s.
+        t_s: f64,
+    },
+    /// A command of the wrong length.
+    #[error("expected {expected} chamber pressures, got {got}")]
+    CommandLength {
+        /// Chambers of the plant.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
+}
+
+/// The simulated arm.
+#[derive(Debug)]
+pub struct Plant {
+    dynamics: Dynamics,
+    contact: ContactParams,
+    obstacles: Vec<Box<dyn Surface>>,
+    disturbance: Option<Disturbance>,
+    plant_dt_s: f64,
+    t_s: f64,
+    q: DVector<f64>,
+    qd: DVector<f64>,
+    /// Chamber pressures acting on the mechanics, Pa.
+    chamber_pa: Vec<f64>,
+    contact_points: usize,
+    last_contact_force: Vector3<f64>,
+    last_penetration: f64,
+}
+
+impl Plant {
+    /// The plant of `params` at rest in configuration `q0` with chamber pressures `p0`.
+    pub fn new(params: &Params, q0: DVector<f64>, p0: &[f64]) -> Self {
+        let model = ArmModel::plant(&params.arm, &params.plant);
+        Self::with_model(model, params, q0, p0)
+    }
+
+    /// A plant on an explicit model (scaling studies use other segment counts).
+    pub fn with_model(model: ArmModel, params: &Params, q0: DVector<f64>, p0: &[f64]) -> Self {
+        assert_eq!(q0.len(), model.coords(), "q0 must have 3n entries");
+        assert_eq!(
+            p0.len(),
+            model.chambers(),
+            "one initial pressure per chamber"
+        );
+        let damping = joint_damping(&model, &params.plant);
+        // Contact spheres: the mass points plus every segment's ends (the tip included).
+        let mut extra = vec![BackbonePoint {
+            segment: 0,
+            fraction: 0.0,
+        }];
+        extra.extend((0..model.segments).map(BackbonePoint::segment_tip));
+        let contact_points = model.mass_points.len() + extra.len();
+        let n = model.coords();
+        let dynamics = Dynamics::new(model, damping, &extra);
+        Self {
+            dynamics,
+            contact: params.contact.clone(),
+            obstacles: Vec::new(),
+            disturbance: None,
+            plant_dt_s: params.plant.dt_s,
+            t_s: 0.0,
+            q: q0,
+            qd: DVector::zeros(n),
+            chamber_pa: p0.to_vec(),
+            contact_points,
+            last_contact_force: Vector3::zeros(),
+            last_penetration: 0.0,
+        }
+    }
+
+    /// Adds an obstacle.
+    pub fn add_obstacle(&mut self, obstacle: Box<dyn Surface>) {
+        self.obstacles.push(obstacle);
+    }
+
+    /// Sets (or clears) the disturbance.
+    pub fn set_disturbance(&mut self, disturbance: Option<Disturbance>) {
+        self.disturbance = disturbance;
+    }
+
+    /// Sets the longest internal integration step, s (finer steps for accuracy studies).
+    pub fn set_step(&mut self, dt_s: f64) {
+        assert!(
+            dt_s > 0.0 && dt_s.is_finite(),
+            "the plant step must be positive"
+        );
+        self.plant_dt_s = dt_s;
+    }
+
+    /// Sets the joint damping (tests: D = 0 for energy conservation).
+    pub fn set_damping(&mut self, damping: DVector<f64>) {
+        assert_eq!(damping.len(), self.dynamics.model.coords());
+        self.dynamics.damping = damping;
+    }
+
+    /// The plant's model.
+    pub fn model(&self) -> &ArmModel {
+        &self.dynamics.model
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// Configuration q.
+    pub fn q(&self) -> &DVector<f64> {
+        &self.q
+    }
+
+    /// Velocity q'.
+    pub fn qd(&self) -> &DVector<f64> {
+        &self.qd
+    }
+
+    /// Total mechanical energy at the current state, J.
+    pub fn energy(&mut self) -> f64 {
+        let (q, qd) = (self.q.clone(), self.qd.clone());
+        self.dynamics.evaluate(&q, &qd);
+        self.dynamics.total_energy(&q, &qd)
+    }
+
+    /// Generalised forces of contact, disturbance and pressure at a stage state.
+    fn external(
+        &mut self,
+        q: &DVector<f64>,
+        t: f64,
+        pressures: &[f64],
+    ) -> (DVector<f64>, Vector3<f64>, f64) {
+        let mut f = DVector::zeros(q.len());
+        self.dynamics.model.add_pressure_force(pressures, &mut f);
+        let mut total = Vector3::zeros();
+        let mut deepest: f64 = 0.0;
+        if !self.obstacles.is_empty() {
+            let r = self.dynamics.model.contact_radius_m;
+            let kin = &self.dynamics.kin;
+            for k in 0..self.contact_points {
+                let x = kin.positions[k];
+                let v = kin.velocities[k];
+                for ob in &self.obstacles {
+                    let Some((depth, normal)) = ob.sphere_contact(&x, r) else {
+                        continue;
+                    };
+                    deepest = deepest.max(depth);
+                    let depth_rate = -v.dot(&normal);
+                    let fn_mag = (self.contact.stiffness_n_per_m * depth
+                        + self.contact.damping_n_s_per_m * depth_rate)
+                        .max(0.0);
+                    let vt = v - normal * v.dot(&normal);
+                    let eps = self.contact.friction_slip_speed_m_s;
+                    let ft = -vt
+                        * (self.contact.friction_coefficient * fn_mag
+                            / (vt.norm_squared() + eps * eps).sqrt());
+                    let force = normal * fn_mag + ft;
+                    total += force;
+                    f.gemv_tr(1.0, &kin.jacobian(k), &force, 1.0);
+                }
+            }
+        }
+        if let Some(d) = self.disturbance {
+            if t >= d.start_s && t < d.end_s {
+                let point = arc_length_point(q, d.arc_fraction);
+                let pf = PointForce {
+                    point,
+                    force_n: d.force_n,
+                };
+                self.dynamics.add_point_force(q, &pf, &mut f);
+            }
+        }
+        (f, total, deepest)
+    }
+
+    fn derivative(
+        &mut self,
+        q: &DVector<f64>,
+        qd: &DVector<f64>,
+        t: f64,
+        pressures: &[f64],
+    ) -> Result<DVector<f64>, PlantError> {
+        self.dynamics.evaluate(q, qd);
+        let (f, total, deepest) = self.external(q, t, pressures);
+        self.last_contact_force = total;
+        self.last_penetration = deepest;
+        self.dynamics
+            .acceleration(qd, &f)
+            .filter(|a| a.iter().all(|v| v.is_finite()))
+            .ok_or(PlantError::Diverged { t_s: t })
+    }
+
+    /// One classical Runge-Kutta step of length `h` with the chamber pressures held.
+    fn rk4(&mut self, h: f64) -> Result<(), PlantError> {
+        let p = self.chamber_pa.clone();
+        let (q0, v0, t0) = (self.q.clone(), self.qd.clone(), self.t_s);
+        let a1 = self.derivative(&q0, &v0, t0, &p)?;
+        let (q2, v2) = (&q0 + &v0 * (0.5 * h), &v0 + &a1 * (0.5 * h));
+        let a2 = self.derivative(&q2, &v2, t0 + 0.5 * h, &p)?;
+        let (q3, v3) = (&q0 + &v2 * (0.5 * h), &v0 + &a2 * (0.5 * h));
+        let a3 = self.derivative(&q3, &v3, t0 + 0.5 * h, &p)?;
+        let (q4, v4) = (&q0 + &v3 * h, &v0 + &a3 * h);
+        let a4 = self.derivative(&q4, &v4, t0 + h, &p)?;
+        let q = &q0 + (&v0 + &v2 * 2.0 + &v3 * 2.0 + &v4) * (h / 6.0);
+        let qd = &v0 + (&a1 + &a2 * 2.0 + &a3 * 2.0 + &a4) * (h / 6.0);
+        if q.iter().chain(qd.iter()).any(|v| !v.is_finite()) {
+            return Err(PlantError::Diverged { t_s: t0 });
+        }
+        self.q = q;
+        self.qd = qd;
+        self.t_s = t0 + h;
+        Ok(())
+    }
+
+    /// Advances the mechanics by `dt` with the chamber pressures `chamber_pa` acting (no
+    /// actuator dynamics), in equal steps no longer than the configured plant step.
+    pub fn step_with_pressures(&mut self, chamber_pa: &[f64], dt: f64) -> Result<(), PlantError> {
+        if chamber_pa.len() != self.chamber_pa.len() {
+            return Err(PlantError::CommandLength {
+                expected: self.chamber_pa.len(),
+                got: chamber_pa.len(),
+            });
+        }
+        self.chamber_pa.copy_from_slice(chamber_pa);
+        let steps = (dt / self.plant_dt_s).ceil().max(1.0) as usize;
+        let h = dt / steps as f64;
+        for _ in 0..steps {
+            self.rk4(h)?;
+        }
+        Ok(())
+    }
+
+    /// The observable state.
+    pub fn state(&mut self) -> PlantState {
+        let (q, qd) = (self.q.clone(), self.qd.clone());
+        self.dynamics.evaluate(&q, &qd);
+        let p = self.chamber_pa.clone();
+        let (_, total, deepest) = self.external(&q, self.t_s, &p);
+        let tip = self.dynamics.extra_index(self.dynamics.model.segments);
+        PlantState {
+            t_s: self.t_s,
+            tip_m: self.dynamics.kin.positions[tip],
+            tip_velocity_m_s: self.dynamics.kin.velocities[tip],
+            q,
+            qd,
+            chamber_pa: p,
+            contact_force_n: total,
+            max_penetration_m: deepest,
+        }
+    }
+}
+
+/// The plant's diagonal joint damping `D = alpha diag(M(q_ref)) + beta diag(K_e)` with `q_ref`
+/// straight at the natural length (MODEL.md section 6: a chosen parameter; see `launch/arm.toml`).
+pub fn joint_damping(model: &ArmModel, plant: &crate::config::PlantParams) -> DVector<f64> {
+    let n = model.coords();
+    let q_ref = model.straight(model.natural_length_m.iter().sum());
+    let mut dy = Dynamics::new(model.clone(), DVector::zeros(n), &[]);
+    dy.evaluate(&q_ref, &DVector::zeros(n));
+    DVector::from_fn(n, |i, _| {
+        let seg = i / COORDS_PER_SEGMENT;
+        let k = if i % COORDS_PER_SEGMENT == 0 {
+            model.axial_stiffness_n_per_m[seg]
+        } else {
+            model.bending_stiffness_n_m_per_rad[seg]
+        };
+        plant.damping_mass_rate_per_s * dy.mass_matrix[(i, i)] + plant.damping_stiffness_time_s * k
+    })
+}
+
+/// The backbone point at arc-length fraction `fraction` of the whole arm in configuration `q`.
+pub fn arc_length_point(q: &DVector<f64>, fraction: f64) -> BackbonePoint {
+    let n = q.len() / COORDS_PER_SEGMENT;
+    let total: f64 = (0..n).map(|i| q[3 * i].max(0.0)).sum();
+    let mut remaining = fraction.clamp(0.0, 1.0) * total;
+    for i in 0..n {
+        let l = q[3 * i].max(0.0);
+        if remaining <= l || i == n - 1 {
+            let f = if l > 0.0 {
+                (remaining / l).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            return BackbonePoint {
+                segment: i,
+                fraction: f,
+            };
+        }
+        remaining -= l;
+    }
+    BackbonePoint::segment_tip(n - 1)
+}
+
+/// One vibration mode of the linearised, damped plant about an equilibrium.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mode {
+    /// Undamped natural angular frequency, rad/s.
+    pub omega_rad_s: f64,
+    /// Modal damping ratio `v^T D v / (2 omega)` of the mass-normalised mode shape v.
+    pub damping_ratio: f64,
+    /// Share of the mode's (mass-normalised) amplitude in the length coordinates, in [0, 1]:
+    /// near 1 for axial modes, near 0 for bending modes.
+    pub axial_share: f64,
+}
+
+/// Modes of `model` with damping `damping` linearised about the equilibrium `q` (sorted by
+/// frequency): the generalised eigenproblem `K v = omega^2 M v` with K = dN/dq.
+pub fn modal_analysis(model: &ArmModel, damping: &DVector<f64>, q: &DVector<f64>) -> Vec<Mode> {
+    let n = model.coords();
+    let mut st = crate::model::arm::Statics::new(model.clone());
+    let k = st.stiffness(q);
+    let mut dy = Dynamics::new(model.clone(), damping.clone(), &[]);
+    dy.evaluate(q, &DVector::zeros(n));
+    let Some(ch) = dy.mass_matrix.clone().cholesky() else {
+        return Vec::new();
+    };
+    let Some(linv) = ch.l().try_inverse() else {
+        return Vec::new();
+    };
+    let eig = (&linv * k * linv.transpose()).symmetric_eigen();
+    let mut modes: Vec<Mode> = (0..n)
+        .map(|i| {
+            let omega = eig.eigenvalues[i].max(0.0).sqrt();
+            let v = linv.transpose() * eig.eigenvectors.column(i);
+            let c: f64 = (0..n).map(|r| damping[r] * v[r] * v[r]).sum();
+            let axial: f64 = (0..n)
+                .step_by(COORDS_PER_SEGMENT)
+                .map(|r| v[r] * v[r])
+                .sum();
+            Mode {
+                omega_rad_s: omega,
+                damping_ratio: if omega > 0.0 {
+                    c / (2.0 * omega)
+                } else {
+                    f64::INFINITY
+                },
+                axial_share: axial / v.norm_squared(),
+            }
+        })
+        .collect();
+    modes.sort_by(|a, b| a.omega_rad_s.total_cmp(&b.omega_rad_s));
+    modes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::arm::Statics;
+    use crate::model::statics::{nearest_equilibrium, solve_equilibrium};
+
+    /// A test sphere obstacle.
+    #[derive(Debug)]
+    struct Ball {
+        centre: Vector3<f64>,
+        radius: f64,
+    }
+
+    impl Surface for Ball {
+        fn sphere_contact(&self, c: &Vector3<f64>, r: f64) -> Option<(f64, Vector3<f64>)> {
+            let d = c - self.centre;
+            let dist = d.norm();
+            let depth = self.radius + r - dist;
+            (depth > 0.0 && dist > 0.0).then(|| (depth, d / dist))
+        }
+    }
+
+    fn start_equilibrium(params: &Params) -> (DVector<f64>, Vec<f64>) {
+        let model = ArmModel::plant(&params.arm, &params.plant);
+        let mut st = Statics::new(model.clone());
+        let near = nearest_equilibrium(
+            &mut st,
+            &Vector3::new(0.0, 0.0, 0.56),
+            &[1.5e5; 6],
+            &model.straight(0.56),
+            60,
+        );
+        assert!(near.tip_error_m < 1e-9);
+        (near.q, near.pressures_pa.as_slice().to_vec())
+    }
+
+    /// The default damping gives the lowest bending pair and the lowest axial mode a damping
+    /// ratio in [0.1, 0.3] at the start pose (MODEL.md section 6).
+    #[test]
+    fn lowest_modes_have_damping_ratio_between_0_1_and_0_3() {
+        let params = Params::default_arm();
+        let model = ArmModel::plant(&params.arm, &params.plant);
+        let (q, _) = start_equilibrium(&params);
+        let modes = modal_analysis(&model, &joint_damping(&model, &params.plant), &q);
+        let bending: Vec<&Mode> = modes.iter().filter(|m| m.axial_share < 0.5).collect();
+        let axial: Vec<&Mode> = modes.iter().filter(|m| m.axial_share >= 0.5).collect();
+        for m in [bending[0], bending[1], axial[0]] {
+            assert!((0.1..=0.3).contains(&m.damping_ratio), "{m:?}");
+        }
+        // The pendulum pair is the slowest motion, about 1 Hz.
+        assert!((0.5..2.0).contains(&(bending[0].omega_rad_s / std::f64::consts::TAU)));
+    }
+
+    /// With D = 0, no pressure and no contact, the total energy is conserved by the dynamics
+    /// (relative drift < 1e-6 of the energy exchanged over 10 s at a fine step).
+    #[test]
+    fn energy_is_conserved_without_damping() {
+        let params = Params::default_arm();
+        let model = ArmModel::plant(&params.arm, &params.plant);
+        let n = model.coords();
+        let mut q0 = model.straight(0.5);
+        for i in 0..model.segments {
+            q0[3 * i + 1] = 0.3;
+            q0[3 * i + 2] = -0.1;
+        }
+        let mut plant = Plant::new(&params, q0, &[0.0; 6]);
+        plant.set_damping(DVector::zeros(n));
+        plant.set_step(1e-4);
+        let e0 = plant.energy();
+        let mut lo = e0;
+        let mut hi = e0;
+        let mut drift: f64 = 0.0;
+        let mut kinetic_peak: f64 = 0.0;
+        for _ in 0..1000 {
+            plant.step_with_pressures(&[0.0; 6], 0.01).expect("stable");
+            let e = plant.energy();
+            let ke = plant.dynamics.kinetic_energy(&plant.qd.clone());
+            kinetic_peak = kinetic_peak.max(ke);
+            drift = drift.max((e - e0).abs());
+            lo = lo.min(e);
+            hi = hi.max(e);
+        }
+        assert!(
+            kinetic_peak > 0.1,
+            "the arm swings: peak kinetic energy {kinetic_peak} J"
+        );
+        assert!(
+            drift / kinetic_peak < 1e-6,
+            "drift {drift} J of {kinetic_peak} J"
+        );
+    }
+
+    /// The hanging rest pose at zero pressure matches the static solve of the same model to
+    /// < 0.1 mm once the motion has decayed.
+    #[test]
+    fn hanging_rest_pose_matches_static_solve() {
+        let params = Params::default_arm();
+        let model = ArmModel::plant(&params.arm, &params.plant);
+        let mut q0 = model.straight(0.46);
+        q0[1] = 0.2; // released slightly bent
+        let mut plant = Plant::new(&params, q0.clone(), &[0.0; 6]);
+        for _ in 0..30 {
+            plant.step_with_pressures(&[0.0; 6], 1.0).expect("stable");
+        }
+        let sim_tip = plant.state().tip_m;
+        let mut st = Statics::new(model.clone());
+        let eq = solve_equilibrium(&mut st, &[0.0; 6], &q0, 1e-10, 200);
+        assert!(eq.converged);
+        st.update(&eq.q);
+        let d = (sim_tip - st.tip()).norm();
+        assert!(
+            d < 1e-4,
+            "dynamic rest {sim_tip:?} vs static {:?}: {d} m",
+            st.tip()
+        );
+        // Hanging straight down, stretched by its own weight.
+        assert!(st.tip().x.abs() < 1e-9 && st.tip().z > 0.46);
+    }
+
+    /// Raising one chamber's pressure bends the arm away from that chamber.
+    #[test]
+    fn pressure_step_bends_away_from_the_chamber() {
+        let params = Params::default_arm();
+        let (q, p0) = start_equilibrium(&params);
+        let beta = params.arm.beta_rad();
+        for chamber in 0..3 {
+            let mut plant = Plant::new(&params, q.clone(), &p0);
+            let mut p = p0.clone();
+            p[chamber] += 1.5e5;
+            p[3 + chamber] += 1.5e5;
+            for _ in 0..40 {
+                plant.step_with_pressures(&p, 0.1).expect("stable");
+            }
+            let tip = plant.state().tip_m;
+            let dir = Vector3::new(beta[chamber].cos(), beta[chamber].sin(), 0.0);
+            let lateral = Vector3::new(tip.x, tip.y, 0.0);
+            assert!(
+                lateral.norm() > 0.02,
+                "chamber {chamber}: tip {tip:?} did not bend"
+            );
+            assert!(
+                lateral.normalize().dot(&dir) < -0.99,
+                "chamber {chamber}: tip {tip:?} not away from {dir:?}"
+            );
+        }
+    }
+
+    /// Contact with a sphere stops the arm: penetration stays below 2 mm at the paper's
+    /// pressures, and the tip ends up short of where it goes without the sphere.
+    #[test]
+    fn sphere_contact_stops_penetration() {
+        let params = Params::default_arm();
+        let (q, p0) = start_equilibrium(&params);
+        // Bends toward +x in the xoz plane (chamber 2 twice chamber 1's increment), about 0.35
+        // MPa peak like the reach feedforward.
+        let mut p = p0.clone();
+        p[0] += 1.0e5;
+        p[1] += 2.0e5;
+        p[3] += 0.5e5;
+        p[4] += 1.0e5;
+        let mut free = Plant::new(&params, q.clone(), &p0);
+        let mut blocked = Plant::new(&params, q.clone(), &p0);
+        blocked.add_obstacle(Box::new(Ball {
+            centre: Vector3::new(0.12, 0.0, 0.45),
+            radius: 0.04,
+        }));
+        let mut deepest: f64 = 0.0;
+        for _ in 0..3000 {
+            free.step_with_pressures(&p, 0.001).expect("stable");
+            blocked.step_with_pressures(&p, 0.001).expect("stable");
+            deepest = deepest.max(blocked.state().max_penetration_m);
+        }
+        let (tf, tb) = (free.state().tip_m, blocked.state().tip_m);
+        assert!(
+            blocked.state().contact_force_n.norm() > 0.5,
+            "contact happened"
+        );
+        assert!(deepest < 2e-3, "penetration {deepest} m");
+        assert!(tb.x < tf.x - 0.01, "blocked tip {tb:?} vs free {tf:?}");
+    }
+}
