@@ -244,7 +244,8 @@ impl Plant {
         t: f64,
         pressures: &[f64],
     ) -> Result<DVector<f64>, PlantError> {
-        self.dynamics.evaluate(q, qd);
+        self.dynamics
+            .evaluate_with(q, qd, !self.obstacles.is_empty());
         let (f, total, deepest) = self.external(q, t, pressures);
         self.last_contact_force = total;
         self.last_penetration = deepest;

@@ -1,2 +1,60 @@
-//! The `softarm` command.
-fn main() {}
+//! The `softarm` command: plant simulation, benchmarks (and, as they land, the offline
+//! closed-loop simulation, reports and exports).
+
+mod bench;
+mod plant_cmd;
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use softarm::config::Params;
+
+/// softarm: sliding mode control with contact-aware feedforward for a hydraulic soft arm.
+///
+/// Units are SI throughout: metres, seconds, pascals (gauge), newtons. The base frame has its
+/// origin at the arm's mount and z pointing down, along gravity.
+#[derive(Debug, Parser)]
+#[command(name = "softarm", version, about, long_about = None)]
+struct Cli {
+    /// Parameter file (arm, plant, contact, actuator, camera, feedforward); default: the
+    /// project's launch/arm.toml, compiled in.
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the simulated plant from rest with constant chamber pressures and print where the
+    /// tip settles.
+    Plant(plant_cmd::PlantArgs),
+    /// Measure the cost of the model's computations (medians over many runs) and the plant's
+    /// real-time factor.
+    Bench(bench::BenchArgs),
+}
+
+fn load_params(path: Option<&PathBuf>) -> anyhow::Result<Params> {
+    match path {
+        Some(p) => {
+            Params::load(p).with_context(|| format!("loading parameters from {}", p.display()))
+        }
+        None => Ok(Params::default_arm()),
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = load_params(cli.config.as_ref()).and_then(|params| match cli.command {
+        Command::Plant(args) => plant_cmd::run(&params, &args),
+        Command::Bench(args) => bench::run(&params, &args),
+    });
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("softarm: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -37,8 +37,6 @@ pub struct Dynamics {
     pub kin: Kinematics,
     /// Kinematics of ad-hoc force points (one at a time).
     point_kin: Kinematics,
-    /// sqrt(m_k)-weighted stacked Jacobian of the mass points.
-    weighted: DMatrix<f64>,
     /// Mass matrix M(q) after the last evaluation.
     pub mass_matrix: DMatrix<f64>,
     /// Velocity-product force `sum m_k J_k^T dJ_k/dt q'` after the last evaluation (without
@@ -60,14 +58,12 @@ impl Dynamics {
         );
         let kin = model.kinematics(extra);
         let n = model.coords();
-        let k = model.mass_points.len();
         let point_kin = Kinematics::new(model.segments, vec![BackbonePoint::segment_tip(0)]);
         Self {
             model,
             damping,
             kin,
             point_kin,
-            weighted: DMatrix::zeros(3 * k, n),
             mass_matrix: DMatrix::zeros(n, n),
             velocity_force: DVector::zeros(n),
             static_load: DVector::zeros(n),
@@ -80,20 +76,46 @@ impl Dynamics {
         self.model.mass_points.len() + e
     }
 
-    /// Evaluates M(q), the velocity-product force and N(q) at `(q, q')` (kinematics included).
+    /// Evaluates M(q), the velocity-product force and N(q) at `(q, q')` (kinematics of all
+    /// points included).
     pub fn evaluate(&mut self, q: &DVector<f64>, qd: &DVector<f64>) {
-        self.kin.update(q, Some(qd));
+        self.evaluate_with(q, qd, true);
+    }
+
+    /// As [`Dynamics::evaluate`]; with `extra_points` false the extra points are not updated.
+    pub fn evaluate_with(&mut self, q: &DVector<f64>, qd: &DVector<f64>, extra_points: bool) {
+        let count = if extra_points {
+            self.kin.points().len()
+        } else {
+            self.model.mass_points.len()
+        };
+        self.kin.update_first(count, q, Some(qd));
         let n = self.model.coords();
         self.velocity_force.fill(0.0);
-        for (k, (_, m)) in self.model.mass_points.iter().enumerate() {
-            let sm = m.sqrt();
-            let jk = self.kin.jacobian(k);
-            self.weighted.rows_mut(3 * k, 3).copy_from(&(jk * sm));
+        self.mass_matrix.fill(0.0);
+        let rows = self.kin.jacobians.nrows();
+        let jac = self.kin.jacobians.as_slice();
+        let mm = self.mass_matrix.as_mut_slice();
+        let vf = self.velocity_force.as_mut_slice();
+        for (k, (bp, m)) in self.model.mass_points.iter().enumerate() {
+            // J_k has non-zero columns only for the segments up to its own.
+            let cols = (bp.segment + 1) * super::kinematics::COORDS_PER_SEGMENT;
             let a = self.kin.bias_accelerations[k] * *m;
-            self.velocity_force.gemv_tr(1.0, &jk, &a, 1.0);
+            let base = 3 * k;
+            for c1 in 0..cols {
+                let j1 = &jac[c1 * rows + base..c1 * rows + base + 3];
+                vf[c1] += j1[0] * a.x + j1[1] * a.y + j1[2] * a.z;
+                for c2 in c1..cols {
+                    let j2 = &jac[c2 * rows + base..c2 * rows + base + 3];
+                    mm[c2 * n + c1] += m * (j1[0] * j2[0] + j1[1] * j2[1] + j1[2] * j2[2]);
+                }
+            }
         }
-        self.mass_matrix
-            .gemm_tr(1.0, &self.weighted, &self.weighted, 0.0);
+        for c1 in 0..n {
+            for c2 in (c1 + 1)..n {
+                mm[c1 * n + c2] = mm[c2 * n + c1];
+            }
+        }
         debug_assert_eq!(self.mass_matrix.nrows(), n);
         self.model.static_load(q, &self.kin, &mut self.static_load);
     }

@@ -54,6 +54,76 @@ fn curvature_functions<D: Scalar>(t2: D) -> (D, D) {
     }
 }
 
+/// `sin t / t` and `(1 - cos t)/t^2` with their first two derivatives with respect to t2, at
+/// one real t2: evaluated once per arc, then lifted onto every dual number needed there.
+#[derive(Debug, Clone, Copy)]
+struct CurvatureScalars {
+    f1: [f64; 3],
+    f2: [f64; 3],
+}
+
+impl CurvatureScalars {
+    fn at(t2: f64) -> Self {
+        let (a, b) = curvature_functions(Dual2_64::new(t2, 1.0, 0.0));
+        Self {
+            f1: [a.re, a.v1, a.v2],
+            f2: [b.re, b.v1, b.v2],
+        }
+    }
+}
+
+/// A scalar onto which a real function's value and derivatives can be lifted (chain rule).
+trait Lift: Scalar {
+    /// `f(x)` from `f, f', f''` at `x.re()`.
+    fn lift(x: Self, f: [f64; 3]) -> Self;
+}
+
+impl Lift for f64 {
+    #[inline]
+    fn lift(_: Self, f: [f64; 3]) -> Self {
+        f[0]
+    }
+}
+
+impl Lift for Dual64 {
+    #[inline]
+    fn lift(x: Self, f: [f64; 3]) -> Self {
+        Dual64::new(f[0], f[1] * x.eps)
+    }
+}
+
+impl Lift for Dual2_64 {
+    #[inline]
+    fn lift(x: Self, f: [f64; 3]) -> Self {
+        Dual2_64::new(f[0], f[1] * x.v1, f[2] * x.v1 * x.v1 + f[1] * x.v2)
+    }
+}
+
+/// [`arc_pose`] with precomputed curvature scalars (same value, cheaper).
+#[inline]
+fn arc_pose_with<D: Lift>(cs: &CurvatureScalars, l: D, ux: D, uy: D) -> Pose<D> {
+    let t2 = ux * ux + uy * uy;
+    let (f1, f2) = (D::lift(t2, cs.f1), D::lift(t2, cs.f2));
+    let one = D::one();
+    let xy = -(f2 * ux * uy);
+    Pose {
+        r: [
+            [one - f2 * ux * ux, xy, f1 * ux],
+            [xy, one - f2 * uy * uy, f1 * uy],
+            [-(f1 * ux), -(f1 * uy), one - f2 * t2],
+        ],
+        p: [l * f2 * ux, l * f2 * uy, l * f1],
+    }
+}
+
+/// [`arc_point`] with precomputed curvature scalars.
+#[inline]
+fn arc_point_with<D: Lift>(cs: &CurvatureScalars, l: D, ux: D, uy: D) -> [D; 3] {
+    let t2 = ux * ux + uy * uy;
+    let (f1, f2) = (D::lift(t2, cs.f1), D::lift(t2, cs.f2));
+    [l * f2 * ux, l * f2 * uy, l * f1]
+}
+
 /// A rigid transform over a generic scalar: rotation `r` (row-major) and translation `p`.
 #[derive(Debug, Clone, Copy)]
 pub struct Pose<D> {
@@ -246,6 +316,12 @@ impl Kinematics {
     /// Evaluates positions and Jacobians at `q` (length 3n); with `qd`, also velocities and the
     /// accelerations `dJ/dt q'`.
     pub fn update(&mut self, q: &DVector<f64>, qd: Option<&DVector<f64>>) {
+        self.update_first(self.points.len(), q, qd);
+    }
+
+    /// As [`Kinematics::update`], for the first `count` points only (the others keep stale
+    /// values).
+    pub fn update_first(&mut self, count: usize, q: &DVector<f64>, qd: Option<&DVector<f64>>) {
         let n = self.segments;
         assert_eq!(q.len(), COORDS_PER_SEGMENT * n, "q must have 3n entries");
         if let Some(v) = qd {
@@ -256,12 +332,13 @@ impl Kinematics {
         for j in 0..n {
             let prev = self.frames[j];
             let (l, ux, uy) = (q[3 * j], q[3 * j + 1], q[3 * j + 2]);
-            let pose = arc_pose(l, ux, uy);
+            let cs = CurvatureScalars::at(ux * ux + uy * uy);
+            let pose = arc_pose_with(&cs, l, ux, uy);
             let r_loc = mat3(&pose.r, |x| x);
             let p_loc = vec3(&pose.p, |x| x);
             for a in 0..3 {
                 let (dl, dux, duy) = seed(l, ux, uy, 1.0, a);
-                let dpose = arc_pose(dl, dux, duy);
+                let dpose = arc_pose_with(&cs, dl, dux, duy);
                 let dr = mat3(&dpose.r, |x| x.eps);
                 let dp = vec3(&dpose.p, |x| x.eps);
                 let omega_loc = vee(&(dr * r_loc.transpose()));
@@ -274,7 +351,12 @@ impl Kinematics {
             };
             if let Some(v) = qd {
                 let t = |x: f64, xd: f64| Dual2_64::new(x, xd, 0.0);
-                let pt = arc_pose(t(l, v[3 * j]), t(ux, v[3 * j + 1]), t(uy, v[3 * j + 2]));
+                let pt = arc_pose_with(
+                    &cs,
+                    t(l, v[3 * j]),
+                    t(ux, v[3 * j + 1]),
+                    t(uy, v[3 * j + 2]),
+                );
                 let (r1, r2) = (mat3(&pt.r, |x| x.v1), mat3(&pt.r, |x| x.v2));
                 let (p1, p2) = (vec3(&pt.p, |x| x.v1), vec3(&pt.p, |x| x.v2));
                 next.rd = prev.rd * r_loc + prev.r * r1;
@@ -285,12 +367,13 @@ impl Kinematics {
             self.frames[j + 1] = next;
         }
         // Points.
-        for (k, bp) in self.points.iter().enumerate() {
+        for (k, bp) in self.points.iter().enumerate().take(count) {
             let i = bp.segment;
             let s = bp.fraction;
             let base = self.frames[i];
             let (l, ux, uy) = (q[3 * i], q[3 * i + 1], q[3 * i + 2]);
-            let p_loc = vec3(&arc_point(s * l, s * ux, s * uy), |x| x);
+            let cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
+            let p_loc = vec3(&arc_point_with(&cs, s * l, s * ux, s * uy), |x| x);
             let x = base.o + base.r * p_loc;
             self.positions[k] = x;
             let mut jac = self.jacobians.rows_mut(3 * k, 3);
@@ -303,7 +386,7 @@ impl Kinematics {
             }
             for a in 0..3 {
                 let (dl, dux, duy) = seed(l, ux, uy, s, a);
-                let dp = vec3(&arc_point(dl, dux, duy), |x| x.eps);
+                let dp = vec3(&arc_point_with(&cs, dl, dux, duy), |x| x.eps);
                 jac.set_column(3 * i + a, &(base.r * dp));
             }
             for j in (i + 1)..n {
@@ -313,7 +396,12 @@ impl Kinematics {
             }
             if let Some(v) = qd {
                 let t = |x: f64, xd: f64| Dual2_64::new(x * s, xd * s, 0.0);
-                let pt = arc_point(t(l, v[3 * i]), t(ux, v[3 * i + 1]), t(uy, v[3 * i + 2]));
+                let pt = arc_point_with(
+                    &cs,
+                    t(l, v[3 * i]),
+                    t(ux, v[3 * i + 1]),
+                    t(uy, v[3 * i + 2]),
+                );
                 let (p1, p2) = (vec3(&pt, |x| x.v1), vec3(&pt, |x| x.v2));
                 self.velocities[k] = base.od + base.rd * p_loc + base.r * p1;
                 self.bias_accelerations[k] =

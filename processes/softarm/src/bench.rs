@@ -1,0 +1,184 @@
+//! `softarm bench`: medians (and p99) of the model's computations, measured in one run.
+//!
+//! Each figure times batches of calls and reports the median and 99th percentile of the
+//! per-call time over the batches, so a shared, noisy machine shows in the p99 and not in the
+//! median. Results print as a markdown table and, with `--json`, as JSON.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use nalgebra::{DVector, Vector3};
+use serde::Serialize;
+use softarm::config::Params;
+use softarm::model::arm::{ArmModel, Statics};
+use softarm::model::kinematics::{BackbonePoint, Kinematics};
+use softarm::model::statics::{InverseStatics, nearest_equilibrium};
+use softarm::plant::Plant;
+
+/// Arguments of `softarm bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Fewer samples (a smoke run: the figures are noisier).
+    #[arg(long)]
+    quick: bool,
+}
+
+/// Median and tail of one measured operation, microseconds per call.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// What was measured.
+    pub name: String,
+    /// Median per call, us.
+    pub median_us: f64,
+    /// 99th percentile per call, us.
+    pub p99_us: f64,
+    /// Number of batches timed.
+    pub samples: usize,
+}
+
+/// Times `f` in `samples` batches of `batch` calls.
+pub fn measure(name: &str, samples: usize, batch: usize, mut f: impl FnMut()) -> Figure {
+    for _ in 0..batch.min(100) {
+        f();
+    }
+    let mut per_call: Vec<f64> = (0..samples)
+        .map(|_| {
+            let t0 = Instant::now();
+            for _ in 0..batch {
+                f();
+            }
+            t0.elapsed().as_secs_f64() * 1e6 / batch as f64
+        })
+        .collect();
+    per_call.sort_by(f64::total_cmp);
+    let q = |p: f64| per_call[((per_call.len() - 1) as f64 * p).round() as usize];
+    Figure {
+        name: name.to_string(),
+        median_us: q(0.5),
+        p99_us: q(0.99),
+        samples,
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    machine: String,
+    figures: Vec<Figure>,
+    plant_realtime_factor: f64,
+    plant_step_s: f64,
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown cpu".into());
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    format!("{cpu}, {cores} cores")
+}
+
+/// Runs `softarm bench`.
+pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
+    let samples = if args.quick { 30 } else { 300 };
+    let mut figures = Vec::new();
+    let ctrl = ArmModel::controller(&params.arm);
+
+    // Jacobian of the tip, n = 2.
+    let q2 = DVector::from_vec(vec![0.29, 0.35, 0.0, 0.28, -0.05, 0.0]);
+    let mut kin = Kinematics::new(2, vec![BackbonePoint::segment_tip(1)]);
+    figures.push(measure("tip Jacobian (n = 2)", samples, 200, || {
+        kin.update(black_box(&q2), None);
+        black_box(&kin.jacobians);
+    }));
+
+    // f_gp: statics update and holding pressures, n = 2.
+    let mut st = Statics::new(ctrl.clone());
+    figures.push(measure("f_gp (n = 2)", samples, 200, || {
+        st.update(black_box(&q2));
+        black_box(st.model.holding_pressures(st.static_load()));
+    }));
+
+    // f_xg warm solve: along the reach trajectory, each solve warm-started at the previous
+    // solution 1 ms earlier on a 2 s move.
+    let mut inv = InverseStatics::new(ctrl.clone(), params.feedforward.clone());
+    let start = Vector3::new(0.0, 0.0, 0.56);
+    let goal = Vector3::new(0.16, 0.0, 0.53);
+    let mut q_prev = inv.solve(&start, &ctrl.straight(0.56)).q;
+    let mut k = 0usize;
+    figures.push(measure(
+        "f_xg warm solve (n = 2, 1 ms apart on reach)",
+        samples,
+        5,
+        || {
+            let s = (k % 2000) as f64 / 2000.0;
+            let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+            let x = start + (goal - start) * blend;
+            let sol = inv.solve(&x, &q_prev);
+            q_prev = sol.q;
+            k += 1;
+        },
+    ));
+
+    // Plant step, n = 4 with 16 mass points, at its default step.
+    let plant_model = ArmModel::plant(&params.arm, &params.plant);
+    let mut pst = Statics::new(plant_model.clone());
+    let near = nearest_equilibrium(
+        &mut pst,
+        &start,
+        &[1.5e5; 6],
+        &plant_model.straight(0.56),
+        60,
+    );
+    let mut p = near.pressures_pa.as_slice().to_vec();
+    p[1] += 1e5;
+    let mut plant = Plant::new(params, near.q.clone(), near.pressures_pa.as_slice());
+    let dt = params.plant.dt_s;
+    let mut failed = false;
+    let step = measure("plant step (n = 4, 16 mass points)", samples, 50, || {
+        if plant.step_with_pressures(black_box(&p), dt).is_err() {
+            failed = true;
+        }
+    });
+    if failed {
+        anyhow::bail!("the plant diverged during the benchmark");
+    }
+    let rtf = dt * 1e6 / step.median_us;
+    figures.push(step);
+
+    let report = Report {
+        machine: machine(),
+        figures,
+        plant_realtime_factor: rtf,
+        plant_step_s: dt,
+    };
+    println!("machine: {}\n", report.machine);
+    println!("| operation | median (us) | p99 (us) | batches |");
+    println!("|---|---:|---:|---:|");
+    for f in &report.figures {
+        println!(
+            "| {} | {:.2} | {:.2} | {} |",
+            f.name, f.median_us, f.p99_us, f.samples
+        );
+    }
+    println!(
+        "\nplant real-time factor at dt = {} s: {:.1}x (one core)",
+        dt, rtf
+    );
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

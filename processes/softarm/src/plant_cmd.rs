@@ -1,0 +1,153 @@
+//! `softarm plant`: the plant from rest under constant chamber pressures.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use serde::Serialize;
+use softarm::config::Params;
+use softarm::model::arm::{ArmModel, Statics};
+use softarm::model::statics::solve_equilibrium;
+use softarm::plant::Plant;
+
+/// Arguments of `softarm plant`.
+#[derive(Debug, Args)]
+pub struct PlantArgs {
+    /// Six chamber pressures in Pa (gauge), comma-separated, in chamber order: section 1
+    /// (base) chambers 1, 2, 3 at 90, 210, 330 degrees about the arm axis (chamber 1 on +y),
+    /// then section 2 (tip) chambers 4, 5, 6 at the same angles. Example:
+    /// 150000,150000,150000,150000,150000,150000 holds the arm straight at about 0.56 m.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        required = true,
+        allow_hyphen_values = true,
+        value_name = "P1,..,P6"
+    )]
+    pressures: Vec<f64>,
+    /// Simulated duration, s.
+    #[arg(long, default_value_t = 5.0)]
+    duration: f64,
+    /// Write the trajectory (every 1 ms: t_s, tip x/y/z in m, the six chamber pressures in Pa)
+    /// as CSV.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    /// Print the result as JSON: {"tip": [x, y, z], "pressures_pa": [...], "settled": bool}.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct PlantResult {
+    tip: [f64; 3],
+    pressures_pa: Vec<f64>,
+    settled: bool,
+}
+
+/// Tip speed below which the arm counts as settled, m/s.
+const SETTLED_SPEED_M_S: f64 = 1e-4;
+
+/// Runs `softarm plant`.
+pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
+        bail!("--duration must be in (0, 3600] s, got {}", args.duration);
+    }
+    if args.pressures.len() != params.arm.chambers() {
+        bail!(
+            "--pressures needs {} comma-separated values (one per chamber), got {}",
+            params.arm.chambers(),
+            args.pressures.len()
+        );
+    }
+    for (j, p) in args.pressures.iter().enumerate() {
+        if !p.is_finite() || *p < params.arm.p_min_pa || *p > params.arm.p_max_pa {
+            bail!(
+                "--pressures: chamber {} = {p} Pa is outside [{}, {}] Pa (arm.p_min_pa, arm.p_max_pa)",
+                j + 1,
+                params.arm.p_min_pa,
+                params.arm.p_max_pa
+            );
+        }
+    }
+    // Rest: the hanging equilibrium at zero pressure.
+    let model = ArmModel::plant(&params.arm, &params.plant);
+    let mut st = Statics::new(model.clone());
+    let zero = vec![params.arm.p_min_pa; model.chambers()];
+    let rest = solve_equilibrium(
+        &mut st,
+        &zero,
+        &model.straight(model.natural_length_m.iter().sum()),
+        1e-9,
+        200,
+    );
+    if !rest.converged {
+        bail!(
+            "no hanging rest pose found for these parameters (residual {})",
+            rest.residual
+        );
+    }
+    let mut plant = Plant::new(params, rest.q, &zero);
+    let mut csv = match &args.csv {
+        Some(path) => {
+            let f = std::fs::File::create(path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            writeln!(
+                w,
+                "t_s,tip_x_m,tip_y_m,tip_z_m,p1_pa,p2_pa,p3_pa,p4_pa,p5_pa,p6_pa"
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
+    let dt = 1e-3;
+    let steps = (args.duration / dt).round() as usize;
+    for _ in 0..steps {
+        plant
+            .step_with_pressures(&args.pressures, dt)
+            .context("simulating the plant")?;
+        if let Some(w) = csv.as_mut() {
+            let s = plant.state();
+            write!(
+                w,
+                "{:.6},{:.9},{:.9},{:.9}",
+                s.t_s, s.tip_m.x, s.tip_m.y, s.tip_m.z
+            )?;
+            for p in &s.chamber_pa {
+                write!(w, ",{p:.3}")?;
+            }
+            writeln!(w)?;
+        }
+    }
+    if let Some(mut w) = csv {
+        w.flush()?;
+    }
+    let s = plant.state();
+    let result = PlantResult {
+        tip: [s.tip_m.x, s.tip_m.y, s.tip_m.z],
+        pressures_pa: s.chamber_pa.clone(),
+        settled: s.tip_velocity_m_s.norm() < SETTLED_SPEED_M_S,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&result)?);
+    } else {
+        println!("after {:.3} s:", s.t_s);
+        println!(
+            "  tip (m):            x = {:+.6}  y = {:+.6}  z = {:+.6}",
+            result.tip[0], result.tip[1], result.tip[2]
+        );
+        let p: Vec<String> = result
+            .pressures_pa
+            .iter()
+            .map(|p| format!("{:.0}", p))
+            .collect();
+        println!("  chamber pressures (Pa): {}", p.join(", "));
+        println!(
+            "  settled: {} (tip speed {:.2e} m/s)",
+            if result.settled { "yes" } else { "no" },
+            s.tip_velocity_m_s.norm()
+        );
+    }
+    Ok(())
+}
