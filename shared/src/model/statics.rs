@@ -301,8 +301,27 @@ impl InverseStatics {
         }
     }
 
-    /// Moves `q` back onto the manifold `f_gx(q) = target` by Newton steps of minimum norm in the
-    /// metric W. Leaves the statics updated at the result.
+    /// Moves `q` onto the manifold `f_gx(q) = target` by Newton steps of minimum norm in the
+    /// metric W (the warm-started f_xg of the estimator: from the feedforward configuration to
+    /// the nearest configuration with the tip at `target`). Returns false if it did not reach
+    /// the tolerance; `q` is then the closest point found. Leaves the statics updated at `q`.
+    pub fn project(&mut self, target: &Vector3<f64>, q: &mut DVector<f64>) -> bool {
+        if target.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        self.restore(target, q)
+    }
+
+    /// The minimum-norm velocity `q'` in the metric W with `J(q) q' = tip_velocity` (MODEL.md
+    /// section 7), at the configuration of the last update.
+    pub fn min_norm_velocity(&self, tip_velocity: &Vector3<f64>) -> Option<DVector<f64>> {
+        let j = self.st.tip_jacobian();
+        let n = j.ncols();
+        let jw = DMatrix::from_fn(3, n, |r, k| j[(r, k)] / self.metric[k]);
+        let y = (&jw * j.transpose()).cholesky()?.solve(tip_velocity);
+        Some(jw.transpose() * y)
+    }
+
     fn restore(&mut self, target: &Vector3<f64>, q: &mut DVector<f64>) -> bool {
         let n = q.len();
         self.st.update(q);

@@ -1,0 +1,480 @@
+//! Sliding mode control in operational space (paper section 3; MODEL.md section 7).
+//!
+//! With J, M and the velocity-product force h = sum m_k J_k^T dJ_k/dt q' of the controller's
+//! model at the estimated configuration q^:
+//!
+//! ```text
+//! M_p = (J M^-1 J^T)^-1,   C_p = M_p (J M^-1 h - dJ/dt q')          (eq. 16)
+//! e = X - X_d,   s = c e + e' + c_i int(e)                           (eq. 19, integral added)
+//! f = M_p (X_d'' - c e' - c_i e - eps sat(s/Phi) - k s) + C_p - Delta_p sat(s/Phi)
+//! tau = J^T f,   p = alloc(p_ff + (A_d B^T)^-1 tau)
+//! ```
+//!
+//! The paper's eq. 23 keeps N_p in f while the feedforward p_ff also supplies the statics: that
+//! counts the static load twice, so N_p is omitted (MODEL.md section 7). `sat` with Phi = 0 is
+//! the paper's `sgn` (with sgn(0) = 0); with `c_i = 0` and `Phi = 0` this is eq. 23 exactly.
+//! The integral stops while the allocation saturates (conditional integration, anti-windup) and
+//! is bounded.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Result as ConfigResult, Validator};
+use crate::model::actuation::allocate;
+use crate::model::arm::ArmModel;
+use crate::model::kinematics::{BackbonePoint, Kinematics};
+
+/// Gains of the sliding mode controller. Units: the sliding variable s is in m/s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SmcGains {
+    /// Slope c of the sliding surface s = c e + e', 1/s (Table 1: 3).
+    pub c_per_s: f64,
+    /// Exponential reaching-law gain k, 1/s (Table 1: 10).
+    pub k_per_s: f64,
+    /// Constant reaching-law gain eps, m/s^2 (Table 1: 0.01).
+    pub eps_m_s2: f64,
+    /// Disturbance bound Delta_p, N (Table 1: 5).
+    pub disturbance_bound_n: f64,
+    /// Boundary layer Phi of sat(s/Phi), m/s; 0 gives sgn(s) (the paper).
+    pub boundary_layer_m_s: f64,
+    /// Integral gain c_i of s = c e + e' + c_i int(e), 1/s^2; 0 disables it (the paper).
+    pub integral_per_s2: f64,
+    /// Bound of |c_i int(e)| per axis, m/s.
+    pub integral_limit_m_s: f64,
+}
+
+impl SmcGains {
+    /// Validates the gains; `prefix` names the table in errors.
+    pub fn validate(&self, path: &std::path::Path, prefix: &str) -> ConfigResult<()> {
+        let v = Validator::new(path, prefix);
+        v.within("c_per_s", self.c_per_s, 0.0, 1e3)?;
+        v.require(
+            "c_per_s",
+            self.c_per_s > 0.0,
+            self.c_per_s,
+            "> 0 (c > 0 in eq. 19)",
+        )?;
+        v.within("k_per_s", self.k_per_s, 0.0, 1e4)?;
+        v.within("eps_m_s2", self.eps_m_s2, 0.0, 1e3)?;
+        v.within("disturbance_bound_n", self.disturbance_bound_n, 0.0, 1e3)?;
+        v.within("boundary_layer_m_s", self.boundary_layer_m_s, 0.0, 10.0)?;
+        v.within("integral_per_s2", self.integral_per_s2, 0.0, 1e4)?;
+        v.within("integral_limit_m_s", self.integral_limit_m_s, 0.0, 10.0)?;
+        Ok(())
+    }
+}
+
+/// What the controller knows of the arm at a tick.
+#[derive(Debug, Clone)]
+pub struct SmcState<'a> {
+    /// Estimated tip position X^, m.
+    pub tip_m: Vector3<f64>,
+    /// Estimated tip velocity X'^, m/s.
+    pub tip_velocity_m_s: Vector3<f64>,
+    /// Estimated configuration q^ of the controller's model.
+    pub q: &'a DVector<f64>,
+    /// Estimated velocity q'^.
+    pub qd: &'a DVector<f64>,
+}
+
+/// The desired motion and feedforward at a tick.
+#[derive(Debug, Clone)]
+pub struct SmcSetpoint<'a> {
+    /// X_d, m.
+    pub position_m: Vector3<f64>,
+    /// X_d', m/s.
+    pub velocity_m_s: Vector3<f64>,
+    /// X_d'', m/s^2.
+    pub acceleration_m_s2: Vector3<f64>,
+    /// Feedforward pressures p_ff, Pa.
+    pub feedforward_pa: &'a [f64],
+}
+
+/// One tick's command and diagnostics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SmcOutput {
+    /// Allocated chamber pressures, Pa.
+    pub pressures_pa: Vec<f64>,
+    /// Feedback part (before allocation) added to p_ff, Pa.
+    pub feedback_pa: Vec<f64>,
+    /// Operational-space force f, N.
+    pub force_n: Vector3<f64>,
+    /// Sliding variable s, m/s.
+    pub sliding_m_s: Vector3<f64>,
+    /// True if the allocation changed the request (limits).
+    pub saturated: bool,
+}
+
+/// `sat(s/Phi)` per component; Phi = 0 gives sgn with sgn(0) = 0.
+pub fn saturation(s: &Vector3<f64>, phi: f64) -> Vector3<f64> {
+    if phi > 0.0 {
+        s.map(|v| (v / phi).clamp(-1.0, 1.0))
+    } else {
+        s.map(|v| {
+            if v > 0.0 {
+                1.0
+            } else if v < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        })
+    }
+}
+
+/// Operational-space quantities of a model at `(q, q')` (eq. 16 without N_p).
+#[derive(Debug, Clone)]
+pub struct OperationalSpace {
+    /// Tip Jacobian J (3 x 3n).
+    pub jacobian: DMatrix<f64>,
+    /// M_p = (J M^-1 J^T)^-1, kg.
+    pub inertia: Matrix3<f64>,
+    /// C_p = M_p (J M^-1 h - dJ/dt q'), N.
+    pub velocity_force_n: Vector3<f64>,
+}
+
+/// The sliding mode controller.
+#[derive(Debug, Clone)]
+pub struct SlidingModeController {
+    model: ArmModel,
+    gains: SmcGains,
+    kin: Kinematics,
+    integral: Vector3<f64>,
+}
+
+impl SlidingModeController {
+    /// A controller on `model` (the controller's model, one segment per section).
+    pub fn new(model: ArmModel, gains: SmcGains) -> Self {
+        assert_eq!(
+            model.segments_per_section, 1,
+            "the SMC works on the controller's model"
+        );
+        let kin = model.kinematics(&[BackbonePoint::segment_tip(model.segments - 1)]);
+        Self {
+            model,
+            gains,
+            kin,
+            integral: Vector3::zeros(),
+        }
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &SmcGains {
+        &self.gains
+    }
+
+    /// Clears the integral state.
+    pub fn reset(&mut self) {
+        self.integral = Vector3::zeros();
+    }
+
+    /// M_p and C_p at `(q, q')` (eq. 16). `None` if M or J M^-1 J^T is singular.
+    pub fn operational_space(
+        &mut self,
+        q: &DVector<f64>,
+        qd: &DVector<f64>,
+    ) -> Option<OperationalSpace> {
+        self.kin.update(q, Some(qd));
+        let n = self.model.coords();
+        let mut m = DMatrix::zeros(n, n);
+        let mut h = DVector::zeros(n);
+        for (k, (_, mk)) in self.model.mass_points.iter().enumerate() {
+            let jk = self.kin.jacobian(k);
+            m.gemm_tr(*mk, &jk, &jk, 1.0);
+            h.gemv_tr(*mk, &jk, &self.kin.bias_accelerations[k], 1.0);
+        }
+        let tip = self.model.mass_points.len();
+        let j = self.kin.jacobian(tip).into_owned();
+        let ch = m.cholesky()?;
+        let minv_jt = ch.solve(&j.transpose());
+        let jmj: Matrix3<f64> = (&j * &minv_jt).fixed_view::<3, 3>(0, 0).into_owned();
+        let inertia = jmj.try_inverse()?;
+        let jmh = &j * ch.solve(&h);
+        let jmh = Vector3::new(jmh[0], jmh[1], jmh[2]);
+        let velocity_force_n = inertia * (jmh - self.kin.bias_accelerations[tip]);
+        Some(OperationalSpace {
+            jacobian: j,
+            inertia,
+            velocity_force_n,
+        })
+    }
+
+    /// One control tick of length `dt`: the command for the state estimate `x` and the setpoint
+    /// `sp`. Never panics on data: a non-finite input or a singular model gives the feedforward
+    /// alone (allocated), flagged saturated.
+    pub fn step(&mut self, x: &SmcState<'_>, sp: &SmcSetpoint<'_>, dt: f64) -> SmcOutput {
+        let chambers = self.model.chambers();
+        let g = self.gains.clone();
+        let e = x.tip_m - sp.position_m;
+        let ed = x.tip_velocity_m_s - sp.velocity_m_s;
+        let finite = e.iter().chain(ed.iter()).all(|v| v.is_finite())
+            && x.q.iter().chain(x.qd.iter()).all(|v| v.is_finite())
+            && sp.acceleration_m_s2.iter().all(|v| v.is_finite())
+            && dt.is_finite()
+            && dt >= 0.0;
+        let os = if finite {
+            self.operational_space(x.q, x.qd)
+        } else {
+            None
+        };
+        let Some(os) = os else {
+            return self.allocate_output(
+                sp.feedforward_pa,
+                &vec![0.0; chambers],
+                Vector3::zeros(),
+                Vector3::zeros(),
+                true,
+            );
+        };
+        let s = e * g.c_per_s + ed + self.integral;
+        let sat = saturation(&s, g.boundary_layer_m_s);
+        let accel = sp.acceleration_m_s2
+            - ed * g.c_per_s
+            - e * g.integral_per_s2
+            - sat * g.eps_m_s2
+            - s * g.k_per_s;
+        let f = os.inertia * accel + os.velocity_force_n - sat * g.disturbance_bound_n;
+        let tau = os.jacobian.transpose() * f;
+        let feedback = self.model.holding_pressures(&tau);
+        let out = self.allocate_output(sp.feedforward_pa, feedback.as_slice(), f, s, false);
+        // Conditional integration: only while the command is not saturated.
+        if g.integral_per_s2 > 0.0 && !out.saturated {
+            let lim = g.integral_limit_m_s;
+            self.integral =
+                (self.integral + e * (g.integral_per_s2 * dt)).map(|v| v.clamp(-lim, lim));
+        }
+        out
+    }
+
+    fn allocate_output(
+        &self,
+        ff: &[f64],
+        fb: &[f64],
+        f: Vector3<f64>,
+        s: Vector3<f64>,
+        force_flag: bool,
+    ) -> SmcOutput {
+        let mut pressures = vec![0.0; self.model.chambers()];
+        let mut saturated = force_flag;
+        for sec in 0..self.model.sections() {
+            let req = Vector3::from_fn(|j, _| {
+                ff.get(3 * sec + j).copied().unwrap_or(f64::NAN) + fb[3 * sec + j]
+            });
+            let a = allocate(&req, self.model.p_min_pa, self.model.p_max_pa);
+            saturated |= a.saturated();
+            pressures[3 * sec..3 * sec + 3].copy_from_slice(a.pressures_pa.as_slice());
+        }
+        SmcOutput {
+            pressures_pa: pressures,
+            feedback_pa: fb.to_vec(),
+            force_n: f,
+            sliding_m_s: s,
+            saturated,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Params;
+    use crate::model::arm::Statics;
+    use crate::model::dynamics::Dynamics;
+    use crate::model::statics::InverseStatics;
+
+    fn paper_gains() -> SmcGains {
+        SmcGains {
+            c_per_s: 3.0,
+            k_per_s: 10.0,
+            eps_m_s2: 0.01,
+            disturbance_bound_n: 5.0,
+            boundary_layer_m_s: 0.0,
+            integral_per_s2: 0.0,
+            integral_limit_m_s: 0.0,
+        }
+    }
+
+    fn setup() -> (Params, ArmModel, DVector<f64>, DVector<f64>) {
+        let p = Params::default_arm();
+        let model = ArmModel::controller(&p.arm);
+        let mut inv = InverseStatics::new(model.clone(), p.feedforward.clone());
+        let sol = inv.solve(&Vector3::new(0.16, 0.0, 0.53), &model.straight(0.56));
+        assert!(sol.reachable);
+        (p, model, sol.q, sol.pressures_pa)
+    }
+
+    /// At the feedforward equilibrium with zero error the feedback adds no pressure.
+    #[test]
+    fn zero_error_at_feedforward_equilibrium_adds_no_pressure() {
+        let (_, model, q, p_ff) = setup();
+        let x = crate::model::kinematics::tip_position(&q);
+        for gains in [
+            paper_gains(),
+            SmcGains {
+                boundary_layer_m_s: 0.05,
+                integral_per_s2: 5.0,
+                integral_limit_m_s: 0.05,
+                ..paper_gains()
+            },
+        ] {
+            let mut smc = SlidingModeController::new(model.clone(), gains);
+            let zero = DVector::zeros(6);
+            let state = SmcState {
+                tip_m: x,
+                tip_velocity_m_s: Vector3::zeros(),
+                q: &q,
+                qd: &zero,
+            };
+            let sp = SmcSetpoint {
+                position_m: x,
+                velocity_m_s: Vector3::zeros(),
+                acceleration_m_s2: Vector3::zeros(),
+                feedforward_pa: p_ff.as_slice(),
+            };
+            for _ in 0..3 {
+                let out = smc.step(&state, &sp, 1e-3);
+                assert!(
+                    out.feedback_pa.iter().all(|v| v.abs() < 1e-9),
+                    "{:?}",
+                    out.feedback_pa
+                );
+                for (a, b) in out.pressures_pa.iter().zip(p_ff.iter()) {
+                    assert!((a - b).abs() < 1e-9);
+                }
+            }
+        }
+    }
+
+    /// With Phi = 0 and no integral, f is eq. 23 without N_p, term by term.
+    #[test]
+    fn paper_preset_is_eq_23_without_static_load() {
+        let (_, model, q, p_ff) = setup();
+        let mut smc = SlidingModeController::new(model.clone(), paper_gains());
+        let qd = DVector::from_vec(vec![0.01, -0.2, 0.05, 0.0, 0.3, -0.1]);
+        let x = crate::model::kinematics::tip_position(&q) + Vector3::new(0.004, -0.001, 0.002);
+        let xd = Vector3::new(0.02, 0.01, -0.03);
+        let sp = SmcSetpoint {
+            position_m: crate::model::kinematics::tip_position(&q),
+            velocity_m_s: Vector3::new(0.01, 0.0, 0.0),
+            acceleration_m_s2: Vector3::new(0.1, 0.0, -0.05),
+            feedforward_pa: p_ff.as_slice(),
+        };
+        let state = SmcState {
+            tip_m: x,
+            tip_velocity_m_s: xd,
+            q: &q,
+            qd: &qd,
+        };
+        let os = smc.operational_space(&q, &qd).expect("regular");
+        let out = smc.step(&state, &sp, 1e-3);
+        let e = x - sp.position_m;
+        let ed = xd - sp.velocity_m_s;
+        let s = e * 3.0 + ed;
+        let sgn = s.map(f64::signum);
+        let f = os.inertia * (sp.acceleration_m_s2 - ed * 3.0 - sgn * 0.01 - s * 10.0)
+            + os.velocity_force_n
+            - sgn * 5.0;
+        assert!((out.force_n - f).norm() < 1e-12, "{} vs {}", out.force_n, f);
+        assert_eq!(out.sliding_m_s, s);
+        // And the feedback pressures produce tau = J^T f.
+        let mut tau = DVector::zeros(6);
+        model.add_pressure_force(&out.feedback_pa, &mut tau);
+        assert!((tau - os.jacobian.transpose() * f).norm() < 1e-9);
+    }
+
+    /// With the controller's own model as the plant and the statics held exactly, V = s^T s
+    /// decreases at every tick while s is outside the boundary layer.
+    #[test]
+    fn lyapunov_function_decreases_outside_boundary_layer() {
+        let (p, model, q_ff, _) = setup();
+        let phi = 0.02;
+        let mut smc = SlidingModeController::new(
+            model.clone(),
+            SmcGains {
+                boundary_layer_m_s: phi,
+                ..paper_gains()
+            },
+        );
+        let mut dy = Dynamics::new(model.clone(), DVector::zeros(6), &[]);
+        let mut st = Statics::new(model.clone());
+        let target = crate::model::kinematics::tip_position(&q_ff);
+        let mut q = q_ff.clone();
+        q[1] += 0.08;
+        q[4] -= 0.05;
+        let mut qd = DVector::zeros(6);
+        let dt = 1e-4;
+        let mut v_prev = f64::INFINITY;
+        let mut checked = 0;
+        for _ in 0..20_000 {
+            st.update(&q);
+            // The statics held exactly: p_ff = f_gp(q) (the feedforward's job in the loop).
+            let p_ff = model.holding_pressures(st.static_load());
+            let tip = st.tip();
+            let tip_v = st.tip_jacobian() * &qd;
+            let state = SmcState {
+                tip_m: tip,
+                tip_velocity_m_s: Vector3::new(tip_v[0], tip_v[1], tip_v[2]),
+                q: &q,
+                qd: &qd,
+            };
+            let sp = SmcSetpoint {
+                position_m: target,
+                velocity_m_s: Vector3::zeros(),
+                acceleration_m_s2: Vector3::zeros(),
+                feedforward_pa: p_ff.as_slice(),
+            };
+            let out = smc.step(&state, &sp, dt);
+            let v = out.sliding_m_s.norm_squared();
+            if out.sliding_m_s.amax() > phi {
+                assert!(
+                    v < v_prev,
+                    "V rose from {v_prev} to {v} outside the boundary layer"
+                );
+                checked += 1;
+            }
+            v_prev = v;
+            // Plant = the controller's model, with the unsaturated command.
+            let mut f = DVector::zeros(6);
+            model.add_pressure_force(&out.pressures_pa, &mut f);
+            assert!(!out.saturated, "stays inside the limits");
+            dy.evaluate(&q, &qd);
+            let qdd = dy.acceleration(&qd, &f).expect("regular");
+            qd += qdd * dt;
+            q += &qd * dt;
+        }
+        assert!(
+            checked > 100,
+            "the run spent {checked} ticks outside the layer"
+        );
+        assert!(
+            v_prev < phi * phi * 3.0,
+            "ends inside the layer: V = {v_prev}"
+        );
+        let _ = p;
+    }
+
+    #[test]
+    fn non_finite_state_falls_back_to_feedforward() {
+        let (_, model, q, p_ff) = setup();
+        let mut smc = SlidingModeController::new(model, paper_gains());
+        let zero = DVector::zeros(6);
+        let state = SmcState {
+            tip_m: Vector3::new(f64::NAN, 0.0, 0.5),
+            tip_velocity_m_s: Vector3::zeros(),
+            q: &q,
+            qd: &zero,
+        };
+        let sp = SmcSetpoint {
+            position_m: Vector3::zeros(),
+            velocity_m_s: Vector3::zeros(),
+            acceleration_m_s2: Vector3::zeros(),
+            feedforward_pa: p_ff.as_slice(),
+        };
+        let out = smc.step(&state, &sp, 1e-3);
+        assert!(out.saturated);
+        for (a, b) in out.pressures_pa.iter().zip(p_ff.iter()) {
+            assert!((a - b).abs() < 1e-6);
+        }
+    }
+}
