@@ -26,8 +26,11 @@ pub const CHAMBERS_PER_SECTION: usize = 3;
 pub struct ArmModel {
     /// Number of model segments n.
     pub segments: usize,
-    /// Model segments per physical section (they share its chambers).
+    /// Model segments per physical section (they share its chambers); 0 if the split is uneven
+    /// (a contact-split chain).
     pub segments_per_section: usize,
+    /// The section whose chambers drive each segment.
+    pub segment_section: Vec<usize>,
     /// Natural length l0 of each segment, m.
     pub natural_length_m: Vec<f64>,
     /// Axial stiffness k_a = 3 E A_s / l0 of each segment, N/m.
@@ -86,6 +89,7 @@ impl ArmModel {
         Self {
             segments,
             segments_per_section: per_section,
+            segment_section: (0..segments).map(|i| i / per_section).collect(),
             natural_length_m: vec![l0; segments],
             axial_stiffness_n_per_m: vec![k_a; segments],
             bending_stiffness_n_m_per_rad: vec![k_b; segments],
@@ -126,7 +130,7 @@ impl ArmModel {
 
     /// Number of sections.
     pub fn sections(&self) -> usize {
-        self.segments / self.segments_per_section
+        self.segment_section.iter().max().map_or(0, |s| s + 1)
     }
 
     /// Number of chambers (3 per section).
@@ -136,7 +140,40 @@ impl ArmModel {
 
     /// Section that drives segment `segment`.
     pub fn section_of(&self, segment: usize) -> usize {
-        segment / self.segments_per_section
+        self.segment_section[segment]
+    }
+
+    /// This chain with segment `segment` split at arc fraction `fraction` into a front and a
+    /// rear arc of constant curvature each, driven by the same chambers (paper Fig. 4). The
+    /// arcs' natural lengths split in proportion and their stiffnesses scale inversely (springs
+    /// in series); a point mass on the split segment moves to the arc that holds its fraction.
+    pub fn split(&self, segment: usize, fraction: f64) -> ArmModel {
+        assert!(segment < self.segments && fraction > 0.0 && fraction < 1.0, "split inside a segment");
+        let mut m = self.clone();
+        let l0 = self.natural_length_m[segment];
+        let (ka, kb) = (self.axial_stiffness_n_per_m[segment], self.bending_stiffness_n_m_per_rad[segment]);
+        m.segments += 1;
+        m.segments_per_section = 0;
+        m.segment_section.insert(segment, self.segment_section[segment]);
+        m.natural_length_m[segment] = l0 * fraction;
+        m.natural_length_m.insert(segment + 1, l0 * (1.0 - fraction));
+        m.axial_stiffness_n_per_m[segment] = ka / fraction;
+        m.axial_stiffness_n_per_m.insert(segment + 1, ka / (1.0 - fraction));
+        m.bending_stiffness_n_m_per_rad[segment] = kb / fraction;
+        m.bending_stiffness_n_m_per_rad.insert(segment + 1, kb / (1.0 - fraction));
+        for (bp, _) in m.mass_points.iter_mut() {
+            if bp.segment > segment {
+                bp.segment += 1;
+            } else if bp.segment == segment {
+                if bp.fraction <= fraction {
+                    bp.fraction /= fraction;
+                } else {
+                    bp.segment += 1;
+                    bp.fraction = (bp.fraction - fraction) / (1.0 - fraction);
+                }
+            }
+        }
+        m
     }
 
     /// Total mass, kg.
@@ -238,8 +275,8 @@ impl ArmModel {
     /// section 4), given its static load `n = N(q)`: `(A_d B^T)^-1 N_i` per segment. Only defined
     /// for one segment per section (the controller's model); may be negative.
     pub fn holding_pressures(&self, static_load: &DVector<f64>) -> DVector<f64> {
-        assert_eq!(
-            self.segments_per_section, 1,
+        assert!(
+            self.segments_per_section == 1,
             "f_gp needs one segment per section"
         );
         let mut p = DVector::zeros(self.chambers());

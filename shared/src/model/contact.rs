@@ -1,0 +1,317 @@
+//! Contact with known obstacles in the static model (paper section 2.2; MODEL.md section 5).
+//!
+//! 1. Detection (paper Fig. 3): the arm is a string of spheres of radius r_s along its
+//!    backbone; [`detect_contact`] tests a configuration's spheres against the obstacles and
+//!    reports the deepest overlap: segment a, arc fraction s_c and the contact point X_j1 on the
+//!    obstacle.
+//! 2. The contact-aware equilibrium (paper Fig. 4, eqs. 11-12 made sound): segment a is split
+//!    at s_c into a front and a rear arc, each of constant curvature, driven by the same three
+//!    chambers. Unknowns: the (n+1)-arc configuration, the six pressures and the normal force
+//!    lambda >= 0 along the obstacle normal at the split point X_j2. Residuals: equilibrium of
+//!    every arc `N(q) = A p + J_c^T lambda n`, tip at X_d (eq. 12), X_j2 at distance r_s from the
+//!    obstacle surface (eq. 11), and a small regularisation of the pressures towards the
+//!    non-contact feedforward (the chain is redundant). Solved by Levenberg-Marquardt with a
+//!    forward-difference Jacobian, lambda projected onto lambda >= 0.
+
+use nalgebra::{DMatrix, DVector, Vector3};
+
+use super::arm::{ArmModel, Statics};
+use super::kinematics::{BackbonePoint, Kinematics, backbone_position};
+use super::obstacle::Obstacle;
+
+/// Backbone spheres tested per segment by the detection sweep.
+pub const DETECTION_SAMPLES_PER_SEGMENT: usize = 24;
+
+/// An overlap of the arm's backbone spheres with an obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactPoint {
+    /// Index of the obstacle.
+    pub obstacle: usize,
+    /// Segment a that touches (0-based from the base).
+    pub segment: usize,
+    /// Arc fraction s_c of the touch along segment a.
+    pub fraction: f64,
+    /// Contact point X_j1 on the obstacle surface, m.
+    pub surface_point_m: Vector3<f64>,
+    /// Outward obstacle normal at X_j1.
+    pub normal: Vector3<f64>,
+    /// Overlap depth of the sphere, m.
+    pub depth_m: f64,
+}
+
+/// Tests the backbone spheres (radius `radius`) of configuration `q` against `obstacles` and
+/// returns the deepest overlap, if any (paper Fig. 3).
+pub fn detect_contact(q: &DVector<f64>, radius: f64, obstacles: &[Obstacle]) -> Option<ContactPoint> {
+    let n = q.len() / 3;
+    let mut best: Option<ContactPoint> = None;
+    for segment in 0..n {
+        for k in 1..=DETECTION_SAMPLES_PER_SEGMENT {
+            let fraction = k as f64 / DETECTION_SAMPLES_PER_SEGMENT as f64;
+            let x = backbone_position(q, BackbonePoint { segment, fraction });
+            for (i, ob) in obstacles.iter().enumerate() {
+                if let Some(pen) = ob.sphere_penetration(&x, radius) {
+                    if best.is_none_or(|b| pen.depth > b.depth_m) {
+                        best = Some(ContactPoint {
+                            obstacle: i,
+                            segment,
+                            fraction,
+                            surface_point_m: pen.surface_point,
+                            normal: pen.normal,
+                            depth_m: pen.depth,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    best
+}
+
+/// Result of the contact-aware equilibrium solve.
+#[derive(Debug, Clone)]
+pub struct ContactSolution {
+    /// Configuration of the (n+1)-arc chain.
+    pub q_split: DVector<f64>,
+    /// The same shape as an n-segment configuration (the two arcs of segment a merged: lengths
+    /// and bending coordinates added), for warm starts.
+    pub q_merged: DVector<f64>,
+    /// Chamber pressures, Pa.
+    pub pressures_pa: DVector<f64>,
+    /// Normal contact force lambda, N (>= 0).
+    pub normal_force_n: f64,
+    /// Contact point on the obstacle, m.
+    pub surface_point_m: Vector3<f64>,
+    /// |tip - X_d|, m.
+    pub tip_residual_m: f64,
+    /// |distance(X_j2, obstacle) - r_s|, m.
+    pub gap_residual_m: f64,
+    /// Largest equilibrium residual, N or N m.
+    pub equilibrium_residual: f64,
+    /// True if all residuals reached their tolerances.
+    pub converged: bool,
+    /// Iterations used.
+    pub iterations: usize,
+}
+
+/// Weight of the pressure regularisation (relative to residuals scaled to mm and to the arm's
+/// weight).
+const REGULARISATION: f64 = 1e-3;
+
+/// The contact-aware static solver on the controller's model.
+#[derive(Debug, Clone)]
+pub struct ContactStatics {
+    base: ArmModel,
+    max_iterations: usize,
+}
+
+struct Problem<'a> {
+    st: Statics,
+    split_kin: Kinematics,
+    a_mat: DMatrix<f64>,
+    target: Vector3<f64>,
+    obstacle: &'a Obstacle,
+    radius: f64,
+    p_ref: DVector<f64>,
+    split_segment: usize,
+    nq: usize,
+    np: usize,
+    force_scale: DVector<f64>,
+    pressure_scale: f64,
+    weight_n: f64,
+}
+
+impl Problem<'_> {
+    fn residual(&mut self, z: &DVector<f64>) -> DVector<f64> {
+        let (nq, np) = (self.nq, self.np);
+        let q = z.rows(0, nq).into_owned();
+        let p = z.rows(nq, np).into_owned();
+        let lambda = z[nq + np] * self.weight_n;
+        self.st.update(&q);
+        self.split_kin.update(&q, None);
+        let xs = self.split_kin.positions[0];
+        let normal = self.obstacle.outward_normal(&xs);
+        let gap = self.obstacle.signed_distance(&xs) - self.radius;
+        let mut eq = self.st.static_load() - &self.a_mat * &p;
+        eq.gemv_tr(-lambda, &self.split_kin.jacobian(0), &normal, 1.0);
+        let mut r = DVector::zeros(nq + 3 + 1 + np);
+        for i in 0..nq {
+            r[i] = eq[i] / self.force_scale[i];
+        }
+        let tip = self.st.tip() - self.target;
+        for i in 0..3 {
+            r[nq + i] = tip[i] / 1e-3;
+        }
+        r[nq + 3] = gap / 1e-3;
+        let w = REGULARISATION.sqrt();
+        for j in 0..np {
+            r[nq + 4 + j] = w * (p[j] - self.p_ref[j]) / self.pressure_scale;
+        }
+        r
+    }
+}
+
+impl ContactStatics {
+    /// A solver on the controller's model.
+    pub fn new(model: ArmModel, max_iterations: usize) -> Self {
+        Self {
+            base: model,
+            max_iterations,
+        }
+    }
+
+    /// Solves the contact-aware equilibrium for tip target `target` with the contact `contact`
+    /// against `obstacle`, starting from the non-contact solution `(q0, p0)`.
+    pub fn solve(
+        &self,
+        target: &Vector3<f64>,
+        contact: &ContactPoint,
+        obstacle: &Obstacle,
+        q0: &DVector<f64>,
+        p0: &DVector<f64>,
+    ) -> ContactSolution {
+        let a = contact.segment;
+        let sc = contact.fraction.clamp(0.05, 0.95);
+        let model = self.base.split(a, sc);
+        let nq = model.coords();
+        let np = model.chambers();
+        // Initial split configuration: the arcs of segment a share its curvature.
+        let mut q = DVector::zeros(nq);
+        for i in 0..self.base.segments {
+            let dst = if i > a { i + 1 } else { i };
+            if i == a {
+                for c in 0..3 {
+                    q[3 * a + c] = q0[3 * i + c] * sc;
+                    q[3 * (a + 1) + c] = q0[3 * i + c] * (1.0 - sc);
+                }
+            } else {
+                for c in 0..3 {
+                    q[3 * dst + c] = q0[3 * i + c];
+                }
+            }
+        }
+        let weight_n = model.total_mass_kg() * model.gravity_m_s2.max(1.0);
+        let force_scale = DVector::from_fn(nq, |i, _| {
+            if i % 3 == 0 { weight_n } else { weight_n * model.natural_length_m[i / 3].max(0.05) }
+        });
+        let mut prob = Problem {
+            split_kin: Kinematics::new(model.segments, vec![BackbonePoint::segment_tip(a)]),
+            a_mat: model.pressure_matrix(),
+            st: Statics::new(model.clone()),
+            target: *target,
+            obstacle,
+            radius: model.contact_radius_m,
+            p_ref: p0.clone(),
+            split_segment: a,
+            nq,
+            np,
+            force_scale,
+            pressure_scale: model.p_max_pa - model.p_min_pa,
+            weight_n,
+        };
+        let nz = nq + np + 1;
+        let mut z = DVector::zeros(nz);
+        z.rows_mut(0, nq).copy_from(&q);
+        z.rows_mut(nq, np).copy_from(p0);
+        // Variable scales for the finite differences and the damping.
+        let scale = DVector::from_fn(nz, |i, _| {
+            if i < nq {
+                if i % 3 == 0 { 0.05 } else { 0.2 }
+            } else if i < nq + np {
+                1e5
+            } else {
+                1.0
+            }
+        });
+        let (p_min, p_max) = (model.p_min_pa, model.p_max_pa);
+        let project = |z: &mut DVector<f64>| {
+            for j in 0..np {
+                z[nq + j] = z[nq + j].clamp(p_min, p_max);
+            }
+            z[nq + np] = z[nq + np].max(0.0);
+            for i in 0..nq / 3 {
+                z[3 * i] = z[3 * i].max(1e-3);
+            }
+        };
+        let mut r = prob.residual(&z);
+        let mut mu = 1e-3;
+        let mut iterations = 0;
+        for it in 0..self.max_iterations {
+            iterations = it + 1;
+            let f0 = r.norm_squared();
+            // Forward-difference Jacobian in scaled variables.
+            let mut jac = DMatrix::zeros(r.len(), nz);
+            for c in 0..nz {
+                let h = 1e-7 * scale[c];
+                let mut zp = z.clone();
+                zp[c] += h;
+                let rp = prob.residual(&zp);
+                jac.set_column(c, &((rp - &r) * (scale[c] / h)));
+            }
+            let g = jac.transpose() * &r;
+            let hm = jac.transpose() * &jac;
+            let mut accepted = false;
+            for _ in 0..20 {
+                let mut hd = hm.clone();
+                for d in 0..nz {
+                    hd[(d, d)] += mu * (1.0 + hm[(d, d)]);
+                }
+                let Some(ch) = hd.cholesky() else {
+                    mu *= 10.0;
+                    continue;
+                };
+                let dz = -ch.solve(&g);
+                let mut zt = &z + dz.component_mul(&scale);
+                project(&mut zt);
+                if zt.iter().any(|v| !v.is_finite()) {
+                    mu *= 10.0;
+                    continue;
+                }
+                let rt = prob.residual(&zt);
+                if rt.norm_squared() < f0 {
+                    z = zt;
+                    r = rt;
+                    mu = (mu / 5.0).max(1e-12);
+                    accepted = true;
+                    break;
+                }
+                mu *= 10.0;
+            }
+            if !accepted || f0 - r.norm_squared() < 1e-14 * f0.max(1e-300) {
+                break;
+            }
+        }
+        let q = z.rows(0, nq).into_owned();
+        let p = z.rows(nq, np).into_owned();
+        let r = prob.residual(&z);
+        let eq_res = (0..nq).map(|i| (r[i] * prob.force_scale[i]).abs()).fold(0.0, f64::max);
+        let tip_res = Vector3::new(r[nq], r[nq + 1], r[nq + 2]).norm() * 1e-3;
+        let gap_res = r[nq + 3].abs() * 1e-3;
+        prob.split_kin.update(&q, None);
+        let surface = obstacle.closest_surface_point(&prob.split_kin.positions[0]);
+        let mut merged = DVector::zeros(self.base.coords());
+        for i in 0..self.base.segments {
+            for c in 0..3 {
+                merged[3 * i + c] = if i < a {
+                    q[3 * i + c]
+                } else if i == a {
+                    q[3 * a + c] + q[3 * (a + 1) + c]
+                } else {
+                    q[3 * (i + 1) + c]
+                };
+            }
+        }
+        let _ = prob.split_segment;
+        ContactSolution {
+            converged: tip_res < 1e-6 && gap_res < 1e-6 && eq_res < 1e-4,
+            normal_force_n: z[nq + np] * weight_n,
+            q_split: q,
+            q_merged: merged,
+            pressures_pa: p,
+            surface_point_m: surface,
+            tip_residual_m: tip_res,
+            gap_residual_m: gap_res,
+            equilibrium_residual: eq_res,
+            iterations,
+        }
+    }
+}
