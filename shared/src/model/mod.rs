@@ -2,3 +2,4 @@
 
 pub mod actuation;
 pub mod kinematics;
+pub mod obstacle;
