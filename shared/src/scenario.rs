@@ -1,0 +1,825 @@
+//! Scenario files: everything that defines one run (MODEL.md section 8).
+//!
+//! A scenario is a TOML file (`launch/scenarios/<name>.toml`, format in `docs/scenarios.md`):
+//! the desired tip trajectory, the obstacles, an optional disturbance force, the controller
+//! mode, optional whole-table overrides of the camera and actuator parameters, the settled
+//! window of the error metrics and the errors the paper reports for the run. It is read with
+//! `deny_unknown_fields` and validated once; a bad value is a [`ConfigError`] that names the file,
+//! the key and the allowed range. Defaults are resolved at load time, so a [`Scenario`] holds
+//! concrete values only. SI units; positions in the base frame {0} (z down along gravity).
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ActuatorParams, CameraParams, ConfigError, Params, Validator};
+use crate::model::obstacle::{Obstacle, ObstacleError};
+use crate::trajectory::{Trajectory, TrajectoryError, TrajectorySpec};
+
+/// Errors of loading a scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file cannot be read or parsed, or a value is out of range.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// [`Scenario::load_named`] was given a name that is not compiled in.
+    #[error("no scenario named `{name}`; the compiled-in scenarios are: {known}")]
+    UnknownName {
+        /// The name asked for.
+        name: String,
+        /// The known names, comma-separated.
+        known: String,
+    },
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, ScenarioError>;
+
+/// Directory of the scenario files, relative to the repository root (used in error messages of
+/// the compiled-in files).
+pub const SCENARIO_DIR: &str = "launch/scenarios";
+
+/// The compiled-in scenarios (MODEL.md section 8), by name and text.
+const COMPILED_IN: [(&str, &str); 8] = [
+    (
+        "reach-ff",
+        include_str!("../../launch/scenarios/reach-ff.toml"),
+    ),
+    ("reach", include_str!("../../launch/scenarios/reach.toml")),
+    (
+        "reach-disturbed",
+        include_str!("../../launch/scenarios/reach-disturbed.toml"),
+    ),
+    ("circle", include_str!("../../launch/scenarios/circle.toml")),
+    ("track", include_str!("../../launch/scenarios/track.toml")),
+    ("swing", include_str!("../../launch/scenarios/swing.toml")),
+    (
+        "collide",
+        include_str!("../../launch/scenarios/collide.toml"),
+    ),
+    (
+        "collide-aware",
+        include_str!("../../launch/scenarios/collide-aware.toml"),
+    ),
+];
+
+/// Names of the compiled-in scenarios, in the order of MODEL.md section 8's table.
+pub const SCENARIO_NAMES: [&str; 8] = [
+    "reach-ff",
+    "reach",
+    "reach-disturbed",
+    "circle",
+    "track",
+    "swing",
+    "collide",
+    "collide-aware",
+];
+
+/// Length of the default settled window when the run does not end in a hold, s.
+pub const DEFAULT_SETTLED_WINDOW_S: f64 = 1.0;
+
+/// An external force on the arm (paper Fig. 8; MODEL.md section 6), switched on at `start_s` and
+/// off at `end_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Disturbance {
+    /// The force, base frame, N (constant while active).
+    pub force_n: Vector3<f64>,
+    /// Time it switches on, s (in [0, duration_s)).
+    pub start_s: f64,
+    /// Time it switches off, s (> start_s); `None`: on until the end of the run.
+    #[serde(default)]
+    pub end_s: Option<f64>,
+    /// Where it acts: the fraction of the backbone's total arc length from the base, in [0, 1]
+    /// (default 0.5, the arc-length midpoint).
+    #[serde(default = "Disturbance::default_arc_fraction")]
+    pub arc_fraction: f64,
+}
+
+impl Disturbance {
+    fn default_arc_fraction() -> f64 {
+        0.5
+    }
+
+    /// Whether the force acts at time `t` (s): `start_s <= t < end_s`.
+    pub fn is_active(&self, t: f64) -> bool {
+        t >= self.start_s && self.end_s.is_none_or(|end| t < end)
+    }
+
+    /// The force at time `t` (s), N: `force_n` while active, zero otherwise.
+    pub fn force_at(&self, t: f64) -> Vector3<f64> {
+        if self.is_active(t) {
+            self.force_n
+        } else {
+            Vector3::zeros()
+        }
+    }
+}
+
+/// Which controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerMode {
+    /// The feedforward pressures alone, no feedback (paper Fig. 6).
+    FeedforwardOnly,
+    /// The feedforward plus the sliding mode feedback (paper Fig. 5, MODEL.md section 7).
+    Smc,
+}
+
+/// Which feedforward computes the holding pressures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FeedforwardKind {
+    /// The static feedforward p_ff = f_gp(f_xg(X_d)), blind to obstacles (MODEL.md section 4).
+    #[default]
+    Static,
+    /// The contact-aware feedforward of MODEL.md section 5 (paper 2.2).
+    ContactAware,
+}
+
+/// The `[controller]` table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    /// Feedforward alone or with the sliding mode feedback.
+    pub mode: ControllerMode,
+    /// Which feedforward (default `static`).
+    #[serde(default)]
+    pub feedforward: FeedforwardKind,
+}
+
+/// Mean and peak absolute error of one tip coordinate over a run, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisError {
+    /// Mean of |measured - desired|, m (> 0).
+    pub mean_abs: f64,
+    /// Peak of |measured - desired|, m (>= mean_abs).
+    pub peak_abs: f64,
+}
+
+/// Where the paper's numbers come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PaperCondition {
+    /// The paper's simulation (its own model as the plant, no camera).
+    Sim,
+    /// The paper's experiment on the rig (camera-tracked).
+    Rig,
+}
+
+/// The errors the paper reports for this run (MODEL.md section 8's table), m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperReference {
+    /// Error of the x coordinate.
+    pub x: AxisError,
+    /// Error of the z coordinate.
+    pub z: AxisError,
+    /// Simulation or rig.
+    pub condition: PaperCondition,
+}
+
+/// The file as written: optional keys not yet resolved.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    description: String,
+    paper_figure: String,
+    #[serde(default)]
+    duration_s: Option<f64>,
+    seed: u64,
+    trajectory: TrajectorySpec,
+    #[serde(default)]
+    obstacles: Vec<Obstacle>,
+    #[serde(default)]
+    disturbance: Option<Disturbance>,
+    controller: ControllerSpec,
+    #[serde(default)]
+    camera: Option<CameraParams>,
+    #[serde(default)]
+    actuator: Option<ActuatorParams>,
+    #[serde(default)]
+    settled_from_s: Option<f64>,
+    paper: PaperReference,
+}
+
+/// One validated run, every default resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name, `[A-Za-z0-9_-]+`; for a compiled-in scenario, its file name without `.toml`.
+    pub name: String,
+    /// What the run shows, one or two sentences.
+    pub description: String,
+    /// The paper's figure this run reproduces (e.g. `Fig. 7`).
+    pub paper_figure: String,
+    /// Length of the run from t = 0, s (default: the trajectory's duration).
+    pub duration_s: f64,
+    /// Seed of every random draw of the run (camera noise, dropped frames).
+    pub seed: u64,
+    /// Known obstacles (empty if none).
+    pub obstacles: Vec<Obstacle>,
+    /// External force, if any.
+    pub disturbance: Option<Disturbance>,
+    /// Controller mode and feedforward.
+    pub controller: ControllerSpec,
+    /// Replaces the `[camera]` table of the parameter file for this run, if given.
+    pub camera: Option<CameraParams>,
+    /// Replaces the `[actuator]` table of the parameter file for this run, if given.
+    pub actuator: Option<ActuatorParams>,
+    /// Start of the settled window of the error metrics, s; the window runs to `duration_s`.
+    /// Default: the end of the last move or circle (the start of the final hold), or the last
+    /// [`DEFAULT_SETTLED_WINDOW_S`] of the run if the run does not end at rest.
+    pub settled_from_s: f64,
+    /// The paper's reported errors for this run.
+    pub paper: PaperReference,
+    /// The file it was read from (for a compiled-in scenario, its path in the repository).
+    pub source: PathBuf,
+    trajectory: Trajectory,
+}
+
+/// A range error at top level of the file (no table prefix).
+fn top_level(path: &Path, key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
+    ConfigError::OutOfRange {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    }
+}
+
+fn finite_vec(v: &Validator, key: &str, x: &Vector3<f64>) -> std::result::Result<(), ConfigError> {
+    v.require(
+        key,
+        x.iter().all(|c| c.is_finite()),
+        format!("[{}, {}, {}]", x.x, x.y, x.z),
+        "three finite numbers",
+    )
+}
+
+impl Scenario {
+    /// Parses and validates a scenario from TOML text; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(Self::resolve(file, path)?)
+    }
+
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// The compiled-in scenario `name` (one of [`SCENARIO_NAMES`]), read from the copy of
+    /// `launch/scenarios/<name>.toml` built into the library. Its `name` key must equal `name`.
+    pub fn load_named(name: &str) -> Result<Self> {
+        let Some((_, text)) = COMPILED_IN.iter().find(|(n, _)| *n == name) else {
+            return Err(ScenarioError::UnknownName {
+                name: name.to_string(),
+                known: SCENARIO_NAMES.join(", "),
+            });
+        };
+        let path = PathBuf::from(format!("{SCENARIO_DIR}/{name}.toml"));
+        let scenario = Self::from_toml_str(text, &path)?;
+        if scenario.name != name {
+            return Err(top_level(
+                &path,
+                "name",
+                format!("\"{}\"", scenario.name),
+                &format!("\"{name}\", the file name without .toml"),
+            )
+            .into());
+        }
+        Ok(scenario)
+    }
+
+    /// Every compiled-in scenario, in the order of [`SCENARIO_NAMES`].
+    pub fn all_named() -> Result<Vec<Self>> {
+        SCENARIO_NAMES.iter().map(|n| Self::load_named(n)).collect()
+    }
+
+    /// The desired tip trajectory X_d(t), validated at load.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The settled window of the error metrics, `(settled_from_s, duration_s)`, s.
+    pub fn settled_window_s(&self) -> (f64, f64) {
+        (self.settled_from_s, self.duration_s)
+    }
+
+    /// The parameters of this run: `base` with the scenario's `[camera]` and `[actuator]`
+    /// tables, where given, in place of its own.
+    pub fn params(&self, base: &Params) -> Params {
+        let mut p = base.clone();
+        if let Some(c) = &self.camera {
+            p.camera = c.clone();
+        }
+        if let Some(a) = &self.actuator {
+            p.actuator = a.clone();
+        }
+        p
+    }
+
+    /// The external force at time `t` (s), N (zero without a disturbance).
+    pub fn disturbance_force_at(&self, t: f64) -> Vector3<f64> {
+        self.disturbance
+            .as_ref()
+            .map_or(Vector3::zeros(), |d| d.force_at(t))
+    }
+
+    fn resolve(f: ScenarioFile, path: &Path) -> std::result::Result<Self, ConfigError> {
+        let name_ok = !f.name.is_empty()
+            && f.name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !name_ok {
+            return Err(top_level(
+                path,
+                "name",
+                format!("\"{}\"", f.name),
+                "a non-empty name of letters, digits, '-' and '_'",
+            ));
+        }
+
+        let trajectory = f.trajectory.build().map_err(|e| match e {
+            TrajectoryError::OutOfRange {
+                key,
+                value,
+                allowed,
+            } => top_level(path, &format!("trajectory.{key}"), value, &allowed),
+        })?;
+        for (i, o) in f.obstacles.iter().enumerate() {
+            o.validate().map_err(|e| match e {
+                ObstacleError::OutOfRange {
+                    key,
+                    value,
+                    allowed,
+                } => top_level(path, &format!("obstacles[{i}].{key}"), value, &allowed),
+            })?;
+        }
+
+        let motion_end = trajectory.motion_end();
+        let duration_s = match f.duration_s {
+            Some(d) => d,
+            None if trajectory.duration() > 0.0 => trajectory.duration(),
+            None => {
+                return Err(top_level(
+                    path,
+                    "duration_s",
+                    "missing",
+                    "given: the trajectory has no segments to take its length from",
+                ));
+            }
+        };
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s >= motion_end) {
+            return Err(top_level(
+                path,
+                "duration_s",
+                duration_s,
+                &format!(
+                    "a finite number > 0 and >= {motion_end} s, the end of the last move or circle"
+                ),
+            ));
+        }
+        let settled_from_s = f.settled_from_s.unwrap_or(if motion_end < duration_s {
+            motion_end
+        } else {
+            (duration_s - DEFAULT_SETTLED_WINDOW_S).max(0.0)
+        });
+        if !(settled_from_s.is_finite() && settled_from_s >= 0.0 && settled_from_s < duration_s) {
+            return Err(top_level(
+                path,
+                "settled_from_s",
+                settled_from_s,
+                &format!("in [0, {duration_s}) s, inside the run"),
+            ));
+        }
+
+        if let Some(d) = &f.disturbance {
+            let v = Validator::new(path, "disturbance");
+            finite_vec(&v, "force_n", &d.force_n)?;
+            v.require(
+                "start_s",
+                d.start_s.is_finite() && d.start_s >= 0.0 && d.start_s < duration_s,
+                d.start_s,
+                &format!("in [0, {duration_s}) s, inside the run"),
+            )?;
+            if let Some(end) = d.end_s {
+                v.require(
+                    "end_s",
+                    end.is_finite() && end > d.start_s,
+                    end,
+                    &format!("a finite time > start_s = {} s", d.start_s),
+                )?;
+            }
+            v.within("arc_fraction", d.arc_fraction, 0.0, 1.0)?;
+        }
+
+        for (axis, e) in [("paper.x", &f.paper.x), ("paper.z", &f.paper.z)] {
+            let v = Validator::new(path, axis);
+            v.positive("mean_abs", e.mean_abs)?;
+            v.require(
+                "peak_abs",
+                e.peak_abs.is_finite() && e.peak_abs >= e.mean_abs,
+                e.peak_abs,
+                &format!("a finite number >= mean_abs = {} m", e.mean_abs),
+            )?;
+        }
+
+        // The overrides are whole tables of the parameter file: validate them as there (the key
+        // of an error, e.g. `camera.rate_hz`, is the same in both files).
+        if f.camera.is_some() || f.actuator.is_some() {
+            let mut p = Params::default_arm();
+            if let Some(c) = &f.camera {
+                p.camera = c.clone();
+            }
+            if let Some(a) = &f.actuator {
+                p.actuator = a.clone();
+            }
+            p.validate(path)?;
+        }
+
+        Ok(Self {
+            name: f.name,
+            description: f.description,
+            paper_figure: f.paper_figure,
+            duration_s,
+            seed: f.seed,
+            obstacles: f.obstacles,
+            disturbance: f.disturbance,
+            controller: f.controller,
+            camera: f.camera,
+            actuator: f.actuator,
+            settled_from_s,
+            paper: f.paper,
+            source: path.to_path_buf(),
+            trajectory,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::kinematics::{BackbonePoint, backbone_position, tip_position};
+    use crate::trajectory::Segment;
+    use nalgebra::DVector;
+
+    fn v(x: f64, y: f64, z: f64) -> Vector3<f64> {
+        Vector3::new(x, y, z)
+    }
+
+    fn load(name: &str) -> Scenario {
+        match Scenario::load_named(name) {
+            Ok(s) => s,
+            Err(e) => panic!("{name}: {e}"),
+        }
+    }
+
+    /// The waypoints of a scenario: its start and the end of every move.
+    fn waypoints(s: &Scenario) -> Vec<Vector3<f64>> {
+        let t = s.trajectory();
+        let mut pts = vec![t.start_position()];
+        for seg in t.segments() {
+            if let Segment::Move { to_m, .. } = seg {
+                pts.push(*to_m);
+            }
+        }
+        pts
+    }
+
+    fn paper(s: &Scenario) -> [f64; 4] {
+        [
+            s.paper.x.mean_abs,
+            s.paper.x.peak_abs,
+            s.paper.z.mean_abs,
+            s.paper.z.peak_abs,
+        ]
+    }
+
+    /// The eight runs of MODEL.md section 8 with its default timing: 2 s quintic legs, a 2 s
+    /// final hold, the straight start (0, 0, 0.56), and the paper's reported errors.
+    #[test]
+    fn all_eight_scenarios_load_with_model_md_properties() {
+        let all = Scenario::all_named().expect("every compiled-in scenario is valid");
+        assert_eq!(all.len(), 8);
+        let start = v(0.0, 0.0, 0.56);
+        let reach = v(0.16, 0.0, 0.53);
+        for s in &all {
+            let t = s.trajectory();
+            assert_eq!(t.start_position(), start, "{}", s.name);
+            assert!(s.paper_figure.starts_with("Fig. "), "{}", s.name);
+            for seg in t.segments() {
+                if seg.moves() && !matches!(seg, Segment::Circle(_)) {
+                    assert_eq!(seg.duration_s(), 2.0, "{}: legs of 2 s", s.name);
+                }
+            }
+            assert!(
+                matches!(t.segments().last(), Some(Segment::Hold { .. })),
+                "{} ends in a hold",
+                s.name
+            );
+            assert_eq!(s.duration_s, t.duration(), "{}", s.name);
+            assert!(s.settled_from_s >= t.motion_end(), "{}", s.name);
+            assert_eq!(
+                s.obstacles.is_empty(),
+                !s.name.starts_with("collide"),
+                "{}: obstacles only in collide*",
+                s.name
+            );
+            assert_eq!(
+                s.disturbance.is_some(),
+                s.name == "reach-disturbed",
+                "{}: disturbance only in reach-disturbed",
+                s.name
+            );
+            assert!(s.camera.is_none() && s.actuator.is_none(), "{}", s.name);
+            assert_eq!(
+                s.controller.mode == ControllerMode::FeedforwardOnly,
+                s.name == "reach-ff"
+            );
+            assert_eq!(
+                s.controller.feedforward == FeedforwardKind::ContactAware,
+                s.name == "collide-aware"
+            );
+            // Hold after the end, exactly at the last waypoint.
+            assert_eq!(t.sample(s.duration_s).position, t.end_position());
+        }
+
+        let by = |n: &str| {
+            all.iter()
+                .find(|s| s.name == n)
+                .unwrap_or_else(|| panic!("{n} missing"))
+        };
+        for n in ["reach-ff", "reach"] {
+            assert_eq!(waypoints(by(n)), vec![start, reach]);
+            assert_eq!(by(n).duration_s, 4.0);
+            assert_eq!(by(n).settled_from_s, 2.0);
+        }
+        assert_eq!(paper(by("reach-ff")), [0.028, 0.035, 0.018, 0.021]);
+        assert_eq!(paper(by("reach")), [0.0024, 0.0064, 0.0054, 0.0081]);
+
+        let d = by("reach-disturbed");
+        assert_eq!(waypoints(d), vec![start, reach]);
+        assert_eq!(d.duration_s, 6.0);
+        let dist = d.disturbance.as_ref().expect("disturbance");
+        assert_eq!(dist.force_n, v(4.0, 0.0, 0.0));
+        assert_eq!(
+            (dist.start_s, dist.end_s, dist.arc_fraction),
+            (3.0, None, 0.5)
+        );
+        assert_eq!(d.disturbance_force_at(2.999), Vector3::zeros());
+        assert_eq!(d.disturbance_force_at(3.0), v(4.0, 0.0, 0.0));
+        assert_eq!(d.disturbance_force_at(6.0), v(4.0, 0.0, 0.0));
+        assert_eq!(paper(d), [0.008, 0.056, 0.0081, 0.016]);
+
+        let c = by("circle");
+        let first = v(0.12, 0.0, 0.53);
+        assert_eq!(waypoints(c), vec![start, first]);
+        assert_eq!(c.duration_s, 12.0);
+        assert_eq!(c.settled_from_s, 10.0);
+        let Some(Segment::Circle(circle)) = c.trajectory().segments().get(1) else {
+            panic!("circle's second segment is the circle");
+        };
+        assert_eq!(circle.centre_m, v(0.0, 0.0, 0.53));
+        assert_eq!(
+            (circle.radius_m, circle.turns, circle.duration_s),
+            (0.12, 1.0, 8.0)
+        );
+        // Counter-clockwise seen from above: right-handed about the upward normal -z.
+        assert!(circle.normal.normalize().dot(&v(0.0, 0.0, -1.0)) > 1.0 - 1e-12);
+        let traj = c.trajectory();
+        assert!(
+            (traj.sample(10.0).position - first).norm() < 1e-15,
+            "back to its first point"
+        );
+        for k in 0..=80 {
+            let p = traj.sample(2.0 + 0.1 * k as f64).position;
+            assert!(((p - circle.centre_m).norm() - 0.12).abs() < 1e-12);
+        }
+        assert_eq!(paper(c), [0.0098, 0.0201, 0.0051, 0.0093]);
+
+        let t = by("track");
+        assert_eq!(
+            waypoints(t),
+            vec![start, v(0.1, 0.0, 0.57), v(0.2, 0.0, 0.53)]
+        );
+        assert_eq!(t.duration_s, 6.0);
+        assert_eq!(t.paper.condition, PaperCondition::Rig);
+        assert_eq!(paper(t), [0.025, 0.04, 0.009, 0.018]);
+
+        let s = by("swing");
+        assert_eq!(
+            waypoints(s),
+            vec![start, v(0.2, 0.0, 0.53), v(-0.2, 0.0, 0.53), start]
+        );
+        assert_eq!(s.duration_s, 8.0);
+        assert_eq!(paper(s), [0.021, 0.0404, 0.0098, 0.02]);
+
+        for n in ["collide", "collide-aware"] {
+            let s = by(n);
+            assert_eq!(waypoints(s), vec![start, v(-0.2, 0.0, 0.53)]);
+            assert_eq!(s.duration_s, 4.0);
+            assert_eq!(
+                s.obstacles,
+                vec![Obstacle::Capsule {
+                    a: v(-0.16, -0.3, 0.40),
+                    b: v(-0.16, 0.3, 0.40),
+                    radius: 0.02
+                }]
+            );
+        }
+        assert_eq!(paper(by("collide")), [0.038, 0.073, 0.0201, 0.0263]);
+        assert_eq!(paper(by("collide-aware")), [0.0277, 0.0617, 0.0095, 0.021]);
+        for s in &all {
+            let sim = ["reach-ff", "reach", "reach-disturbed", "circle"].contains(&s.name.as_str());
+            let expected = if sim {
+                PaperCondition::Sim
+            } else {
+                PaperCondition::Rig
+            };
+            assert_eq!(s.paper.condition, expected, "{}", s.name);
+        }
+    }
+
+    /// A geometric proxy of MODEL.md section 8's check that the collision really happens: the
+    /// arm's backbone spheres (radius r_s) clear the capsule at the straight start pose, and
+    /// overlap it on a single constant-curvature arc to the target (-0.2, 0.53). The check on the
+    /// feedforward's own shapes belongs to the contact-aware feedforward.
+    #[test]
+    fn collide_obstacle_is_in_the_way_of_the_target_but_clear_of_the_start() {
+        let s = load("collide");
+        let r_s = Params::default_arm().arm.contact_radius_m;
+        let obstacle = &s.obstacles[0];
+        let deepest = |q: &DVector<f64>| {
+            (0..2)
+                .flat_map(|seg| (0..=50).map(move |k| (seg, k as f64 / 50.0)))
+                .filter_map(|(segment, fraction)| {
+                    let x = backbone_position(q, BackbonePoint { segment, fraction });
+                    obstacle.sphere_penetration(&x, r_s).map(|p| p.depth)
+                })
+                .fold(0.0, f64::max)
+        };
+        let straight = DVector::from_vec(vec![0.28, 0.0, 0.0, 0.28, 0.0, 0.0]);
+        assert_eq!(tip_position(&straight), v(0.0, 0.0, 0.56));
+        assert_eq!(deepest(&straight), 0.0, "clear at the start");
+
+        // One arc from the base, tangent to +z, through the tip (x, z) = (-0.2, 0.53).
+        let (x, z) = (-0.2_f64, 0.53_f64);
+        let radius = (x * x + z * z) / (2.0 * x.abs());
+        let theta = z.atan2(radius + x);
+        let half = theta / 2.0;
+        let arc = DVector::from_vec(vec![radius * half, -half, 0.0, radius * half, -half, 0.0]);
+        assert!((tip_position(&arc) - v(x, 0.0, z)).norm() < 1e-12);
+        let depth = deepest(&arc);
+        assert!(
+            depth > 0.01,
+            "the path runs into the capsule: depth {depth} m"
+        );
+    }
+
+    #[test]
+    fn load_by_path_equals_compiled_in_copy() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join(SCENARIO_DIR);
+        for name in SCENARIO_NAMES {
+            let from_file = Scenario::load(&dir.join(format!("{name}.toml")))
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let mut compiled = load(name);
+            compiled.source = from_file.source.clone();
+            assert_eq!(from_file, compiled, "{name}");
+        }
+        let e = Scenario::load(&dir.join("no-such.toml")).expect_err("missing file");
+        assert!(e.to_string().contains("no-such.toml"), "{e}");
+    }
+
+    #[test]
+    fn unknown_name_lists_the_known_ones() {
+        let e = Scenario::load_named("reech").expect_err("unknown");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("reech") && msg.contains("collide-aware"),
+            "{msg}"
+        );
+    }
+
+    const REACH: &str = include_str!("../../launch/scenarios/reach.toml");
+
+    fn with_replaced(from: &str, to: &str) -> Result<Scenario> {
+        assert!(REACH.contains(from), "fixture text `{from}` not found");
+        Scenario::from_toml_str(&REACH.replacen(from, to, 1), Path::new("s.toml"))
+    }
+
+    fn message(r: Result<Scenario>) -> String {
+        match r {
+            Ok(s) => panic!("accepted an invalid scenario: {s:?}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_with_file_and_key() {
+        let msg = message(with_replaced("seed = ", "sede = 1\nseed = "));
+        assert!(msg.contains("s.toml") && msg.contains("sede"), "{msg}");
+        let msg = message(with_replaced(
+            "kind = \"hold\"",
+            "kind = \"hold\"\nto_m = [0.0, 0.0, 0.5]",
+        ));
+        assert!(msg.contains("s.toml") && msg.contains("to_m"), "{msg}");
+        let msg = message(with_replaced("mode = \"smc\"", "mode = \"pid\""));
+        assert!(msg.contains("pid"), "{msg}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_file_key_and_range() {
+        let cases = [
+            (
+                "duration_s = 2.0\n",
+                "duration_s = -2.0\n",
+                "trajectory.segments[0].duration_s",
+                "> 0",
+            ),
+            (
+                "seed = ",
+                "duration_s = 1.0\nseed = ",
+                "`duration_s`",
+                ">= 2 s",
+            ),
+            (
+                "seed = ",
+                "settled_from_s = 4.0\nseed = ",
+                "`settled_from_s`",
+                "[0, 4)",
+            ),
+            (
+                "mean_abs = 0.0024, peak_abs = 0.0064",
+                "mean_abs = 0.0024, peak_abs = 0.001",
+                "paper.x.peak_abs",
+                ">= mean_abs",
+            ),
+            (
+                "[trajectory]",
+                "[camera]\nrate_hz = 0.0\nnoise_m = 0.0\ndelay_s = 0.0\ndrop_probability = 0.0\n\n[trajectory]",
+                "camera.rate_hz",
+                "[1, 10000]",
+            ),
+            (
+                "[trajectory]",
+                "[disturbance]\nforce_n = [4.0, 0.0, 0.0]\nstart_s = 5.0\n\n[trajectory]",
+                "disturbance.start_s",
+                "[0, 4)",
+            ),
+            (
+                "[trajectory]",
+                "[[obstacles]]\nkind = \"sphere\"\ncentre_m = [0.0, 0.0, 0.3]\nradius_m = 0.0\n\n[trajectory]",
+                "obstacles[0].radius_m",
+                "> 0",
+            ),
+            ("name = \"reach\"", "name = \"re ach\"", "`name`", "letters"),
+        ];
+        for (from, to, key, range) in cases {
+            let msg = message(with_replaced(from, to));
+            assert!(
+                msg.contains("s.toml") && msg.contains(key) && msg.contains(range),
+                "{key}: {msg}"
+            );
+        }
+    }
+
+    #[test]
+    fn overrides_and_defaults_resolve() {
+        let s = with_replaced(
+            "[trajectory]",
+            "[actuator]\nlag_s = 0.0\nrate_limit_pa_per_s = 1e8\nhysteresis_pa = 0.0\n\n\
+             [disturbance]\nforce_n = [0.0, 1.0, 0.0]\nstart_s = 1.0\nend_s = 2.0\narc_fraction = 1.0\n\n[trajectory]",
+        )
+        .expect("valid");
+        let base = Params::default_arm();
+        let p = s.params(&base);
+        assert_eq!(p.actuator.lag_s, 0.0);
+        assert_eq!(p.camera, base.camera);
+        assert_eq!(s.disturbance_force_at(1.5), v(0.0, 1.0, 0.0));
+        assert_eq!(s.disturbance_force_at(2.0), Vector3::zeros());
+        // A run longer than its trajectory holds the end; without a final hold the settled
+        // window is the last second.
+        let long = with_replaced("seed = ", "duration_s = 10.0\nseed = ").expect("valid");
+        assert_eq!((long.duration_s, long.settled_from_s), (10.0, 2.0));
+        let no_hold = REACH.replacen(
+            "kind = \"hold\"",
+            "kind = \"move\"\nto_m = [0.0, 0.0, 0.56]",
+            1,
+        );
+        let s = Scenario::from_toml_str(&no_hold, Path::new("s.toml")).expect("valid");
+        assert_eq!((s.duration_s, s.settled_from_s), (4.0, 3.0));
+    }
+}
