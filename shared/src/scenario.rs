@@ -703,6 +703,23 @@ mod tests {
         assert!(e.to_string().contains("no-such.toml"), "{e}");
     }
 
+    /// The complete example of `docs/scenarios.md` is a valid scenario, as documented.
+    #[test]
+    fn documented_example_loads() {
+        let doc = include_str!("../docs/scenarios.md");
+        let example = doc
+            .split("```toml\n")
+            .nth(1)
+            .and_then(|rest| rest.split("```").next())
+            .expect("docs/scenarios.md has a ```toml example");
+        let s = Scenario::from_toml_str(example, Path::new("docs/scenarios.md"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((s.duration_s, s.settled_from_s), (8.0, 6.0));
+        assert_eq!(s.controller.feedforward, FeedforwardKind::Static);
+        assert_eq!(s.camera.as_ref().map(|c| c.rate_hz), Some(60.0));
+        assert_eq!(s.trajectory().end_position(), v(0.0, 0.0, 0.56));
+    }
+
     #[test]
     fn unknown_name_lists_the_known_ones() {
         let e = Scenario::load_named("reech").expect_err("unknown");

@@ -197,7 +197,7 @@ pub fn quintic(tau: f64, duration_s: f64) -> (f64, f64, f64) {
 
 /// The geometry of one timed piece.
 #[derive(Debug, Clone, PartialEq)]
-enum Path {
+enum Geometry {
     Line {
         from: Vector3<f64>,
         to: Vector3<f64>,
@@ -219,7 +219,7 @@ struct Piece {
     t1: f64,
     start: Vector3<f64>,
     end: Vector3<f64>,
-    path: Path,
+    path: Geometry,
 }
 
 impl Piece {
@@ -235,8 +235,8 @@ impl Piece {
         }
         let (s, sd, sdd) = quintic(tau, duration);
         match &self.path {
-            Path::Still => TrajectorySample::at_rest(self.start),
-            Path::Line { from, to } => {
+            Geometry::Still => TrajectorySample::at_rest(self.start),
+            Geometry::Line { from, to } => {
                 let d = to - from;
                 TrajectorySample {
                     position: from * (1.0 - s) + to * s,
@@ -244,7 +244,7 @@ impl Piece {
                     acceleration: d * sdd,
                 }
             }
-            Path::Arc {
+            Geometry::Arc {
                 centre,
                 radius,
                 u,
@@ -339,7 +339,7 @@ impl Trajectory {
                 ));
             }
             let (path, end) = match seg {
-                Segment::Hold { .. } => (Path::Still, here),
+                Segment::Hold { .. } => (Geometry::Still, here),
                 Segment::Move { to_m, .. } => {
                     if !to_m.iter().all(|c| c.is_finite()) {
                         return Err(out_of_range(
@@ -349,7 +349,7 @@ impl Trajectory {
                         ));
                     }
                     (
-                        Path::Line {
+                        Geometry::Line {
                             from: here,
                             to: *to_m,
                         },
@@ -394,7 +394,10 @@ impl Trajectory {
     }
 
     /// Validates a circle; returns its path, its first point and its end point.
-    fn arc(c: &Circle, key: &dyn Fn(&str) -> String) -> Result<(Path, Vector3<f64>, Vector3<f64>)> {
+    fn arc(
+        c: &Circle,
+        key: &dyn Fn(&str) -> String,
+    ) -> Result<(Geometry, Vector3<f64>, Vector3<f64>)> {
         let finite3 = |name: &str, v: &Vector3<f64>| {
             if v.iter().all(|x| x.is_finite()) {
                 Ok(())
@@ -445,7 +448,7 @@ impl Trajectory {
         let phi0 = c.start_angle_deg.to_radians();
         let sweep = TAU * c.turns;
         let at = |phi: f64| c.centre_m + (u * phi.cos() + v * phi.sin()) * c.radius_m;
-        let path = Path::Arc {
+        let path = Geometry::Arc {
             centre: c.centre_m,
             radius: c.radius_m,
             u,
