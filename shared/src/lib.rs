@@ -10,3 +10,5 @@ pub mod config;
 pub mod control;
 pub mod model;
 pub mod plant;
+pub mod scenario;
+pub mod trajectory;

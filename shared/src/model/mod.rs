@@ -2,6 +2,8 @@
 
 pub mod actuation;
 pub mod arm;
+pub mod contact;
 pub mod dynamics;
 pub mod kinematics;
+pub mod obstacle;
 pub mod statics;
