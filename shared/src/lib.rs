@@ -6,5 +6,6 @@
 //! simulated plant, and (in later modules) the estimator, feedforward and sliding mode
 //! controller. Every stage is a plain struct with a `step`: inputs and time in, outputs out.
 
+pub mod actuator;
 pub mod config;
 pub mod model;
