@@ -7,5 +7,6 @@
 //! controller. Every stage is a plain struct with a `step`: inputs and time in, outputs out.
 
 pub mod actuator;
+pub mod camera;
 pub mod config;
 pub mod model;
