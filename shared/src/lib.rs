@@ -9,4 +9,5 @@
 pub mod actuator;
 pub mod camera;
 pub mod config;
+pub mod estimate;
 pub mod model;

@@ -1,0 +1,13 @@
+//! State estimation: from delayed, noisy camera frames to the tip state the controller uses
+//! (the estimate `X^`, `X'^` of MODEL.md section 7, in the "camera" sensing condition of
+//! section 8).
+//!
+//! - [`tip_filter`]: a Kalman filter of the tip position and velocity with innovation gating,
+//!   re-initialisation and latency compensation by prediction to the control tick. Its design
+//!   is documented in the module.
+
+pub mod tip_filter;
+
+pub use tip_filter::{
+    InitCause, RejectReason, TipEstimate, TipFilter, TipFilterParams, UpdateOutcome,
+};
