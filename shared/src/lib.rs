@@ -2,12 +2,17 @@
 //!
 //! The library behind every softarm process: the piecewise-constant-curvature model of the
 //! paper "Sliding Mode Control with Feedforward Compensation for a Soft Manipulator That
-//! Considers Environment Contact Constraints" as fixed by `MODEL.md` (see `docs/model.md`), the
-//! simulated plant, and (in later modules) the estimator, feedforward and sliding mode
-//! controller. Every stage is a plain struct with a `step`: inputs and time in, outputs out.
+//! Considers Environment Contact Constraints" as fixed by `MODEL.md` (see `docs/model.md`):
+//! kinematics, statics, dynamics and contact ([`model`]), the simulated plant ([`plant`]) with
+//! its pressure actuator ([`actuator`]) and camera ([`camera`]), the estimator ([`estimate`]),
+//! the feedforward and the sliding mode controller ([`control`]), trajectories and scenarios.
+//! Every stage is a plain struct with a `step`: inputs and time in, outputs out.
 
+pub mod actuator;
+pub mod camera;
 pub mod config;
 pub mod control;
+pub mod estimate;
 pub mod model;
 pub mod plant;
 pub mod scenario;
