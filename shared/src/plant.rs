@@ -10,6 +10,7 @@
 
 use nalgebra::{DVector, Vector3};
 
+use crate::actuator::{Actuator, CHAMBERS};
 use crate::config::{ContactParams, Params};
 use crate::model::arm::ArmModel;
 use crate::model::dynamics::{Dynamics, PointForce};
@@ -84,11 +85,17 @@ pub struct Plant {
     obstacles: Vec<Box<dyn Surface>>,
     disturbance: Option<Disturbance>,
     plant_dt_s: f64,
+    actuator_params: crate::config::ActuatorParams,
+    p_limits: (f64, f64),
     t_s: f64,
     q: DVector<f64>,
     qd: DVector<f64>,
     /// Chamber pressures acting on the mechanics, Pa.
     chamber_pa: Vec<f64>,
+    /// The pressure actuator between command and chambers.
+    actuator: Option<Actuator>,
+    /// Last command given to [`Plant::step`], Pa.
+    commanded_pa: Vec<f64>,
     contact_points: usize,
     last_contact_force: Vector3<f64>,
     last_penetration: f64,
@@ -125,10 +132,21 @@ impl Plant {
             obstacles: Vec::new(),
             disturbance: None,
             plant_dt_s: params.plant.dt_s,
+            actuator_params: params.actuator.clone(),
+            p_limits: (params.arm.p_min_pa, params.arm.p_max_pa),
             t_s: 0.0,
             q: q0,
             qd: DVector::zeros(n),
             chamber_pa: p0.to_vec(),
+            actuator: <[f64; CHAMBERS]>::try_from(p0).ok().map(|init| {
+                Actuator::new(
+                    &params.actuator,
+                    params.arm.p_min_pa,
+                    params.arm.p_max_pa,
+                    init,
+                )
+            }),
+            commanded_pa: p0.to_vec(),
             contact_points,
             last_contact_force: Vector3::zeros(),
             last_penetration: 0.0,
@@ -287,12 +305,49 @@ impl Plant {
             });
         }
         self.chamber_pa.copy_from_slice(chamber_pa);
+        self.commanded_pa.copy_from_slice(chamber_pa);
+        if let (Some(act), Ok(p)) = (&mut self.actuator, <[f64; CHAMBERS]>::try_from(chamber_pa)) {
+            // Keep the actuator in step with the pressures forced on the chambers.
+            *act = Actuator::new(&self.actuator_params, self.p_limits.0, self.p_limits.1, p);
+        }
         let steps = (dt / self.plant_dt_s).ceil().max(1.0) as usize;
         let h = dt / steps as f64;
         for _ in 0..steps {
             self.rk4(h)?;
         }
         Ok(())
+    }
+
+    /// Advances the plant by `dt` under the chamber pressure command `command_pa` (held over
+    /// `dt`): the actuator and the mechanics advance together in equal steps no longer than the
+    /// configured plant step (the module docs give the scheme). Returns the state at the end.
+    pub fn step(&mut self, command_pa: &[f64], dt: f64) -> Result<PlantState, PlantError> {
+        if command_pa.len() != self.chamber_pa.len() {
+            return Err(PlantError::CommandLength {
+                expected: self.chamber_pa.len(),
+                got: command_pa.len(),
+            });
+        }
+        self.commanded_pa.copy_from_slice(command_pa);
+        let steps = (dt / self.plant_dt_s).ceil().max(1.0) as usize;
+        let h = dt / steps as f64;
+        for _ in 0..steps {
+            match (&mut self.actuator, <[f64; CHAMBERS]>::try_from(command_pa)) {
+                (Some(act), Ok(cmd)) => {
+                    let p = act.step(cmd, h);
+                    self.chamber_pa.copy_from_slice(&p);
+                }
+                // A plant of another chamber count (scaling studies) has no actuator model.
+                _ => self.chamber_pa.copy_from_slice(command_pa),
+            }
+            self.rk4(h)?;
+        }
+        Ok(self.state())
+    }
+
+    /// Last pressure command, Pa.
+    pub fn commanded_pa(&self) -> &[f64] {
+        &self.commanded_pa
     }
 
     /// The observable state.
@@ -552,6 +607,31 @@ mod tests {
                 "chamber {chamber}: tip {tip:?} not away from {dir:?}"
             );
         }
+    }
+
+    /// Through the actuator the chambers follow a command step with the configured lag: after
+    /// one time constant about 63 % of the step (and never beyond the command).
+    #[test]
+    fn step_passes_commands_through_the_actuator() {
+        let params = Params::default_arm();
+        let (q, p0) = start_equilibrium(&params);
+        let mut plant = Plant::new(&params, q, &p0);
+        let mut cmd = p0.clone();
+        cmd[0] += 1e5;
+        let lag = params.actuator.lag_s;
+        let s = plant.step(&cmd, lag).expect("stable");
+        let rise = (s.chamber_pa[0] - p0[0]) / 1e5;
+        assert!(rise > 0.55 && rise < 0.66, "rise after one lag: {rise}");
+        assert_eq!(plant.commanded_pa(), cmd.as_slice());
+        for _ in 0..20 {
+            plant.step(&cmd, 0.05).expect("stable");
+        }
+        let s = plant.state();
+        assert!(
+            (s.chamber_pa[0] - cmd[0]).abs() < params.actuator.hysteresis_pa,
+            "{:?}",
+            s.chamber_pa
+        );
     }
 
     /// Contact with a sphere stops the arm: penetration stays below 2 mm at the paper's

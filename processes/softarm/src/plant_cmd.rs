@@ -14,7 +14,8 @@ use softarm::plant::Plant;
 /// Arguments of `softarm plant`.
 #[derive(Debug, Args)]
 pub struct PlantArgs {
-    /// Six chamber pressures in Pa (gauge), comma-separated, in chamber order: section 1
+    /// Six chamber pressure commands in Pa (gauge), held from t = 0 and passed through the
+    /// actuator model, comma-separated, in chamber order: section 1
     /// (base) chambers 1, 2, 3 at 90, 210, 330 degrees about the arm axis (chamber 1 on +y),
     /// then section 2 (tip) chambers 4, 5, 6 at the same angles. Example:
     /// 150000,150000,150000,150000,150000,150000 holds the arm straight at about 0.56 m.
@@ -104,11 +105,10 @@ pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
     let dt = 1e-3;
     let steps = (args.duration / dt).round() as usize;
     for _ in 0..steps {
-        plant
-            .step_with_pressures(&args.pressures, dt)
+        let s = plant
+            .step(&args.pressures, dt)
             .context("simulating the plant")?;
         if let Some(w) = csv.as_mut() {
-            let s = plant.state();
             write!(
                 w,
                 "{:.6},{:.9},{:.9},{:.9}",

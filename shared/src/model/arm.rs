@@ -148,19 +148,29 @@ impl ArmModel {
     /// arcs' natural lengths split in proportion and their stiffnesses scale inversely (springs
     /// in series); a point mass on the split segment moves to the arc that holds its fraction.
     pub fn split(&self, segment: usize, fraction: f64) -> ArmModel {
-        assert!(segment < self.segments && fraction > 0.0 && fraction < 1.0, "split inside a segment");
+        assert!(
+            segment < self.segments && fraction > 0.0 && fraction < 1.0,
+            "split inside a segment"
+        );
         let mut m = self.clone();
         let l0 = self.natural_length_m[segment];
-        let (ka, kb) = (self.axial_stiffness_n_per_m[segment], self.bending_stiffness_n_m_per_rad[segment]);
+        let (ka, kb) = (
+            self.axial_stiffness_n_per_m[segment],
+            self.bending_stiffness_n_m_per_rad[segment],
+        );
         m.segments += 1;
         m.segments_per_section = 0;
-        m.segment_section.insert(segment, self.segment_section[segment]);
+        m.segment_section
+            .insert(segment, self.segment_section[segment]);
         m.natural_length_m[segment] = l0 * fraction;
-        m.natural_length_m.insert(segment + 1, l0 * (1.0 - fraction));
+        m.natural_length_m
+            .insert(segment + 1, l0 * (1.0 - fraction));
         m.axial_stiffness_n_per_m[segment] = ka / fraction;
-        m.axial_stiffness_n_per_m.insert(segment + 1, ka / (1.0 - fraction));
+        m.axial_stiffness_n_per_m
+            .insert(segment + 1, ka / (1.0 - fraction));
         m.bending_stiffness_n_m_per_rad[segment] = kb / fraction;
-        m.bending_stiffness_n_m_per_rad.insert(segment + 1, kb / (1.0 - fraction));
+        m.bending_stiffness_n_m_per_rad
+            .insert(segment + 1, kb / (1.0 - fraction));
         for (bp, _) in m.mass_points.iter_mut() {
             if bp.segment > segment {
                 bp.segment += 1;

@@ -41,7 +41,11 @@ pub struct ContactPoint {
 
 /// Tests the backbone spheres (radius `radius`) of configuration `q` against `obstacles` and
 /// returns the deepest overlap, if any (paper Fig. 3).
-pub fn detect_contact(q: &DVector<f64>, radius: f64, obstacles: &[Obstacle]) -> Option<ContactPoint> {
+pub fn detect_contact(
+    q: &DVector<f64>,
+    radius: f64,
+    obstacles: &[Obstacle],
+) -> Option<ContactPoint> {
     let n = q.len() / 3;
     let mut best: Option<ContactPoint> = None;
     for segment in 0..n {
@@ -191,7 +195,11 @@ impl ContactStatics {
         }
         let weight_n = model.total_mass_kg() * model.gravity_m_s2.max(1.0);
         let force_scale = DVector::from_fn(nq, |i, _| {
-            if i % 3 == 0 { weight_n } else { weight_n * model.natural_length_m[i / 3].max(0.05) }
+            if i % 3 == 0 {
+                weight_n
+            } else {
+                weight_n * model.natural_length_m[i / 3].max(0.05)
+            }
         });
         let mut prob = Problem {
             split_kin: Kinematics::new(model.segments, vec![BackbonePoint::segment_tip(a)]),
@@ -283,7 +291,9 @@ impl ContactStatics {
         let q = z.rows(0, nq).into_owned();
         let p = z.rows(nq, np).into_owned();
         let r = prob.residual(&z);
-        let eq_res = (0..nq).map(|i| (r[i] * prob.force_scale[i]).abs()).fold(0.0, f64::max);
+        let eq_res = (0..nq)
+            .map(|i| (r[i] * prob.force_scale[i]).abs())
+            .fold(0.0, f64::max);
         let tip_res = Vector3::new(r[nq], r[nq + 1], r[nq + 2]).norm() * 1e-3;
         let gap_res = r[nq + 3].abs() * 1e-3;
         prob.split_kin.update(&q, None);
