@@ -1,4 +1,5 @@
-//! `softarm plant`: the plant from rest under constant chamber pressures.
+//! `softarm plant`: the plant from rest under constant chamber pressure commands (through the
+//! actuator model: lag, rate limit, hysteresis).
 
 use std::io::Write;
 use std::path::PathBuf;
