@@ -1,3 +1,102 @@
-//! Control stages: the sliding mode controller (and, as they land, the feedforward).
+//! Control stages: the feedforward and the sliding mode controller, and their settings
+//! (`launch/control.toml`).
 
+pub mod feedforward;
 pub mod smc;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, Validator};
+use crate::estimate::TipFilterParams;
+use smc::SmcGains;
+
+/// Everything `launch/control.toml` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Control loop rate, Hz.
+    pub rate_hz: f64,
+    /// Gain presets by name (at least `paper` and `default`).
+    pub presets: BTreeMap<String, SmcGains>,
+    /// The tip estimator.
+    pub tip_filter: TipFilterParams,
+}
+
+/// The project's default controller settings, compiled in.
+pub const DEFAULT_CONTROL_TOML: &str = include_str!("../../../launch/control.toml");
+
+impl ControlConfig {
+    /// Parses and validates controller settings; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let c: ControlConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let v = Validator::new(path, "control");
+        v.within("rate_hz", c.rate_hz, 10.0, 20_000.0)?;
+        for (name, gains) in &c.presets {
+            gains.validate(path, &format!("presets.{name}"))?;
+        }
+        for required in ["paper", "default"] {
+            v.require(
+                "presets",
+                c.presets.contains_key(required),
+                format!("{:?}", c.presets.keys().collect::<Vec<_>>()),
+                &format!("a table that includes presets.{required}"),
+            )?;
+        }
+        c.tip_filter.validate(path)?;
+        Ok(c)
+    }
+
+    /// Reads and validates a controller settings file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: PathBuf::from(path),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// The project's default settings (`launch/control.toml`).
+    pub fn default_control() -> Self {
+        match Self::from_toml_str(DEFAULT_CONTROL_TOML, Path::new("launch/control.toml")) {
+            Ok(c) => c,
+            Err(e) => panic!("the compiled-in launch/control.toml is invalid: {e}"),
+        }
+    }
+
+    /// The gains of preset `name`, or an error listing the known presets.
+    pub fn preset(&self, name: &str) -> Result<&SmcGains, String> {
+        self.presets.get(name).ok_or_else(|| {
+            format!(
+                "unknown preset `{name}`: known presets are {}",
+                self.presets.keys().cloned().collect::<Vec<_>>().join(", ")
+            )
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_control_file_loads_with_the_paper_preset_exactly() {
+        let c = ControlConfig::default_control();
+        let p = c.preset("paper").expect("paper preset");
+        assert_eq!((p.c_per_s, p.k_per_s, p.eps_m_s2, p.disturbance_bound_n), (3.0, 10.0, 0.01, 5.0));
+        assert_eq!((p.boundary_layer_m_s, p.integral_per_s2), (0.0, 0.0));
+        assert!(c.preset("nope").unwrap_err().contains("default, paper"));
+    }
+
+    #[test]
+    fn bad_gain_names_key_and_range() {
+        let text = DEFAULT_CONTROL_TOML.replacen("c_per_s = 3.0", "c_per_s = -3.0", 1);
+        let e = ControlConfig::from_toml_str(&text, Path::new("c.toml")).unwrap_err().to_string();
+        assert!(e.contains("c.toml") && e.contains("presets.paper.c_per_s"), "{e}");
+    }
+}

@@ -1,0 +1,150 @@
+//! The static feedforward `p_ff = f_gp(f_xg(X_d))` (paper end of section 2.1.2) and its
+//! contact-aware form (paper section 2.2; MODEL.md section 5), as a stage: a desired trajectory
+//! sample and its time in, a setpoint out.
+//!
+//! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution, and
+//! `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shape is swept against the obstacles
+//! (spheres of radius r_s along the backbone, [`detect_contact`]); where it overlaps, the
+//! contact-aware equilibrium ([`ContactStatics`]) gives the pressures that hold the tip at X_d
+//! with the arm resting on the obstacle.
+
+use nalgebra::{DVector, Vector3};
+
+use crate::config::Params;
+use crate::model::arm::ArmModel;
+use crate::model::contact::{ContactPoint, ContactStatics, detect_contact};
+use crate::model::obstacle::Obstacle;
+use crate::model::statics::InverseStatics;
+use crate::trajectory::TrajectorySample;
+
+/// Which feedforward model runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeedforwardModel {
+    /// The static model without contact (MODEL.md section 4).
+    Static,
+    /// The static model with contact constraints (MODEL.md section 5).
+    ContactAware,
+}
+
+/// The contact state of a setpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactState {
+    /// Segment a of the controller's model that touches.
+    pub segment: usize,
+    /// Arc fraction s_c of the touch.
+    pub fraction: f64,
+    /// Contact point on the obstacle, m.
+    pub point_m: Vector3<f64>,
+    /// Normal force of the contact-aware solve, N (0 for the static model, which only detects).
+    pub normal_force_n: f64,
+}
+
+/// A setpoint: the desired motion at a time and the feedforward that goes with it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setpoint {
+    /// Time the setpoint is for, s.
+    pub t_s: f64,
+    /// X_d, m.
+    pub position_m: Vector3<f64>,
+    /// X_d', m/s.
+    pub velocity_m_s: Vector3<f64>,
+    /// X_d'', m/s^2.
+    pub acceleration_m_s2: Vector3<f64>,
+    /// q_ff of the controller's model (n segments).
+    pub q_ff: DVector<f64>,
+    /// p_ff, Pa.
+    pub p_ff_pa: DVector<f64>,
+    /// Detected contact (with the static model: detected but not compensated).
+    pub contact: Option<ContactState>,
+    /// Tip residual of the solve, m.
+    pub residual_m: f64,
+    /// A chamber sits on the margin band.
+    pub bound_active: bool,
+    /// X_d is not a reachable equilibrium: q_ff is the nearest one.
+    pub unreachable: bool,
+}
+
+/// The feedforward stage.
+#[derive(Debug, Clone)]
+pub struct Feedforward {
+    inverse: InverseStatics,
+    contact: ContactStatics,
+    obstacles: Vec<Obstacle>,
+    model_kind: FeedforwardModel,
+    q_prev: DVector<f64>,
+    radius: f64,
+}
+
+impl Feedforward {
+    /// A feedforward on the controller's model of `params`, with known `obstacles`.
+    pub fn new(params: &Params, obstacles: Vec<Obstacle>, model_kind: FeedforwardModel) -> Self {
+        let model = ArmModel::controller(&params.arm);
+        let q_prev = model.straight(params.arm.work_length_m);
+        Self {
+            radius: model.contact_radius_m,
+            contact: ContactStatics::new(model.clone(), params.feedforward.max_iterations.min(100)),
+            inverse: InverseStatics::new(model, params.feedforward.clone()),
+            obstacles,
+            model_kind,
+            q_prev,
+        }
+    }
+
+    /// The controller's model.
+    pub fn model(&self) -> &ArmModel {
+        self.inverse.model()
+    }
+
+    /// The setpoint for time `t_s` and desired motion `desired`.
+    pub fn setpoint(&mut self, t_s: f64, desired: &TrajectorySample) -> Setpoint {
+        let sol = self.inverse.solve(&desired.position, &self.q_prev);
+        if sol.q.iter().all(|v| v.is_finite()) {
+            self.q_prev = sol.q.clone();
+        }
+        let mut sp = Setpoint {
+            t_s,
+            position_m: desired.position,
+            velocity_m_s: desired.velocity,
+            acceleration_m_s2: desired.acceleration,
+            q_ff: sol.q.clone(),
+            p_ff_pa: sol.pressures_pa.clone(),
+            contact: None,
+            residual_m: sol.residual_m,
+            bound_active: sol.bound_active,
+            unreachable: !sol.reachable,
+        };
+        if self.obstacles.is_empty() {
+            return sp;
+        }
+        let Some(touch) = detect_contact(&sol.q, self.radius, &self.obstacles) else {
+            return sp;
+        };
+        sp.contact = Some(ContactState {
+            segment: touch.segment,
+            fraction: touch.fraction,
+            point_m: touch.surface_point_m,
+            normal_force_n: 0.0,
+        });
+        if self.model_kind == FeedforwardModel::ContactAware {
+            self.contact_aware(&mut sp, &touch, &sol.q, &sol.pressures_pa);
+        }
+        sp
+    }
+
+    fn contact_aware(&self, sp: &mut Setpoint, touch: &ContactPoint, q0: &DVector<f64>, p0: &DVector<f64>) {
+        let obstacle = &self.obstacles[touch.obstacle];
+        let cs = self.contact.solve(&sp.position_m, touch, obstacle, q0, p0);
+        let finite = cs.pressures_pa.iter().chain(cs.q_merged.iter()).all(|v| v.is_finite());
+        if finite && cs.tip_residual_m < 1e-4 {
+            sp.p_ff_pa = cs.pressures_pa;
+            sp.q_ff = cs.q_merged;
+            sp.residual_m = cs.tip_residual_m;
+            sp.contact = Some(ContactState {
+                segment: touch.segment,
+                fraction: touch.fraction,
+                point_m: cs.surface_point_m,
+                normal_force_n: cs.normal_force_n,
+            });
+        }
+    }
+}
