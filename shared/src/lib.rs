@@ -10,3 +10,4 @@ pub mod config;
 pub mod model;
 pub mod msg;
 pub mod services;
+pub mod telemetry;

@@ -1,0 +1,70 @@
+//! Process-wide logging: `tracing` with `tracing-subscriber`'s `EnvFilter`, to stderr.
+//!
+//! `RUST_LOG` selects what is printed (default `info`), e.g. `RUST_LOG=softarm=debug` or
+//! `RUST_LOG=debug`. iceoryx2's own log is routed into `tracing` (feature `tracing` of the
+//! crate, target `iceoryx2_bb_loggers::tracing`); iceoryx2 filters by its own level before
+//! that, so [`init`] sets it to the most verbose level the filter lets through. That is how
+//! iceoryx2's debug-level reasons (e.g. why a service's types are incompatible) become visible
+//! with `RUST_LOG=debug`.
+
+use std::sync::OnceLock;
+
+use iceoryx2::prelude::LogLevel;
+use tracing::level_filters::LevelFilter;
+use tracing_subscriber::EnvFilter;
+
+/// Filter used when `RUST_LOG` is unset or invalid.
+pub const DEFAULT_FILTER: &str = "info";
+
+/// Installs the global subscriber for the process `name`; later calls do nothing (safe in
+/// tests, where every test may call it). Returns whether this call installed it.
+pub fn init(name: &str) -> bool {
+    static INSTALLED: OnceLock<bool> = OnceLock::new();
+    let mut first = false;
+    INSTALLED.get_or_init(|| {
+        first = true;
+        let filter =
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER));
+        iceoryx2::prelude::set_log_level(iceoryx_level(filter.max_level_hint()));
+        let installed = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .try_init()
+            .is_ok();
+        if installed {
+            tracing::debug!(process = name, "telemetry initialised");
+        }
+        installed
+    });
+    first
+}
+
+/// The iceoryx2 log level that forwards everything `hint` would print.
+fn iceoryx_level(hint: Option<LevelFilter>) -> LogLevel {
+    match hint {
+        Some(LevelFilter::TRACE) | None => LogLevel::Trace,
+        Some(LevelFilter::DEBUG) => LogLevel::Debug,
+        Some(LevelFilter::INFO) => LogLevel::Info,
+        Some(LevelFilter::WARN) => LogLevel::Warn,
+        Some(LevelFilter::ERROR) => LogLevel::Error,
+        Some(_) => LogLevel::Fatal,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn init_twice_is_harmless() {
+        init("test-a");
+        assert!(!init("test-b"), "the second call must not install again");
+    }
+
+    #[test]
+    fn iceoryx_level_follows_the_filter() {
+        assert_eq!(iceoryx_level(Some(LevelFilter::DEBUG)), LogLevel::Debug);
+        assert_eq!(iceoryx_level(Some(LevelFilter::WARN)), LogLevel::Warn);
+        assert_eq!(iceoryx_level(Some(LevelFilter::OFF)), LogLevel::Fatal);
+    }
+}
