@@ -925,6 +925,23 @@ mod tests {
 
     const TIMEOUT: Duration = Duration::from_secs(10);
 
+    /// Removes a test run's files when the test ends, failed or not.
+    struct PrefixGuard(String);
+    impl Drop for PrefixGuard {
+        fn drop(&mut self) {
+            let _ = cleanup_prefix(&self.0);
+        }
+    }
+
+    /// Kills and reaps a child process when the test ends, failed or not.
+    struct ChildGuard(std::process::Child);
+    impl Drop for ChildGuard {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+
     /// Sends one sample through the raw ports of `S` and one through [`Sender`]/[`Receiver`],
     /// waking the listener each time; then checks that the run leaves no file behind.
     fn round_trip<S: ServiceSpec>(first: S::Payload, second: S::Payload)
@@ -932,6 +949,7 @@ mod tests {
         S::Payload: PartialEq,
     {
         let cfg = RunConfig::unique("rt");
+        let _guard = PrefixGuard(cfg.prefix().to_string());
         {
             let bus = Bus::new("round-trip", &cfg).expect("node");
             let publisher = bus.open_publisher::<S>().expect("publisher");
@@ -1129,6 +1147,7 @@ mod tests {
     #[test]
     fn wrong_payload_or_qos_is_refused_with_a_readable_error() {
         let cfg = RunConfig::unique("wrong");
+        let _guard = PrefixGuard(cfg.prefix().to_string());
         {
             let bus = Bus::new("wrong", &cfg).expect("node");
             let _marker = bus.open_publisher::<MarkerService>().expect("publisher");
@@ -1190,7 +1209,9 @@ mod tests {
         use std::io::BufRead as _;
         let cfg = RunConfig::unique("kill");
         let exe = std::env::current_exe().expect("test binary");
-        let mut child = std::process::Command::new(exe)
+        // Declared before the child's guard, so dropped after it: cleanup after the kill.
+        let _guard = PrefixGuard(cfg.prefix().to_string());
+        let child = std::process::Command::new(exe)
             .args([
                 "--exact",
                 "services::tests::child_holds_ports_until_killed",
@@ -1202,14 +1223,15 @@ mod tests {
             .stdout(std::process::Stdio::piped())
             .spawn()
             .expect("spawn child");
-        let stdout = child.stdout.take().expect("child stdout");
+        let mut child = ChildGuard(child);
+        let stdout = child.0.stdout.take().expect("child stdout");
         let ready = std::io::BufReader::new(stdout)
             .lines()
             .map_while(std::result::Result::ok)
             // libtest prints `test <name> ... ` before the output, on the same line.
             .any(|l| l.contains(CHILD_READY));
-        child.kill().expect("SIGKILL");
-        child.wait().expect("reap child");
+        child.0.kill().expect("SIGKILL");
+        child.0.wait().expect("reap child");
         assert!(ready, "the child never reported {CHILD_READY}");
 
         let left = files_of_prefix(cfg.prefix()).expect("list");
