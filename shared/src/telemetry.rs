@@ -5,7 +5,9 @@
 //! crate, target `iceoryx2_bb_loggers::tracing`); iceoryx2 filters by its own level before
 //! that, so [`init`] sets it to the most verbose level the filter lets through. That is how
 //! iceoryx2's debug-level reasons (e.g. why a service's types are incompatible) become visible
-//! with `RUST_LOG=debug`.
+//! with `RUST_LOG=debug`. Those records carry an `origin` field holding a full `Debug` dump of
+//! the iceoryx2 builder (kilobytes each); `RUST_LOG=debug,iceoryx2_bb_loggers=info` keeps them
+//! out.
 
 use std::sync::OnceLock;
 
