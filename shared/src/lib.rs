@@ -5,7 +5,8 @@
 //! Considers Environment Contact Constraints" as fixed by `MODEL.md` (see `docs/model.md`):
 //! kinematics, statics, dynamics and contact ([`model`]), the simulated plant ([`plant`]) with
 //! its pressure actuator ([`actuator`]) and camera ([`camera`]), the estimator ([`estimate`]),
-//! the feedforward and the sliding mode controller ([`control`]), trajectories and scenarios.
+//! the feedforward and the sliding mode controller ([`control`]), trajectories and scenarios,
+//! and the shared-memory pipeline's samples ([`msg`]) and services ([`services`]).
 //! Every stage is a plain struct with a `step`: inputs and time in, outputs out.
 
 pub mod actuator;
@@ -14,6 +15,9 @@ pub mod config;
 pub mod control;
 pub mod estimate;
 pub mod model;
+pub mod msg;
 pub mod plant;
 pub mod scenario;
+pub mod services;
+pub mod telemetry;
 pub mod trajectory;
