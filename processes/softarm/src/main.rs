@@ -3,6 +3,7 @@
 
 mod bench;
 mod plant_cmd;
+mod simulate;
 
 use std::path::PathBuf;
 
@@ -30,6 +31,9 @@ enum Command {
     /// Run the simulated plant from rest with constant chamber pressures and print where the
     /// tip settles.
     Plant(plant_cmd::PlantArgs),
+    /// Run a scenario closed-loop in one process (plant, actuator, camera, estimator,
+    /// feedforward, controller) and print its error table beside the paper's.
+    Simulate(simulate::SimulateArgs),
     /// Measure the cost of the model's computations (medians over many runs) and the plant's
     /// real-time factor.
     Bench(bench::BenchArgs),
@@ -49,6 +53,7 @@ fn main() -> std::process::ExitCode {
     let result = load_params(cli.config.as_ref()).and_then(|params| match cli.command {
         Command::Plant(args) => plant_cmd::run(&params, &args),
         Command::Bench(args) => bench::run(&params, &args),
+        Command::Simulate(args) => simulate::run(&params, &args),
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

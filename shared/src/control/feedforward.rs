@@ -131,10 +131,20 @@ impl Feedforward {
         sp
     }
 
-    fn contact_aware(&self, sp: &mut Setpoint, touch: &ContactPoint, q0: &DVector<f64>, p0: &DVector<f64>) {
+    fn contact_aware(
+        &self,
+        sp: &mut Setpoint,
+        touch: &ContactPoint,
+        q0: &DVector<f64>,
+        p0: &DVector<f64>,
+    ) {
         let obstacle = &self.obstacles[touch.obstacle];
         let cs = self.contact.solve(&sp.position_m, touch, obstacle, q0, p0);
-        let finite = cs.pressures_pa.iter().chain(cs.q_merged.iter()).all(|v| v.is_finite());
+        let finite = cs
+            .pressures_pa
+            .iter()
+            .chain(cs.q_merged.iter())
+            .all(|v| v.is_finite());
         if finite && cs.tip_residual_m < 1e-4 {
             sp.p_ff_pa = cs.pressures_pa;
             sp.q_ff = cs.q_merged;

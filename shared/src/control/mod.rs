@@ -1,6 +1,7 @@
 //! Control stages: the feedforward and the sliding mode controller, and their settings
 //! (`launch/control.toml`).
 
+pub mod controller;
 pub mod feedforward;
 pub mod smc;
 
@@ -88,7 +89,10 @@ mod tests {
     fn default_control_file_loads_with_the_paper_preset_exactly() {
         let c = ControlConfig::default_control();
         let p = c.preset("paper").expect("paper preset");
-        assert_eq!((p.c_per_s, p.k_per_s, p.eps_m_s2, p.disturbance_bound_n), (3.0, 10.0, 0.01, 5.0));
+        assert_eq!(
+            (p.c_per_s, p.k_per_s, p.eps_m_s2, p.disturbance_bound_n),
+            (3.0, 10.0, 0.01, 5.0)
+        );
         assert_eq!((p.boundary_layer_m_s, p.integral_per_s2), (0.0, 0.0));
         assert!(c.preset("nope").unwrap_err().contains("default, paper"));
     }
@@ -96,7 +100,12 @@ mod tests {
     #[test]
     fn bad_gain_names_key_and_range() {
         let text = DEFAULT_CONTROL_TOML.replacen("c_per_s = 3.0", "c_per_s = -3.0", 1);
-        let e = ControlConfig::from_toml_str(&text, Path::new("c.toml")).unwrap_err().to_string();
-        assert!(e.contains("c.toml") && e.contains("presets.paper.c_per_s"), "{e}");
+        let e = ControlConfig::from_toml_str(&text, Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("presets.paper.c_per_s"),
+            "{e}"
+        );
     }
 }

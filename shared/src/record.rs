@@ -1,0 +1,329 @@
+//! Run logs: framed, checksummed bincode records, readable up to the last complete record.
+//!
+//! File layout: the 8-byte magic `SOFTARM` + format byte, a little-endian `u32` format
+//! version, then records. Each record is a little-endian `u32` payload length, a `u32` CRC-32
+//! of the payload, and the payload: one [`Record`] in bincode's standard configuration. The first
+//! record is a [`Record::Header`]. A reader stops at the first incomplete or corrupt record and
+//! says so ([`LogContents::tail_cut`]), so a log cut by a crash loses at most the record being
+//! written.
+
+use std::io::{BufWriter, Read, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::obstacle::Obstacle;
+use crate::scenario::Scenario;
+use crate::sim::{Sensing, TickRecord};
+
+/// File magic: "SOFTARM" and a format byte.
+pub const MAGIC: [u8; 8] = *b"SOFTARM\x01";
+/// Format version of the records.
+pub const VERSION: u32 = 1;
+/// Largest record accepted by the reader, bytes (a corrupt length is not an allocation).
+pub const MAX_RECORD_BYTES: u32 = 16 << 20;
+
+/// Errors of reading or writing logs.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// IO failure.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// Not a softarm log, or another version.
+    #[error("not a softarm log of version {VERSION}: {0}")]
+    Format(String),
+    /// Encoding failure.
+    #[error("cannot encode a record: {0}")]
+    Encode(String),
+}
+
+/// What a log is about.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogHeader {
+    /// The program that wrote it (`softarm simulate`, the recorder, ...).
+    pub writer: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Sensing condition (`ideal` or `camera`).
+    pub sensing: String,
+    /// Gain preset.
+    pub preset: String,
+    /// Seed.
+    pub seed: u64,
+    /// Settled window of the scenario, s.
+    pub settled_window_s: (f64, f64),
+    /// Obstacles of the scenario, for plots.
+    pub obstacles: Vec<Obstacle>,
+    /// The paper's reference errors (x mean, x peak, z mean, z peak), m, and the figure.
+    pub paper: ([f64; 4], String),
+    /// Segments of the plant configuration recorded in ticks.
+    pub plant_segments: usize,
+}
+
+/// One record of a log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Record {
+    /// The header (first record).
+    Header(LogHeader),
+    /// One control tick of an in-process run.
+    Tick(TickRecord),
+}
+
+/// Writes records to a log.
+pub struct LogWriter<W: Write> {
+    out: W,
+    records: u64,
+}
+
+impl<W: Write> LogWriter<W> {
+    /// Starts a log on `out` with `header`.
+    pub fn new(mut out: W, header: LogHeader) -> Result<Self, RecordError> {
+        out.write_all(&MAGIC)?;
+        out.write_all(&VERSION.to_le_bytes())?;
+        let mut w = Self { out, records: 0 };
+        w.write(&Record::Header(header))?;
+        Ok(w)
+    }
+
+    /// Appends one record.
+    pub fn write(&mut self, record: &Record) -> Result<(), RecordError> {
+        let payload = bincode::serde::encode_to_vec(record, bincode::config::standard())
+            .map_err(|e| RecordError::Encode(e.to_string()))?;
+        let len = u32::try_from(payload.len())
+            .ok()
+            .filter(|l| *l <= MAX_RECORD_BYTES)
+            .ok_or_else(|| RecordError::Encode(format!("record of {} bytes", payload.len())))?;
+        self.out.write_all(&len.to_le_bytes())?;
+        self.out
+            .write_all(&crc32fast::hash(&payload).to_le_bytes())?;
+        self.out.write_all(&payload)?;
+        self.records += 1;
+        Ok(())
+    }
+
+    /// Flushes buffered records.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.flush()?;
+        Ok(())
+    }
+
+    /// Records written (header included).
+    pub fn records(&self) -> u64 {
+        self.records
+    }
+}
+
+/// Everything read from a log.
+#[derive(Debug, Clone)]
+pub struct LogContents {
+    /// The header.
+    pub header: LogHeader,
+    /// The records after the header.
+    pub records: Vec<Record>,
+    /// True if the file ended inside a record or a record failed its checksum: what follows
+    /// was dropped.
+    pub tail_cut: bool,
+}
+
+impl LogContents {
+    /// The tick records.
+    pub fn ticks(&self) -> impl Iterator<Item = &TickRecord> {
+        self.records.iter().filter_map(|r| match r {
+            Record::Tick(t) => Some(t),
+            _ => None,
+        })
+    }
+}
+
+/// Reads a log up to its last complete record.
+pub fn read_log(path: &Path) -> Result<LogContents, RecordError> {
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?.read_to_end(&mut bytes)?;
+    parse_log(&bytes)
+}
+
+/// Parses a log held in memory.
+pub fn parse_log(bytes: &[u8]) -> Result<LogContents, RecordError> {
+    if bytes.len() < 12 || bytes[..8] != MAGIC {
+        return Err(RecordError::Format("missing the SOFTARM magic".into()));
+    }
+    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    if version != VERSION {
+        return Err(RecordError::Format(format!("file has version {version}")));
+    }
+    let mut pos = 12;
+    let mut records = Vec::new();
+    let mut tail_cut = false;
+    while pos < bytes.len() {
+        if bytes.len() - pos < 8 {
+            tail_cut = true;
+            break;
+        }
+        let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
+        let crc = u32::from_le_bytes([
+            bytes[pos + 4],
+            bytes[pos + 5],
+            bytes[pos + 6],
+            bytes[pos + 7],
+        ]);
+        let start = pos + 8;
+        if len > MAX_RECORD_BYTES || bytes.len() - start < len as usize {
+            tail_cut = true;
+            break;
+        }
+        let payload = &bytes[start..start + len as usize];
+        if crc32fast::hash(payload) != crc {
+            tail_cut = true;
+            break;
+        }
+        match bincode::serde::decode_from_slice::<Record, _>(payload, bincode::config::standard()) {
+            Ok((r, _)) => records.push(r),
+            Err(_) => {
+                tail_cut = true;
+                break;
+            }
+        }
+        pos = start + len as usize;
+    }
+    let mut it = records.into_iter();
+    let header = match it.next() {
+        Some(Record::Header(h)) => h,
+        _ => {
+            return Err(RecordError::Format(
+                "the first record is not a header".into(),
+            ));
+        }
+    };
+    Ok(LogContents {
+        header,
+        records: it.collect(),
+        tail_cut,
+    })
+}
+
+/// Writes the log of an in-process run.
+pub fn write_run_log(
+    path: &Path,
+    sc: &Scenario,
+    sensing: Sensing,
+    preset: &str,
+    seed: u64,
+    ticks: &[TickRecord],
+) -> Result<(), RecordError> {
+    let f = std::fs::File::create(path)?;
+    let header = LogHeader {
+        writer: format!("softarm simulate {}", env!("CARGO_PKG_VERSION")),
+        scenario: sc.name.clone(),
+        sensing: sensing.name().into(),
+        preset: preset.into(),
+        seed,
+        settled_window_s: sc.settled_window_s(),
+        obstacles: sc.obstacles.clone(),
+        paper: (
+            [
+                sc.paper.x.mean_abs,
+                sc.paper.x.peak_abs,
+                sc.paper.z.mean_abs,
+                sc.paper.z.peak_abs,
+            ],
+            sc.paper_figure.clone(),
+        ),
+        plant_segments: ticks.first().map_or(0, |t| t.q_plant.len() / 3),
+    };
+    let mut w = LogWriter::new(BufWriter::new(f), header)?;
+    for t in ticks {
+        w.write(&Record::Tick(t.clone()))?;
+    }
+    w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> LogHeader {
+        LogHeader {
+            writer: "test".into(),
+            scenario: "reach".into(),
+            sensing: "ideal".into(),
+            preset: "default".into(),
+            seed: 7,
+            settled_window_s: (2.0, 4.0),
+            obstacles: vec![],
+            paper: ([0.0; 4], "Fig. 7".into()),
+            plant_segments: 4,
+        }
+    }
+
+    fn tick(t: f64) -> TickRecord {
+        TickRecord {
+            t_s: t,
+            desired_m: [t, 0.0, 0.5],
+            tip_m: [t, 0.1, 0.5],
+            estimate_m: [0.0; 3],
+            command_pa: [1e5; 6],
+            feedforward_pa: [1e5; 6],
+            chamber_pa: [1e5; 6],
+            q_plant: vec![0.1; 12],
+            saturated: false,
+            contact: false,
+            contact_force_n: [0.0; 3],
+        }
+    }
+
+    fn log_bytes(n: usize) -> Vec<u8> {
+        let mut w = LogWriter::new(Vec::new(), header()).expect("header");
+        for k in 0..n {
+            w.write(&Record::Tick(tick(k as f64))).expect("write");
+        }
+        w.out
+    }
+
+    #[test]
+    fn log_round_trips() {
+        let bytes = log_bytes(5);
+        let log = parse_log(&bytes).expect("parse");
+        assert_eq!(log.header, header());
+        assert_eq!(log.ticks().count(), 5);
+        assert!(!log.tail_cut);
+        assert_eq!(log.ticks().nth(3), Some(&tick(3.0)));
+    }
+
+    /// A log cut anywhere reads up to its last complete record and reports the cut.
+    #[test]
+    fn truncated_log_reads_up_to_last_complete_record() {
+        let bytes = log_bytes(10);
+        let full = parse_log(&bytes).expect("parse");
+        for cut in (bytes.len() - 300)..bytes.len() {
+            let log = parse_log(&bytes[..cut]).expect("parse prefix");
+            assert!(log.tail_cut, "cut at {cut} not reported");
+            assert!(log.records.len() < full.records.len());
+            for (a, b) in log.records.iter().zip(full.records.iter()) {
+                assert_eq!(a, b);
+            }
+        }
+    }
+
+    #[test]
+    fn corrupt_record_stops_the_read() {
+        let mut bytes = log_bytes(10);
+        let n = bytes.len();
+        bytes[n - 20] ^= 0xff;
+        let log = parse_log(&bytes).expect("parse");
+        assert!(log.tail_cut);
+        assert_eq!(log.records.len(), 9);
+    }
+
+    #[test]
+    fn foreign_file_is_refused() {
+        assert!(parse_log(b"not a log at all").is_err());
+        let mut bytes = log_bytes(1);
+        bytes[8] = 99;
+        assert!(
+            parse_log(&bytes)
+                .unwrap_err()
+                .to_string()
+                .contains("version 99")
+        );
+    }
+}

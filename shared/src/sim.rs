@@ -1,0 +1,382 @@
+//! The offline closed-loop simulation: plant, actuator, camera, estimator, feedforward and
+//! controller composed in one process, deterministically (the same seed gives the same run).
+//!
+//! A run starts with the arm held at the trajectory's start point by the same loop for
+//! [`PREROLL_S`] (not recorded or scored), from rest under the start point's feedforward: the
+//! rig's equivalent of waiting at the start pose before a run. Time 0 of the records is the
+//! start of the trajectory.
+//!
+//! Order of one control tick k at `t_k = k / rate`:
+//! 1. the plant's true state at `t_k`;
+//! 2. the camera observes it (capturing a frame if an instant has come) and delivers every
+//!    frame whose delivery time is `<= t_k`; the estimator's filter takes each;
+//! 3. the tip estimate: the truth at `t_k` ("ideal") or the filter's state at its last frame
+//!    ("camera"), extrapolated to `t_k` by the controller;
+//! 4. the feedforward's setpoint for `t_k`;
+//! 5. the controller's command, held by the plant (through the actuator) until `t_{k+1}`.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Camera;
+use crate::config::Params;
+use crate::control::ControlConfig;
+use crate::control::controller::{ControlMode, Controller, TipState};
+use crate::control::feedforward::{Feedforward, FeedforwardModel};
+use crate::estimate::TipFilter;
+use crate::model::arm::{ArmModel, Statics};
+use crate::model::statics::solve_equilibrium;
+use crate::plant::{Disturbance, Plant, PlantError, Surface};
+use crate::scenario::{ControllerMode, FeedforwardKind, Scenario};
+
+/// What the controller sees of the tip (MODEL.md section 8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sensing {
+    /// The true tip position and velocity (the paper's simulation).
+    Ideal,
+    /// The simulated camera and the estimator (what the rig sees).
+    Camera,
+}
+
+impl Sensing {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Sensing::Ideal => "ideal",
+            Sensing::Camera => "camera",
+        }
+    }
+}
+
+/// One control tick of a run, as recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TickRecord {
+    /// Tick time, s.
+    pub t_s: f64,
+    /// Desired tip position X_d, m.
+    pub desired_m: [f64; 3],
+    /// True tip position, m.
+    pub tip_m: [f64; 3],
+    /// Tip estimate used by the controller, m.
+    pub estimate_m: [f64; 3],
+    /// Commanded chamber pressures, Pa.
+    pub command_pa: [f64; 6],
+    /// Feedforward pressures, Pa.
+    pub feedforward_pa: [f64; 6],
+    /// Actual chamber pressures, Pa.
+    pub chamber_pa: [f64; 6],
+    /// The plant's configuration (l, ux, uy per segment).
+    pub q_plant: Vec<f64>,
+    /// True if the command saturated.
+    pub saturated: bool,
+    /// True if the feedforward detected contact.
+    pub contact: bool,
+    /// Total contact force on the plant, N.
+    pub contact_force_n: [f64; 3],
+}
+
+/// Mean and peak absolute error of one axis, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AxisStats {
+    /// Mean of |measured - desired|, m.
+    pub mean_abs: f64,
+    /// Peak of |measured - desired|, m.
+    pub peak_abs: f64,
+}
+
+/// Errors per axis over a window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WindowErrors {
+    /// x axis.
+    pub x: AxisStats,
+    /// y axis.
+    pub y: AxisStats,
+    /// z axis.
+    pub z: AxisStats,
+}
+
+/// The metrics of a run (MODEL.md section 8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Whole run.
+    pub whole: WindowErrors,
+    /// Settled part.
+    pub settled: WindowErrors,
+    /// Relative errors of the whole run per axis: mean and peak abs error divided by the
+    /// largest |desired coordinate| of the run (the paper divides by the desired coordinate,
+    /// undefined where it is 0).
+    pub relative: [[f64; 2]; 3],
+    /// Highest commanded pressure, Pa.
+    pub max_pressure_pa: f64,
+    /// Fraction of ticks whose command saturated.
+    pub saturated_fraction: f64,
+    /// RMS over ticks and chambers of the command's tick-to-tick change, Pa.
+    pub chatter_rms_pa: f64,
+    /// Deepest contact force seen, N.
+    pub peak_contact_force_n: f64,
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Every tick.
+    pub ticks: Vec<TickRecord>,
+    /// Its metrics.
+    pub metrics: Metrics,
+}
+
+/// Errors of a simulation.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The plant diverged.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// The scenario's start is not an equilibrium the plant can hold.
+    #[error("the plant has no equilibrium under the start feedforward (residual {0})")]
+    NoStart(f64),
+    /// An unknown gain preset.
+    #[error("{0}")]
+    Preset(String),
+}
+
+impl Surface for crate::model::obstacle::Obstacle {
+    fn sphere_contact(&self, centre: &Vector3<f64>, radius: f64) -> Option<(f64, Vector3<f64>)> {
+        self.sphere_penetration(centre, radius)
+            .map(|p| (p.depth, p.normal))
+    }
+}
+
+fn arr3(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn arr6(v: &[f64]) -> [f64; 6] {
+    let mut a = [0.0; 6];
+    for (d, s) in a.iter_mut().zip(v) {
+        *d = *s;
+    }
+    a
+}
+
+/// Closed-loop hold at the start point before the trajectory starts, s.
+pub const PREROLL_S: f64 = 3.0;
+
+/// Everything one run needs.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Base parameters (the scenario's overrides are applied on top).
+    pub params: Params,
+    /// Controller settings.
+    pub control: ControlConfig,
+    /// Gain preset name.
+    pub preset: String,
+    /// Sensing condition.
+    pub sensing: Sensing,
+    /// Seed of every random draw (the scenario's seed unless overridden).
+    pub seed: u64,
+}
+
+/// Runs one scenario in process.
+pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
+    let params = spec.scenario.params(&spec.params);
+    let sc = &spec.scenario;
+    let gains = spec
+        .control
+        .preset(&spec.preset)
+        .map_err(SimError::Preset)?
+        .clone();
+    let dt = 1.0 / spec.control.rate_hz;
+    let model_kind = match sc.controller.feedforward {
+        FeedforwardKind::Static => FeedforwardModel::Static,
+        FeedforwardKind::ContactAware => FeedforwardModel::ContactAware,
+    };
+    let mode = match sc.controller.mode {
+        ControllerMode::FeedforwardOnly => ControlMode::FeedforwardOnly,
+        ControllerMode::Smc => ControlMode::SlidingMode,
+    };
+    let mut ff = Feedforward::new(&params, sc.obstacles.clone(), model_kind);
+    let mut ctrl = Controller::new(&params, gains, mode);
+    let traj = sc.trajectory();
+    // Start: the plant at rest under the feedforward of the start point.
+    let sp0 = ff.setpoint(0.0, &traj.sample(0.0));
+    let plant_model = ArmModel::plant(&params.arm, &params.plant);
+    let mut st = Statics::new(plant_model.clone());
+    let eq = solve_equilibrium(
+        &mut st,
+        sp0.p_ff_pa.as_slice(),
+        &plant_model.straight(params.arm.work_length_m),
+        1e-9,
+        200,
+    );
+    if !eq.converged {
+        return Err(SimError::NoStart(eq.residual));
+    }
+    let mut plant = Plant::new(&params, eq.q, sp0.p_ff_pa.as_slice());
+    for ob in &sc.obstacles {
+        plant.add_obstacle(Box::new(ob.clone()));
+    }
+    if let Some(d) = &sc.disturbance {
+        plant.set_disturbance(Some(Disturbance {
+            force_n: d.force_n,
+            start_s: d.start_s + PREROLL_S,
+            end_s: d.end_s.map_or(f64::INFINITY, |e| e + PREROLL_S),
+            arc_fraction: d.arc_fraction,
+        }));
+    }
+    let mut camera = Camera::new(&params.camera, spec.seed);
+    let mut filter = TipFilter::new(spec.control.tip_filter.clone());
+    let preroll = (PREROLL_S / dt).round() as usize;
+    let steps = preroll + (sc.duration_s / dt).round() as usize;
+    let mut ticks = Vec::with_capacity(steps + 1 - preroll);
+    let mut state = plant.state();
+    let mut last_estimate = TipState {
+        t_s: 0.0,
+        position_m: state.tip_m,
+        velocity_m_s: Vector3::zeros(),
+    };
+    for k in 0..=steps {
+        // Plant, camera and estimator run on the time since the pre-roll began; the trajectory
+        // and the records on the time since the trajectory began.
+        let t = k as f64 * dt;
+        let t_run = (k as f64 - preroll as f64) * dt;
+        let estimate = match spec.sensing {
+            Sensing::Ideal => TipState {
+                t_s: t,
+                position_m: state.tip_m,
+                velocity_m_s: state.tip_velocity_m_s,
+            },
+            Sensing::Camera => {
+                camera.observe(t, state.tip_m, state.tip_velocity_m_s);
+                for frame in camera.deliver_all(t) {
+                    let outcome =
+                        filter.update_at(t, frame.t_capture, frame.position, frame.velocity);
+                    if outcome.is_accepted() {
+                        if let Some(e) = filter.predict_at(frame.t_capture) {
+                            last_estimate = TipState {
+                                t_s: frame.t_capture,
+                                position_m: e.position,
+                                velocity_m_s: e.velocity,
+                            };
+                        }
+                    }
+                }
+                last_estimate
+            }
+        };
+        let sp = ff.setpoint(t_run, &traj.sample(t_run));
+        let out = ctrl.tick(t, dt, &estimate, &sp);
+        if k >= preroll {
+            ticks.push(TickRecord {
+                t_s: t_run,
+                desired_m: arr3(&sp.position_m),
+                tip_m: arr3(&state.tip_m),
+                estimate_m: arr3(&out.tip_m),
+                command_pa: arr6(&out.pressures_pa),
+                feedforward_pa: arr6(sp.p_ff_pa.as_slice()),
+                chamber_pa: arr6(&state.chamber_pa),
+                q_plant: state.q.as_slice().to_vec(),
+                saturated: out.saturated,
+                contact: sp.contact.is_some(),
+                contact_force_n: arr3(&state.contact_force_n),
+            });
+        }
+        if k < steps {
+            state = plant.step(&out.pressures_pa, dt)?;
+        }
+    }
+    let metrics = metrics(&ticks, sc.settled_window_s());
+    Ok(RunResult { ticks, metrics })
+}
+
+fn window(ticks: &[TickRecord], from: f64, to: f64) -> WindowErrors {
+    let mut sum = [0.0; 3];
+    let mut peak = [0.0f64; 3];
+    let mut n = 0usize;
+    for t in ticks
+        .iter()
+        .filter(|t| t.t_s >= from - 1e-9 && t.t_s <= to + 1e-9)
+    {
+        for a in 0..3 {
+            let e = (t.tip_m[a] - t.desired_m[a]).abs();
+            sum[a] += e;
+            peak[a] = peak[a].max(e);
+        }
+        n += 1;
+    }
+    let stats = |a: usize| AxisStats {
+        mean_abs: if n > 0 { sum[a] / n as f64 } else { 0.0 },
+        peak_abs: peak[a],
+    };
+    WindowErrors {
+        x: stats(0),
+        y: stats(1),
+        z: stats(2),
+    }
+}
+
+/// The metrics of recorded ticks with the settled window `(from, to)`.
+pub fn metrics(ticks: &[TickRecord], settled: (f64, f64)) -> Metrics {
+    let end = ticks.last().map_or(0.0, |t| t.t_s);
+    let whole = window(ticks, 0.0, end);
+    let settled = window(ticks, settled.0, settled.1);
+    let mut largest = [0.0f64; 3];
+    for t in ticks {
+        for a in 0..3 {
+            largest[a] = largest[a].max(t.desired_m[a].abs());
+        }
+    }
+    let axes = [whole.x, whole.y, whole.z];
+    let relative = std::array::from_fn(|a| {
+        if largest[a] > 0.0 {
+            [axes[a].mean_abs / largest[a], axes[a].peak_abs / largest[a]]
+        } else {
+            [0.0, 0.0]
+        }
+    });
+    let max_pressure_pa = ticks.iter().flat_map(|t| t.command_pa).fold(0.0, f64::max);
+    let saturated = ticks.iter().filter(|t| t.saturated).count();
+    let mut sq = 0.0;
+    let mut count = 0usize;
+    for w in ticks.windows(2) {
+        for c in 0..6 {
+            sq += (w[1].command_pa[c] - w[0].command_pa[c]).powi(2);
+            count += 1;
+        }
+    }
+    Metrics {
+        whole,
+        settled,
+        relative,
+        max_pressure_pa,
+        saturated_fraction: if ticks.is_empty() {
+            0.0
+        } else {
+            saturated as f64 / ticks.len() as f64
+        },
+        chatter_rms_pa: if count > 0 {
+            (sq / count as f64).sqrt()
+        } else {
+            0.0
+        },
+        peak_contact_force_n: ticks
+            .iter()
+            .map(|t| Vector3::from(t.contact_force_n).norm())
+            .fold(0.0, f64::max),
+    }
+}
+
+/// The default run of a scenario: default parameters, controller settings and preset.
+pub fn default_spec(scenario: Scenario, sensing: Sensing, preset: &str) -> RunSpec {
+    let seed = scenario.seed;
+    RunSpec {
+        scenario,
+        params: Params::default_arm(),
+        control: ControlConfig::default_control(),
+        preset: preset.to_string(),
+        sensing,
+        seed,
+    }
+}
