@@ -23,7 +23,7 @@ use crate::config::Params;
 use crate::control::ControlConfig;
 use crate::control::controller::{ControlMode, Controller, TipState};
 use crate::control::feedforward::{Feedforward, FeedforwardModel};
-use crate::estimate::TipFilter;
+use crate::estimate::Estimator;
 use crate::model::arm::{ArmModel, Statics};
 use crate::model::statics::solve_equilibrium;
 use crate::plant::{Disturbance, Plant, PlantError, Surface};
@@ -179,6 +179,37 @@ pub struct RunSpec {
     pub seed: u64,
 }
 
+/// The plant of a run at its start: at rest in the equilibrium under the start point's
+/// feedforward `p_start`, with the scenario's obstacles and disturbance (its times shifted by
+/// the pre-roll). The `rig-sim` process starts from the same.
+pub fn start_plant(params: &Params, sc: &Scenario, p_start: &[f64]) -> Result<Plant, SimError> {
+    let plant_model = ArmModel::plant(&params.arm, &params.plant);
+    let mut st = Statics::new(plant_model.clone());
+    let eq = solve_equilibrium(
+        &mut st,
+        p_start,
+        &plant_model.straight(params.arm.work_length_m),
+        1e-9,
+        200,
+    );
+    if !eq.converged {
+        return Err(SimError::NoStart(eq.residual));
+    }
+    let mut plant = Plant::new(params, eq.q, p_start);
+    for ob in &sc.obstacles {
+        plant.add_obstacle(Box::new(ob.clone()));
+    }
+    if let Some(d) = &sc.disturbance {
+        plant.set_disturbance(Some(Disturbance {
+            force_n: d.force_n,
+            start_s: d.start_s + PREROLL_S,
+            end_s: d.end_s.map_or(f64::INFINITY, |e| e + PREROLL_S),
+            arc_fraction: d.arc_fraction,
+        }));
+    }
+    Ok(plant)
+}
+
 /// Runs one scenario in process.
 pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
     let params = spec.scenario.params(&spec.params);
@@ -202,37 +233,15 @@ pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
     let traj = sc.trajectory();
     // Start: the plant at rest under the feedforward of the start point.
     let sp0 = ff.setpoint(0.0, &traj.sample(0.0));
-    let plant_model = ArmModel::plant(&params.arm, &params.plant);
-    let mut st = Statics::new(plant_model.clone());
-    let eq = solve_equilibrium(
-        &mut st,
-        sp0.p_ff_pa.as_slice(),
-        &plant_model.straight(params.arm.work_length_m),
-        1e-9,
-        200,
-    );
-    if !eq.converged {
-        return Err(SimError::NoStart(eq.residual));
-    }
-    let mut plant = Plant::new(&params, eq.q, sp0.p_ff_pa.as_slice());
-    for ob in &sc.obstacles {
-        plant.add_obstacle(Box::new(ob.clone()));
-    }
-    if let Some(d) = &sc.disturbance {
-        plant.set_disturbance(Some(Disturbance {
-            force_n: d.force_n,
-            start_s: d.start_s + PREROLL_S,
-            end_s: d.end_s.map_or(f64::INFINITY, |e| e + PREROLL_S),
-            arc_fraction: d.arc_fraction,
-        }));
-    }
+    let mut plant = start_plant(&params, sc, sp0.p_ff_pa.as_slice())?;
     let mut camera = Camera::new(&params.camera, spec.seed);
-    let mut filter = TipFilter::new(spec.control.tip_filter.clone());
+    let mut estimator = Estimator::new(spec.control.tip_filter.clone());
     let preroll = (PREROLL_S / dt).round() as usize;
     let steps = preroll + (sc.duration_s / dt).round() as usize;
     let mut ticks = Vec::with_capacity(steps + 1 - preroll);
     let mut state = plant.state();
-    let mut last_estimate = TipState {
+    // Before the first frame the controller holds the start pose's true tip at rest.
+    let start_estimate = TipState {
         t_s: 0.0,
         position_m: state.tip_m,
         velocity_m_s: Vector3::zeros(),
@@ -251,19 +260,9 @@ pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
             Sensing::Camera => {
                 camera.observe(t, state.tip_m, state.tip_velocity_m_s);
                 for frame in camera.deliver_all(t) {
-                    let outcome =
-                        filter.update_at(t, frame.t_capture, frame.position, frame.velocity);
-                    if outcome.is_accepted() {
-                        if let Some(e) = filter.predict_at(frame.t_capture) {
-                            last_estimate = TipState {
-                                t_s: frame.t_capture,
-                                position_m: e.position,
-                                velocity_m_s: e.velocity,
-                            };
-                        }
-                    }
+                    estimator.on_frame(t, frame.t_capture, frame.position, frame.velocity);
                 }
-                last_estimate
+                estimator.latest().unwrap_or(start_estimate)
             }
         };
         let sp = ff.setpoint(t_run, &traj.sample(t_run));

@@ -6,7 +6,10 @@
 //!   re-initialisation and latency compensation by prediction to the control tick. Its design
 //!   is documented in the module.
 
+pub mod stage;
 pub mod tip_filter;
+
+pub use stage::Estimator;
 
 pub use tip_filter::{
     InitCause, RejectReason, TipEstimate, TipFilter, TipFilterParams, UpdateOutcome,
