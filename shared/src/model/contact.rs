@@ -255,20 +255,37 @@ impl ContactStatics {
                 let rp = prob.residual(&zp);
                 jac.set_column(c, &((rp - &r) * (scale[c] / h)));
             }
-            let g = jac.transpose() * &r;
-            let hm = jac.transpose() * &jac;
+            let g_full = jac.transpose() * &r;
+            // Bounded variables (pressures at a limit, lambda at 0) whose descent direction
+            // points out of the box are held this iteration.
+            let held = |c: usize| -> bool {
+                if c >= nq && c < nq + np {
+                    (z[c] <= p_min && g_full[c] > 0.0) || (z[c] >= p_max && g_full[c] < 0.0)
+                } else if c == nq + np {
+                    z[c] <= 0.0 && g_full[c] > 0.0
+                } else {
+                    false
+                }
+            };
+            let free: Vec<usize> = (0..nz).filter(|&c| !held(c)).collect();
+            let jf = DMatrix::from_fn(r.len(), free.len(), |i, k| jac[(i, free[k])]);
+            let g = jf.transpose() * &r;
+            let hm = jf.transpose() * &jf;
             let mut accepted = false;
             for _ in 0..20 {
                 let mut hd = hm.clone();
-                for d in 0..nz {
+                for d in 0..free.len() {
                     hd[(d, d)] += mu * (1.0 + hm[(d, d)]);
                 }
                 let Some(ch) = hd.cholesky() else {
                     mu *= 10.0;
                     continue;
                 };
-                let dz = -ch.solve(&g);
-                let mut zt = &z + dz.component_mul(&scale);
+                let dzf = -ch.solve(&g);
+                let mut zt = z.clone();
+                for (k, &c) in free.iter().enumerate() {
+                    zt[c] += dzf[k] * scale[c];
+                }
                 project(&mut zt);
                 if zt.iter().any(|v| !v.is_finite()) {
                     mu *= 10.0;
@@ -323,5 +340,81 @@ impl ContactStatics {
             equilibrium_residual: eq_res,
             iterations,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Params;
+    use crate::model::kinematics::tip_position;
+    use crate::model::statics::InverseStatics;
+
+    fn capsule() -> Obstacle {
+        Obstacle::Capsule {
+            a: Vector3::new(-0.16, -0.3, 0.40),
+            b: Vector3::new(-0.16, 0.3, 0.40),
+            radius: 0.02,
+        }
+    }
+
+    /// The non-contact shape for the collide target overlaps the capsule (MODEL.md section 8:
+    /// "check that contact really happens"), and the straight start pose does not.
+    #[test]
+    fn collide_path_runs_into_the_capsule() {
+        let p = Params::default_arm();
+        let model = ArmModel::controller(&p.arm);
+        let mut inv = InverseStatics::new(model.clone(), p.feedforward.clone());
+        let start = inv.solve(&Vector3::new(0.0, 0.0, 0.56), &model.straight(0.56));
+        assert!(detect_contact(&start.q, p.arm.contact_radius_m, &[capsule()]).is_none());
+        let goal = inv.solve(&Vector3::new(-0.2, 0.0, 0.53), &start.q);
+        let c = detect_contact(&goal.q, p.arm.contact_radius_m, &[capsule()]).expect("contact");
+        assert!(c.depth_m > 0.01, "{c:?}");
+        assert!((c.surface_point_m.x + 0.16).abs() < 0.03, "{c:?}");
+    }
+
+    /// The contact-aware solve satisfies its equations: tip at X_d, the split point at r_s from
+    /// the obstacle, equilibrium of every arc with a pushing (lambda > 0) normal force, and
+    /// pressures inside the limits.
+    #[test]
+    fn contact_aware_solve_satisfies_its_residuals() {
+        let p = Params::default_arm();
+        let model = ArmModel::controller(&p.arm);
+        let mut inv = InverseStatics::new(model.clone(), p.feedforward.clone());
+        let target = Vector3::new(-0.2, 0.0, 0.53);
+        let nc = inv.solve(&target, &model.straight(0.56));
+        let ob = capsule();
+        let touch = detect_contact(&nc.q, p.arm.contact_radius_m, std::slice::from_ref(&ob)).expect("contact");
+        let solver = ContactStatics::new(model.clone(), 100);
+        let sol = solver.solve(&target, &touch, &ob, &nc.q, &nc.pressures_pa);
+        assert!(sol.converged, "{sol:?}");
+        assert!(sol.tip_residual_m < 1e-6 && sol.gap_residual_m < 1e-6, "{sol:?}");
+        assert!(sol.normal_force_n > 0.1, "the obstacle pushes: {sol:?}");
+        for pr in sol.pressures_pa.iter() {
+            assert!(*pr >= p.arm.p_min_pa && *pr <= p.arm.p_max_pa);
+        }
+        // Independent check of the tip through the merged n-segment shape: merging two arcs of
+        // different curvature is not exact, so only the split chain's own kinematics is exact.
+        let split = model.split(touch.segment, touch.fraction.clamp(0.05, 0.95));
+        let mut st = Statics::new(split);
+        st.update(&sol.q_split);
+        assert!((st.tip() - target).norm() < 1e-6);
+        let _ = tip_position(&sol.q_merged);
+    }
+
+    /// Splitting a segment keeps the chain's statics: a straight split chain has the same tip
+    /// and the same elastic energy as the unsplit one at the same shape.
+    #[test]
+    fn split_preserves_shape_and_energy() {
+        let p = Params::default_arm();
+        let model = ArmModel::controller(&p.arm);
+        let q = DVector::from_vec(vec![0.27, 0.3, -0.1, 0.28, -0.2, 0.05]);
+        let f = 0.4;
+        let split = model.split(0, f);
+        let qs = DVector::from_vec(vec![0.27 * f, 0.3 * f, -0.1 * f, 0.27 * (1.0 - f), 0.3 * (1.0 - f), -0.1 * (1.0 - f), 0.28, -0.2, 0.05]);
+        assert!((tip_position(&q) - tip_position(&qs)).norm() < 1e-12);
+        assert!((model.elastic_energy(&q) - split.elastic_energy(&qs)).abs() < 1e-12);
+        assert_eq!(split.segment_section, vec![0, 0, 1]);
+        assert!((split.total_mass_kg() - model.total_mass_kg()).abs() < 1e-12);
     }
 }
