@@ -229,7 +229,11 @@ pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
         ControllerMode::Smc => ControlMode::SlidingMode,
     };
     let mut ff = Feedforward::new(&params, sc.obstacles.clone(), model_kind);
-    let mut ctrl = Controller::new(&params, gains, mode);
+    let contact_gains = match &spec.control.contact_preset {
+        Some(name) => Some(spec.control.preset(name).map_err(SimError::Preset)?.clone()),
+        None => None,
+    };
+    let mut ctrl = Controller::new(&params, gains, mode).with_contact_gains(contact_gains);
     let traj = sc.trajectory();
     // Start: the plant at rest under the feedforward of the start point.
     let sp0 = ff.setpoint(0.0, &traj.sample(0.0));

@@ -67,6 +67,9 @@ pub struct ControlOutput {
 #[derive(Debug, Clone)]
 pub struct Controller {
     smc: SlidingModeController,
+    gains: SmcGains,
+    contact_gains: Option<SmcGains>,
+    in_contact: bool,
     projector: InverseStatics,
     mode: ControlMode,
     q_hat: Option<DVector<f64>>,
@@ -79,13 +82,23 @@ impl Controller {
     pub fn new(params: &Params, gains: SmcGains, mode: ControlMode) -> Self {
         let model = ArmModel::controller(&params.arm);
         Self {
-            smc: SlidingModeController::new(model.clone(), gains),
+            smc: SlidingModeController::new(model.clone(), gains.clone()),
+            gains,
+            contact_gains: None,
+            in_contact: false,
             projector: InverseStatics::new(model, params.feedforward.clone()),
             mode,
             q_hat: None,
             p_min: params.arm.p_min_pa,
             p_max: params.arm.p_max_pa,
         }
+    }
+
+    /// Gains used while the setpoint reports contact (gain scheduling on the contact state of
+    /// the contact-aware feedforward).
+    pub fn with_contact_gains(mut self, gains: Option<SmcGains>) -> Self {
+        self.contact_gains = gains;
+        self
     }
 
     /// The control law.
@@ -125,6 +138,15 @@ impl Controller {
                 tip_m: tip,
                 projected: true,
             };
+        }
+        let contact = sp.contact.is_some();
+        if contact != self.in_contact {
+            self.in_contact = contact;
+            let g = match (&self.contact_gains, contact) {
+                (Some(cg), true) => cg.clone(),
+                _ => self.gains.clone(),
+            };
+            self.smc.set_gains(g);
         }
         // q^: from q_ff onto the manifold tip(q) = X^.
         let mut q = sp.q_ff.clone();

@@ -35,7 +35,8 @@ pub struct ContactState {
     pub fraction: f64,
     /// Contact point on the obstacle, m.
     pub point_m: Vector3<f64>,
-    /// Normal force of the contact-aware solve, N (0 for the static model, which only detects).
+    /// Normal force of the contact-aware solve, N (0 if that solve failed and the non-contact
+    /// feedforward is used).
     pub normal_force_n: f64,
 }
 
@@ -54,7 +55,7 @@ pub struct Setpoint {
     pub q_ff: DVector<f64>,
     /// p_ff, Pa.
     pub p_ff_pa: DVector<f64>,
-    /// Detected contact (with the static model: detected but not compensated).
+    /// Detected contact (contact-aware model only).
     pub contact: Option<ContactState>,
     /// Tip residual of the solve, m.
     pub residual_m: f64,
@@ -113,7 +114,9 @@ impl Feedforward {
             bound_active: sol.bound_active,
             unreachable: !sol.reachable,
         };
-        if self.obstacles.is_empty() {
+        // The static model knows no obstacles (the paper's plain feedforward): only the
+        // contact-aware model detects contact.
+        if self.obstacles.is_empty() || self.model_kind == FeedforwardModel::Static {
             return sp;
         }
         let Some(touch) = detect_contact(&sol.q, self.radius, &self.obstacles) else {
@@ -125,9 +128,7 @@ impl Feedforward {
             point_m: touch.surface_point_m,
             normal_force_n: 0.0,
         });
-        if self.model_kind == FeedforwardModel::ContactAware {
-            self.contact_aware(&mut sp, &touch, &sol.q, &sol.pressures_pa);
-        }
+        self.contact_aware(&mut sp, &touch, &sol.q, &sol.pressures_pa);
         sp
     }
 

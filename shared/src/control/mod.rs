@@ -22,6 +22,10 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// Gain presets by name (at least `paper` and `default`).
     pub presets: BTreeMap<String, SmcGains>,
+    /// Preset used while the contact-aware feedforward reports contact (gain scheduling on the
+    /// contact state); none: the run's preset throughout.
+    #[serde(default)]
+    pub contact_preset: Option<String>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -47,6 +51,14 @@ impl ControlConfig {
                 c.presets.contains_key(required),
                 format!("{:?}", c.presets.keys().collect::<Vec<_>>()),
                 &format!("a table that includes presets.{required}"),
+            )?;
+        }
+        if let Some(cp) = &c.contact_preset {
+            v.require(
+                "contact_preset",
+                c.presets.contains_key(cp),
+                cp,
+                "the name of a preset of [presets]",
             )?;
         }
         c.tip_filter.validate(path)?;

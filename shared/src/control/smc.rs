@@ -164,6 +164,11 @@ impl SlidingModeController {
         &self.gains
     }
 
+    /// Replaces the gains (the integral state, in m/s of s, carries over unchanged).
+    pub fn set_gains(&mut self, gains: SmcGains) {
+        self.gains = gains;
+    }
+
     /// Clears the integral state.
     pub fn reset(&mut self) {
         self.integral = Vector3::zeros();

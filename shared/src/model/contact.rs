@@ -384,11 +384,15 @@ mod tests {
         let target = Vector3::new(-0.2, 0.0, 0.53);
         let nc = inv.solve(&target, &model.straight(0.56));
         let ob = capsule();
-        let touch = detect_contact(&nc.q, p.arm.contact_radius_m, std::slice::from_ref(&ob)).expect("contact");
+        let touch = detect_contact(&nc.q, p.arm.contact_radius_m, std::slice::from_ref(&ob))
+            .expect("contact");
         let solver = ContactStatics::new(model.clone(), 100);
         let sol = solver.solve(&target, &touch, &ob, &nc.q, &nc.pressures_pa);
         assert!(sol.converged, "{sol:?}");
-        assert!(sol.tip_residual_m < 1e-6 && sol.gap_residual_m < 1e-6, "{sol:?}");
+        assert!(
+            sol.tip_residual_m < 1e-6 && sol.gap_residual_m < 1e-6,
+            "{sol:?}"
+        );
         assert!(sol.normal_force_n > 0.1, "the obstacle pushes: {sol:?}");
         for pr in sol.pressures_pa.iter() {
             assert!(*pr >= p.arm.p_min_pa && *pr <= p.arm.p_max_pa);
@@ -411,7 +415,17 @@ mod tests {
         let q = DVector::from_vec(vec![0.27, 0.3, -0.1, 0.28, -0.2, 0.05]);
         let f = 0.4;
         let split = model.split(0, f);
-        let qs = DVector::from_vec(vec![0.27 * f, 0.3 * f, -0.1 * f, 0.27 * (1.0 - f), 0.3 * (1.0 - f), -0.1 * (1.0 - f), 0.28, -0.2, 0.05]);
+        let qs = DVector::from_vec(vec![
+            0.27 * f,
+            0.3 * f,
+            -0.1 * f,
+            0.27 * (1.0 - f),
+            0.3 * (1.0 - f),
+            -0.1 * (1.0 - f),
+            0.28,
+            -0.2,
+            0.05,
+        ]);
         assert!((tip_position(&q) - tip_position(&qs)).norm() < 1e-12);
         assert!((model.elastic_energy(&q) - split.elastic_energy(&qs)).abs() < 1e-12);
         assert_eq!(split.segment_section, vec![0, 0, 1]);
