@@ -383,3 +383,99 @@ pub fn default_spec(scenario: Scenario, sensing: Sensing, preset: &str) -> RunSp
         seed,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_named(name: &str, sensing: Sensing, preset: &str) -> RunResult {
+        let sc = Scenario::load_named(name).expect("scenario");
+        run(&default_spec(sc, sensing, preset)).expect("run")
+    }
+
+    /// Same seed, same run, bit for bit; another seed changes the camera noise and the run.
+    #[test]
+    fn simulation_is_deterministic() {
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let a = run(&default_spec(sc.clone(), Sensing::Camera, "default")).expect("run");
+        let b = run(&default_spec(sc.clone(), Sensing::Camera, "default")).expect("run");
+        assert_eq!(a.ticks, b.ticks);
+        assert_eq!(a.metrics, b.metrics);
+        let mut other = default_spec(sc, Sensing::Camera, "default");
+        other.seed += 1;
+        let c = run(&other).expect("run");
+        assert_ne!(a.ticks, c.ticks);
+    }
+
+    /// The targets of the reach run (MODEL.md section 8 / issue targets): with ideal sensing the
+    /// mean x and z errors are at most half the paper's simulated figures and the peaks at most
+    /// the paper's peaks; with the camera at most the paper's figures; commands within the
+    /// limits and chatter at most 5 kPa in the camera condition.
+    #[test]
+    fn reach_meets_the_paper_targets() {
+        for sensing in [Sensing::Ideal, Sensing::Camera] {
+            let r = run_named("reach", sensing, "default");
+            let m = &r.metrics;
+            let f = if sensing == Sensing::Ideal { 0.5 } else { 1.0 };
+            assert!(m.whole.x.mean_abs <= f * 0.0024, "{sensing:?} {m:?}");
+            assert!(m.whole.z.mean_abs <= f * 0.0054, "{sensing:?} {m:?}");
+            assert!(
+                m.whole.x.peak_abs <= 0.0064 && m.whole.z.peak_abs <= 0.0081,
+                "{sensing:?} {m:?}"
+            );
+            assert!(m.max_pressure_pa <= 1.2e6);
+            if sensing == Sensing::Camera {
+                assert!(m.chatter_rms_pa <= 5e3, "{m:?}");
+            }
+        }
+    }
+
+    /// The feedforward alone misses (the paper's Fig. 6 point): the closed loop is at least ten
+    /// times more accurate in x.
+    #[test]
+    fn feedforward_alone_misses_the_target() {
+        let ff = run_named("reach-ff", Sensing::Ideal, "default");
+        let smc = run_named("reach", Sensing::Ideal, "default");
+        assert!(ff.metrics.settled.x.mean_abs > 0.01, "{:?}", ff.metrics);
+        assert!(ff.metrics.whole.x.mean_abs > 10.0 * smc.metrics.whole.x.mean_abs);
+    }
+
+    /// The contact-aware feedforward cuts the x error of the collision run by at least half
+    /// (the paper: 27 %), with the camera in the loop, and its commands stay smooth.
+    #[test]
+    fn contact_aware_feedforward_halves_the_collision_error() {
+        let plain = run_named("collide", Sensing::Camera, "default");
+        let aware = run_named("collide-aware", Sensing::Camera, "default");
+        assert!(
+            plain.metrics.peak_contact_force_n > 1.0,
+            "the plain run touches the obstacle"
+        );
+        assert!(
+            aware.metrics.whole.x.mean_abs <= 0.5 * plain.metrics.whole.x.mean_abs,
+            "aware {:?} vs plain {:?}",
+            aware.metrics.whole.x,
+            plain.metrics.whole.x
+        );
+        assert!(aware.metrics.chatter_rms_pa <= 5e3);
+        assert!(
+            aware.ticks.iter().any(|t| t.contact),
+            "the contact state was detected"
+        );
+    }
+
+    /// The paper's law with sgn(s) is accurate with ideal sensing but makes the pressures
+    /// chatter by far more than a valve can follow (the reason for the default preset).
+    #[test]
+    fn paper_preset_chatters() {
+        let r = run_named("reach", Sensing::Ideal, "paper");
+        assert!(r.metrics.whole.x.mean_abs < 0.0024, "{:?}", r.metrics);
+        assert!(r.metrics.chatter_rms_pa > 20e3, "{:?}", r.metrics);
+    }
+
+    #[test]
+    fn unknown_preset_is_an_error() {
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let e = run(&default_spec(sc, Sensing::Ideal, "fast")).unwrap_err();
+        assert!(e.to_string().contains("unknown preset `fast`"), "{e}");
+    }
+}
