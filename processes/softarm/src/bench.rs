@@ -131,6 +131,83 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         },
     ));
 
+    // Estimator tick: one camera frame through the tip filter (120 Hz track).
+    let mut est = softarm::estimate::Estimator::new(
+        softarm::control::ControlConfig::default_control().tip_filter,
+    );
+    let mut kf = 0u64;
+    figures.push(measure(
+        "estimator tick (one frame through the tip filter)",
+        samples,
+        200,
+        || {
+            kf += 1;
+            let t = kf as f64 / 120.0;
+            let x = Vector3::new(0.1 * (t * 0.5).sin(), 0.0, 0.55 + 0.01 * (t * 0.3).cos());
+            black_box(est.on_frame(t + 0.008, t, black_box(x), None));
+        },
+    ));
+
+    // Control tick: latency compensation, q^ projection, q'^, sliding mode law (n = 2).
+    let control = softarm::control::ControlConfig::default_control();
+    let gains = control
+        .preset("default")
+        .map_err(anyhow::Error::msg)?
+        .clone();
+    let mut ctrl = softarm::control::controller::Controller::new(
+        params,
+        gains,
+        softarm::control::controller::ControlMode::SlidingMode,
+    );
+    let mut ff = softarm::control::feedforward::Feedforward::new(
+        params,
+        Vec::new(),
+        softarm::control::feedforward::FeedforwardModel::Static,
+    );
+    let traj_sample = softarm::trajectory::TrajectorySample {
+        position: goal,
+        velocity: Vector3::new(0.01, 0.0, -0.002),
+        acceleration: Vector3::zeros(),
+    };
+    let sp = ff.setpoint(0.0, &traj_sample);
+    let tip_est = softarm::control::controller::TipState {
+        t_s: 0.0,
+        position_m: goal + Vector3::new(0.002, 0.0005, -0.001),
+        velocity_m_s: Vector3::new(0.012, 0.0, -0.001),
+    };
+    let mut tk = 0u64;
+    figures.push(measure(
+        "SMC tick (projection + sliding mode law, n = 2)",
+        samples,
+        200,
+        || {
+            tk += 1;
+            black_box(ctrl.tick(0.008 + tk as f64 * 1e-9, 1e-3, black_box(&tip_est), &sp));
+        },
+    ));
+
+    // Contact-aware solve at the collision target (cold: from the non-contact solution).
+    let capsule = softarm::model::obstacle::Obstacle::Capsule {
+        a: Vector3::new(-0.16, -0.3, 0.40),
+        b: Vector3::new(-0.16, 0.3, 0.40),
+        radius: 0.02,
+    };
+    let mut ffc = softarm::control::feedforward::Feedforward::new(
+        params,
+        vec![capsule],
+        softarm::control::feedforward::FeedforwardModel::ContactAware,
+    );
+    let collide = softarm::trajectory::TrajectorySample::at_rest(Vector3::new(-0.2, 0.0, 0.53));
+    let _ = ffc.setpoint(0.0, &collide);
+    figures.push(measure(
+        "contact-aware feedforward (detection + solve, collide target)",
+        samples.min(100),
+        1,
+        || {
+            black_box(ffc.setpoint(0.0, black_box(&collide)));
+        },
+    ));
+
     // Plant step, n = 4 with 16 mass points, at its default step.
     let plant_model = ArmModel::plant(&params.arm, &params.plant);
     let mut pst = Statics::new(plant_model.clone());

@@ -430,7 +430,7 @@ impl InverseStatics {
             r = rt;
             jr = jrt;
             mu = (mu / 10.0).max(1e-12);
-            if step_w < 1e-9 || decrease <= 1e-13 * f0 {
+            if step_w < 1e-8 || decrease <= 1e-10 * f0 {
                 return (q, it + 1, true);
             }
         }
