@@ -66,10 +66,110 @@ pub fn measure(name: &str, samples: usize, batch: usize, mut f: impl FnMut()) ->
     }
 }
 
+/// Cost of the model's main computations for one segment count.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scaling {
+    /// Segments n.
+    pub segments: usize,
+    /// Median SMC tick (projection + law), us.
+    pub smc_tick_us: f64,
+    /// Median warm f_xg solve, us.
+    pub ff_warm_us: f64,
+    /// Median cost of one RK4 plant step (4 mass points per segment; the step shrinks as
+    /// (4/n)^3 for n > 4 to stay stable), us.
+    /// (`null` where the plant diverged at that step: it is reported, not hidden).
+    pub plant_step_us: Option<f64>,
+}
+
+/// The arm of `params` cut into `n` sections of one segment each (same total length and mass).
+fn arm_with_sections(params: &Params, n: usize) -> Params {
+    let mut p = params.clone();
+    let total = params.arm.section_natural_length_m * params.arm.sections as f64;
+    p.arm.sections = n;
+    p.arm.section_natural_length_m = total / n as f64;
+    p
+}
+
+fn scaling(params: &Params, n: usize, samples: usize) -> anyhow::Result<Scaling> {
+    let pn = arm_with_sections(params, n);
+    let model = ArmModel::controller(&pn.arm);
+    let start = Vector3::new(0.0, 0.0, 0.56);
+    let goal = Vector3::new(0.16, 0.0, 0.53);
+    // Warm f_xg along the reach move.
+    let mut inv = InverseStatics::new(model.clone(), pn.feedforward.clone());
+    let mut q_prev = inv.solve(&start, &model.straight(0.56)).q;
+    let mut k = 0usize;
+    let ff = measure("ff", samples, 5, || {
+        let s = (k % 2000) as f64 / 2000.0;
+        let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+        let sol = inv.solve(&(start + (goal - start) * blend), &q_prev);
+        q_prev = sol.q;
+        k += 1;
+    });
+    // SMC tick at the goal.
+    let control = softarm::control::ControlConfig::default_control();
+    let gains = control
+        .preset("default")
+        .map_err(anyhow::Error::msg)?
+        .clone();
+    let mut ctrl = softarm::control::controller::Controller::new(
+        &pn,
+        gains,
+        softarm::control::controller::ControlMode::SlidingMode,
+    );
+    let mut ffs = softarm::control::feedforward::Feedforward::new(
+        &pn,
+        Vec::new(),
+        softarm::control::feedforward::FeedforwardModel::Static,
+    );
+    let sp = ffs.setpoint(0.0, &softarm::trajectory::TrajectorySample::at_rest(goal));
+    let est = softarm::control::controller::TipState {
+        t_s: 0.0,
+        position_m: goal + Vector3::new(0.002, 0.0, -0.001),
+        velocity_m_s: Vector3::new(0.01, 0.0, 0.0),
+    };
+    let smc = measure("smc", samples, 50, || {
+        black_box(ctrl.tick(0.001, 1e-3, black_box(&est), &sp));
+    });
+    // Plant of n segments: n/2 sections of two segments (n = 2: one section of two).
+    let mut pp = params.clone();
+    pp.arm.sections = (n / 2).max(1);
+    pp.arm.section_natural_length_m =
+        params.arm.section_natural_length_m * params.arm.sections as f64 / pp.arm.sections as f64;
+    pp.plant.segments_per_section = n / pp.arm.sections;
+    // Shorter segments vibrate faster: the stable RK4 step shrinks about as (4/n)^3.
+    pp.plant.dt_s = (params.plant.dt_s * (4.0 / n as f64).powi(3)).min(params.plant.dt_s);
+    let pm = ArmModel::plant(&pp.arm, &pp.plant);
+    let mut pst = Statics::new(pm.clone());
+    let p0 = vec![1.5e5; pm.chambers()];
+    let near = nearest_equilibrium(&mut pst, &start, &p0, &pm.straight(0.56), 60);
+    let mut plant = Plant::with_model(pm, &pp, near.q.clone(), near.pressures_pa.as_slice());
+    let p = near.pressures_pa.as_slice().to_vec();
+    let mut failed = false;
+    let step = measure("plant", samples, 20, || {
+        if plant.step(black_box(&p), pp.plant.dt_s).is_err() {
+            failed = true;
+        }
+    });
+    if failed {
+        eprintln!(
+            "softarm bench: the {n}-segment plant diverged at dt = {} s",
+            pp.plant.dt_s
+        );
+    }
+    Ok(Scaling {
+        segments: n,
+        smc_tick_us: smc.median_us,
+        ff_warm_us: ff.median_us,
+        plant_step_us: (!failed).then_some(step.median_us),
+    })
+}
+
 #[derive(Debug, Serialize)]
 struct Report {
     machine: String,
     figures: Vec<Figure>,
+    scaling: Vec<Scaling>,
     plant_realtime_factor: f64,
     plant_step_s: f64,
 }
@@ -234,9 +334,14 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     let rtf = dt * 1e6 / step.median_us;
     figures.push(step);
 
+    let mut scale = Vec::new();
+    for n in [2, 4, 8, 16] {
+        scale.push(scaling(params, n, samples.min(60))?);
+    }
     let report = Report {
         machine: machine(),
         figures,
+        scaling: scale,
         plant_realtime_factor: rtf,
         plant_step_s: dt,
     };
@@ -253,6 +358,17 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         "\nplant real-time factor at dt = {} s: {:.1}x (one core)",
         dt, rtf
     );
+    println!("\n| segments n | SMC tick (us) | warm f_xg (us) | plant step (us) |");
+    println!("|---:|---:|---:|---:|");
+    for s in &report.scaling {
+        let plant = s
+            .plant_step_us
+            .map_or("diverged".to_string(), |v| format!("{v:.1}"));
+        println!(
+            "| {} | {:.2} | {:.1} | {} |",
+            s.segments, s.smc_tick_us, s.ff_warm_us, plant
+        );
+    }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
