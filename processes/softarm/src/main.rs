@@ -1,8 +1,10 @@
-//! The `softarm` command: plant simulation, benchmarks (and, as they land, the offline
-//! closed-loop simulation, reports and exports).
+//! The `softarm` command: plant simulation, the offline closed-loop simulation, benchmarks,
+//! reports and exports of run logs.
 
 mod bench;
+mod export;
 mod plant_cmd;
+mod report;
 mod simulate;
 
 use std::path::PathBuf;
@@ -37,6 +39,11 @@ enum Command {
     /// Measure the cost of the model's computations (medians over many runs) and the plant's
     /// real-time factor.
     Bench(bench::BenchArgs),
+    /// Plot a run log like the paper's figures (arm shape, curvature, tip, error; PNG) and
+    /// write its metrics as a markdown table (report.md).
+    Report(report::ReportArgs),
+    /// Write every tick of a run log as CSV, one header row naming each column with its unit.
+    Export(export::ExportArgs),
 }
 
 fn load_params(path: Option<&PathBuf>) -> anyhow::Result<Params> {
@@ -54,6 +61,8 @@ fn main() -> std::process::ExitCode {
         Command::Plant(args) => plant_cmd::run(&params, &args),
         Command::Bench(args) => bench::run(&params, &args),
         Command::Simulate(args) => simulate::run(&params, &args),
+        Command::Report(args) => report::run(&params, &args),
+        Command::Export(args) => export::run(&args),
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
