@@ -52,12 +52,41 @@ pub struct LogHeader {
     pub seed: u64,
     /// Settled window of the scenario, s.
     pub settled_window_s: (f64, f64),
-    /// Obstacles of the scenario, for plots.
+    /// Obstacles of the scenario, for plots (stored as TOML text: bincode cannot encode the
+    /// internally tagged `Obstacle` enum).
+    #[serde(with = "obstacles_as_toml")]
     pub obstacles: Vec<Obstacle>,
     /// The paper's reference errors (x mean, x peak, z mean, z peak), m, and the figure.
     pub paper: ([f64; 4], String),
     /// Segments of the plant configuration recorded in ticks.
     pub plant_segments: usize,
+}
+
+/// Serde adapter storing obstacles as the TOML of the scenario files.
+mod obstacles_as_toml {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use crate::model::obstacle::Obstacle;
+
+    #[derive(Serialize, Deserialize)]
+    struct Wrapper {
+        #[serde(default)]
+        obstacles: Vec<Obstacle>,
+    }
+
+    pub fn serialize<S: Serializer>(obstacles: &[Obstacle], s: S) -> Result<S::Ok, S::Error> {
+        let text = toml::to_string(&Wrapper {
+            obstacles: obstacles.to_vec(),
+        })
+        .map_err(serde::ser::Error::custom)?;
+        text.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Obstacle>, D::Error> {
+        let text = String::deserialize(d)?;
+        let w: Wrapper = toml::from_str(&text).map_err(serde::de::Error::custom)?;
+        Ok(w.obstacles)
+    }
 }
 
 /// One record of a log.
@@ -249,7 +278,11 @@ mod tests {
             preset: "default".into(),
             seed: 7,
             settled_window_s: (2.0, 4.0),
-            obstacles: vec![],
+            obstacles: vec![Obstacle::Capsule {
+                a: nalgebra::Vector3::new(-0.16, -0.3, 0.4),
+                b: nalgebra::Vector3::new(-0.16, 0.3, 0.4),
+                radius: 0.02,
+            }],
             paper: ([0.0; 4], "Fig. 7".into()),
             plant_segments: 4,
         }
