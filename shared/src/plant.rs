@@ -634,6 +634,98 @@ mod tests {
         );
     }
 
+    /// The fixed run of the regression tests: the default plant released from a bent
+    /// configuration under fixed pressures, 500 steps of 1 ms; with `contact` a sphere in the
+    /// way and a disturbance switched on part-way (contact and point-force paths).
+    fn regression_run(contact: bool) -> DVector<f64> {
+        let params = Params::default_arm();
+        let q0 = DVector::from_vec(vec![
+            0.121, 0.31, -0.12, 0.118, 0.22, 0.17, 0.124, -0.15, 0.26, 0.119, 0.28, -0.09,
+        ]);
+        let p = [2.0e5, 1.0e5, 1.5e5, 1.0e5, 3.0e5, 0.5e5];
+        let mut plant = Plant::new(&params, q0, &p);
+        if contact {
+            plant.add_obstacle(Box::new(Ball {
+                centre: Vector3::new(0.15, 0.05, 0.40),
+                radius: 0.04,
+            }));
+            plant.set_disturbance(Some(Disturbance {
+                force_n: Vector3::new(0.0, -2.0, 0.5),
+                start_s: 0.1,
+                end_s: 0.3,
+                arc_fraction: 0.5,
+            }));
+        }
+        let mut touched = false;
+        for _ in 0..500 {
+            plant.step_with_pressures(&p, 0.001).expect("stable");
+            touched |= plant.last_penetration > 0.0;
+        }
+        assert_eq!(
+            touched, contact,
+            "the sphere is touched in the contact run only"
+        );
+        plant.q().clone()
+    }
+
+    fn assert_regression(q: &DVector<f64>, expected: &[f64]) {
+        let printed: Vec<String> = q.iter().map(|v| format!("{v:.16e}")).collect();
+        assert_eq!(q.len(), expected.len());
+        for (i, (a, b)) in q.iter().zip(expected).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-12 * b.abs(),
+                "q[{i}] = {a:e}, recorded {b:e} (relative {:e}); run: [{}]",
+                (a - b).abs() / b.abs(),
+                printed.join(", ")
+            );
+        }
+    }
+
+    /// Regression: the free run gives the final q recorded before the performance work (to
+    /// 1e-12 relative: floating-point reassociation may change the last bits).
+    #[test]
+    fn regression_free_run_final_q() {
+        assert_regression(
+            &regression_run(false),
+            &[
+                1.4108169567272347e-1,
+                -2.5983875065394574e-1,
+                -1.4203936243917953e-1,
+                1.4019321551244179e-1,
+                -2.3679330715943217e-1,
+                -1.5846348123461027e-1,
+                1.3929209061104839e-1,
+                4.6231065142135119e-1,
+                1.8980004418865137e-1,
+                1.3833819868521166e-1,
+                5.3654567659384844e-1,
+                1.9022910756938027e-1,
+            ],
+        );
+    }
+
+    /// Regression: as [`regression_free_run_final_q`], with contact and a disturbance.
+    #[test]
+    fn regression_contact_run_final_q() {
+        assert_regression(
+            &regression_run(true),
+            &[
+                1.4719592382774438e-1,
+                -3.0830668190641253e-1,
+                -4.0412414690814930e-1,
+                1.4573198307666885e-1,
+                -8.2229716999582939e-2,
+                -2.0163990438485858e-2,
+                1.4374230800830518e-1,
+                4.3092437217016044e-1,
+                2.2119627415900284e-1,
+                1.4011738027461726e-1,
+                5.0297149976685585e-1,
+                1.8560856863533509e-1,
+            ],
+        );
+    }
+
     /// Contact with a sphere stops the arm: penetration stays below 2 mm at the paper's
     /// pressures, and the tip ends up short of where it goes without the sphere.
     #[test]
