@@ -99,6 +99,54 @@ pub struct Plant {
     contact_points: usize,
     last_contact_force: Vector3<f64>,
     last_penetration: f64,
+    /// Buffers of the Runge-Kutta step.
+    work: Rk4Work,
+}
+
+/// The buffers of one Runge-Kutta step, kept so that a step does not allocate.
+#[derive(Debug, Clone, Default)]
+struct Rk4Work {
+    /// Stage configuration.
+    q: DVector<f64>,
+    /// Stage velocities (the first: the step's initial velocity).
+    v: [DVector<f64>; 4],
+    /// Stage accelerations.
+    a: [DVector<f64>; 4],
+    /// Pressure force `A p` of the step's held pressures.
+    pressure_force: DVector<f64>,
+    /// External force of the current stage.
+    force: DVector<f64>,
+}
+
+impl Rk4Work {
+    /// Sizes every buffer for `n` coordinates (allocates only when `n` changes).
+    fn resize(&mut self, n: usize) {
+        let all = std::iter::once(&mut self.q)
+            .chain(&mut self.v)
+            .chain(&mut self.a)
+            .chain([&mut self.pressure_force, &mut self.force]);
+        for b in all {
+            if b.len() != n {
+                *b = DVector::zeros(n);
+            }
+        }
+    }
+}
+
+/// One Runge-Kutta stage state: `q = q0 + v h`, `v_out = v0 + a h`.
+fn rk4_stage(
+    q0: &DVector<f64>,
+    v0: &DVector<f64>,
+    v: &DVector<f64>,
+    a: &DVector<f64>,
+    h: f64,
+    q: &mut DVector<f64>,
+    v_out: &mut DVector<f64>,
+) {
+    for i in 0..q.len() {
+        q[i] = q0[i] + v[i] * h;
+        v_out[i] = v0[i] + a[i] * h;
+    }
 }
 
 impl Plant {
@@ -150,6 +198,7 @@ impl Plant {
             contact_points,
             last_contact_force: Vector3::zeros(),
             last_penetration: 0.0,
+            work: Rk4Work::default(),
         }
     }
 
@@ -205,15 +254,17 @@ impl Plant {
         self.dynamics.total_energy(&q, &qd)
     }
 
-    /// Generalised forces of contact, disturbance and pressure at a stage state.
-    fn external(
+    /// Generalised forces of contact, disturbance and pressure at a stage state: `f` is set to
+    /// `pressure_force` (the pressure force `A p`, held over the step) plus the contact and
+    /// disturbance forces. Returns the sum of the contact forces and the deepest penetration.
+    fn external_into(
         &mut self,
         q: &DVector<f64>,
         t: f64,
-        pressures: &[f64],
-    ) -> (DVector<f64>, Vector3<f64>, f64) {
-        let mut f = DVector::zeros(q.len());
-        self.dynamics.model.add_pressure_force(pressures, &mut f);
+        pressure_force: &DVector<f64>,
+        f: &mut DVector<f64>,
+    ) -> (Vector3<f64>, f64) {
+        f.copy_from(pressure_force);
         let mut total = Vector3::zeros();
         let mut deepest: f64 = 0.0;
         if !self.obstacles.is_empty() {
@@ -242,55 +293,86 @@ impl Plant {
                 }
             }
         }
-        if let Some(d) = self.disturbance {
-            if t >= d.start_s && t < d.end_s {
-                let point = arc_length_point(q, d.arc_fraction);
-                let pf = PointForce {
-                    point,
-                    force_n: d.force_n,
-                };
-                self.dynamics.add_point_force(q, &pf, &mut f);
-            }
+        if let Some(d) = self.disturbance
+            && t >= d.start_s
+            && t < d.end_s
+        {
+            let point = arc_length_point(q, d.arc_fraction);
+            let pf = PointForce {
+                point,
+                force_n: d.force_n,
+            };
+            self.dynamics.add_point_force(q, &pf, f);
         }
-        (f, total, deepest)
+        (total, deepest)
     }
 
+    /// The acceleration `q''` at a stage state `(q, q', t)` into `qdd`, with the pressure force
+    /// `pressure_force` and `force` as scratch for the external force.
     fn derivative(
         &mut self,
         q: &DVector<f64>,
         qd: &DVector<f64>,
         t: f64,
-        pressures: &[f64],
-    ) -> Result<DVector<f64>, PlantError> {
+        pressure_force: &DVector<f64>,
+        force: &mut DVector<f64>,
+        qdd: &mut DVector<f64>,
+    ) -> Result<(), PlantError> {
         self.dynamics
             .evaluate_with(q, qd, !self.obstacles.is_empty());
-        let (f, total, deepest) = self.external(q, t, pressures);
+        let (total, deepest) = self.external_into(q, t, pressure_force, force);
         self.last_contact_force = total;
         self.last_penetration = deepest;
-        self.dynamics
-            .acceleration(qd, &f)
-            .filter(|a| a.iter().all(|v| v.is_finite()))
-            .ok_or(PlantError::Diverged { t_s: t })
+        if self.dynamics.acceleration_into(qd, force, qdd) && qdd.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(PlantError::Diverged { t_s: t })
+        }
     }
 
     /// One classical Runge-Kutta step of length `h` with the chamber pressures held.
     fn rk4(&mut self, h: f64) -> Result<(), PlantError> {
-        let p = self.chamber_pa.clone();
-        let (q0, v0, t0) = (self.q.clone(), self.qd.clone(), self.t_s);
-        let a1 = self.derivative(&q0, &v0, t0, &p)?;
-        let (q2, v2) = (&q0 + &v0 * (0.5 * h), &v0 + &a1 * (0.5 * h));
-        let a2 = self.derivative(&q2, &v2, t0 + 0.5 * h, &p)?;
-        let (q3, v3) = (&q0 + &v2 * (0.5 * h), &v0 + &a2 * (0.5 * h));
-        let a3 = self.derivative(&q3, &v3, t0 + 0.5 * h, &p)?;
-        let (q4, v4) = (&q0 + &v3 * h, &v0 + &a3 * h);
-        let a4 = self.derivative(&q4, &v4, t0 + h, &p)?;
-        let q = &q0 + (&v0 + &v2 * 2.0 + &v3 * 2.0 + &v4) * (h / 6.0);
-        let qd = &v0 + (&a1 + &a2 * 2.0 + &a3 * 2.0 + &a4) * (h / 6.0);
-        if q.iter().chain(qd.iter()).any(|v| !v.is_finite()) {
+        // The buffers are taken out of `self` for the step (no allocation) and always put back.
+        let mut w = std::mem::take(&mut self.work);
+        let result = self.rk4_with(h, &mut w);
+        self.work = w;
+        result
+    }
+
+    /// [`Plant::rk4`] on the buffers `w`; on success the new state is swapped in from `w`.
+    fn rk4_with(&mut self, h: f64, w: &mut Rk4Work) -> Result<(), PlantError> {
+        w.resize(self.q.len());
+        let Rk4Work {
+            q: qs,
+            v: [v1, v2, v3, v4],
+            a: [a1, a2, a3, a4],
+            pressure_force: pf,
+            force,
+        } = w;
+        pf.fill(0.0);
+        self.dynamics.model.add_pressure_force(&self.chamber_pa, pf);
+        let t0 = self.t_s;
+        let half = 0.5 * h;
+        qs.copy_from(&self.q);
+        v1.copy_from(&self.qd);
+        self.derivative(qs, v1, t0, pf, force, a1)?;
+        rk4_stage(&self.q, &self.qd, v1, a1, half, qs, v2);
+        self.derivative(qs, v2, t0 + half, pf, force, a2)?;
+        rk4_stage(&self.q, &self.qd, v2, a2, half, qs, v3);
+        self.derivative(qs, v3, t0 + half, pf, force, a3)?;
+        rk4_stage(&self.q, &self.qd, v3, a3, h, qs, v4);
+        self.derivative(qs, v4, t0 + h, pf, force, a4)?;
+        // The new state into `qs` and `v1`.
+        let sixth = h / 6.0;
+        for i in 0..qs.len() {
+            qs[i] = self.q[i] + (self.qd[i] + v2[i] * 2.0 + v3[i] * 2.0 + v4[i]) * sixth;
+            v1[i] = self.qd[i] + (a1[i] + a2[i] * 2.0 + a3[i] * 2.0 + a4[i]) * sixth;
+        }
+        if qs.iter().chain(v1.iter()).any(|v| !v.is_finite()) {
             return Err(PlantError::Diverged { t_s: t0 });
         }
-        self.q = q;
-        self.qd = qd;
+        std::mem::swap(&mut self.q, qs);
+        std::mem::swap(&mut self.qd, v1);
         self.t_s = t0 + h;
         Ok(())
     }
@@ -355,7 +437,12 @@ impl Plant {
         let (q, qd) = (self.q.clone(), self.qd.clone());
         self.dynamics.evaluate(&q, &qd);
         let p = self.chamber_pa.clone();
-        let (_, total, deepest) = self.external(&q, self.t_s, &p);
+        let mut pressure_force = DVector::zeros(q.len());
+        self.dynamics
+            .model
+            .add_pressure_force(&p, &mut pressure_force);
+        let mut f = DVector::zeros(q.len());
+        let (total, deepest) = self.external_into(&q, self.t_s, &pressure_force, &mut f);
         let tip = self.dynamics.extra_index(self.dynamics.model.segments);
         PlantState {
             t_s: self.t_s,
@@ -668,22 +755,26 @@ mod tests {
         plant.q().clone()
     }
 
+    /// Asserts that `q` is the recorded `expected` to 1e-12 relative in every component.
     fn assert_regression(q: &DVector<f64>, expected: &[f64]) {
-        let printed: Vec<String> = q.iter().map(|v| format!("{v:.16e}")).collect();
         assert_eq!(q.len(), expected.len());
-        for (i, (a, b)) in q.iter().zip(expected).enumerate() {
-            assert!(
-                (a - b).abs() <= 1e-12 * b.abs(),
-                "q[{i}] = {a:e}, recorded {b:e} (relative {:e}); run: [{}]",
-                (a - b).abs() / b.abs(),
-                printed.join(", ")
-            );
-        }
+        let worst = q
+            .iter()
+            .zip(expected)
+            .map(|(a, b)| (a - b).abs() / b.abs())
+            .fold(0.0, f64::max);
+        let printed: Vec<String> = q.iter().map(|v| format!("{v:.16e}")).collect();
+        assert!(
+            worst <= 1e-12,
+            "largest relative deviation {worst:e}; run: [{}]",
+            printed.join(", ")
+        );
     }
 
     /// Regression: the free run gives the final q recorded before the performance work (to
     /// 1e-12 relative: floating-point reassociation may change the last bits).
     #[test]
+    #[allow(clippy::excessive_precision)] // recorded with 17 significant digits
     fn regression_free_run_final_q() {
         assert_regression(
             &regression_run(false),
@@ -706,6 +797,7 @@ mod tests {
 
     /// Regression: as [`regression_free_run_final_q`], with contact and a disturbance.
     #[test]
+    #[allow(clippy::excessive_precision)] // recorded with 17 significant digits
     fn regression_contact_run_final_q() {
         assert_regression(
             &regression_run(true),
