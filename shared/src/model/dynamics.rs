@@ -48,8 +48,143 @@ pub struct Dynamics {
     factor: Vec<f64>,
     /// Reciprocals of the diagonal of the Cholesky factor.
     inv_diag: Vec<f64>,
-    /// One point's Jacobian gathered by component (x, y, z rows, 3n each) for the M loop.
-    jac_rows: [Vec<f64>; 3],
+    /// Scratch of the mass-matrix loop.
+    scratch: RunScratch,
+}
+
+/// Scratch of the mass-matrix loop for one run of consecutive mass points on the same segment:
+/// values by Jacobian row (3 per point), zero-padded to whole lanes of 4 rows.
+#[derive(Debug, Clone, Default)]
+struct RunScratch {
+    /// Lanes per column.
+    lanes: usize,
+    /// `m_k` of the row's point.
+    mass: Vec<[f64; 4]>,
+    /// `m_k (dJ_k/dt q')`.
+    bias: Vec<[f64; 4]>,
+    /// `m_k g` on the z rows, 0 on the others.
+    weight: Vec<[f64; 4]>,
+    /// The run's non-zero Jacobian columns, one after the other.
+    plain: Vec<[f64; 4]>,
+    /// The same times the rows' masses.
+    weighted: Vec<[f64; 4]>,
+}
+
+impl RunScratch {
+    /// Loads the run `points` (with bias accelerations `bias`, mass points `r0 / 3..` of the
+    /// stacked Jacobians `jac` of `rows` rows) and its first `cols` columns.
+    #[allow(clippy::too_many_arguments)]
+    fn load(
+        &mut self,
+        points: &[(BackbonePoint, f64)],
+        bias: &[Vector3<f64>],
+        g: f64,
+        jac: &[f64],
+        rows: usize,
+        r0: usize,
+        cols: usize,
+    ) {
+        let len = 3 * points.len();
+        let lanes = len.div_ceil(4);
+        self.lanes = lanes;
+        for (buf, count) in [
+            (&mut self.mass, lanes),
+            (&mut self.bias, lanes),
+            (&mut self.weight, lanes),
+            (&mut self.plain, lanes * cols),
+            (&mut self.weighted, lanes * cols),
+        ] {
+            buf.clear();
+            buf.resize(count, [0.0; 4]);
+        }
+        let mass = self.mass.as_flattened_mut();
+        let bias_rows = self.bias.as_flattened_mut();
+        let weight_rows = self.weight.as_flattened_mut();
+        for (k, ((_, m), a)) in points.iter().zip(bias).enumerate() {
+            mass[3 * k..3 * k + 3].fill(*m);
+            bias_rows[3 * k..3 * k + 3].copy_from_slice(&[m * a.x, m * a.y, m * a.z]);
+            weight_rows[3 * k + 2] = m * g;
+        }
+        let plain = self.plain.as_flattened_mut();
+        for (c, dst) in plain.chunks_exact_mut(4 * lanes).enumerate() {
+            dst[..len].copy_from_slice(&jac[c * rows + r0..c * rows + r0 + len]);
+        }
+        for (w, p) in self
+            .weighted
+            .chunks_exact_mut(lanes)
+            .zip(self.plain.chunks_exact(lanes))
+        {
+            for ((w, p), m) in w.iter_mut().zip(p).zip(&self.mass) {
+                *w = std::array::from_fn(|i| m[i] * p[i]);
+            }
+        }
+    }
+
+    /// Adds the run's terms to the lower triangle of `mm` (column-major, `n` rows) and to the
+    /// velocity force `vf` and the static load `sl` (minus the gravity force), over its first
+    /// `cols` columns. `L` is the number of lanes when known at compile time (0: `self.lanes`),
+    /// so that the common run lengths get fully unrolled dot products.
+    fn accumulate<const L: usize>(
+        &self,
+        cols: usize,
+        n: usize,
+        mm: &mut [f64],
+        vf: &mut [f64],
+        sl: &mut [f64],
+    ) {
+        let lanes = if L == 0 { self.lanes } else { L };
+        debug_assert_eq!(lanes, self.lanes);
+        let (bias, weight) = (&self.bias[..lanes], &self.weight[..lanes]);
+        let plain = &self.plain[..cols * lanes];
+        let weighted = &self.weighted[..cols * lanes];
+        for (c1, (j1, w1)) in plain
+            .chunks_exact(lanes)
+            .zip(weighted.chunks_exact(lanes))
+            .enumerate()
+        {
+            vf[c1] += dot_lanes(j1, bias);
+            sl[c1] -= dot_lanes(j1, weight);
+            // Lower triangle: column c1, rows c1..cols.
+            let column = &mut mm[c1 * n + c1..c1 * n + cols];
+            for (e, j2) in column
+                .iter_mut()
+                .zip(plain[c1 * lanes..].chunks_exact(lanes))
+            {
+                *e += dot_lanes(w1, j2);
+            }
+        }
+    }
+}
+
+/// The dot product of two equally long sequences of 4-lanes (lane-wise partial sums).
+#[inline(always)]
+fn dot_lanes(a: &[[f64; 4]], b: &[[f64; 4]]) -> f64 {
+    let mut acc = [0.0; 4];
+    for (x, y) in a.iter().zip(b) {
+        for i in 0..4 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3])
+}
+
+/// The dot product of two slices of equal length (four partial sums, so that it vectorises).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    let mut acc = [0.0; 4];
+    for (x, y) in ca.zip(cb) {
+        for i in 0..4 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut sum = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        sum += x * y;
+    }
+    sum
 }
 
 impl Dynamics {
@@ -74,7 +209,7 @@ impl Dynamics {
             static_load: DVector::zeros(n),
             factor: vec![0.0; n * n],
             inv_diag: vec![0.0; n],
-            jac_rows: std::array::from_fn(|_| vec![0.0; n]),
+            scratch: RunScratch::default(),
         }
     }
 
@@ -101,8 +236,7 @@ impl Dynamics {
         // (On the slices: nalgebra's `fill` iterates element by element.)
         self.velocity_force.as_mut_slice().fill(0.0);
         self.mass_matrix.as_mut_slice().fill(0.0);
-        // N(q): the elastic part here, the gravity part `- sum m_k g J_k,z^T` in the loop below
-        // (the same sums, in the same order, as `ArmModel::static_load`).
+        // N(q): the elastic part here, the gravity part `- sum m_k g J_k,z^T` in the loop below.
         self.model.elastic_force(q, &mut self.static_load);
         let g = self.model.gravity_m_s2;
         let rows = self.kin.jacobians.nrows();
@@ -110,30 +244,37 @@ impl Dynamics {
         let mm = self.mass_matrix.as_mut_slice();
         let vf = self.velocity_force.as_mut_slice();
         let sl = self.static_load.as_mut_slice();
-        let [jx, jy, jz] = &mut self.jac_rows;
-        for (k, (bp, m)) in self.model.mass_points.iter().enumerate() {
-            let m = *m;
-            // J_k has non-zero columns only for the segments up to its own.
-            let cols = (bp.segment + 1) * super::kinematics::COORDS_PER_SEGMENT;
-            let a = self.kin.bias_accelerations[k] * m;
-            let mg = m * g;
-            for (c, col) in jac.chunks_exact(rows).take(cols).enumerate() {
-                let j = &col[3 * k..3 * k + 3];
-                (jx[c], jy[c], jz[c]) = (j[0], j[1], j[2]);
+        let points = &self.model.mass_points;
+        let sc = &mut self.scratch;
+        // Runs of consecutive mass points on one segment share the non-zero columns of their
+        // Jacobians (those of the segments up to theirs), and their rows are contiguous in each
+        // column: each entry of M is one dot product over the run's rows.
+        let mut k0 = 0;
+        while k0 < points.len() {
+            let segment = points[k0].0.segment;
+            let k1 = k0
+                + points[k0..]
+                    .iter()
+                    .take_while(|(bp, _)| bp.segment == segment)
+                    .count();
+            let cols = (segment + 1) * super::kinematics::COORDS_PER_SEGMENT;
+            sc.load(
+                &points[k0..k1],
+                &self.kin.bias_accelerations[k0..k1],
+                g,
+                jac,
+                rows,
+                3 * k0,
+                cols,
+            );
+            match sc.lanes {
+                1 => sc.accumulate::<1>(cols, n, mm, vf, sl),
+                2 => sc.accumulate::<2>(cols, n, mm, vf, sl),
+                3 => sc.accumulate::<3>(cols, n, mm, vf, sl),
+                4 => sc.accumulate::<4>(cols, n, mm, vf, sl),
+                _ => sc.accumulate::<0>(cols, n, mm, vf, sl),
             }
-            let (jx, jy, jz) = (&jx[..cols], &jy[..cols], &jz[..cols]);
-            for c1 in 0..cols {
-                let (x1, y1, z1) = (jx[c1], jy[c1], jz[c1]);
-                vf[c1] += x1 * a.x + y1 * a.y + z1 * a.z;
-                sl[c1] -= mg * z1;
-                // Lower triangle: column c1, rows c1..cols.
-                let col = &mut mm[c1 * n + c1..c1 * n + cols];
-                for (((e, x2), y2), z2) in
-                    col.iter_mut().zip(&jx[c1..]).zip(&jy[c1..]).zip(&jz[c1..])
-                {
-                    *e += m * (x1 * x2 + y1 * y2 + z1 * z2);
-                }
-            }
+            k0 = k1;
         }
         for c1 in 0..n {
             for c2 in (c1 + 1)..n {
@@ -181,12 +322,16 @@ impl Dynamics {
                 - self.static_load[i]
                 - self.damping[i] * qd[i];
         }
-        self.factor.copy_from_slice(self.mass_matrix.as_slice());
-        if !cholesky_in_place(&mut self.factor, &mut self.inv_diag, n) {
-            return false;
+        let (a, inv_d, b) = (&mut self.factor, &mut self.inv_diag, out.as_mut_slice());
+        // The plant's (n = 4) and the controller's (n = 2) sizes get fixed-size loops.
+        match n {
+            12 => solve_spd_fixed::<12>(self.mass_matrix.as_slice(), b),
+            6 => solve_spd_fixed::<6>(self.mass_matrix.as_slice(), b),
+            _ => {
+                a.copy_from_slice(self.mass_matrix.as_slice());
+                solve_spd(a, inv_d, n, b)
+            }
         }
-        cholesky_solve_in_place(&self.factor, &self.inv_diag, n, out.as_mut_slice());
-        true
     }
 
     /// Kinetic energy `1/2 q'^T M q'` after [`Dynamics::evaluate`], J.
@@ -202,54 +347,112 @@ impl Dynamics {
     }
 }
 
-/// Cholesky factorisation `A = L L^T` in place: `a` is an `n x n` column-major matrix of which
-/// the lower triangle is read and overwritten by L (the strict upper triangle is left as it is),
-/// and `inv_diag` receives `1 / L_jj`. The column scheme of nalgebra's `Cholesky::new`, scaling
-/// by the reciprocal of the pivot instead of dividing by it. Returns false if a pivot is not
-/// positive (A not positive definite, or not finite).
-fn cholesky_in_place(a: &mut [f64], inv_diag: &mut [f64], n: usize) -> bool {
-    debug_assert!(a.len() == n * n && inv_diag.len() == n);
-    for j in 0..n {
-        let (left, right) = a.split_at_mut(j * n);
-        let col_j = &mut right[j..n];
-        for k in 0..j {
-            let col_k = &left[k * n + j..k * n + n];
-            let factor = -col_k[0];
-            for (y, x) in col_j.iter_mut().zip(col_k) {
-                *y += factor * x;
-            }
-        }
-        let diag = col_j[0];
-        if diag.is_nan() || diag <= 0.0 {
+/// Solves `A x = b` in place for a symmetric positive definite `A`: `a` (column-major, lower
+/// triangle read) is overwritten by its [`ldlt_in_place`] factor and `b` by x. Returns false if
+/// A is not positive definite.
+fn solve_spd(a: &mut [f64], inv_d: &mut [f64], n: usize, b: &mut [f64]) -> bool {
+    if !ldlt_in_place(a, inv_d, n) {
+        return false;
+    }
+    ldlt_solve_in_place(a, inv_d, n, b);
+    true
+}
+
+/// [`solve_spd`] for a size `N` known at compile time (the same operations on a copy of `a`
+/// on the stack, with loops of fixed bounds): `a` is left as it is.
+fn solve_spd_fixed<const N: usize>(a: &[f64], b: &mut [f64]) -> bool {
+    assert!(a.len() == N * N && b.len() == N);
+    let mut f = [[0.0; N]; N];
+    for (col, src) in f.iter_mut().zip(a.chunks_exact(N)) {
+        col.copy_from_slice(src);
+    }
+    let mut inv_d = [0.0; N];
+    // f[j][i] is row i of column j.
+    for j in 0..N {
+        let (head, tail) = f.split_at_mut(j + 1);
+        let col_j = &mut head[j];
+        let pivot = col_j[j];
+        if pivot.is_nan() || pivot <= 0.0 {
             return false;
         }
-        let d = diag.sqrt();
-        let inv = 1.0 / d;
-        col_j[0] = d;
-        inv_diag[j] = inv;
-        for y in &mut col_j[1..] {
-            *y *= inv;
+        let inv = 1.0 / pivot;
+        inv_d[j] = inv;
+        for (k, col_k) in ((j + 1)..N).zip(tail.iter_mut()) {
+            let l_kj = col_j[k] * inv;
+            for (x, c) in col_k[k..].iter_mut().zip(&col_j[k..]) {
+                *x -= c * l_kj;
+            }
+        }
+        for x in &mut col_j[j + 1..] {
+            *x *= inv;
+        }
+    }
+    for (j, col_j) in f.iter().enumerate() {
+        let bj = b[j];
+        for (bi, lij) in b[j + 1..].iter_mut().zip(&col_j[j + 1..]) {
+            *bi -= lij * bj;
+        }
+    }
+    for (bj, inv) in b.iter_mut().zip(&inv_d) {
+        *bj *= inv;
+    }
+    for j in (0..N).rev() {
+        let below = dot(&f[j][j + 1..], &b[j + 1..]);
+        b[j] -= below;
+    }
+    true
+}
+
+/// `L D L^T` factorisation of a symmetric matrix in place (the square-root-free Cholesky
+/// factorisation): `a` is an `n x n` column-major matrix of which the lower triangle is read;
+/// its strict lower triangle is overwritten by the unit lower factor L and `inv_d` receives
+/// `1 / D_jj`. Right-looking: each pivot's column updates the trailing columns at once, which
+/// keeps the dependency chain from one pivot to the next short. Returns false if a pivot is
+/// not positive (A not positive definite, or not finite); A is positive definite exactly when
+/// every pivot is, as for the Cholesky factorisation (`D_jj = L_jj^2` of that).
+fn ldlt_in_place(a: &mut [f64], inv_d: &mut [f64], n: usize) -> bool {
+    assert!(a.len() == n * n && inv_d.len() == n);
+    for j in 0..n {
+        let (head, tail) = a.split_at_mut((j + 1) * n);
+        let col_j = &mut head[j * n..];
+        let pivot = col_j[j];
+        if pivot.is_nan() || pivot <= 0.0 {
+            return false;
+        }
+        let inv = 1.0 / pivot;
+        inv_d[j] = inv;
+        // a_ik -= a_ij a_kj / d_j for the trailing columns k > j, rows i >= k.
+        for (k, col_k) in ((j + 1)..n).zip(tail.chunks_exact_mut(n)) {
+            let l_kj = col_j[k] * inv;
+            for (x, c) in col_k[k..].iter_mut().zip(&col_j[k..]) {
+                *x -= c * l_kj;
+            }
+        }
+        for x in &mut col_j[j + 1..] {
+            *x *= inv;
         }
     }
     true
 }
 
-/// Solves `L L^T x = b` in place (`b` becomes x) with the factor of [`cholesky_in_place`].
-fn cholesky_solve_in_place(l: &[f64], inv_diag: &[f64], n: usize, b: &mut [f64]) {
-    // L y = b, column by column.
-    for i in 0..n {
-        let col = &l[i * n + i + 1..i * n + n];
-        let yi = b[i] * inv_diag[i];
-        b[i] = yi;
-        for (bj, lji) in b[i + 1..].iter_mut().zip(col) {
-            *bj -= yi * lji;
+/// Solves `L D L^T x = b` in place (`b` becomes x) with the factor of [`ldlt_in_place`].
+fn ldlt_solve_in_place(l: &[f64], inv_d: &[f64], n: usize, b: &mut [f64]) {
+    assert!(l.len() == n * n && inv_d.len() == n && b.len() == n);
+    // L z = b, column by column.
+    for j in 0..n {
+        let bj = b[j];
+        for (bi, lij) in b[j + 1..].iter_mut().zip(&l[j * n + j + 1..(j + 1) * n]) {
+            *bi -= lij * bj;
         }
     }
-    // L^T x = y: row i of L^T is column i of L.
-    for i in (0..n).rev() {
-        let col = &l[i * n + i + 1..i * n + n];
-        let dot: f64 = col.iter().zip(&b[i + 1..]).map(|(a, x)| a * x).sum();
-        b[i] = (b[i] - dot) * inv_diag[i];
+    // D y = z.
+    for (bj, inv) in b.iter_mut().zip(inv_d) {
+        *bj *= inv;
+    }
+    // L^T x = y: row j of L^T is column j of L.
+    for j in (0..n).rev() {
+        let below = dot(&l[j * n + j + 1..(j + 1) * n], &b[j + 1..]);
+        b[j] -= below;
     }
 }
 
@@ -290,26 +493,44 @@ mod tests {
         assert!((dy.kinetic_energy(&qd) - ke_fd).abs() < 1e-8 * ke_fd);
     }
 
-    /// The in-place Cholesky solve agrees with nalgebra's and rejects matrices that are not
-    /// positive definite.
+    /// The in-place `L D L^T` solve agrees with nalgebra's Cholesky solve (fixed and dynamic
+    /// sizes) and rejects matrices that are not positive definite.
     #[test]
-    fn in_place_cholesky_matches_nalgebra() {
-        let n = 7;
-        let b = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) as f64 * 0.37).sin());
-        let a = &b * b.transpose() + DMatrix::identity(n, n) * 0.1;
-        let rhs = DVector::from_fn(n, |i, _| (i as f64).cos());
-        let mut factor = a.as_slice().to_vec();
-        let mut inv = vec![0.0; n];
-        assert!(cholesky_in_place(&mut factor, &mut inv, n));
-        let mut x = rhs.clone();
-        cholesky_solve_in_place(&factor, &inv, n, x.as_mut_slice());
-        let reference = a.clone().cholesky().expect("SPD").solve(&rhs);
-        assert!((&x - &reference).norm() < 1e-12 * reference.norm());
-        let mut indefinite = a.as_slice().to_vec();
-        indefinite[3 * n + 3] = -1.0;
-        assert!(!cholesky_in_place(&mut indefinite, &mut inv, n));
-        let mut nan = a.as_slice().to_vec();
-        nan[0] = f64::NAN;
-        assert!(!cholesky_in_place(&mut nan, &mut inv, n));
+    fn in_place_ldlt_matches_nalgebra() {
+        for n in [6, 7, 12] {
+            let b = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) as f64 * 0.37).sin());
+            let a = &b * b.transpose() + DMatrix::identity(n, n) * 0.1;
+            let rhs = DVector::from_fn(n, |i, _| (i as f64).cos());
+            let reference = a.clone().cholesky().expect("SPD").solve(&rhs);
+            let mut inv = vec![0.0; n];
+            let solve = |m: &DMatrix<f64>, inv: &mut [f64], x: &mut DVector<f64>| {
+                let mut factor = m.as_slice().to_vec();
+                let (f, x) = (factor.as_mut_slice(), x.as_mut_slice());
+                let mut y = x.to_vec();
+                let dynamic = solve_spd(f, inv, n, x);
+                let fixed = match n {
+                    12 => solve_spd_fixed::<12>(m.as_slice(), &mut y),
+                    6 => solve_spd_fixed::<6>(m.as_slice(), &mut y),
+                    _ => dynamic,
+                };
+                assert_eq!(dynamic, fixed);
+                if n == 12 || n == 6 {
+                    assert!(x.iter().zip(&y).all(|(a, b)| a == b), "fixed = dynamic");
+                }
+                dynamic
+            };
+            let mut x = rhs.clone();
+            assert!(solve(&a, &mut inv, &mut x));
+            assert!(
+                (&x - &reference).norm() < 1e-12 * reference.norm(),
+                "n = {n}"
+            );
+            let mut indefinite = a.clone();
+            indefinite[(3, 3)] = -1.0;
+            assert!(!solve(&indefinite, &mut inv, &mut rhs.clone()));
+            let mut nan = a.clone();
+            nan[(0, 0)] = f64::NAN;
+            assert!(!solve(&nan, &mut inv, &mut rhs.clone()));
+        }
     }
 }

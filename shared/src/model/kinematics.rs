@@ -63,13 +63,66 @@ struct CurvatureScalars {
 }
 
 impl CurvatureScalars {
+    /// The scalars at `t2`: the series of [`curvature_functions`] and its derivatives below
+    /// [`SERIES_THETA2`], else the closed forms (one `sin_cos` of t/2) with
+    ///
+    /// ```text
+    /// f1' = (cos t - f1) / (2 t2)        f1'' = (-f1/2 - 3 f1') / (2 t2)
+    /// f2' = (f1 - 2 f2) / (2 t2)         f2'' = (f1' - 4 f2') / (2 t2)
+    /// ```
     fn at(t2: f64) -> Self {
-        let (a, b) = curvature_functions(Dual2_64::new(t2, 1.0, 0.0));
-        Self {
-            f1: [a.re, a.v1, a.v2],
-            f2: [b.re, b.v1, b.v2],
+        if t2 < SERIES_THETA2 {
+            // The Horner forms of `curvature_functions` (same values) and their derivatives.
+            const A: [f64; 6] = [
+                1.0,
+                -1.0 / 6.0,
+                1.0 / 120.0,
+                -1.0 / 5040.0,
+                1.0 / 362_880.0,
+                -1.0 / 39_916_800.0,
+            ];
+            const B: [f64; 6] = [
+                0.5,
+                -1.0 / 24.0,
+                1.0 / 720.0,
+                -1.0 / 40_320.0,
+                1.0 / 3_628_800.0,
+                -1.0 / 479_001_600.0,
+            ];
+            Self {
+                f1: series_with_derivatives(&A, t2),
+                f2: series_with_derivatives(&B, t2),
+            }
+        } else {
+            let t = t2.sqrt();
+            let (half, half_cos) = (t * 0.5).sin_cos();
+            let f1 = 2.0 * half * half_cos / t;
+            let f2 = half * half * 2.0 / t2;
+            let cos = 1.0 - 2.0 * half * half;
+            let inv = 0.5 / t2;
+            let d1 = (cos - f1) * inv;
+            let d2 = (f1 - 2.0 * f2) * inv;
+            Self {
+                f1: [f1, d1, (-0.5 * f1 - 3.0 * d1) * inv],
+                f2: [f2, d2, (d1 - 4.0 * d2) * inv],
+            }
         }
     }
+}
+
+/// `p(x) = sum c_i x^i` and its first two derivatives by Horner's scheme (the value as
+/// `curvature_functions` evaluates it).
+#[inline]
+fn series_with_derivatives(c: &[f64; 6], x: f64) -> [f64; 3] {
+    let mut p = c[5];
+    let mut d = 0.0;
+    let mut dd = 0.0;
+    for &ci in c[..5].iter().rev() {
+        dd = dd * x + 2.0 * d;
+        d = d * x + p;
+        p = p * x + ci;
+    }
+    [p, d, dd]
 }
 
 /// A scalar onto which a real function's value and derivatives can be lifted (chain rule).
@@ -204,8 +257,35 @@ fn vec3<D: Copy>(p: &[D; 3], f: impl Fn(D) -> f64) -> Vector3<f64> {
     Vector3::new(f(p[0]), f(p[1]), f(p[2]))
 }
 
-fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(m[(2, 1)], m[(0, 2)], m[(1, 0)])
+/// `vee(A B^T)` of a row-major `A` and a rotation `B`: the entries `(2,1), (0,2), (1,0)` of the
+/// product only.
+#[inline]
+fn vee_of_product_transposed(a: &[[f64; 3]; 3], b: &Matrix3<f64>) -> Vector3<f64> {
+    let entry =
+        |i: usize, j: usize| a[i][0] * b[(j, 0)] + a[i][1] * b[(j, 1)] + a[i][2] * b[(j, 2)];
+    Vector3::new(entry(2, 1), entry(0, 2), entry(1, 0))
+}
+
+/// The derivatives `dp/d(l, ux, uy)` (one vector per coordinate) of the chord `p(s l, s ux, s uy)`
+/// of [`arc_point`] at arc fraction `s`, from the curvature scalars at `s^2 (ux^2 + uy^2)`: the
+/// forward-mode dual-number derivative written out (the same operations, so the same values).
+#[inline]
+fn chord_jacobian(cs: &CurvatureScalars, l: f64, ux: f64, uy: f64, s: f64) -> [Vector3<f64>; 3] {
+    let (sl, sx, sy) = (s * l, s * ux, s * uy);
+    let (f1, f2) = (cs.f1[0], cs.f2[0]);
+    let lf2 = sl * f2;
+    // d t2 / d u = 2 s u, lifted onto f1 and f2 (times l).
+    let bend = |u: f64| {
+        let t2_eps = s * u + s * u;
+        (sl * (cs.f1[1] * t2_eps), sl * (cs.f2[1] * t2_eps))
+    };
+    let (lf1_x, lf2_x) = bend(sx);
+    let (lf1_y, lf2_y) = bend(sy);
+    [
+        Vector3::new(s * f2 * sx, s * f2 * sy, s * f1),
+        Vector3::new(s * lf2 + lf2_x * sx, lf2_x * sy, lf1_x),
+        Vector3::new(lf2_y * sx, s * lf2 + lf2_y * sy, lf1_y),
+    ]
 }
 
 /// Dual numbers `(s l, s ux, s uy)` with the derivative seeded on coordinate `a`.
@@ -295,7 +375,15 @@ impl Kinematics {
             "backbone point {point:?} is not on a {}-segment chain",
             self.segments
         );
-        self.points[k] = point;
+        let old = std::mem::replace(&mut self.points[k], point);
+        // The updates write the columns up to the point's segment only: clear those beyond it.
+        if point.segment < old.segment {
+            let rows = self.jacobians.nrows();
+            let jac = self.jacobians.as_mut_slice();
+            for c in COORDS_PER_SEGMENT * (point.segment + 1)..COORDS_PER_SEGMENT * self.segments {
+                jac[c * rows + 3 * k..c * rows + 3 * k + 3].fill(0.0);
+            }
+        }
     }
 
     /// Number of segments.
@@ -327,85 +415,110 @@ impl Kinematics {
         if let Some(v) = qd {
             assert_eq!(v.len(), q.len(), "q' must have 3n entries");
         }
+        let q = q.as_slice();
+        let qd = qd.map(|v| v.as_slice());
         // Forward pass over the segments: global frames (with time derivatives along q') and the
         // twists (omega, v) of each coordinate, so that dx/dq_ja = v + omega x (x - o_j).
         for j in 0..n {
             let prev = self.frames[j];
             let (l, ux, uy) = (q[3 * j], q[3 * j + 1], q[3 * j + 2]);
             let cs = CurvatureScalars::at(ux * ux + uy * uy);
-            let pose = arc_pose_with(&cs, l, ux, uy);
-            let r_loc = mat3(&pose.r, |x| x);
-            let p_loc = vec3(&pose.p, |x| x);
-            for a in 0..3 {
-                let (dl, dux, duy) = seed(l, ux, uy, 1.0, a);
-                let dpose = arc_pose_with(&cs, dl, dux, duy);
-                let dr = mat3(&dpose.r, |x| x.eps);
-                let dp = vec3(&dpose.p, |x| x.eps);
-                let omega_loc = vee(&(dr * r_loc.transpose()));
-                self.twists[j][a] = (prev.r * omega_loc, prev.r * dp);
-            }
-            let mut next = FrameMotion {
-                r: prev.r * r_loc,
-                o: prev.o + prev.r * p_loc,
-                ..FrameMotion::base()
+            let mut next = FrameMotion::base();
+            let (r_loc, p_loc) = match qd {
+                // The local pose with its first two time derivatives along q'.
+                Some(v) => {
+                    let t = |x: f64, xd: f64| Dual2_64::new(x, xd, 0.0);
+                    let pt = arc_pose_with(
+                        &cs,
+                        t(l, v[3 * j]),
+                        t(ux, v[3 * j + 1]),
+                        t(uy, v[3 * j + 2]),
+                    );
+                    let (r_loc, r1, r2) = (
+                        mat3(&pt.r, |x| x.re),
+                        mat3(&pt.r, |x| x.v1),
+                        mat3(&pt.r, |x| x.v2),
+                    );
+                    let (p_loc, p1, p2) = (
+                        vec3(&pt.p, |x| x.re),
+                        vec3(&pt.p, |x| x.v1),
+                        vec3(&pt.p, |x| x.v2),
+                    );
+                    next.rd = prev.rd * r_loc + prev.r * r1;
+                    next.rdd = prev.rdd * r_loc + 2.0 * prev.rd * r1 + prev.r * r2;
+                    next.od = prev.od + prev.rd * p_loc + prev.r * p1;
+                    next.odd = prev.odd + prev.rdd * p_loc + 2.0 * prev.rd * p1 + prev.r * p2;
+                    (r_loc, p_loc)
+                }
+                None => {
+                    let pose = arc_pose_with(&cs, l, ux, uy);
+                    (mat3(&pose.r, |x| x), vec3(&pose.p, |x| x))
+                }
             };
-            if let Some(v) = qd {
-                let t = |x: f64, xd: f64| Dual2_64::new(x, xd, 0.0);
-                let pt = arc_pose_with(
-                    &cs,
-                    t(l, v[3 * j]),
-                    t(ux, v[3 * j + 1]),
-                    t(uy, v[3 * j + 2]),
-                );
-                let (r1, r2) = (mat3(&pt.r, |x| x.v1), mat3(&pt.r, |x| x.v2));
-                let (p1, p2) = (vec3(&pt.p, |x| x.v1), vec3(&pt.p, |x| x.v2));
-                next.rd = prev.rd * r_loc + prev.r * r1;
-                next.rdd = prev.rdd * r_loc + 2.0 * prev.rd * r1 + prev.r * r2;
-                next.od = prev.od + prev.rd * p_loc + prev.r * p1;
-                next.odd = prev.odd + prev.rdd * p_loc + 2.0 * prev.rd * p1 + prev.r * p2;
+            // Twists: the length does not rotate the arc (omega = 0); the bending coordinates
+            // rotate it by vee(dR/du R^T).
+            let dp = chord_jacobian(&cs, l, ux, uy, 1.0);
+            let mut omega = [Vector3::zeros(); 3];
+            for (a, w) in omega.iter_mut().enumerate().skip(1) {
+                let (dl, dux, duy) = seed(l, ux, uy, 1.0, a);
+                let dr = arc_pose_with(&cs, dl, dux, duy)
+                    .r
+                    .map(|row| row.map(|x| x.eps));
+                *w = vee_of_product_transposed(&dr, &r_loc);
             }
+            for a in 0..3 {
+                self.twists[j][a] = (prev.r * omega[a], prev.r * dp[a]);
+            }
+            next.r = prev.r * r_loc;
+            next.o = prev.o + prev.r * p_loc;
             self.frames[j + 1] = next;
         }
-        // Points.
+        // Points. Columns beyond a point's segment are zero and stay so (see `set_point`).
+        let rows = self.jacobians.nrows();
+        let jac = self.jacobians.as_mut_slice();
         for (k, bp) in self.points.iter().enumerate().take(count) {
             let i = bp.segment;
             let s = bp.fraction;
-            let base = self.frames[i];
+            let base = &self.frames[i];
             let (l, ux, uy) = (q[3 * i], q[3 * i + 1], q[3 * i + 2]);
             let cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
-            let p_loc = vec3(&arc_point_with(&cs, s * l, s * ux, s * uy), |x| x);
+            let p_loc = match qd {
+                Some(v) => {
+                    let t = |x: f64, xd: f64| Dual2_64::new(x * s, xd * s, 0.0);
+                    let pt = arc_point_with(
+                        &cs,
+                        t(l, v[3 * i]),
+                        t(ux, v[3 * i + 1]),
+                        t(uy, v[3 * i + 2]),
+                    );
+                    let (p_loc, p1, p2) = (
+                        vec3(&pt, |x| x.re),
+                        vec3(&pt, |x| x.v1),
+                        vec3(&pt, |x| x.v2),
+                    );
+                    self.velocities[k] = base.od + base.rd * p_loc + base.r * p1;
+                    self.bias_accelerations[k] =
+                        base.odd + base.rdd * p_loc + 2.0 * base.rd * p1 + base.r * p2;
+                    p_loc
+                }
+                None => vec3(&arc_point_with(&cs, s * l, s * ux, s * uy), |x| x),
+            };
             let x = base.o + base.r * p_loc;
             self.positions[k] = x;
-            let mut jac = self.jacobians.rows_mut(3 * k, 3);
+            // Column c of J_k is at jac[c * rows + 3k..][..3].
+            let mut put = |c: usize, col: &Vector3<f64>| {
+                jac[c * rows + 3 * k..c * rows + 3 * k + 3].copy_from_slice(col.as_slice());
+            };
             for j in 0..i {
-                let o_j = self.frames[j + 1].o;
-                for a in 0..3 {
-                    let (w, v) = self.twists[j][a];
-                    jac.set_column(3 * j + a, &(v + w.cross(&(x - o_j))));
-                }
+                let d = x - self.frames[j + 1].o;
+                let [(_, v_l), (w_x, v_x), (w_y, v_y)] = &self.twists[j];
+                put(3 * j, v_l);
+                put(3 * j + 1, &(v_x + w_x.cross(&d)));
+                put(3 * j + 2, &(v_y + w_y.cross(&d)));
             }
-            for a in 0..3 {
-                let (dl, dux, duy) = seed(l, ux, uy, s, a);
-                let dp = vec3(&arc_point_with(&cs, dl, dux, duy), |x| x.eps);
-                jac.set_column(3 * i + a, &(base.r * dp));
-            }
-            for j in (i + 1)..n {
-                for a in 0..3 {
-                    jac.set_column(3 * j + a, &Vector3::zeros());
-                }
-            }
-            if let Some(v) = qd {
-                let t = |x: f64, xd: f64| Dual2_64::new(x * s, xd * s, 0.0);
-                let pt = arc_point_with(
-                    &cs,
-                    t(l, v[3 * i]),
-                    t(ux, v[3 * i + 1]),
-                    t(uy, v[3 * i + 2]),
-                );
-                let (p1, p2) = (vec3(&pt, |x| x.v1), vec3(&pt, |x| x.v2));
-                self.velocities[k] = base.od + base.rd * p_loc + base.r * p1;
-                self.bias_accelerations[k] =
-                    base.odd + base.rdd * p_loc + 2.0 * base.rd * p1 + base.r * p2;
+            let dp = chord_jacobian(&cs, l, ux, uy, s);
+            for (a, dpa) in dp.iter().enumerate() {
+                put(3 * i + a, &(base.r * dpa));
             }
         }
     }
@@ -577,7 +690,7 @@ mod tests {
                 let fd = (backbone_position(&qp, *bp) - backbone_position(&qm, *bp)) / (2.0 * h);
                 let an = kin.jacobian(k).column(c).into_owned();
                 assert!(
-                    (&fd - &an).norm() < 1e-8,
+                    (fd - &an).norm() < 1e-8,
                     "point {bp:?} coord {c}: fd {fd} vs {an}"
                 );
             }
