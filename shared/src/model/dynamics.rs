@@ -168,25 +168,6 @@ fn dot_lanes(a: &[[f64; 4]], b: &[[f64; 4]]) -> f64 {
     (acc[0] + acc[2]) + (acc[1] + acc[3])
 }
 
-/// The dot product of two slices of equal length (four partial sums, so that it vectorises).
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    debug_assert_eq!(a.len(), b.len());
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    let mut acc = [0.0; 4];
-    for (x, y) in ca.zip(cb) {
-        for i in 0..4 {
-            acc[i] += x[i] * y[i];
-        }
-    }
-    let mut sum = (acc[0] + acc[2]) + (acc[1] + acc[3]);
-    for (x, y) in ra.iter().zip(rb) {
-        sum += x * y;
-    }
-    sum
-}
-
 impl Dynamics {
     /// Dynamics of `model` with joint damping `damping` (one entry per coordinate), evaluating
     /// also the backbone points `extra` (for contact) after the mass points.
@@ -396,9 +377,13 @@ fn solve_spd_fixed<const N: usize>(a: &[f64], b: &mut [f64]) -> bool {
     for (bj, inv) in b.iter_mut().zip(&inv_d) {
         *bj *= inv;
     }
-    for j in (0..N).rev() {
-        let below = dot(&f[j][j + 1..], &b[j + 1..]);
-        b[j] -= below;
+    // L^T x = y from the last row: x_j is final once the rows below have been substituted, and
+    // is then eliminated from the rows above (a short dependency chain from row to row).
+    for j in (1..N).rev() {
+        let xj = b[j];
+        for (i, col_i) in f.iter().enumerate().take(j) {
+            b[i] -= col_i[j] * xj;
+        }
     }
     true
 }
@@ -449,10 +434,12 @@ fn ldlt_solve_in_place(l: &[f64], inv_d: &[f64], n: usize, b: &mut [f64]) {
     for (bj, inv) in b.iter_mut().zip(inv_d) {
         *bj *= inv;
     }
-    // L^T x = y: row j of L^T is column j of L.
-    for j in (0..n).rev() {
-        let below = dot(&l[j * n + j + 1..(j + 1) * n], &b[j + 1..]);
-        b[j] -= below;
+    // L^T x = y from the last row, as in `solve_spd_fixed`.
+    for j in (1..n).rev() {
+        let xj = b[j];
+        for i in 0..j {
+            b[i] -= l[i * n + j] * xj;
+        }
     }
 }
 

@@ -16,7 +16,7 @@
 //! chain rule along the arm is applied analytically.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use num_dual::{Dual2_64, Dual64, DualNum};
+use num_dual::{Dual2_64, DualNum};
 
 /// Number of coordinates of one segment (`l, ux, uy`).
 pub const COORDS_PER_SEGMENT: usize = 3;
@@ -70,6 +70,7 @@ impl CurvatureScalars {
     /// f1' = (cos t - f1) / (2 t2)        f1'' = (-f1/2 - 3 f1') / (2 t2)
     /// f2' = (f1 - 2 f2) / (2 t2)         f2'' = (f1' - 4 f2') / (2 t2)
     /// ```
+    #[inline(always)]
     fn at(t2: f64) -> Self {
         if t2 < SERIES_THETA2 {
             // The Horner forms of `curvature_functions` (same values) and their derivatives.
@@ -135,13 +136,6 @@ impl Lift for f64 {
     #[inline]
     fn lift(_: Self, f: [f64; 3]) -> Self {
         f[0]
-    }
-}
-
-impl Lift for Dual64 {
-    #[inline]
-    fn lift(x: Self, f: [f64; 3]) -> Self {
-        Dual64::new(f[0], f[1] * x.eps)
     }
 }
 
@@ -266,6 +260,33 @@ fn vee_of_product_transposed(a: &[[f64; 3]; 3], b: &Matrix3<f64>) -> Vector3<f64
     Vector3::new(entry(2, 1), entry(0, 2), entry(1, 0))
 }
 
+/// The derivatives `dR/dux` and `dR/duy` (row-major) of the rotation of [`arc_pose`], from the
+/// curvature scalars at `ux^2 + uy^2`.
+#[inline]
+fn rotation_derivatives(cs: &CurvatureScalars, ux: f64, uy: f64) -> [[[f64; 3]; 3]; 2] {
+    let (f1, f2) = (cs.f1[0], cs.f2[0]);
+    let t2 = ux * ux + uy * uy;
+    // d f1/du and d f2/du, with d t2/du = 2u.
+    let (g1x, g2x) = (cs.f1[1] * (2.0 * ux), cs.f2[1] * (2.0 * ux));
+    let (g1y, g2y) = (cs.f1[1] * (2.0 * uy), cs.f2[1] * (2.0 * uy));
+    // R = [[1 - f2 ux^2, -f2 ux uy, f1 ux], [-f2 ux uy, 1 - f2 uy^2, f1 uy],
+    //      [-f1 ux, -f1 uy, 1 - f2 t2]].
+    let xy_x = -(g2x * ux * uy + f2 * uy);
+    let xy_y = -(g2y * ux * uy + f2 * ux);
+    [
+        [
+            [-(g2x * ux * ux + 2.0 * f2 * ux), xy_x, g1x * ux + f1],
+            [xy_x, -(g2x * uy * uy), g1x * uy],
+            [-(g1x * ux + f1), -(g1x * uy), -(g2x * t2 + 2.0 * f2 * ux)],
+        ],
+        [
+            [-(g2y * ux * ux), xy_y, g1y * ux],
+            [xy_y, -(g2y * uy * uy + 2.0 * f2 * uy), g1y * uy + f1],
+            [-(g1y * ux), -(g1y * uy + f1), -(g2y * t2 + 2.0 * f2 * uy)],
+        ],
+    ]
+}
+
 /// The derivatives `dp/d(l, ux, uy)` (one vector per coordinate) of the chord `p(s l, s ux, s uy)`
 /// of [`arc_point`] at arc fraction `s`, from the curvature scalars at `s^2 (ux^2 + uy^2)`: the
 /// forward-mode dual-number derivative written out (the same operations, so the same values).
@@ -288,15 +309,25 @@ fn chord_jacobian(cs: &CurvatureScalars, l: f64, ux: f64, uy: f64, s: f64) -> [V
     ]
 }
 
-/// Dual numbers `(s l, s ux, s uy)` with the derivative seeded on coordinate `a`.
+/// The chord `p(s q_i)` of [`arc_point`] at arc fraction `s` of a segment with coordinates
+/// `q = (l, ux, uy)` moving with velocity `v`, and its first two time derivatives (at constant
+/// `v`), from the curvature scalars at `s^2 (ux^2 + uy^2)`: the second-order dual-number
+/// evaluation written out, without the terms that vanish.
 #[inline]
-fn seed(l: f64, ux: f64, uy: f64, s: f64, a: usize) -> (Dual64, Dual64, Dual64) {
-    let e = |c: usize| if c == a { s } else { 0.0 };
-    (
-        Dual64::new(s * l, e(0)),
-        Dual64::new(s * ux, e(1)),
-        Dual64::new(s * uy, e(2)),
-    )
+fn chord_motion(cs: &CurvatureScalars, q: [f64; 3], v: [f64; 3], s: f64) -> [Vector3<f64>; 3] {
+    let [l, x, y] = q.map(|c| c * s);
+    let [ld, xd, yd] = v.map(|c| c * s);
+    // t2 = x^2 + y^2 and its derivatives (x'' = y'' = 0).
+    let t1 = 2.0 * (x * xd + y * yd);
+    let t2 = 2.0 * (xd * xd + yd * yd);
+    let lift = |f: &[f64; 3]| [f[0], f[1] * t1, f[2] * t1 * t1 + f[1] * t2];
+    let (g, h) = (lift(&cs.f2), lift(&cs.f1));
+    // a = l f2, then a x, a y and l f1, by the product rule (l'' = 0).
+    let a = [l * g[0], ld * g[0] + l * g[1], l * g[2] + 2.0 * ld * g[1]];
+    let times = |u: f64, ud: f64| [a[0] * u, a[1] * u + a[0] * ud, a[2] * u + 2.0 * a[1] * ud];
+    let (px, py) = (times(x, xd), times(y, yd));
+    let pz = [l * h[0], ld * h[0] + l * h[1], l * h[2] + 2.0 * ld * h[1]];
+    [0, 1, 2].map(|d| Vector3::new(px[d], py[d], pz[d]))
 }
 
 /// Global frame of a segment end and its first two time derivatives along a velocity.
@@ -445,9 +476,10 @@ impl Kinematics {
                         vec3(&pt.p, |x| x.v2),
                     );
                     next.rd = prev.rd * r_loc + prev.r * r1;
-                    next.rdd = prev.rdd * r_loc + 2.0 * prev.rd * r1 + prev.r * r2;
+                    // (2 R') X as R' (2 X): the same products, scaling by 2 being exact.
+                    next.rdd = prev.rdd * r_loc + prev.rd * (r1 * 2.0) + prev.r * r2;
                     next.od = prev.od + prev.rd * p_loc + prev.r * p1;
-                    next.odd = prev.odd + prev.rdd * p_loc + 2.0 * prev.rd * p1 + prev.r * p2;
+                    next.odd = prev.odd + prev.rdd * p_loc + prev.rd * (p1 * 2.0) + prev.r * p2;
                     (r_loc, p_loc)
                 }
                 None => {
@@ -458,17 +490,18 @@ impl Kinematics {
             // Twists: the length does not rotate the arc (omega = 0); the bending coordinates
             // rotate it by vee(dR/du R^T).
             let dp = chord_jacobian(&cs, l, ux, uy, 1.0);
-            let mut omega = [Vector3::zeros(); 3];
-            for (a, w) in omega.iter_mut().enumerate().skip(1) {
-                let (dl, dux, duy) = seed(l, ux, uy, 1.0, a);
-                let dr = arc_pose_with(&cs, dl, dux, duy)
-                    .r
-                    .map(|row| row.map(|x| x.eps));
-                *w = vee_of_product_transposed(&dr, &r_loc);
-            }
-            for a in 0..3 {
-                self.twists[j][a] = (prev.r * omega[a], prev.r * dp[a]);
-            }
+            let [dr_x, dr_y] = rotation_derivatives(&cs, ux, uy);
+            self.twists[j] = [
+                (Vector3::zeros(), prev.r * dp[0]),
+                (
+                    prev.r * vee_of_product_transposed(&dr_x, &r_loc),
+                    prev.r * dp[1],
+                ),
+                (
+                    prev.r * vee_of_product_transposed(&dr_y, &r_loc),
+                    prev.r * dp[2],
+                ),
+            ];
             next.r = prev.r * r_loc;
             next.o = prev.o + prev.r * p_loc;
             self.frames[j + 1] = next;
@@ -484,21 +517,12 @@ impl Kinematics {
             let cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
             let p_loc = match qd {
                 Some(v) => {
-                    let t = |x: f64, xd: f64| Dual2_64::new(x * s, xd * s, 0.0);
-                    let pt = arc_point_with(
-                        &cs,
-                        t(l, v[3 * i]),
-                        t(ux, v[3 * i + 1]),
-                        t(uy, v[3 * i + 2]),
-                    );
-                    let (p_loc, p1, p2) = (
-                        vec3(&pt, |x| x.re),
-                        vec3(&pt, |x| x.v1),
-                        vec3(&pt, |x| x.v2),
-                    );
+                    let [p_loc, p1, p2] =
+                        chord_motion(&cs, [l, ux, uy], [v[3 * i], v[3 * i + 1], v[3 * i + 2]], s);
                     self.velocities[k] = base.od + base.rd * p_loc + base.r * p1;
+                    // (2 R') p1 as R' (2 p1): the same products, scaling by 2 being exact.
                     self.bias_accelerations[k] =
-                        base.odd + base.rdd * p_loc + 2.0 * base.rd * p1 + base.r * p2;
+                        base.odd + base.rdd * p_loc + base.rd * (p1 * 2.0) + base.r * p2;
                     p_loc
                 }
                 None => vec3(&arc_point_with(&cs, s * l, s * ux, s * uy), |x| x),
