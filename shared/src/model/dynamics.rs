@@ -48,85 +48,64 @@ pub struct Dynamics {
     factor: Vec<f64>,
     /// Reciprocals of the diagonal of the Cholesky factor.
     inv_diag: Vec<f64>,
-    /// Scratch of the mass-matrix loop.
-    scratch: RunScratch,
+    /// Scratch of the mass-matrix loop: a run's Jacobian rows padded to whole lanes of 4.
+    padded: Vec<[f64; 4]>,
 }
 
-/// Scratch of the mass-matrix loop for one run of consecutive mass points on the same segment:
-/// values by Jacobian row (3 per point), zero-padded to whole lanes of 4 rows.
-#[derive(Debug, Clone, Default)]
-struct RunScratch {
-    /// Lanes per column.
+/// The most points in one run of the mass-matrix loop (longer runs are split), so that a run's
+/// rows fit in [`MAX_LANES`] lanes of 4.
+const MAX_RUN_POINTS: usize = 16;
+
+/// Lanes of 4 rows for the rows of [`MAX_RUN_POINTS`] points.
+const MAX_LANES: usize = 3 * MAX_RUN_POINTS / 4;
+
+/// Per-row values of one run of the mass-matrix loop (consecutive mass points on the same
+/// segment): by Jacobian row (3 per point), zero-padded to whole lanes of 4 rows.
+#[derive(Debug, Clone)]
+struct Run {
+    /// Lanes in use.
     lanes: usize,
     /// `m_k` of the row's point.
-    mass: Vec<[f64; 4]>,
+    mass: [[f64; 4]; MAX_LANES],
     /// `m_k (dJ_k/dt q')`.
-    bias: Vec<[f64; 4]>,
+    bias: [[f64; 4]; MAX_LANES],
     /// `m_k g` on the z rows, 0 on the others.
-    weight: Vec<[f64; 4]>,
-    /// The run's non-zero Jacobian columns, one after the other.
-    plain: Vec<[f64; 4]>,
-    /// The same times the rows' masses.
-    weighted: Vec<[f64; 4]>,
+    weight: [[f64; 4]; MAX_LANES],
 }
 
-impl RunScratch {
-    /// Loads the run `points` (with bias accelerations `bias`, mass points `r0 / 3..` of the
-    /// stacked Jacobians `jac` of `rows` rows) and its first `cols` columns.
-    #[allow(clippy::too_many_arguments)]
-    fn load(
-        &mut self,
-        points: &[(BackbonePoint, f64)],
-        bias: &[Vector3<f64>],
-        g: f64,
-        jac: &[f64],
-        rows: usize,
-        r0: usize,
-        cols: usize,
-    ) {
-        let len = 3 * points.len();
-        let lanes = len.div_ceil(4);
-        self.lanes = lanes;
-        for (buf, count) in [
-            (&mut self.mass, lanes),
-            (&mut self.bias, lanes),
-            (&mut self.weight, lanes),
-            (&mut self.plain, lanes * cols),
-            (&mut self.weighted, lanes * cols),
-        ] {
-            buf.clear();
-            buf.resize(count, [0.0; 4]);
-        }
-        let mass = self.mass.as_flattened_mut();
-        let bias_rows = self.bias.as_flattened_mut();
-        let weight_rows = self.weight.as_flattened_mut();
+impl Run {
+    /// The run of `points` (at most [`MAX_RUN_POINTS`]) with bias accelerations `bias`.
+    fn new(points: &[(BackbonePoint, f64)], bias: &[Vector3<f64>], g: f64) -> Self {
+        assert!(points.len() <= MAX_RUN_POINTS);
+        let mut run = Self {
+            lanes: (3 * points.len()).div_ceil(4),
+            mass: [[0.0; 4]; MAX_LANES],
+            bias: [[0.0; 4]; MAX_LANES],
+            weight: [[0.0; 4]; MAX_LANES],
+        };
+        let (mass, b, weight) = (
+            run.mass.as_flattened_mut(),
+            run.bias.as_flattened_mut(),
+            run.weight.as_flattened_mut(),
+        );
         for (k, ((_, m), a)) in points.iter().zip(bias).enumerate() {
             mass[3 * k..3 * k + 3].fill(*m);
-            bias_rows[3 * k..3 * k + 3].copy_from_slice(&[m * a.x, m * a.y, m * a.z]);
-            weight_rows[3 * k + 2] = m * g;
+            b[3 * k..3 * k + 3].copy_from_slice(&[m * a.x, m * a.y, m * a.z]);
+            weight[3 * k + 2] = m * g;
         }
-        let plain = self.plain.as_flattened_mut();
-        for (c, dst) in plain.chunks_exact_mut(4 * lanes).enumerate() {
-            dst[..len].copy_from_slice(&jac[c * rows + r0..c * rows + r0 + len]);
-        }
-        for (w, p) in self
-            .weighted
-            .chunks_exact_mut(lanes)
-            .zip(self.plain.chunks_exact(lanes))
-        {
-            for ((w, p), m) in w.iter_mut().zip(p).zip(&self.mass) {
-                *w = std::array::from_fn(|i| m[i] * p[i]);
-            }
-        }
+        run
     }
 
-    /// Adds the run's terms to the lower triangle of `mm` (column-major, `n` rows) and to the
-    /// velocity force `vf` and the static load `sl` (minus the gravity force), over its first
-    /// `cols` columns. `L` is the number of lanes when known at compile time (0: `self.lanes`),
-    /// so that the common run lengths get fully unrolled dot products.
-    fn accumulate<const L: usize>(
+    /// Adds the run's terms over its first `cols` Jacobian columns, `column(c)` giving the run's
+    /// rows of column c as `self.lanes` lanes, to the lower triangle of `mm` (column-major, `n`
+    /// rows), to the velocity force `vf` and to the static load `sl` (minus the gravity force).
+    /// `L` is the number of lanes when known at compile time (0: `self.lanes`), so that the
+    /// common run lengths get fully unrolled dot products.
+    #[allow(clippy::too_many_arguments)]
+    fn accumulate<'a, const L: usize>(
         &self,
         cols: usize,
+        column: impl Fn(usize) -> &'a [[f64; 4]],
         n: usize,
         mm: &mut [f64],
         vf: &mut [f64],
@@ -134,23 +113,23 @@ impl RunScratch {
     ) {
         let lanes = if L == 0 { self.lanes } else { L };
         debug_assert_eq!(lanes, self.lanes);
-        let (bias, weight) = (&self.bias[..lanes], &self.weight[..lanes]);
-        let plain = &self.plain[..cols * lanes];
-        let weighted = &self.weighted[..cols * lanes];
-        for (c1, (j1, w1)) in plain
-            .chunks_exact(lanes)
-            .zip(weighted.chunks_exact(lanes))
-            .enumerate()
-        {
+        let (mass, bias, weight) = (
+            &self.mass[..lanes],
+            &self.bias[..lanes],
+            &self.weight[..lanes],
+        );
+        let mut weighted = [[0.0; 4]; MAX_LANES];
+        let w1 = &mut weighted[..lanes];
+        for c1 in 0..cols {
+            let j1 = &column(c1)[..lanes];
             vf[c1] += dot_lanes(j1, bias);
             sl[c1] -= dot_lanes(j1, weight);
+            for ((w, j), m) in w1.iter_mut().zip(j1).zip(mass) {
+                *w = std::array::from_fn(|i| m[i] * j[i]);
+            }
             // Lower triangle: column c1, rows c1..cols.
-            let column = &mut mm[c1 * n + c1..c1 * n + cols];
-            for (e, j2) in column
-                .iter_mut()
-                .zip(plain[c1 * lanes..].chunks_exact(lanes))
-            {
-                *e += dot_lanes(w1, j2);
+            for (c2, e) in (c1..cols).zip(&mut mm[c1 * n + c1..c1 * n + cols]) {
+                *e += dot_lanes(w1, &column(c2)[..lanes]);
             }
         }
     }
@@ -190,7 +169,7 @@ impl Dynamics {
             static_load: DVector::zeros(n),
             factor: vec![0.0; n * n],
             inv_diag: vec![0.0; n],
-            scratch: RunScratch::default(),
+            padded: Vec::new(),
         }
     }
 
@@ -226,7 +205,7 @@ impl Dynamics {
         let vf = self.velocity_force.as_mut_slice();
         let sl = self.static_load.as_mut_slice();
         let points = &self.model.mass_points;
-        let sc = &mut self.scratch;
+        let padded = &mut self.padded;
         // Runs of consecutive mass points on one segment share the non-zero columns of their
         // Jacobians (those of the segments up to theirs), and their rows are contiguous in each
         // column: each entry of M is one dot product over the run's rows.
@@ -236,24 +215,36 @@ impl Dynamics {
             let k1 = k0
                 + points[k0..]
                     .iter()
+                    .take(MAX_RUN_POINTS)
                     .take_while(|(bp, _)| bp.segment == segment)
                     .count();
             let cols = (segment + 1) * super::kinematics::COORDS_PER_SEGMENT;
-            sc.load(
-                &points[k0..k1],
-                &self.kin.bias_accelerations[k0..k1],
-                g,
-                jac,
-                rows,
-                3 * k0,
-                cols,
-            );
-            match sc.lanes {
-                1 => sc.accumulate::<1>(cols, n, mm, vf, sl),
-                2 => sc.accumulate::<2>(cols, n, mm, vf, sl),
-                3 => sc.accumulate::<3>(cols, n, mm, vf, sl),
-                4 => sc.accumulate::<4>(cols, n, mm, vf, sl),
-                _ => sc.accumulate::<0>(cols, n, mm, vf, sl),
+            let run = Run::new(&points[k0..k1], &self.kin.bias_accelerations[k0..k1], g);
+            let (r0, len, lanes) = (3 * k0, 3 * (k1 - k0), run.lanes);
+            if len % 4 == 0 {
+                // The run's rows of each column, in place.
+                let column = |c: usize| jac[c * rows + r0..c * rows + r0 + len].as_chunks::<4>().0;
+                match lanes {
+                    3 => run.accumulate::<3>(cols, column, n, mm, vf, sl),
+                    6 => run.accumulate::<6>(cols, column, n, mm, vf, sl),
+                    _ => run.accumulate::<0>(cols, column, n, mm, vf, sl),
+                }
+            } else {
+                // Copied into whole lanes, zero-padded.
+                padded.clear();
+                padded.resize(cols * lanes, [0.0; 4]);
+                for (c, dst) in padded.chunks_exact_mut(lanes).enumerate() {
+                    dst.as_flattened_mut()[..len]
+                        .copy_from_slice(&jac[c * rows + r0..c * rows + r0 + len]);
+                }
+                let padded = &*padded;
+                let column = |c: usize| &padded[c * lanes..(c + 1) * lanes];
+                match lanes {
+                    1 => run.accumulate::<1>(cols, column, n, mm, vf, sl),
+                    2 => run.accumulate::<2>(cols, column, n, mm, vf, sl),
+                    3 => run.accumulate::<3>(cols, column, n, mm, vf, sl),
+                    _ => run.accumulate::<0>(cols, column, n, mm, vf, sl),
+                }
             }
             k0 = k1;
         }
@@ -448,6 +439,67 @@ mod tests {
     use super::*;
     use crate::config::Params;
     use crate::model::kinematics::backbone_position;
+
+    /// M, the velocity-product force and N agree with their defining sums over the points
+    /// (`sum m_k J_k^T J_k`, `sum m_k J_k^T dJ_k/dt q'`, `dU_e/dq - sum m_k g J_k,z^T`) for runs of
+    /// every length: 1 to 5 and 8 points per segment, a split chain, and mass points out of order.
+    #[test]
+    fn mass_matrix_loop_matches_point_sums() {
+        let p = Params::default_arm();
+        let mut models = Vec::new();
+        for count in [1, 2, 3, 4, 5, 8] {
+            let mut plant = p.plant.clone();
+            plant.mass_points_per_segment = count;
+            models.push(ArmModel::plant(&p.arm, &plant));
+        }
+        models.push(ArmModel::controller(&p.arm));
+        models.push(ArmModel::plant(&p.arm, &p.plant).split(1, 0.3));
+        let mut shuffled = ArmModel::plant(&p.arm, &p.plant);
+        shuffled.mass_points.swap(1, 9);
+        shuffled.mass_points.swap(4, 14);
+        models.push(shuffled);
+        for model in models {
+            let n = model.coords();
+            let mut dy = Dynamics::new(model.clone(), DVector::zeros(n), &[]);
+            let q = DVector::from_fn(n, |i, _| {
+                if i % 3 == 0 {
+                    0.11 + 0.003 * i as f64
+                } else {
+                    0.25 * (i as f64 * 0.9).sin()
+                }
+            });
+            let qd = DVector::from_fn(n, |i, _| 0.4 * (i as f64 * 1.3).cos());
+            dy.evaluate(&q, &qd);
+            let mut m_ref = DMatrix::zeros(n, n);
+            let mut vf_ref = DVector::zeros(n);
+            let mut sl_ref = DVector::zeros(n);
+            model.elastic_force(&q, &mut sl_ref);
+            for (k, (_, m)) in model.mass_points.iter().enumerate() {
+                let j = dy.kin.jacobian(k).into_owned();
+                m_ref += j.transpose() * &j * *m;
+                vf_ref += j.transpose() * dy.kin.bias_accelerations[k] * *m;
+                sl_ref -= j.row(2).transpose() * (*m * model.gravity_m_s2);
+            }
+            let close = |a: &[f64], b: &[f64]| {
+                let scale = b.iter().fold(0.0, |m: f64, x| m.max(x.abs()));
+                a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-14 * scale)
+            };
+            let points = model.mass_points.len();
+            assert!(
+                close(dy.mass_matrix.as_slice(), m_ref.as_slice()),
+                "M, {points} points"
+            );
+            assert_eq!(dy.mass_matrix, dy.mass_matrix.transpose(), "M is symmetric");
+            assert!(
+                close(dy.velocity_force.as_slice(), vf_ref.as_slice()),
+                "velocity force, {points} points"
+            );
+            assert!(
+                close(dy.static_load.as_slice(), sl_ref.as_slice()),
+                "static load, {points} points"
+            );
+        }
+    }
 
     /// M(q) is the kinetic-energy metric: 1/2 q'^T M q' = sum 1/2 m_k |x_k'|^2 with the point
     /// velocities from finite differences of positions.
