@@ -48,6 +48,8 @@ pub struct Dynamics {
     factor: Vec<f64>,
     /// Reciprocals of the diagonal of the Cholesky factor.
     inv_diag: Vec<f64>,
+    /// Scratch of the mass-matrix loop: the current run of mass points.
+    run: Box<Run>,
     /// Scratch of the mass-matrix loop: a run's Jacobian rows padded to whole lanes of 4.
     padded: Vec<[f64; 4]>,
 }
@@ -71,29 +73,40 @@ struct Run {
     bias: [[f64; 4]; MAX_LANES],
     /// `m_k g` on the z rows, 0 on the others.
     weight: [[f64; 4]; MAX_LANES],
+    /// Scratch: one Jacobian column of the run times `mass`.
+    weighted: [[f64; 4]; MAX_LANES],
 }
 
 impl Run {
-    /// The run of `points` (at most [`MAX_RUN_POINTS`]) with bias accelerations `bias`.
-    fn new(points: &[(BackbonePoint, f64)], bias: &[Vector3<f64>], g: f64) -> Self {
-        assert!(points.len() <= MAX_RUN_POINTS);
-        let mut run = Self {
-            lanes: (3 * points.len()).div_ceil(4),
+    /// An empty run.
+    fn new() -> Self {
+        Self {
+            lanes: 0,
             mass: [[0.0; 4]; MAX_LANES],
             bias: [[0.0; 4]; MAX_LANES],
             weight: [[0.0; 4]; MAX_LANES],
-        };
+            weighted: [[0.0; 4]; MAX_LANES],
+        }
+    }
+
+    /// Loads the run of `points` (at most [`MAX_RUN_POINTS`]) with bias accelerations `bias`.
+    fn load(&mut self, points: &[(BackbonePoint, f64)], bias: &[Vector3<f64>], g: f64) {
+        assert!(points.len() <= MAX_RUN_POINTS);
+        let lanes = (3 * points.len()).div_ceil(4);
+        self.lanes = lanes;
+        for buf in [&mut self.mass, &mut self.bias, &mut self.weight] {
+            buf[..lanes].fill([0.0; 4]);
+        }
         let (mass, b, weight) = (
-            run.mass.as_flattened_mut(),
-            run.bias.as_flattened_mut(),
-            run.weight.as_flattened_mut(),
+            self.mass.as_flattened_mut(),
+            self.bias.as_flattened_mut(),
+            self.weight.as_flattened_mut(),
         );
         for (k, ((_, m), a)) in points.iter().zip(bias).enumerate() {
             mass[3 * k..3 * k + 3].fill(*m);
             b[3 * k..3 * k + 3].copy_from_slice(&[m * a.x, m * a.y, m * a.z]);
             weight[3 * k + 2] = m * g;
         }
-        run
     }
 
     /// Adds the run's terms over its first `cols` Jacobian columns, `column(c)` giving the run's
@@ -103,7 +116,7 @@ impl Run {
     /// common run lengths get fully unrolled dot products.
     #[allow(clippy::too_many_arguments)]
     fn accumulate<'a, const L: usize>(
-        &self,
+        &mut self,
         cols: usize,
         column: impl Fn(usize) -> &'a [[f64; 4]],
         n: usize,
@@ -113,13 +126,12 @@ impl Run {
     ) {
         let lanes = if L == 0 { self.lanes } else { L };
         debug_assert_eq!(lanes, self.lanes);
-        let (mass, bias, weight) = (
+        let (mass, bias, weight, w1) = (
             &self.mass[..lanes],
             &self.bias[..lanes],
             &self.weight[..lanes],
+            &mut self.weighted[..lanes],
         );
-        let mut weighted = [[0.0; 4]; MAX_LANES];
-        let w1 = &mut weighted[..lanes];
         for c1 in 0..cols {
             let j1 = &column(c1)[..lanes];
             vf[c1] += dot_lanes(j1, bias);
@@ -169,6 +181,7 @@ impl Dynamics {
             static_load: DVector::zeros(n),
             factor: vec![0.0; n * n],
             inv_diag: vec![0.0; n],
+            run: Box::new(Run::new()),
             padded: Vec::new(),
         }
     }
@@ -219,7 +232,8 @@ impl Dynamics {
                     .take_while(|(bp, _)| bp.segment == segment)
                     .count();
             let cols = (segment + 1) * super::kinematics::COORDS_PER_SEGMENT;
-            let run = Run::new(&points[k0..k1], &self.kin.bias_accelerations[k0..k1], g);
+            let run = &mut self.run;
+            run.load(&points[k0..k1], &self.kin.bias_accelerations[k0..k1], g);
             let (r0, len, lanes) = (3 * k0, 3 * (k1 - k0), run.lanes);
             if len % 4 == 0 {
                 // The run's rows of each column, in place.
