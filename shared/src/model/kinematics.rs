@@ -95,12 +95,14 @@ impl CurvatureScalars {
                 f2: series_with_derivatives(&B, t2),
             }
         } else {
+            // One division: 1/t = t / t2.
             let t = t2.sqrt();
             let (half, half_cos) = (t * 0.5).sin_cos();
-            let f1 = 2.0 * half * half_cos / t;
-            let f2 = half * half * 2.0 / t2;
+            let inv_t2 = 1.0 / t2;
+            let f1 = 2.0 * half * half_cos * (t * inv_t2);
+            let f2 = half * half * 2.0 * inv_t2;
             let cos = 1.0 - 2.0 * half * half;
-            let inv = 0.5 / t2;
+            let inv = 0.5 * inv_t2;
             let d1 = (cos - f1) * inv;
             let d2 = (f1 - 2.0 * f2) * inv;
             Self {
