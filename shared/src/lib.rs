@@ -6,7 +6,8 @@
 //! kinematics, statics, dynamics and contact ([`model`]), the simulated plant ([`plant`]) with
 //! its pressure actuator ([`actuator`]) and camera ([`camera`]), the estimator ([`estimate`]),
 //! the feedforward and the sliding mode controller ([`control`]), trajectories and scenarios,
-//! and the shared-memory pipeline's samples ([`msg`]) and services ([`services`]).
+//! the shared-memory pipeline's samples ([`msg`]) and services ([`services`]), and the
+//! plumbing of its processes ([`pipeline`]).
 //! Every stage is a plain struct with a `step`: inputs and time in, outputs out.
 
 pub mod actuator;
@@ -16,6 +17,7 @@ pub mod control;
 pub mod estimate;
 pub mod model;
 pub mod msg;
+pub mod pipeline;
 pub mod plant;
 pub mod record;
 pub mod scenario;

@@ -22,6 +22,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 use nalgebra::{SVector, Vector3};
+use serde::{Deserialize, Serialize};
 
 /// Number of pressure chambers: two sections of three, in order 1..6 (section 1 chambers 1-3,
 /// then section 2 chambers 4-6).
@@ -113,7 +114,7 @@ impl LossCounter {
 }
 
 /// Tip marker measured by the camera (service `softarm/marker`, camera -> estimator).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("MarkerSample")]
 pub struct MarkerSample {
@@ -129,7 +130,8 @@ pub struct MarkerSample {
     pub position_m: [f64; 3],
     /// Marker velocity in the base frame, m/s (valid if [`Self::FLAG_HAS_VELOCITY`]).
     pub velocity_m_s: [f64; 3],
-    /// Bit 0 [`Self::FLAG_VALID`], bit 1 [`Self::FLAG_HAS_VELOCITY`].
+    /// Bit 0 [`Self::FLAG_VALID`], bit 1 [`Self::FLAG_HAS_VELOCITY`], bit 2
+    /// [`Self::FLAG_TICK_COMPLETE`].
     pub flags: u32,
     /// Explicit padding, always zero.
     pub _pad: [u8; 4],
@@ -140,6 +142,27 @@ impl MarkerSample {
     pub const FLAG_VALID: u32 = 1 << 0;
     /// Flag bit 1: `velocity_m_s` holds a velocity estimate.
     pub const FLAG_HAS_VELOCITY: u32 = 1 << 1;
+    /// Flag bit 2 (lockstep runs only): the last marker sample of the control tick at `t_ns`.
+    /// In lockstep the camera publishes exactly one sample per tick carrying this flag: either
+    /// the last of the frames delivered in that tick (valid), or, if none was delivered, a
+    /// "no frame" sample with only this flag set (not valid, `frame_seq` 0). The estimator
+    /// publishes its estimate of the tick when it sees this flag. Never set in real time.
+    pub const FLAG_TICK_COMPLETE: u32 = 1 << 2;
+
+    /// The "no frame in this tick" sample of a lockstep run at tick time `t_ns`.
+    pub fn no_frame(seq: u64, t_ns: u64) -> Self {
+        Self {
+            seq,
+            t_ns,
+            flags: Self::FLAG_TICK_COMPLETE,
+            ..Self::default()
+        }
+    }
+
+    /// Whether this sample completes its lockstep tick ([`Self::FLAG_TICK_COMPLETE`]).
+    pub fn completes_tick(&self) -> bool {
+        self.flags & Self::FLAG_TICK_COMPLETE != 0
+    }
 
     /// A valid position measurement without velocity.
     pub fn new(
@@ -177,7 +200,7 @@ impl MarkerSample {
 }
 
 /// Estimated state of the arm (service `softarm/state`, estimator -> smc).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("StateEstimate")]
 pub struct StateEstimate {
@@ -244,7 +267,7 @@ impl StateEstimate {
 
 /// Desired motion and its feedforward, computed ahead of time (service `softarm/setpoint`,
 /// feedforward -> smc).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("Setpoint")]
 pub struct Setpoint {
@@ -296,7 +319,7 @@ impl Setpoint {
 
 /// Chamber pressure command of the sliding mode controller (service `softarm/command`,
 /// smc -> pressure-io).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("PressureCommand")]
 pub struct PressureCommand {
@@ -349,7 +372,7 @@ impl PressureCommand {
 
 /// Pressures written to the actuator backend (service `softarm/applied`,
 /// pressure-io -> rig-sim and recorder).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("AppliedPressure")]
 pub struct AppliedPressure {
@@ -387,7 +410,7 @@ impl AppliedPressure {
 
 /// The simulated plant's truth and, in lockstep, the clock (service `softarm/rig`,
 /// rig-sim -> camera-sim and recorder).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("RigState")]
 pub struct RigState {
@@ -492,7 +515,7 @@ impl From<Percentiles> for [u64; 4] {
 
 /// Periodic latency statistics of the critical path (service `softarm/latency`,
 /// pressure-io -> monitors).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("LatencySummary")]
 pub struct LatencySummary {

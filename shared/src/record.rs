@@ -13,6 +13,10 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::model::obstacle::Obstacle;
+use crate::msg::{
+    AppliedPressure, LatencySummary, MarkerSample, PressureCommand, RigState, Setpoint,
+    StateEstimate,
+};
 use crate::scenario::Scenario;
 use crate::sim::{Sensing, TickRecord};
 
@@ -60,6 +64,38 @@ pub struct LogHeader {
     pub plant_segments: usize,
 }
 
+/// The settings of a multiprocess pipeline run, written by the recorder after the header.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PipelineHeader {
+    /// `lockstep` or `realtime`.
+    pub clock: String,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Ticks of the pre-roll (tick `preroll_ticks` is trajectory time 0).
+    pub preroll_ticks: u64,
+    /// Last tick of a lockstep run.
+    pub last_tick: u64,
+    /// Scenario duration after the pre-roll, s.
+    pub duration_s: f64,
+    /// `CLOCK_MONOTONIC` ns of the run's start (real time; 0 in lockstep).
+    pub run_start_ns: u64,
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+}
+
+/// What a recorder received of one service, and what it missed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ServiceLoss {
+    /// Service name.
+    pub service: String,
+    /// Samples received.
+    pub received: u64,
+    /// Samples missing by their sequence gaps.
+    pub lost: u64,
+    /// Publisher restarts seen (sequence went backwards).
+    pub restarts: u64,
+}
+
 /// One record of a log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Record {
@@ -67,6 +103,24 @@ pub enum Record {
     Header(LogHeader),
     /// One control tick of an in-process run.
     Tick(TickRecord),
+    /// The settings of a pipeline run (second record of a recorder's log).
+    Pipeline(PipelineHeader),
+    /// A `softarm/marker` sample as received.
+    Marker(MarkerSample),
+    /// A `softarm/state` sample as received.
+    State(StateEstimate),
+    /// A `softarm/setpoint` sample as received.
+    Setpoint(Setpoint),
+    /// A `softarm/command` sample as received.
+    Command(PressureCommand),
+    /// A `softarm/applied` sample as received.
+    Applied(AppliedPressure),
+    /// A `softarm/rig` sample as received.
+    Rig(RigState),
+    /// A `softarm/latency` sample as received.
+    Latency(LatencySummary),
+    /// Per service: samples received and lost (last record of a recorder's log).
+    Losses(Vec<ServiceLoss>),
 }
 
 /// Writes records to a log.
@@ -126,6 +180,14 @@ pub struct LogContents {
 }
 
 impl LogContents {
+    /// The pipeline settings, if this is a recorder's log.
+    pub fn pipeline(&self) -> Option<&PipelineHeader> {
+        self.records.iter().find_map(|r| match r {
+            Record::Pipeline(p) => Some(p),
+            _ => None,
+        })
+    }
+
     /// The tick records.
     pub fn ticks(&self) -> impl Iterator<Item = &TickRecord> {
         self.records.iter().filter_map(|r| match r {
@@ -201,18 +263,17 @@ pub fn parse_log(bytes: &[u8]) -> Result<LogContents, RecordError> {
     })
 }
 
-/// Writes the log of an in-process run.
-pub fn write_run_log(
-    path: &Path,
+/// The header of a log of scenario `sc`, written by `writer`.
+pub fn scenario_header(
+    writer: &str,
     sc: &Scenario,
     sensing: Sensing,
     preset: &str,
     seed: u64,
-    ticks: &[TickRecord],
-) -> Result<(), RecordError> {
-    let f = std::fs::File::create(path)?;
-    let header = LogHeader {
-        writer: format!("softarm simulate {}", env!("CARGO_PKG_VERSION")),
+    plant_segments: usize,
+) -> LogHeader {
+    LogHeader {
+        writer: writer.to_string(),
         scenario: sc.name.clone(),
         sensing: sensing.name().into(),
         preset: preset.into(),
@@ -228,8 +289,28 @@ pub fn write_run_log(
             ],
             sc.paper_figure.clone(),
         ),
-        plant_segments: ticks.first().map_or(0, |t| t.q_plant.len() / 3),
-    };
+        plant_segments,
+    }
+}
+
+/// Writes the log of an in-process run.
+pub fn write_run_log(
+    path: &Path,
+    sc: &Scenario,
+    sensing: Sensing,
+    preset: &str,
+    seed: u64,
+    ticks: &[TickRecord],
+) -> Result<(), RecordError> {
+    let f = std::fs::File::create(path)?;
+    let header = scenario_header(
+        &format!("softarm simulate {}", env!("CARGO_PKG_VERSION")),
+        sc,
+        sensing,
+        preset,
+        seed,
+        ticks.first().map_or(0, |t| t.q_plant.len() / 3),
+    );
     let mut w = LogWriter::new(BufWriter::new(f), header)?;
     for t in ticks {
         w.write(&Record::Tick(t.clone()))?;

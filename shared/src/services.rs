@@ -23,6 +23,7 @@
 //! what a run leaves behind in `/dev/shm` and `/tmp/iceoryx2` (a `global_mgmt` file that nothing
 //! removes, and the files of processes killed with SIGKILL).
 
+use std::cell::Cell;
 use std::fmt::Debug;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -515,7 +516,9 @@ pub struct Sender<S: ServiceSpec> {
 pub struct Receiver<S: ServiceSpec> {
     subscriber: SubscriberOf<S>,
     listener: Listener<Ipc>,
-    loss: LossCounter,
+    // A `Cell`, so that samples can be taken through `&self` while the listener is borrowed by
+    // a WaitSet attachment.
+    loss: Cell<LossCounter>,
 }
 
 impl Bus {
@@ -717,8 +720,22 @@ impl Bus {
         Ok(Receiver {
             subscriber: self.open_subscriber::<S>()?,
             listener: self.open_listener::<S>()?,
-            loss: LossCounter::default(),
+            loss: Cell::new(LossCounter::default()),
         })
+    }
+
+    /// The number of publishers and subscribers connected to the service `S` now (opening or
+    /// creating it if needed). A process opens its subscribers before its publishers, so a
+    /// publisher on a service means its process has its inputs connected: the lockstep start
+    /// barrier uses this.
+    pub fn port_counts<S: ServiceSpec>(&self) -> Result<(usize, usize)> {
+        use iceoryx2::prelude::PortFactory as _;
+        let factory = self.open_pubsub::<S>()?;
+        let dynamic = factory.dynamic_config();
+        Ok((
+            dynamic.number_of_publishers(),
+            dynamic.number_of_subscribers(),
+        ))
     }
 }
 
@@ -771,7 +788,7 @@ impl<S: ServiceSpec> Sender<S> {
 
 impl<S: ServiceSpec> Receiver<S> {
     /// Takes the oldest buffered sample, if any, and counts sequence gaps before it.
-    pub fn try_receive(&mut self) -> Result<Option<S::Payload>> {
+    pub fn try_receive(&self) -> Result<Option<S::Payload>> {
         match self
             .subscriber
             .receive()
@@ -779,7 +796,9 @@ impl<S: ServiceSpec> Receiver<S> {
         {
             Some(sample) => {
                 let payload = *sample.payload();
-                self.loss.observe(payload.seq());
+                let mut loss = self.loss.get();
+                loss.observe(payload.seq());
+                self.loss.set(loss);
                 Ok(Some(payload))
             }
             None => Ok(None),
@@ -787,7 +806,7 @@ impl<S: ServiceSpec> Receiver<S> {
     }
 
     /// Takes every buffered sample and returns the newest (the others are counted, not lost).
-    pub fn latest(&mut self) -> Result<Option<S::Payload>> {
+    pub fn latest(&self) -> Result<Option<S::Payload>> {
         let mut last = None;
         while let Some(p) = self.try_receive()? {
             last = Some(p);
@@ -824,8 +843,8 @@ impl<S: ServiceSpec> Receiver<S> {
     }
 
     /// Samples lost, received and publisher restarts seen so far.
-    pub fn loss(&self) -> &LossCounter {
-        &self.loss
+    pub fn loss(&self) -> LossCounter {
+        self.loss.get()
     }
 }
 
@@ -982,7 +1001,7 @@ mod tests {
             drop(got);
 
             let sender = bus.open_sender::<S>().expect("sender");
-            let mut receiver = bus.open_receiver::<S>().expect("receiver");
+            let receiver = bus.open_receiver::<S>().expect("receiver");
             assert!(sender.send(second).expect("send") >= 1);
             assert!(
                 receiver.wait(TIMEOUT).expect("wait"),

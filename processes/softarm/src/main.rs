@@ -3,6 +3,7 @@
 
 mod bench;
 mod plant_cmd;
+mod report_table;
 mod simulate;
 
 use std::path::PathBuf;
@@ -37,6 +38,11 @@ enum Command {
     /// Measure the cost of the model's computations (medians over many runs) and the plant's
     /// real-time factor.
     Bench(bench::BenchArgs),
+    /// Print the error table (as `softarm simulate` does) and the latency summary of a run
+    /// log, e.g. the pipeline recorder's.
+    ReportTable(report_table::ReportTableArgs),
+    /// Remove the shared-memory and iceoryx2 files a run with the given prefix left behind.
+    Cleanup(report_table::CleanupArgs),
 }
 
 fn load_params(path: Option<&PathBuf>) -> anyhow::Result<Params> {
@@ -54,6 +60,8 @@ fn main() -> std::process::ExitCode {
         Command::Plant(args) => plant_cmd::run(&params, &args),
         Command::Bench(args) => bench::run(&params, &args),
         Command::Simulate(args) => simulate::run(&params, &args),
+        Command::ReportTable(args) => report_table::run(&args),
+        Command::Cleanup(args) => report_table::cleanup(&args),
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

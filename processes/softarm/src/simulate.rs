@@ -153,7 +153,8 @@ pub fn run_one(
     ))
 }
 
-fn to_json(sc: &Scenario, sensing: Sensing, preset: &str, seed: u64, m: &Metrics) -> RunJson {
+/// The JSON record (and table row) of a run of `sc` with metrics `m`.
+pub fn to_json(sc: &Scenario, sensing: Sensing, preset: &str, seed: u64, m: &Metrics) -> RunJson {
     RunJson {
         scenario: sc.name.clone(),
         sensing: sensing.name().into(),

@@ -1,0 +1,208 @@
+//! `pressure-io`: the only process that talks to the actuators. Clamps every command of
+//! `softarm/command` to [p_min, p_max] itself (counting clamps), writes it to its backend and
+//! reports what it wrote on `softarm/applied`; goes to safe pressures when commands stop.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::{Parser, ValueEnum};
+use softarm::msg::{AppliedPressure, CHAMBERS, PressureCommand};
+use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
+use softarm::services::{AppliedService, CommandService, Sender};
+
+/// The actuator backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Backend {
+    /// Publish on softarm/applied for rig-sim (the simulated valves).
+    Sim,
+    /// The rig's valve I/O (does not exist yet: refused).
+    Rig,
+}
+
+/// The pressure I/O: clamps each command of softarm/command to the arm's [p_min, p_max]
+/// (launch/arm.toml), counts the clamped chambers, writes the pressures to the backend and
+/// publishes them on softarm/applied.
+///
+/// Safe state: when no command has arrived for --command-timeout-ms (real time), and on
+/// SIGINT/SIGTERM before exiting, it writes the safe pressures (--safe: hold the last valid
+/// command, or a fixed pressure) flagged "safe state". Lockstep: one applied sample per
+/// command; exits after the last tick.
+#[derive(Debug, Parser)]
+#[command(name = "pressure-io", version, about, long_about)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Actuator backend.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: Backend,
+    /// Safe pressures: `hold` (the last valid command) or a pressure in Pa for every chamber
+    /// (clamped to the limits).
+    #[arg(long, default_value = "hold", value_name = "hold|PA")]
+    safe: String,
+    /// Time without a command after which the safe pressures are written (real time), ms.
+    #[arg(long, default_value_t = 50, value_name = "MS")]
+    command_timeout_ms: u64,
+}
+
+/// The pressure limits, the backend and the counters.
+struct Io {
+    out: Sender<AppliedService>,
+    p_min: f64,
+    p_max: f64,
+    safe_fixed: Option<f64>,
+    last_valid: Option<[f64; CHAMBERS]>,
+    seq: u64,
+    clamps: u64,
+    safe: bool,
+}
+
+impl Io {
+    /// Clamps and writes one command; `now_ns` stamps the write.
+    fn write(&mut self, c: &PressureCommand, now_ns: u64) -> pipeline::Result<()> {
+        let mut pressures = c.pressures_pa;
+        let mut clamped = 0u32;
+        for p in &mut pressures {
+            // A non-finite command is clamped to p_min (NaN fails both comparisons).
+            let v = if p.is_nan() {
+                self.p_min
+            } else {
+                p.clamp(self.p_min, self.p_max)
+            };
+            if v.to_bits() != p.to_bits() {
+                clamped += 1;
+            }
+            *p = v;
+        }
+        self.clamps += u64::from(clamped);
+        self.last_valid = Some(pressures);
+        self.safe = false;
+        let mut flags = 0;
+        if clamped > 0 {
+            flags |= AppliedPressure::FLAG_CLAMPED;
+        }
+        self.publish(AppliedPressure {
+            seq: self.seq,
+            t_ns: now_ns,
+            command_seq: c.seq,
+            frame_seq: c.frame_seq,
+            t_capture_ns: c.t_capture_ns,
+            t_written_ns: now_ns,
+            pressures_pa: pressures,
+            flags,
+            clamp_count: clamped,
+            ..AppliedPressure::default()
+        })
+    }
+
+    /// Writes the safe pressures (nothing if holding and no command ever arrived).
+    fn go_safe(&mut self, now_ns: u64) -> pipeline::Result<()> {
+        let pressures = match (self.safe_fixed, self.last_valid) {
+            (Some(p), _) => [p.clamp(self.p_min, self.p_max); CHAMBERS],
+            (None, Some(last)) => last,
+            (None, None) => return Ok(()),
+        };
+        if !self.safe {
+            tracing::warn!(?pressures, "commands stopped: safe pressures");
+        }
+        self.safe = true;
+        self.publish(AppliedPressure {
+            seq: self.seq,
+            t_ns: now_ns,
+            t_written_ns: now_ns,
+            pressures_pa: pressures,
+            flags: AppliedPressure::FLAG_SAFE_STATE,
+            ..AppliedPressure::default()
+        })
+    }
+
+    fn publish(&mut self, a: AppliedPressure) -> pipeline::Result<()> {
+        self.out.send(a)?;
+        self.seq += 1;
+        Ok(())
+    }
+}
+
+fn main() -> ExitCode {
+    pipeline::main_with("pressure-io", run)
+}
+
+fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if cli.backend == Backend::Rig {
+        bail!(
+            "backend `rig` (the rig's valve I/O) is not implemented yet; use --backend sim with \
+             rig-sim"
+        );
+    }
+    let safe_fixed = match cli.safe.as_str() {
+        "hold" => None,
+        v => Some(
+            v.parse::<f64>()
+                .ok()
+                .filter(|p| p.is_finite())
+                .with_context(|| format!("--safe must be `hold` or a pressure in Pa, got `{v}`"))?,
+        ),
+    };
+    let setup = RunSetup::load("pressure-io", &cli.common).context("loading the run's settings")?;
+    let bus = setup.bus()?;
+    let commands = bus.open_receiver::<CommandService>()?;
+    let mut io = Io {
+        out: bus.open_sender::<AppliedService>()?,
+        p_min: setup.params.arm.p_min_pa,
+        p_max: setup.params.arm.p_max_pa,
+        safe_fixed,
+        last_valid: None,
+        seq: 0,
+        clamps: 0,
+        safe: false,
+    };
+    pipeline::ready(setup.name);
+    let result = match setup.clock {
+        Clock::Lockstep(plan) => {
+            pipeline::wait_for(&commands, &|| "the next command".into(), |c| {
+                io.write(&c, c.t_tick_ns)?;
+                Ok(plan.tick_of_ns(c.t_tick_ns) >= plan.last_tick)
+            })
+            .map(|_| ())
+        }
+        Clock::Realtime { .. } => realtime(&commands, &mut io, cli.command_timeout_ms),
+    };
+    // Stopped by a signal, an error or the end of a real-time run: leave the actuators safe.
+    // (A completed lockstep run ends on its last command.)
+    if !setup.clock.is_lockstep() || pipeline::stop_requested() || result.is_err() {
+        io.go_safe(setup.stamp(setup.plan.last_tick))?;
+    }
+    tracing::info!(
+        written = io.seq,
+        clamped_chambers = io.clamps,
+        "pressure-io stopped"
+    );
+    result?;
+    Ok(())
+}
+
+fn realtime(
+    commands: &softarm::services::Receiver<CommandService>,
+    io: &mut Io,
+    timeout_ms: u64,
+) -> pipeline::Result<()> {
+    let waitset = pipeline::waitset()?;
+    let guard = waitset
+        .attach_deadline(
+            commands.listener(),
+            Duration::from_millis(timeout_ms.max(1)),
+        )
+        .map_err(pipeline::attach_error("softarm/command"))?;
+    pipeline::run_waitset(&waitset, |id| {
+        if id.has_event_from(&guard) {
+            commands.drain_notifications()?;
+            while let Some(c) = commands.try_receive()? {
+                io.write(&c, pipeline::monotonic_ns())?;
+            }
+        } else if id.has_missed_deadline(&guard) {
+            io.go_safe(pipeline::monotonic_ns())?;
+        }
+        Ok(true)
+    })
+}

@@ -1,0 +1,187 @@
+//! `recorder`: subscribes to every service of the run and writes every sample to a run log
+//! (`record.rs`: framed, checksummed bincode), counting sequence gaps per service.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use softarm::msg::Stamped;
+use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
+use softarm::record::{self, LogWriter, PipelineHeader, Record, ServiceLoss};
+use softarm::services::{
+    AppliedService, CommandService, LatencyService, MarkerService, Receiver, RigService,
+    ServiceSpec, SetpointService, StateService,
+};
+use softarm::sim::Sensing;
+
+/// The recorder: writes every sample of softarm/{marker, state, setpoint, command, applied,
+/// rig, latency} to --log as it arrives (after a header naming the scenario and the clock), and
+/// at the end the samples received and lost per service (sequence gaps), also printed on
+/// stderr. Read the log with `softarm report-table LOG`.
+///
+/// Lockstep: exits once the rig state and the applied pressure of the last tick are recorded.
+/// Real time: until SIGINT/SIGTERM. Start it first: samples published before it connects are
+/// not recorded.
+#[derive(Debug, Parser)]
+#[command(name = "recorder", version, about, long_about)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// The log file to write.
+    #[arg(long, value_name = "FILE", default_value = "softarm-run.log")]
+    log: PathBuf,
+}
+
+type Writer = LogWriter<BufWriter<File>>;
+
+/// Writes every buffered sample of `rx`; returns the tick of the newest (lockstep) or its
+/// time stamp.
+fn drain<S: ServiceSpec>(
+    rx: &Receiver<S>,
+    log: &mut Writer,
+    wrap: fn(S::Payload) -> Record,
+) -> anyhow::Result<Option<u64>> {
+    rx.drain_notifications()?;
+    let mut newest = None;
+    while let Some(s) = rx.try_receive()? {
+        newest = Some(s.t_ns());
+        log.write(&wrap(s))
+            .with_context(|| format!("writing a {} sample", S::NAME))?;
+    }
+    Ok(newest)
+}
+
+fn loss<S: ServiceSpec>(rx: &Receiver<S>) -> ServiceLoss {
+    let l = rx.loss();
+    ServiceLoss {
+        service: S::NAME.to_string(),
+        received: l.received(),
+        lost: l.lost(),
+        restarts: l.restarts(),
+    }
+}
+
+fn main() -> ExitCode {
+    pipeline::main_with("recorder", run)
+}
+
+fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let setup = RunSetup::load("recorder", &cli.common).context("loading the run's settings")?;
+    let file = File::create(&cli.log).with_context(|| format!("creating {}", cli.log.display()))?;
+    let header = record::scenario_header(
+        &format!("softarm recorder {}", env!("CARGO_PKG_VERSION")),
+        &setup.scenario,
+        Sensing::Camera,
+        &setup.preset,
+        setup.seed,
+        softarm::msg::PLANT_COORDS / 3,
+    );
+    let mut log = LogWriter::new(BufWriter::new(file), header)?;
+    log.write(&Record::Pipeline(PipelineHeader {
+        clock: setup.mode.name().to_string(),
+        rate_hz: setup.plan.rate_hz,
+        preroll_ticks: setup.plan.preroll,
+        last_tick: setup.plan.last_tick,
+        duration_s: setup.scenario.duration_s,
+        run_start_ns: if setup.clock.is_lockstep() {
+            0
+        } else {
+            setup.run_start_ns
+        },
+        prefix: setup.run.prefix().to_string(),
+    }))?;
+    let bus = setup.bus()?;
+    let marker = bus.open_receiver::<MarkerService>()?;
+    let state = bus.open_receiver::<StateService>()?;
+    let setpoint = bus.open_receiver::<SetpointService>()?;
+    let command = bus.open_receiver::<CommandService>()?;
+    let applied = bus.open_receiver::<AppliedService>()?;
+    let rig = bus.open_receiver::<RigService>()?;
+    let latency = bus.open_receiver::<LatencyService>()?;
+    let waitset = pipeline::waitset()?;
+    let mut guards = Vec::new();
+    for listener in [
+        marker.listener(),
+        state.listener(),
+        setpoint.listener(),
+        command.listener(),
+        applied.listener(),
+        rig.listener(),
+        latency.listener(),
+    ] {
+        guards.push(
+            waitset
+                .attach_notification(listener)
+                .map_err(pipeline::attach_error("a listener"))?,
+        );
+    }
+    let flush = waitset
+        .attach_interval(Duration::from_secs(1))
+        .map_err(pipeline::attach_error("the flush timer"))?;
+    pipeline::ready(setup.name);
+    let last = match setup.clock {
+        Clock::Lockstep(plan) => Some((plan, plan.t_ns(plan.last_tick))),
+        Clock::Realtime { .. } => None,
+    };
+    let (mut rig_done, mut applied_done) = (false, false);
+    let mut drain_all = |log: &mut Writer| -> anyhow::Result<bool> {
+        drain(&marker, log, Record::Marker)?;
+        drain(&state, log, Record::State)?;
+        drain(&setpoint, log, Record::Setpoint)?;
+        drain(&command, log, Record::Command)?;
+        let a = drain(&applied, log, Record::Applied)?;
+        let r = drain(&rig, log, Record::Rig)?;
+        drain(&latency, log, Record::Latency)?;
+        if let Some((_, t_last)) = last {
+            applied_done |= a.is_some_and(|t| t >= t_last);
+            rig_done |= r.is_some_and(|t| t >= t_last);
+        }
+        Ok(rig_done && applied_done)
+    };
+    let mut failure = None;
+    pipeline::run_waitset(&waitset, |id| match drain_all(&mut log) {
+        Ok(true) => Ok(false),
+        Ok(false) => {
+            if id.has_event_from(&flush)
+                && let Err(e) = log.flush()
+            {
+                failure = Some(anyhow::Error::from(e));
+                return Ok(false);
+            }
+            Ok(true)
+        }
+        Err(e) => {
+            failure = Some(e);
+            Ok(false)
+        }
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    // Whatever is still buffered (the stages' last samples).
+    drain_all(&mut log)?;
+    let losses = vec![
+        loss(&marker),
+        loss(&state),
+        loss(&setpoint),
+        loss(&command),
+        loss(&applied),
+        loss(&rig),
+        loss(&latency),
+    ];
+    for l in &losses {
+        eprintln!(
+            "recorder: {}: received {}, lost {}, publisher restarts {}",
+            l.service, l.received, l.lost, l.restarts
+        );
+    }
+    log.write(&Record::Losses(losses))?;
+    log.flush()?;
+    tracing::info!(records = log.records(), log = %cli.log.display(), "recorder stopped");
+    Ok(())
+}

@@ -1,0 +1,249 @@
+//! From a recorder's log back to the ticks of a run ([`TickRecord`], the records of the
+//! in-process simulation), and the latency of the critical path from the per-hop stamps.
+//!
+//! Lockstep: every sample is keyed by its tick (`RigState.t_ns`, `Setpoint.t_setpoint_ns`,
+//! `PressureCommand.t_tick_ns`, `StateEstimate.t_ns`), and tick `k >= preroll` becomes the
+//! record of trajectory time `(k - preroll) dt`, as [`crate::sim::run`] records it. Real time:
+//! one record per command, with the latest rig state before its tick and the setpoint it used.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+
+use super::{Clock, PipelineError, Result, TickPlan, convert};
+use crate::msg::{
+    AppliedPressure, Percentiles, PressureCommand, RigState, Setpoint, StateEstimate,
+};
+use crate::record::{LogContents, PipelineHeader, Record, ServiceLoss};
+use crate::sim::{PREROLL_S, TickRecord};
+
+/// The samples of a recorder's log, by service.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    /// `softarm/rig`.
+    pub rig: Vec<RigState>,
+    /// `softarm/setpoint`.
+    pub setpoints: Vec<Setpoint>,
+    /// `softarm/state`.
+    pub states: Vec<StateEstimate>,
+    /// `softarm/command`.
+    pub commands: Vec<PressureCommand>,
+    /// `softarm/applied`.
+    pub applied: Vec<AppliedPressure>,
+    /// Markers received (count).
+    pub markers: usize,
+    /// The recorder's loss report, if it wrote one.
+    pub losses: Vec<ServiceLoss>,
+}
+
+impl Samples {
+    /// Sorts the records of `log` by service.
+    pub fn of(log: &LogContents) -> Self {
+        let mut s = Samples::default();
+        for r in &log.records {
+            match r {
+                Record::Rig(x) => s.rig.push(*x),
+                Record::Setpoint(x) => s.setpoints.push(*x),
+                Record::State(x) => s.states.push(*x),
+                Record::Command(x) => s.commands.push(*x),
+                Record::Applied(x) => s.applied.push(*x),
+                Record::Marker(_) => s.markers += 1,
+                Record::Losses(l) => s.losses.clone_from(l),
+                _ => {}
+            }
+        }
+        s
+    }
+}
+
+/// The ticks of a run rebuilt from a recorder's log, and how many were incomplete.
+#[derive(Debug, Clone)]
+pub struct Rebuilt {
+    /// One record per complete tick (lockstep) or command (real time).
+    pub ticks: Vec<TickRecord>,
+    /// Lockstep ticks of the scored part for which a sample was missing.
+    pub incomplete: u64,
+}
+
+fn plan_of(h: &PipelineHeader) -> Result<TickPlan> {
+    let plan = TickPlan::new(h.rate_hz, h.duration_s);
+    if plan.preroll != h.preroll_ticks || plan.last_tick != h.last_tick {
+        return Err(PipelineError::Invalid(format!(
+            "log's tick plan (pre-roll {}, last {}) disagrees with its rate and duration",
+            h.preroll_ticks, h.last_tick
+        )));
+    }
+    Ok(plan)
+}
+
+fn record(
+    t_s: f64,
+    rig: &RigState,
+    sp: &Setpoint,
+    cmd: &PressureCommand,
+    estimate_m: [f64; 3],
+) -> TickRecord {
+    TickRecord {
+        t_s,
+        desired_m: sp.x_d_m,
+        tip_m: rig.tip_position_m,
+        estimate_m,
+        command_pa: cmd.pressures_pa,
+        feedforward_pa: sp.p_ff_pa,
+        chamber_pa: rig.chamber_pa,
+        q_plant: rig.q.to_vec(),
+        saturated: cmd.flags & PressureCommand::FLAG_SATURATED != 0,
+        contact: sp.in_contact(),
+        contact_force_n: rig.contact_force_n,
+    }
+}
+
+/// Rebuilds the ticks of a recorder's log.
+pub fn rebuild(log: &LogContents) -> Result<Rebuilt> {
+    let h = log
+        .pipeline()
+        .ok_or_else(|| PipelineError::Invalid("not a recorder's log: no pipeline record".into()))?;
+    let s = Samples::of(log);
+    if h.clock == "lockstep" {
+        rebuild_lockstep(h, &s)
+    } else {
+        Ok(rebuild_realtime(h, &s))
+    }
+}
+
+fn rebuild_lockstep(h: &PipelineHeader, s: &Samples) -> Result<Rebuilt> {
+    let plan = plan_of(h)?;
+    let clock = Clock::Lockstep(plan);
+    let by_tick = |t: u64| plan.tick_of_ns(t);
+    let rig: HashMap<u64, &RigState> = s.rig.iter().map(|r| (by_tick(r.t_ns), r)).collect();
+    let sp: HashMap<u64, &Setpoint> = s
+        .setpoints
+        .iter()
+        .map(|x| (by_tick(x.t_setpoint_ns), x))
+        .collect();
+    let cmd: HashMap<u64, &PressureCommand> = s
+        .commands
+        .iter()
+        .map(|c| (by_tick(c.t_tick_ns), c))
+        .collect();
+    let state: HashMap<u64, &StateEstimate> =
+        s.states.iter().map(|x| (by_tick(x.t_ns), x)).collect();
+    let mut ticks = Vec::new();
+    let mut incomplete = 0;
+    for k in plan.preroll..=plan.last_tick {
+        match (rig.get(&k), sp.get(&k), cmd.get(&k)) {
+            (Some(r), Some(p), Some(c)) => {
+                let estimate = state.get(&k).map_or([0.0; 3], |e| {
+                    let tip = convert::tip_state(e, &clock).at(plan.t_s(k));
+                    [tip.x, tip.y, tip.z]
+                });
+                ticks.push(record(plan.t_run_s(k), r, p, c, estimate));
+            }
+            _ => incomplete += 1,
+        }
+    }
+    Ok(Rebuilt { ticks, incomplete })
+}
+
+fn rebuild_realtime(h: &PipelineHeader, s: &Samples) -> Rebuilt {
+    let clock = Clock::Realtime {
+        epoch_ns: h.run_start_ns,
+    };
+    let mut rig = s.rig.clone();
+    rig.sort_by_key(|r| r.t_ns);
+    let mut states = s.states.clone();
+    states.sort_by_key(|r| r.t_ns);
+    let sp: HashMap<u64, &Setpoint> = s.setpoints.iter().map(|x| (x.seq, x)).collect();
+    let mut ticks = Vec::new();
+    for c in &s.commands {
+        let t_run = clock.secs(c.t_tick_ns) - PREROLL_S;
+        if t_run < 0.0 || t_run > h.duration_s {
+            continue;
+        }
+        let r = rig.partition_point(|r| r.t_ns <= c.t_tick_ns);
+        let (Some(r), Some(p)) = (r.checked_sub(1).map(|i| &rig[i]), sp.get(&c.setpoint_seq))
+        else {
+            continue;
+        };
+        let e = states.partition_point(|x| x.t_ns <= c.t_ns);
+        let estimate = e.checked_sub(1).map_or([0.0; 3], |i| {
+            let tip = convert::tip_state(&states[i], &clock).at(clock.secs(c.t_tick_ns));
+            [tip.x, tip.y, tip.z]
+        });
+        ticks.push(record(t_run, r, p, c, estimate));
+    }
+    Rebuilt {
+        ticks,
+        incomplete: 0,
+    }
+}
+
+/// Latency of the critical path, from the stamps of the applied pressures and their commands.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LatencyReport {
+    /// Frames whose first written command was measured.
+    pub frames: usize,
+    /// Frame capture to pressures written (includes the camera's own transport delay).
+    pub capture_to_written: Percentiles,
+    /// Camera publish to pressures written: the pipeline's share (estimator, smc, pressure-io).
+    pub camera_to_written: Percentiles,
+}
+
+/// Percentiles (nearest rank) of `v`, ns.
+pub fn percentiles(v: &mut [u64]) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles::default();
+    }
+    v.sort_unstable();
+    let rank = |p: f64| {
+        let i = ((p / 100.0) * v.len() as f64).ceil() as usize;
+        v[i.clamp(1, v.len()) - 1]
+    };
+    Percentiles {
+        p50_ns: rank(50.0),
+        p99_ns: rank(99.0),
+        p999_ns: rank(99.9),
+        max_ns: v[v.len() - 1],
+    }
+}
+
+/// The latency of each frame's first written command: capture to write and camera publish to
+/// write. In a lockstep run the stamps are simulated time.
+pub fn latency(log: &LogContents) -> LatencyReport {
+    let s = Samples::of(log);
+    let commands: BTreeMap<u64, &PressureCommand> = s.commands.iter().map(|c| (c.seq, c)).collect();
+    let mut seen = HashSet::new();
+    let mut capture = Vec::new();
+    let mut camera = Vec::new();
+    for a in &s.applied {
+        if a.t_capture_ns == 0 || a.flags & AppliedPressure::FLAG_SAFE_STATE != 0 {
+            continue;
+        }
+        if !seen.insert(a.frame_seq) {
+            continue;
+        }
+        capture.push(a.t_written_ns.saturating_sub(a.t_capture_ns));
+        if let Some(c) = commands.get(&a.command_seq) {
+            camera.push(a.t_written_ns.saturating_sub(c.t_camera_publish_ns));
+        }
+    }
+    LatencyReport {
+        frames: capture.len(),
+        capture_to_written: percentiles(&mut capture),
+        camera_to_written: percentiles(&mut camera),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_use_the_nearest_rank() {
+        let mut v: Vec<u64> = (1..=100).rev().collect();
+        let p = percentiles(&mut v);
+        assert_eq!(
+            (p.p50_ns, p.p99_ns, p.p999_ns, p.max_ns),
+            (50, 99, 100, 100)
+        );
+        assert_eq!(percentiles(&mut []), Percentiles::default());
+    }
+}
