@@ -1,1 +1,7 @@
 //! softarm integration tests: the commands and processes as a user runs them.
+//!
+//! Run them with the release binaries: `cargo test --release -p softarm-tests` (the harness
+//! builds the process binaries of the same profile once; see `harness.rs`).
+
+mod harness;
+mod pipeline;

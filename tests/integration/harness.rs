@@ -1,0 +1,279 @@
+//! Harness of the multi-process tests: locates (and builds, once per test binary) the pipeline's
+//! process binaries, starts them with a unique iceoryx2 prefix, waits for their `READY` lines,
+//! bounds every wait, and always cleans up (kills and reaps the children, removes the prefix's
+//! files) when the [`Run`] is dropped, also when a test fails.
+//!
+//! Binaries: `CARGO_BIN_EXE_<name>` exists only for binaries of the test's own package, so the
+//! harness runs `cargo build` for the process packages once, in the profile of the test binary
+//! (`cargo test --release` builds them in `target/release`), and takes them from the directory
+//! above the test executable (`target/<profile>/`). `SOFTARM_BIN_DIR` names another directory
+//! and skips the build.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::OnceLock;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use softarm::services::{RunConfig, cleanup_prefix, files_of_prefix};
+
+/// The packages whose binaries the tests run.
+pub const PACKAGES: [&str; 9] = [
+    "softarm-cli",
+    "softarm-rig-sim",
+    "softarm-camera-sim",
+    "softarm-estimator",
+    "softarm-feedforward",
+    "softarm-smc",
+    "softarm-pressure-io",
+    "softarm-recorder",
+    "softarm-launch",
+];
+
+/// The pipeline's stages in the order a launcher starts them (consumers before producers on
+/// the critical path).
+pub const STAGES: [&str; 7] = [
+    "recorder",
+    "rig-sim",
+    "pressure-io",
+    "feedforward",
+    "smc",
+    "estimator",
+    "camera-sim",
+];
+
+/// The repository root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map_or_else(|| PathBuf::from(".."), Path::to_path_buf)
+}
+
+/// The directory of the process binaries, built once per test binary.
+pub fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        if let Ok(d) = std::env::var("SOFTARM_BIN_DIR") {
+            return PathBuf::from(d);
+        }
+        let exe = std::env::current_exe().expect("test executable path");
+        // target/<profile>/deps/integration-<hash> -> target/<profile>
+        let dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("target/<profile>/deps")
+            .to_path_buf();
+        let profile = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.arg("build").current_dir(workspace_root());
+        match profile.as_str() {
+            "debug" => {}
+            "release" => {
+                cmd.arg("--release");
+            }
+            other => {
+                cmd.args(["--profile", other]);
+            }
+        }
+        for p in PACKAGES {
+            cmd.args(["-p", p]);
+        }
+        let status = cmd.status().expect("running cargo build for the process binaries");
+        assert!(status.success(), "cargo build of the process binaries failed");
+        dir
+    })
+}
+
+/// A child process of a run, with its stdout lines.
+struct Stage {
+    name: String,
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    status: Option<ExitStatus>,
+}
+
+/// One multi-process run with its own prefix and directory; dropping it kills what still runs,
+/// reaps every child and removes the prefix's files and the directory.
+pub struct Run {
+    /// The run's iceoryx2 configuration (its unique prefix).
+    pub cfg: RunConfig,
+    /// A directory for the run's files (logs).
+    pub dir: PathBuf,
+    stages: Vec<Stage>,
+}
+
+impl Run {
+    /// A run with a unique prefix tagged `tag`.
+    pub fn new(tag: &str) -> Self {
+        let cfg = RunConfig::unique(tag);
+        let dir = std::env::temp_dir().join(format!("softarm-test-{}", cfg.prefix()));
+        std::fs::create_dir_all(&dir).expect("run directory");
+        Self {
+            cfg,
+            dir,
+            stages: Vec::new(),
+        }
+    }
+
+    /// The run's prefix.
+    pub fn prefix(&self) -> &str {
+        self.cfg.prefix()
+    }
+
+    /// Starts `program` (a binary name in [`bin_dir`], or a path) with `args`, the run's prefix
+    /// in the environment and stderr in `<dir>/<name>.err`; returns at once.
+    pub fn spawn(&mut self, name: &str, program: &Path, args: &[String], env: &[(&str, &str)]) {
+        let err = std::fs::File::create(self.dir.join(format!("{name}.err"))).expect("stderr file");
+        let mut cmd = Command::new(program);
+        cmd.args(args)
+            .env(softarm::services::PREFIX_ENV, self.prefix())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(err);
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let mut child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        self.stages.push(Stage {
+            name: name.to_string(),
+            child,
+            lines: rx,
+            status: None,
+        });
+    }
+
+    /// Starts the stage `name` of [`bin_dir`] and waits up to `timeout` for its `READY` line.
+    pub fn start(&mut self, name: &str, args: &[String], timeout: Duration) {
+        let program = bin_dir().join(name);
+        self.spawn(name, &program, args, &[]);
+        let stage = self.stages.last().expect("just spawned");
+        let want = format!("READY {name}");
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match stage.lines.recv_timeout(left) {
+                Ok(line) if line == want => return,
+                Ok(_) => {}
+                Err(_) => panic!(
+                    "{name} did not print `{want}` within {timeout:?}; stderr:\n{}",
+                    self.stderr(name)
+                ),
+            }
+        }
+    }
+
+    /// Waits up to `timeout` for every child to exit; returns their exit statuses by name.
+    pub fn wait_all(&mut self, timeout: Duration) -> Vec<(String, ExitStatus)> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            for s in &mut self.stages {
+                if s.status.is_none() {
+                    s.status = s.child.try_wait().expect("try_wait");
+                }
+            }
+            if self.stages.iter().all(|s| s.status.is_some()) {
+                return self
+                    .stages
+                    .iter()
+                    .filter_map(|s| s.status.map(|st| (s.name.clone(), st)))
+                    .collect();
+            }
+            if Instant::now() > deadline {
+                let running: Vec<_> = self
+                    .stages
+                    .iter()
+                    .filter(|s| s.status.is_none())
+                    .map(|s| s.name.clone())
+                    .collect();
+                panic!(
+                    "still running after {timeout:?}: {running:?}\n{}",
+                    self.all_stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Every stdout line of `name` received so far (after its READY line).
+    pub fn stdout(&self, name: &str) -> Vec<String> {
+        self.stages
+            .iter()
+            .filter(|s| s.name == name)
+            .flat_map(|s| s.lines.try_iter().collect::<Vec<_>>())
+            .collect()
+    }
+
+    /// The stderr of `name`.
+    pub fn stderr(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.err"))).unwrap_or_default()
+    }
+
+    /// The stderr of every stage, headed by its name.
+    pub fn all_stderr(&self) -> String {
+        self.stages
+            .iter()
+            .map(|s| format!("--- {} ---\n{}", s.name, self.stderr(&s.name)))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    /// Sends SIGTERM to the stage `name` (through kill(1): no `unsafe`).
+    pub fn terminate(&self, name: &str) {
+        for s in self.stages.iter().filter(|s| s.name == name) {
+            let _ = Command::new("kill")
+                .args(["-TERM", &s.child.id().to_string()])
+                .status();
+        }
+    }
+
+    /// The files of the run's prefix in /dev/shm and /tmp/iceoryx2.
+    pub fn leftovers(&self) -> Vec<PathBuf> {
+        files_of_prefix(self.prefix()).unwrap_or_default()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for s in &mut self.stages {
+            if s.status.is_none() {
+                let _ = s.child.kill();
+                let _ = s.child.wait();
+            }
+        }
+        let _ = cleanup_prefix(self.prefix());
+        if std::env::var_os("SOFTARM_KEEP_TEST_DIR").is_none() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// The common flags of a lockstep run of `scenario` with the run's prefix.
+pub fn lockstep_args(run: &Run, scenario: &str) -> Vec<String> {
+    [
+        "--clock",
+        "lockstep",
+        "--scenario",
+        scenario,
+        "--prefix",
+        run.prefix(),
+    ]
+    .iter()
+    .map(ToString::to_string)
+    .collect()
+}
