@@ -83,8 +83,13 @@ pub fn bin_dir() -> &'static Path {
         for p in PACKAGES {
             cmd.args(["-p", p]);
         }
-        let status = cmd.status().expect("running cargo build for the process binaries");
-        assert!(status.success(), "cargo build of the process binaries failed");
+        let status = cmd
+            .status()
+            .expect("running cargo build for the process binaries");
+        assert!(
+            status.success(),
+            "cargo build of the process binaries failed"
+        );
         dir
     })
 }
@@ -231,15 +236,6 @@ impl Run {
             .map(|s| format!("--- {} ---\n{}", s.name, self.stderr(&s.name)))
             .collect::<Vec<_>>()
             .join("\n")
-    }
-
-    /// Sends SIGTERM to the stage `name` (through kill(1): no `unsafe`).
-    pub fn terminate(&self, name: &str) {
-        for s in self.stages.iter().filter(|s| s.name == name) {
-            let _ = Command::new("kill")
-                .args(["-TERM", &s.child.id().to_string()])
-                .status();
-        }
     }
 
     /// The files of the run's prefix in /dev/shm and /tmp/iceoryx2.

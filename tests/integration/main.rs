@@ -4,4 +4,6 @@
 //! builds the process binaries of the same profile once; see `harness.rs`).
 
 mod harness;
+mod launch;
 mod pipeline;
+mod python;

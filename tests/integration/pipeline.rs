@@ -57,8 +57,9 @@ fn lockstep_pipeline_reproduces_the_in_process_simulation_bit_for_bit() {
     let mut run = Run::new("equiv");
     let piped = lockstep_ticks(&mut run, "reach");
     assert!(
-        run.leftovers().iter().all(|p| !p.starts_with("/dev/shm")
-            || p.to_string_lossy().contains("global_mgmt")),
+        run.leftovers()
+            .iter()
+            .all(|p| !p.starts_with("/dev/shm") || p.to_string_lossy().contains("global_mgmt")),
         "only the global_mgmt file may be left before cleanup: {:?}",
         run.leftovers()
     );
@@ -74,7 +75,11 @@ fn lockstep_pipeline_reproduces_the_in_process_simulation_bit_for_bit() {
             ("tip_m", bits(&p.tip_m), bits(&r.tip_m)),
             ("command_pa", bits(&p.command_pa), bits(&r.command_pa)),
             ("desired_m", bits(&p.desired_m), bits(&r.desired_m)),
-            ("feedforward_pa", bits(&p.feedforward_pa), bits(&r.feedforward_pa)),
+            (
+                "feedforward_pa",
+                bits(&p.feedforward_pa),
+                bits(&r.feedforward_pa),
+            ),
             ("chamber_pa", bits(&p.chamber_pa), bits(&r.chamber_pa)),
             ("q_plant", bits(&p.q_plant), bits(&r.q_plant)),
             ("estimate_m", bits(&p.estimate_m), bits(&r.estimate_m)),

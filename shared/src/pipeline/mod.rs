@@ -488,11 +488,14 @@ pub fn wait_for<S: ServiceSpec>(
     what: &dyn Fn() -> String,
     mut take: impl FnMut(S::Payload) -> Result<bool>,
 ) -> Result<bool> {
-    let start = Instant::now();
+    let mut start = Instant::now();
     let mut warned = Duration::ZERO;
     let mut errors = 0;
     loop {
         while let Some(sample) = rx.try_receive()? {
+            // Progress: the stall warning counts from the last sample.
+            start = Instant::now();
+            warned = Duration::ZERO;
             if take(sample)? {
                 return Ok(true);
             }

@@ -1,0 +1,409 @@
+//! `softarm-launch`: starts the pipeline's processes in dependency order, waits for each
+//! `READY` line, supervises them, stops them (pressure-io last), removes the run's
+//! shared-memory files and prints the run's error table and latency summary. The script
+//! `launch/softarm-launch` builds and runs it; `launch/README.md` is its manual.
+
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Parser, ValueEnum};
+use softarm::pipeline::{self, EPOCH_ENV};
+use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
+use softarm::sim::PREROLL_S;
+
+/// What runs simulated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Profile {
+    /// Everything simulated: rig-sim, camera-sim, pressure-io with its sim backend.
+    Sim,
+    /// The real rig: camera and valve adapters (not implemented yet: refused).
+    Rig,
+}
+
+/// Starts the softarm pipeline (recorder, rig-sim, pressure-io, feedforward, smc, estimator,
+/// camera, in this order, each once the previous printed READY), supervises it, stops it at
+/// the end of the run or on Ctrl-C (pressure-io last, after it went to safe pressures), removes
+/// the run's shared-memory files and prints the scenario's error table and the latency summary
+/// from the recorder's log. Exits non-zero if any stage failed.
+#[derive(Debug, Parser)]
+#[command(name = "softarm-launch", version, about, long_about)]
+struct Cli {
+    /// What runs simulated.
+    #[arg(long, value_enum, default_value = "sim")]
+    profile: Profile,
+    /// The camera process: `sim` (camera-sim) or the path of an executable that takes the
+    /// common flags, publishes softarm/marker and prints `READY <anything>`.
+    #[arg(long, default_value = "sim", value_name = "sim|PATH")]
+    camera: String,
+    /// Scenario name or file.
+    #[arg(long, default_value = "reach")]
+    scenario: String,
+    /// Duration after the 3 s pre-roll, s (default: the scenario's).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Simulated time (deterministic, as fast as the processes compute) instead of real time.
+    #[arg(long)]
+    lockstep: bool,
+    /// Trace file of per-hop stamps (issue 5; accepted and ignored for now).
+    #[arg(long, value_name = "FILE")]
+    trace: Option<PathBuf>,
+    /// iceoryx2 prefix of the run (default: a unique one).
+    #[arg(long, value_name = "P")]
+    prefix: Option<String>,
+    /// The recorder's log (default: softarm-<prefix>.log in the current directory).
+    #[arg(long, value_name = "FILE")]
+    log: Option<PathBuf>,
+    /// Seed of the camera (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Parameter file handed to every process.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Controller settings file handed to every process.
+    #[arg(long, value_name = "FILE")]
+    control: Option<PathBuf>,
+    /// Directory of the process binaries (default: the launcher's own directory).
+    #[arg(long, value_name = "DIR")]
+    bin_dir: Option<PathBuf>,
+    /// How long each stage may take to print READY, s.
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
+    ready_timeout: f64,
+}
+
+/// A supervised stage.
+struct Stage {
+    name: &'static str,
+    program: PathBuf,
+    args: Vec<String>,
+    child: Child,
+    status: Option<ExitStatus>,
+    restarts: u32,
+    restartable: bool,
+}
+
+/// How often a crashed stage is restarted at most (real time, where the profile allows).
+const MAX_RESTARTS: u32 = 3;
+
+/// Time a stage gets to exit after SIGTERM before SIGKILL.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// Starts `program` and waits for its READY line; forwards its later stdout to ours.
+fn spawn(
+    program: &Path,
+    args: &[String],
+    env: &[(String, String)],
+    name: &str,
+    timeout: Duration,
+) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(program);
+    cmd.args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        // Its own process group: Ctrl-C reaches the launcher only, which stops the stages in
+        // order.
+        .process_group(0);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting {name} ({})", program.display()))?;
+    let stdout = child.stdout.take().context("the stage's stdout")?;
+    let (tx, rx) = mpsc::channel();
+    let tag = name.to_string();
+    std::thread::spawn(move || {
+        let mut ready_sent = false;
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if !ready_sent && line.starts_with("READY ") {
+                ready_sent = true;
+                let _ = tx.send(());
+            } else {
+                println!("[{tag}] {line}");
+            }
+        }
+    });
+    let deadline = Instant::now() + timeout;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(()) => return Ok(child),
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                let status = child.wait()?;
+                bail!("{name} exited before it was ready ({status})");
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if pipeline::stop_requested() || Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            if pipeline::stop_requested() {
+                bail!("interrupted while starting {name}");
+            }
+            bail!("{name} printed no READY line within {timeout:?}");
+        }
+    }
+}
+
+/// Sends SIGTERM (through kill(1), so no `unsafe`), waits, and SIGKILLs after the grace time.
+fn stop(stage: &mut Stage) {
+    if stage.status.is_some() {
+        return;
+    }
+    let _ = Command::new("kill")
+        .args(["-TERM", &stage.child.id().to_string()])
+        .status();
+    let deadline = Instant::now() + STOP_GRACE;
+    loop {
+        if let Ok(Some(s)) = stage.child.try_wait() {
+            stage.status = Some(s);
+            return;
+        }
+        if Instant::now() > deadline {
+            eprintln!(
+                "softarm-launch: {} did not stop within {STOP_GRACE:?}: SIGKILL",
+                stage.name
+            );
+            let _ = stage.child.kill();
+            stage.status = stage.child.wait().ok();
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn main() -> ExitCode {
+    pipeline::install_signal_handler();
+    softarm::telemetry::init("softarm-launch");
+    match run() {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("softarm-launch: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<bool> {
+    let cli = Cli::parse();
+    if cli.profile == Profile::Rig {
+        bail!(
+            "profile `rig` needs the rig's camera and valve adapters (a camera process for the \
+             real camera and pressure-io --backend rig), which do not exist yet; use \
+             --profile sim, or --camera PATH with your own camera process"
+        );
+    }
+    if cli.trace.is_some() {
+        eprintln!("softarm-launch: --trace is accepted but not written yet (issue 5)");
+    }
+    let bin_dir = match &cli.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()?
+            .parent()
+            .context("the launcher's directory")?
+            .to_path_buf(),
+    };
+    let run_cfg = match &cli.prefix {
+        Some(p) => RunConfig::with_prefix(p)?,
+        None => RunConfig::unique("run"),
+    };
+    let prefix = run_cfg.prefix().to_string();
+    let log = cli
+        .log
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("softarm-{prefix}log")));
+    let mut common = vec![
+        "--scenario".to_string(),
+        cli.scenario.clone(),
+        "--prefix".into(),
+        prefix.clone(),
+        "--clock".into(),
+        if cli.lockstep { "lockstep" } else { "realtime" }.into(),
+    ];
+    if let Some(d) = cli.duration {
+        common.extend(["--duration".into(), d.to_string()]);
+    }
+    if let Some(s) = cli.seed {
+        common.extend(["--seed".into(), s.to_string()]);
+    }
+    for (flag, v) in [("--config", &cli.config), ("--control", &cli.control)] {
+        if let Some(p) = v {
+            common.extend([flag.into(), p.display().to_string()]);
+        }
+    }
+    // The run's duration, to stop a real-time run.
+    let setup_args = pipeline::CommonArgs {
+        config: cli.config.clone(),
+        control: cli.control.clone(),
+        scenario: cli.scenario.clone(),
+        duration: cli.duration,
+        prefix: Some(prefix.clone()),
+        clock: pipeline::ClockMode::Realtime,
+        seed: cli.seed,
+        preset: "default".into(),
+    };
+    let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
+    let run_s = PREROLL_S + setup.scenario.duration_s;
+    let env = vec![
+        (PREFIX_ENV.to_string(), prefix.clone()),
+        (EPOCH_ENV.to_string(), pipeline::monotonic_ns().to_string()),
+    ];
+    let camera = if cli.camera == "sim" {
+        bin_dir.join("camera-sim")
+    } else {
+        PathBuf::from(&cli.camera)
+    };
+    let order: [(&'static str, PathBuf, bool); 7] = [
+        ("recorder", bin_dir.join("recorder"), false),
+        ("rig-sim", bin_dir.join("rig-sim"), false),
+        ("pressure-io", bin_dir.join("pressure-io"), false),
+        ("feedforward", bin_dir.join("feedforward"), true),
+        ("smc", bin_dir.join("smc"), false),
+        ("estimator", bin_dir.join("estimator"), true),
+        ("camera", camera, true),
+    ];
+    println!(
+        "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}",
+        if cli.lockstep {
+            "lockstep"
+        } else {
+            "real-time"
+        },
+        cli.scenario,
+        log.display()
+    );
+    let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
+    let mut stages: Vec<Stage> = Vec::new();
+    let mut failed = false;
+    let started = Instant::now();
+    for (name, program, restartable) in order {
+        let mut args = common.clone();
+        if name == "recorder" {
+            args.extend(["--log".into(), log.display().to_string()]);
+        }
+        match spawn(&program, &args, &env, name, timeout) {
+            Ok(child) => stages.push(Stage {
+                name,
+                program,
+                args,
+                child,
+                status: None,
+                restarts: 0,
+                restartable: restartable && !cli.lockstep,
+            }),
+            Err(e) => {
+                eprintln!("softarm-launch: {e:#}");
+                failed = true;
+                break;
+            }
+        }
+    }
+    let t_ready = started.elapsed();
+    // Supervise.
+    let end = Instant::now() + Duration::from_secs_f64(run_s);
+    let mut abort = failed;
+    while !abort && !pipeline::stop_requested() {
+        let mut all_done = true;
+        for s in &mut stages {
+            if s.status.is_none() {
+                s.status = s.child.try_wait()?;
+            }
+            let Some(status) = s.status else {
+                all_done = false;
+                continue;
+            };
+            if cli.lockstep && status.success() {
+                continue;
+            }
+            eprintln!("softarm-launch: stage {} exited: {status}", s.name);
+            failed = true;
+            if s.restartable && s.restarts < MAX_RESTARTS {
+                s.restarts += 1;
+                eprintln!(
+                    "softarm-launch: restarting {} ({}/{MAX_RESTARTS})",
+                    s.name, s.restarts
+                );
+                match spawn(&s.program, &s.args, &env, s.name, timeout) {
+                    Ok(child) => {
+                        s.child = child;
+                        s.status = None;
+                        all_done = false;
+                        continue;
+                    }
+                    Err(e) => eprintln!("softarm-launch: {e:#}"),
+                }
+            }
+            abort = true;
+            break;
+        }
+        if (cli.lockstep && all_done) || (!cli.lockstep && Instant::now() >= end) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let wall = started.elapsed();
+    if pipeline::stop_requested() {
+        eprintln!("softarm-launch: interrupted: stopping the pipeline");
+    }
+    // Stop: the control chain first, so pressure-io sees its commands stop and goes to safe
+    // pressures (its deadline is 50 ms) while the recorder still records; then the rest, and
+    // pressure-io last.
+    for name in ["camera", "estimator", "smc", "feedforward"] {
+        if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
+            stop(s);
+        }
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    for name in ["rig-sim", "recorder", "pressure-io"] {
+        if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
+            stop(s);
+        }
+    }
+    for s in &stages {
+        match s.status {
+            Some(st) if st.success() => {}
+            // SIGTERM ends a stage cleanly (exit 0); anything else is a failure.
+            Some(st) => {
+                eprintln!("softarm-launch: stage {} ended with {st}", s.name);
+                failed = true;
+            }
+            None => failed = true,
+        }
+    }
+    let removed = cleanup_prefix(&prefix)?;
+    let left = files_of_prefix(&prefix)?;
+    if !left.is_empty() {
+        eprintln!("softarm-launch: files of the run left behind: {left:?}");
+        failed = true;
+    }
+    println!(
+        "softarm-launch: stages ready after {:.2} s; run took {:.2} s wall ({:.2} simulated s per wall s); removed {removed} shared-memory files",
+        t_ready.as_secs_f64(),
+        (wall - t_ready).as_secs_f64(),
+        if cli.lockstep {
+            run_s / (wall - t_ready).as_secs_f64().max(1e-9)
+        } else {
+            1.0
+        }
+    );
+    if log.exists() {
+        let status = Command::new(bin_dir.join("softarm"))
+            .arg("report-table")
+            .arg(&log)
+            .status()
+            .context("running softarm report-table")?;
+        if !status.success() {
+            eprintln!("softarm-launch: softarm report-table failed ({status})");
+            failed = true;
+        }
+    } else {
+        eprintln!("softarm-launch: no log at {}", log.display());
+        failed = true;
+    }
+    Ok(!failed)
+}

@@ -1,0 +1,128 @@
+//! A Python client of the wire format: `python/read_services.py` reads softarm/marker and
+//! softarm/command with the `iceoryx2` PyPI package during a lockstep run, using only the
+//! layouts of shared/docs/wire-format.md, and what it read must equal the recorder's samples
+//! bit for bit. Skipped, with the reason printed, when `python3 -c "import iceoryx2"` fails.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+use softarm::record::{Record, read_log};
+
+use crate::harness::{Run, lockstep_args, workspace_root};
+
+fn python_has_iceoryx2() -> Result<(), String> {
+    match Command::new("python3")
+        .args(["-c", "import iceoryx2"])
+        .output()
+    {
+        Ok(o) if o.status.success() => Ok(()),
+        Ok(o) => Err(String::from_utf8_lossy(&o.stderr).trim().to_string()),
+        Err(e) => Err(format!("python3 not runnable: {e}")),
+    }
+}
+
+fn bits(v: &serde_json::Value) -> Vec<u64> {
+    v.as_array()
+        .map(|a| a.iter().filter_map(serde_json::Value::as_u64).collect())
+        .unwrap_or_default()
+}
+
+#[test]
+fn python_client_reads_markers_and_commands_as_the_recorder_does() {
+    if let Err(reason) = python_has_iceoryx2() {
+        println!("skipped: python3 cannot import iceoryx2 ({reason})");
+        return;
+    }
+    let mut run = Run::new("py");
+    let log = run.dir.join("run.log");
+    let mut args = lockstep_args(&run, "reach");
+    args.extend(["--duration".into(), "0.5".into()]);
+    let ready = Duration::from_secs(60);
+    for name in [
+        "recorder",
+        "rig-sim",
+        "pressure-io",
+        "feedforward",
+        "smc",
+        "estimator",
+    ] {
+        let mut a = args.clone();
+        if name == "recorder" {
+            a.extend(["--log".into(), log.display().to_string()]);
+        }
+        run.start(name, &a, ready);
+    }
+    // The reader subscribes before the camera starts, so before tick 0.
+    let script = workspace_root().join("tests/integration/python/read_services.py");
+    run.spawn(
+        "python",
+        &PathBuf::from("python3"),
+        &[script.display().to_string()],
+        &[],
+    );
+    let deadline = std::time::Instant::now() + ready;
+    let mut lines = Vec::new();
+    while !lines.iter().any(|l: &String| l == "READY python") {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "python reader not ready:\n{}",
+            run.stderr("python")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        lines.extend(run.stdout("python"));
+    }
+    run.start("camera-sim", &args, ready);
+    let statuses = run.wait_all(Duration::from_secs(180));
+    for (name, s) in &statuses {
+        assert!(s.success(), "{name}: {s}\n{}", run.all_stderr());
+    }
+    lines.extend(run.stdout("python"));
+
+    let contents = read_log(&log).expect("log");
+    let mut markers = HashMap::new();
+    let mut commands = HashMap::new();
+    for r in &contents.records {
+        match r {
+            Record::Marker(m) => {
+                markers.insert(m.seq, *m);
+            }
+            Record::Command(c) => {
+                commands.insert(c.seq, *c);
+            }
+            _ => {}
+        }
+    }
+    let (mut n_marker, mut n_command) = (0, 0);
+    for line in lines.iter().filter(|l| l.starts_with('{')) {
+        let v: serde_json::Value = serde_json::from_str(line).expect("a JSON line");
+        let seq = v["seq"].as_u64().expect("seq");
+        match v["kind"].as_str() {
+            Some("marker") => {
+                let m = markers.get(&seq).expect("the recorder has this marker");
+                let want: Vec<u64> = m.position_m.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(bits(&v["position_bits"]), want, "marker {seq}");
+                assert_eq!(v["frame_seq"].as_u64(), Some(m.frame_seq), "marker {seq}");
+                assert_eq!(
+                    v["flags"].as_u64(),
+                    Some(u64::from(m.flags)),
+                    "marker {seq}"
+                );
+                n_marker += 1;
+            }
+            Some("command") => {
+                let c = commands.get(&seq).expect("the recorder has this command");
+                let want: Vec<u64> = c.pressures_pa.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(bits(&v["pressure_bits"]), want, "command {seq}");
+                assert_eq!(v["t_tick_ns"].as_u64(), Some(c.t_tick_ns), "command {seq}");
+                n_command += 1;
+            }
+            _ => panic!("unexpected line {line}"),
+        }
+    }
+    assert!(
+        n_marker >= 10 && n_command >= 10,
+        "python read {n_marker} markers and {n_command} commands"
+    );
+}
