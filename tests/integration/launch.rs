@@ -2,7 +2,6 @@
 //! --duration 10`, in real time and in lockstep, exits 0, prints the error table, and leaves no
 //! file of the run's prefix in /dev/shm.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::harness::{Run, bin_dir, workspace_root};
@@ -32,7 +31,7 @@ fn launch(lockstep: bool) {
     let bins = bin_dir().display().to_string();
     run.spawn(
         "launch",
-        &PathBuf::from(script),
+        &script,
         &args,
         &[("SOFTARM_NO_BUILD", "1"), ("SOFTARM_BIN_DIR", &bins)],
     );
