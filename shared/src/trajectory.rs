@@ -561,8 +561,15 @@ mod tests {
         let h = 1e-5;
         let n = 4000;
         let (t_lo, t_hi) = (-0.5, traj.duration() + 0.5);
+        // At a join the jerk may jump, and a central difference straddling it is off by
+        // h |jump| / 4, which short, fast random moves make large: skip samples that close.
+        let mut joins = traj.segment_start_times();
+        joins.push(traj.duration());
         for k in 0..=n {
             let t = t_lo + (t_hi - t_lo) * k as f64 / n as f64;
+            if joins.iter().any(|j| (t - j).abs() < 2.0 * h) {
+                continue;
+            }
             let s = traj.sample(t);
             let (a, b) = (traj.sample(t - h), traj.sample(t + h));
             let vel_fd = (b.position - a.position) / (2.0 * h);

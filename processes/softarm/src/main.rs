@@ -5,6 +5,7 @@ mod bench;
 mod export;
 mod plant_cmd;
 mod report;
+mod report_table;
 mod simulate;
 
 use std::path::PathBuf;
@@ -44,6 +45,11 @@ enum Command {
     Report(report::ReportArgs),
     /// Write every tick of a run log as CSV, one header row naming each column with its unit.
     Export(export::ExportArgs),
+    /// Print the error table (as `softarm simulate` does) and the latency summary of a run
+    /// log, e.g. the pipeline recorder's.
+    ReportTable(report_table::ReportTableArgs),
+    /// Remove the shared-memory and iceoryx2 files a run with the given prefix left behind.
+    Cleanup(report_table::CleanupArgs),
 }
 
 fn load_params(path: Option<&PathBuf>) -> anyhow::Result<Params> {
@@ -63,6 +69,8 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => simulate::run(&params, &args),
         Command::Report(args) => report::run(&params, &args),
         Command::Export(args) => export::run(&args),
+        Command::ReportTable(args) => report_table::run(&args),
+        Command::Cleanup(args) => report_table::cleanup(&args),
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
