@@ -376,6 +376,8 @@ pub struct Kinematics {
     // Per segment: end frame and its twist columns.
     frames: Vec<FrameMotion>,
     twists: Vec<[(Vector3<f64>, Vector3<f64>); 3]>,
+    // Per point: the curvature scalars of its arc.
+    point_scalars: Vec<CurvatureScalars>,
 }
 
 impl Kinematics {
@@ -397,6 +399,7 @@ impl Kinematics {
             bias_accelerations: vec![Vector3::zeros(); k],
             frames: vec![FrameMotion::base(); segments + 1],
             twists: vec![[(Vector3::zeros(), Vector3::zeros()); 3]; segments],
+            point_scalars: vec![CurvatureScalars::at(0.0); k],
             points,
         }
     }
@@ -450,6 +453,13 @@ impl Kinematics {
         }
         let q = q.as_slice();
         let qd = qd.map(|v| v.as_slice());
+        // The points' curvature scalars first: independent of each other and of the frames, so
+        // that their latency (square root, sine, division) overlaps.
+        for (cs, bp) in self.point_scalars.iter_mut().zip(&self.points).take(count) {
+            let (ux, uy) = (q[3 * bp.segment + 1], q[3 * bp.segment + 2]);
+            let s = bp.fraction;
+            *cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
+        }
         // Forward pass over the segments: global frames (with time derivatives along q') and the
         // twists (omega, v) of each coordinate, so that dx/dq_ja = v + omega x (x - o_j).
         for j in 0..n {
@@ -516,7 +526,7 @@ impl Kinematics {
             let s = bp.fraction;
             let base = &self.frames[i];
             let (l, ux, uy) = (q[3 * i], q[3 * i + 1], q[3 * i + 2]);
-            let cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
+            let cs = self.point_scalars[k];
             let p_loc = match qd {
                 Some(v) => {
                     let [p_loc, p1, p2] =
