@@ -113,19 +113,17 @@ impl CurvatureScalars {
     }
 }
 
-/// `p(x) = sum c_i x^i` and its first two derivatives by Horner's scheme (the value as
-/// `curvature_functions` evaluates it).
-#[inline]
+/// `p(x) = sum c_i x^i` and its first two derivatives, each by its own Horner scheme (three
+/// independent chains; the value as `curvature_functions` evaluates it).
+#[inline(always)]
 fn series_with_derivatives(c: &[f64; 6], x: f64) -> [f64; 3] {
-    let mut p = c[5];
-    let mut d = 0.0;
-    let mut dd = 0.0;
-    for &ci in c[..5].iter().rev() {
-        dd = dd * x + 2.0 * d;
-        d = d * x + p;
-        p = p * x + ci;
-    }
-    [p, d, dd]
+    let horner = |coefficients: &[f64]| match coefficients.split_last() {
+        Some((&last, rest)) => rest.iter().rev().fold(last, |acc, &ci| acc * x + ci),
+        None => 0.0,
+    };
+    let d: [f64; 5] = std::array::from_fn(|i| (i + 1) as f64 * c[i + 1]);
+    let dd: [f64; 4] = std::array::from_fn(|i| ((i + 2) * (i + 1)) as f64 * c[i + 2]);
+    [horner(c), horner(&d), horner(&dd)]
 }
 
 /// A scalar onto which a real function's value and derivatives can be lifted (chain rule).
