@@ -241,10 +241,14 @@ impl ArmModel {
 
     /// Adds the gravity force dU_g/dq = - sum m_k g J_k,z^T to `out`.
     pub fn add_gravity_force(&self, kin: &Kinematics, out: &mut DVector<f64>) {
-        for (k, (_, m)) in self.mass_points.iter().enumerate() {
-            let row = kin.jacobians.row(3 * k + 2);
-            for c in 0..out.len() {
-                out[c] -= m * self.gravity_m_s2 * row[c];
+        let rows = kin.jacobians.nrows();
+        let columns = kin.jacobians.as_slice().chunks_exact(rows);
+        for (k, (bp, m)) in self.mass_points.iter().enumerate() {
+            let mg = m * self.gravity_m_s2;
+            // J_k is zero beyond the columns of the segments up to its own.
+            let cols = (bp.segment + 1) * COORDS_PER_SEGMENT;
+            for (o, column) in out.iter_mut().zip(columns.clone()).take(cols) {
+                *o -= mg * column[3 * k + 2];
             }
         }
     }
