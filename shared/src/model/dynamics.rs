@@ -94,8 +94,11 @@ impl Run {
         assert!(points.len() <= MAX_RUN_POINTS);
         let lanes = (3 * points.len()).div_ceil(4);
         self.lanes = lanes;
-        for buf in [&mut self.mass, &mut self.bias, &mut self.weight] {
-            buf[..lanes].fill([0.0; 4]);
+        // Every row is written below but the padding of the last lane.
+        if lanes > 0 {
+            for buf in [&mut self.mass, &mut self.bias, &mut self.weight] {
+                buf[lanes - 1] = [0.0; 4];
+            }
         }
         let (mass, b, weight) = (
             self.mass.as_flattened_mut(),
@@ -105,7 +108,7 @@ impl Run {
         for (k, ((_, m), a)) in points.iter().zip(bias).enumerate() {
             mass[3 * k..3 * k + 3].fill(*m);
             b[3 * k..3 * k + 3].copy_from_slice(&[m * a.x, m * a.y, m * a.z]);
-            weight[3 * k + 2] = m * g;
+            weight[3 * k..3 * k + 3].copy_from_slice(&[0.0, 0.0, m * g]);
         }
     }
 
