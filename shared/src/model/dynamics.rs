@@ -366,20 +366,18 @@ fn solve_spd_fixed<const N: usize>(a: &[f64], b: &mut [f64]) -> bool {
         }
         let inv = 1.0 / pivot;
         inv_d[j] = inv;
+        // With the forward substitution L z = b folded in (z_j = b_j is final here), so that
+        // its dependency chain runs alongside the factorisation's.
+        let z_j = b[j];
         for (k, col_k) in ((j + 1)..N).zip(tail.iter_mut()) {
             let l_kj = col_j[k] * inv;
             for (x, c) in col_k[k..].iter_mut().zip(&col_j[k..]) {
                 *x -= c * l_kj;
             }
+            b[k] -= l_kj * z_j;
         }
         for x in &mut col_j[j + 1..] {
             *x *= inv;
-        }
-    }
-    for (j, col_j) in f.iter().enumerate() {
-        let bj = b[j];
-        for (bi, lij) in b[j + 1..].iter_mut().zip(&col_j[j + 1..]) {
-            *bi -= lij * bj;
         }
     }
     for (bj, inv) in b.iter_mut().zip(&inv_d) {
@@ -570,7 +568,7 @@ mod tests {
                     _ => dynamic,
                 };
                 assert_eq!(dynamic, fixed);
-                if n == 12 || n == 6 {
+                if dynamic && (n == 12 || n == 6) {
                     assert!(x.iter().zip(&y).all(|(a, b)| a == b), "fixed = dynamic");
                 }
                 dynamic
