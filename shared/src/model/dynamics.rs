@@ -44,9 +44,10 @@ pub struct Dynamics {
     pub velocity_force: DVector<f64>,
     /// Static load N(q) after the last evaluation.
     pub static_load: DVector<f64>,
-    /// Cholesky factor of M (lower triangle, column-major, 3n x 3n) of the last acceleration.
+    /// `L D L^T` factor of M (column-major, 3n x 3n) of the last acceleration, for the sizes
+    /// without a fixed-size solve.
     factor: Vec<f64>,
-    /// Reciprocals of the diagonal of the Cholesky factor.
+    /// `1 / D_jj` of that factor.
     inv_diag: Vec<f64>,
     /// Scratch of the mass-matrix loop: the current run of mass points.
     run: Box<Run>,
