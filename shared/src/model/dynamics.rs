@@ -44,9 +44,10 @@ pub struct Dynamics {
     pub velocity_force: DVector<f64>,
     /// Static load N(q) after the last evaluation.
     pub static_load: DVector<f64>,
-    /// Cholesky factor of M (lower triangle, column-major, 3n x 3n) of the last acceleration.
+    /// `L D L^T` factor of M (column-major, 3n x 3n) of the last acceleration, for the sizes
+    /// without a fixed-size solve.
     factor: Vec<f64>,
-    /// Reciprocals of the diagonal of the Cholesky factor.
+    /// `1 / D_jj` of that factor.
     inv_diag: Vec<f64>,
     /// Scratch of the mass-matrix loop: the current run of mass points.
     run: Box<Run>,
@@ -94,8 +95,11 @@ impl Run {
         assert!(points.len() <= MAX_RUN_POINTS);
         let lanes = (3 * points.len()).div_ceil(4);
         self.lanes = lanes;
-        for buf in [&mut self.mass, &mut self.bias, &mut self.weight] {
-            buf[..lanes].fill([0.0; 4]);
+        // Every row is written below but the padding of the last lane.
+        if lanes > 0 {
+            for buf in [&mut self.mass, &mut self.bias, &mut self.weight] {
+                buf[lanes - 1] = [0.0; 4];
+            }
         }
         let (mass, b, weight) = (
             self.mass.as_flattened_mut(),
@@ -105,7 +109,7 @@ impl Run {
         for (k, ((_, m), a)) in points.iter().zip(bias).enumerate() {
             mass[3 * k..3 * k + 3].fill(*m);
             b[3 * k..3 * k + 3].copy_from_slice(&[m * a.x, m * a.y, m * a.z]);
-            weight[3 * k + 2] = m * g;
+            weight[3 * k..3 * k + 3].copy_from_slice(&[0.0, 0.0, m * g]);
         }
     }
 
@@ -363,20 +367,18 @@ fn solve_spd_fixed<const N: usize>(a: &[f64], b: &mut [f64]) -> bool {
         }
         let inv = 1.0 / pivot;
         inv_d[j] = inv;
+        // With the forward substitution L z = b folded in (z_j = b_j is final here), so that
+        // its dependency chain runs alongside the factorisation's.
+        let z_j = b[j];
         for (k, col_k) in ((j + 1)..N).zip(tail.iter_mut()) {
             let l_kj = col_j[k] * inv;
             for (x, c) in col_k[k..].iter_mut().zip(&col_j[k..]) {
                 *x -= c * l_kj;
             }
+            b[k] -= l_kj * z_j;
         }
         for x in &mut col_j[j + 1..] {
             *x *= inv;
-        }
-    }
-    for (j, col_j) in f.iter().enumerate() {
-        let bj = b[j];
-        for (bi, lij) in b[j + 1..].iter_mut().zip(&col_j[j + 1..]) {
-            *bi -= lij * bj;
         }
     }
     for (bj, inv) in b.iter_mut().zip(&inv_d) {
@@ -567,7 +569,7 @@ mod tests {
                     _ => dynamic,
                 };
                 assert_eq!(dynamic, fixed);
-                if n == 12 || n == 6 {
+                if dynamic && (n == 12 || n == 6) {
                     assert!(x.iter().zip(&y).all(|(a, b)| a == b), "fixed = dynamic");
                 }
                 dynamic

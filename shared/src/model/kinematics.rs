@@ -113,19 +113,17 @@ impl CurvatureScalars {
     }
 }
 
-/// `p(x) = sum c_i x^i` and its first two derivatives by Horner's scheme (the value as
-/// `curvature_functions` evaluates it).
-#[inline]
+/// `p(x) = sum c_i x^i` and its first two derivatives, each by its own Horner scheme (three
+/// independent chains; the value as `curvature_functions` evaluates it).
+#[inline(always)]
 fn series_with_derivatives(c: &[f64; 6], x: f64) -> [f64; 3] {
-    let mut p = c[5];
-    let mut d = 0.0;
-    let mut dd = 0.0;
-    for &ci in c[..5].iter().rev() {
-        dd = dd * x + 2.0 * d;
-        d = d * x + p;
-        p = p * x + ci;
-    }
-    [p, d, dd]
+    let horner = |coefficients: &[f64]| match coefficients.split_last() {
+        Some((&last, rest)) => rest.iter().rev().fold(last, |acc, &ci| acc * x + ci),
+        None => 0.0,
+    };
+    let d: [f64; 5] = std::array::from_fn(|i| (i + 1) as f64 * c[i + 1]);
+    let dd: [f64; 4] = std::array::from_fn(|i| ((i + 2) * (i + 1)) as f64 * c[i + 2]);
+    [horner(c), horner(&d), horner(&dd)]
 }
 
 /// A scalar onto which a real function's value and derivatives can be lifted (chain rule).
@@ -376,6 +374,8 @@ pub struct Kinematics {
     // Per segment: end frame and its twist columns.
     frames: Vec<FrameMotion>,
     twists: Vec<[(Vector3<f64>, Vector3<f64>); 3]>,
+    // Per point: the curvature scalars of its arc.
+    point_scalars: Vec<CurvatureScalars>,
 }
 
 impl Kinematics {
@@ -397,6 +397,7 @@ impl Kinematics {
             bias_accelerations: vec![Vector3::zeros(); k],
             frames: vec![FrameMotion::base(); segments + 1],
             twists: vec![[(Vector3::zeros(), Vector3::zeros()); 3]; segments],
+            point_scalars: vec![CurvatureScalars::at(0.0); k],
             points,
         }
     }
@@ -450,6 +451,13 @@ impl Kinematics {
         }
         let q = q.as_slice();
         let qd = qd.map(|v| v.as_slice());
+        // The points' curvature scalars first: independent of each other and of the frames, so
+        // that their latency (square root, sine, division) overlaps.
+        for (cs, bp) in self.point_scalars.iter_mut().zip(&self.points).take(count) {
+            let (ux, uy) = (q[3 * bp.segment + 1], q[3 * bp.segment + 2]);
+            let s = bp.fraction;
+            *cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
+        }
         // Forward pass over the segments: global frames (with time derivatives along q') and the
         // twists (omega, v) of each coordinate, so that dx/dq_ja = v + omega x (x - o_j).
         for j in 0..n {
@@ -516,7 +524,7 @@ impl Kinematics {
             let s = bp.fraction;
             let base = &self.frames[i];
             let (l, ux, uy) = (q[3 * i], q[3 * i + 1], q[3 * i + 2]);
-            let cs = CurvatureScalars::at(s * s * (ux * ux + uy * uy));
+            let cs = self.point_scalars[k];
             let p_loc = match qd {
                 Some(v) => {
                     let [p_loc, p1, p2] =
