@@ -81,6 +81,20 @@ pub struct Scaling {
     pub plant_step_us: Option<f64>,
 }
 
+/// The control-tick stage with the default preset of the compiled-in `launch/control.toml`.
+fn default_controller(params: &Params) -> anyhow::Result<softarm::control::controller::Controller> {
+    let control = softarm::control::ControlConfig::default_control();
+    let gains = control
+        .preset("default")
+        .map_err(anyhow::Error::msg)?
+        .clone();
+    Ok(softarm::control::controller::Controller::new(
+        params,
+        gains,
+        softarm::control::controller::ControlMode::SlidingMode,
+    ))
+}
+
 /// The arm of `params` cut into `n` sections of one segment each (same total length and mass).
 fn arm_with_sections(params: &Params, n: usize) -> Params {
     let mut p = params.clone();
@@ -107,16 +121,7 @@ fn scaling(params: &Params, n: usize, samples: usize) -> anyhow::Result<Scaling>
         k += 1;
     });
     // SMC tick at the goal.
-    let control = softarm::control::ControlConfig::default_control();
-    let gains = control
-        .preset("default")
-        .map_err(anyhow::Error::msg)?
-        .clone();
-    let mut ctrl = softarm::control::controller::Controller::new(
-        &pn,
-        gains,
-        softarm::control::controller::ControlMode::SlidingMode,
-    );
+    let mut ctrl = default_controller(&pn)?;
     let mut ffs = softarm::control::feedforward::Feedforward::new(
         &pn,
         Vec::new(),
@@ -249,16 +254,7 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     ));
 
     // Control tick: latency compensation, q^ projection, q'^, sliding mode law (n = 2).
-    let control = softarm::control::ControlConfig::default_control();
-    let gains = control
-        .preset("default")
-        .map_err(anyhow::Error::msg)?
-        .clone();
-    let mut ctrl = softarm::control::controller::Controller::new(
-        params,
-        gains,
-        softarm::control::controller::ControlMode::SlidingMode,
-    );
+    let mut ctrl = default_controller(params)?;
     let mut ff = softarm::control::feedforward::Feedforward::new(
         params,
         Vec::new(),
