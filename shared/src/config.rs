@@ -44,6 +44,14 @@ pub enum ConfigError {
 /// Result alias of this module.
 pub type Result<T> = std::result::Result<T, ConfigError>;
 
+/// Reads a settings file as text; a failure is [`ConfigError::Io`] naming the file.
+pub fn read_file(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// Collects range violations while a structure is validated.
 pub struct Validator<'a> {
     path: &'a Path,
@@ -389,11 +397,7 @@ impl Params {
 
     /// Reads, parses and validates a parameter file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml_str(&text, path)
+        Self::from_toml_str(&read_file(path)?, path)
     }
 
     /// The project's default parameters (`launch/arm.toml`).

@@ -271,11 +271,7 @@ impl Scenario {
 
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml_str(&text, path)
+        Self::from_toml_str(&crate::config::read_file(path)?, path)
     }
 
     /// The compiled-in scenario `name` (one of [`SCENARIO_NAMES`]), read from the copy of

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use softarm::record::{Record, read_log};
 
-use crate::harness::{Run, lockstep_args, workspace_root};
+use crate::harness::{Run, STAGES, lockstep_args, workspace_root};
 
 fn python_has_iceoryx2() -> Result<(), String> {
     match Command::new("python3")
@@ -40,14 +40,8 @@ fn python_client_reads_markers_and_commands_as_the_recorder_does() {
     let mut args = lockstep_args(&run, "reach");
     args.extend(["--duration".into(), "0.5".into()]);
     let ready = Duration::from_secs(60);
-    for name in [
-        "recorder",
-        "rig-sim",
-        "pressure-io",
-        "feedforward",
-        "smc",
-        "estimator",
-    ] {
+    // Every stage in launch order but the camera, which starts after the reader.
+    for name in STAGES.iter().copied().filter(|s| *s != "camera-sim") {
         let mut a = args.clone();
         if name == "recorder" {
             a.extend(["--log".into(), log.display().to_string()]);

@@ -6,7 +6,7 @@ pub mod feedforward;
 pub mod smc;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -67,11 +67,7 @@ impl ControlConfig {
 
     /// Reads and validates a controller settings file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: PathBuf::from(path),
-            source,
-        })?;
-        Self::from_toml_str(&text, path)
+        Self::from_toml_str(&crate::config::read_file(path)?, path)
     }
 
     /// The project's default settings (`launch/control.toml`).

@@ -150,7 +150,12 @@ impl Lift for Dual2_64 {
 #[inline]
 fn arc_pose_with<D: Lift>(cs: &CurvatureScalars, l: D, ux: D, uy: D) -> Pose<D> {
     let t2 = ux * ux + uy * uy;
-    let (f1, f2) = (D::lift(t2, cs.f1), D::lift(t2, cs.f2));
+    pose_from(D::lift(t2, cs.f1), D::lift(t2, cs.f2), t2, l, ux, uy)
+}
+
+/// Rodrigues' rotation and the chord from `f1 = sin t / t`, `f2 = (1 - cos t)/t^2`, `t2`.
+#[inline]
+fn pose_from<D: Scalar>(f1: D, f2: D, t2: D, l: D, ux: D, uy: D) -> Pose<D> {
     let one = D::one();
     let xy = -(f2 * ux * uy);
     Pose {
@@ -186,16 +191,7 @@ pub struct Pose<D> {
 pub fn arc_pose<D: Scalar>(l: D, ux: D, uy: D) -> Pose<D> {
     let t2 = ux * ux + uy * uy;
     let (f1, f2) = curvature_functions(t2);
-    let one = D::one();
-    let xy = -(f2 * ux * uy);
-    Pose {
-        r: [
-            [one - f2 * ux * ux, xy, f1 * ux],
-            [xy, one - f2 * uy * uy, f1 * uy],
-            [-(f1 * ux), -(f1 * uy), one - f2 * t2],
-        ],
-        p: [l * f2 * ux, l * f2 * uy, l * f1],
-    }
+    pose_from(f1, f2, t2, l, ux, uy)
 }
 
 /// The chord of the arc `(l, ux, uy)` only (the translation of [`arc_pose`]).
