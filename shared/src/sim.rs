@@ -214,11 +214,6 @@ pub fn start_plant(params: &Params, sc: &Scenario, p_start: &[f64]) -> Result<Pl
 pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
     let params = spec.scenario.params(&spec.params);
     let sc = &spec.scenario;
-    let gains = spec
-        .control
-        .preset(&spec.preset)
-        .map_err(SimError::Preset)?
-        .clone();
     let dt = 1.0 / spec.control.rate_hz;
     let model_kind = match sc.controller.feedforward {
         FeedforwardKind::Static => FeedforwardModel::Static,
@@ -229,17 +224,14 @@ pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
         ControllerMode::Smc => ControlMode::SlidingMode,
     };
     let mut ff = Feedforward::new(&params, sc.obstacles.clone(), model_kind);
-    let contact_gains = match &spec.control.contact_preset {
-        Some(name) => Some(spec.control.preset(name).map_err(SimError::Preset)?.clone()),
-        None => None,
-    };
-    let mut ctrl = Controller::new(&params, gains, mode).with_contact_gains(contact_gains);
+    let mut ctrl = Controller::from_config(&params, &spec.control, &spec.preset, mode)
+        .map_err(SimError::Preset)?;
     let traj = sc.trajectory();
     // Start: the plant at rest under the feedforward of the start point.
     let sp0 = ff.setpoint(0.0, &traj.sample(0.0));
     let mut plant = start_plant(&params, sc, sp0.p_ff_pa.as_slice())?;
     let mut camera = Camera::new(&params.camera, spec.seed);
-    let mut estimator = Estimator::new(spec.control.tip_filter.clone());
+    let mut estimator = Estimator::with_configuration(spec.control.tip_filter.clone(), &params);
     let preroll = (PREROLL_S / dt).round() as usize;
     let steps = preroll + (sc.duration_s / dt).round() as usize;
     let mut ticks = Vec::with_capacity(steps + 1 - preroll);

@@ -87,11 +87,6 @@ fn main() -> ExitCode {
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("smc", &cli.common).context("loading the run's settings")?;
-    let gains = setup
-        .control
-        .preset(&setup.preset)
-        .map_err(anyhow::Error::msg)?
-        .clone();
     let mode = match setup.scenario.controller.mode {
         ControllerMode::FeedforwardOnly => ControlMode::FeedforwardOnly,
         ControllerMode::Smc => ControlMode::SlidingMode,
@@ -100,7 +95,8 @@ fn run() -> anyhow::Result<()> {
     let states = bus.open_receiver::<StateService>()?;
     let setpoints = bus.open_receiver::<SetpointService>()?;
     let mut stage = Stage {
-        ctrl: Controller::new(&setup.params, gains, mode),
+        ctrl: Controller::from_config(&setup.params, &setup.control, &setup.preset, mode)
+            .map_err(anyhow::Error::msg)?,
         clock: setup.clock,
         out: bus.open_sender::<CommandService>()?,
         seq: 0,

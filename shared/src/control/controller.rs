@@ -8,16 +8,23 @@
 //! 2. the configuration estimate q^ = f_xg(X^) warm-started at q_ff (minimum-norm projection in
 //!    the metric of the f_xg solve), and q'^ as the minimum-norm solution of J q' = X'^
 //!    (MODEL.md section 7);
-//! 3. the sliding mode law on (X^, X'^, q^, q'^) and the setpoint, or the feedforward alone.
+//! 3. the sliding mode law on (X^, X'^, q^, q'^) and the setpoint, or the feedforward alone,
+//!    with the contact gains while the setpoint reports contact or the command has stayed
+//!    saturated ([`AuthoritySchedule`]).
 
 use nalgebra::{DVector, Vector3};
 
 use super::feedforward::Setpoint;
+use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
+use super::ControlConfig;
 use crate::config::Params;
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
 use crate::model::statics::InverseStatics;
+
+/// The preset that is the paper's law exactly (eq. 23, Table 1): never gain-scheduled.
+pub const PAPER_PRESET: &str = "paper";
 
 /// A tip state estimate valid at a time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -69,7 +76,9 @@ pub struct Controller {
     smc: SlidingModeController,
     gains: SmcGains,
     contact_gains: Option<SmcGains>,
-    in_contact: bool,
+    blocked_gains: Option<SmcGains>,
+    active_gains: u8,
+    authority: Option<AuthoritySchedule>,
     projector: InverseStatics,
     mode: ControlMode,
     q_hat: Option<DVector<f64>>,
@@ -85,7 +94,9 @@ impl Controller {
             smc: SlidingModeController::new(model.clone(), gains.clone()),
             gains,
             contact_gains: None,
-            in_contact: false,
+            blocked_gains: None,
+            active_gains: 0,
+            authority: None,
             projector: InverseStatics::new(model, params.feedforward.clone()),
             mode,
             q_hat: None,
@@ -94,10 +105,50 @@ impl Controller {
         }
     }
 
+    /// The controller of a run: preset `preset` of `control`, with its contact preset and
+    /// authority schedule (the one constructor of the `smc` process and the in-process
+    /// simulation, so both schedule gains alike). The `paper` preset is the paper's law
+    /// throughout: it is never switched. Errors name an unknown preset.
+    pub fn from_config(
+        params: &Params,
+        control: &ControlConfig,
+        preset: &str,
+        mode: ControlMode,
+    ) -> Result<Self, String> {
+        let gains = control.preset(preset)?.clone();
+        if preset == PAPER_PRESET {
+            return Ok(Self::new(params, gains, mode));
+        }
+        let contact_gains = match &control.contact_preset {
+            Some(name) => Some(control.preset(name)?.clone()),
+            None => None,
+        };
+        let schedule = control.authority_schedule.clone();
+        let blocked_gains = match &schedule {
+            Some(a) => Some(control.preset(&a.preset)?.clone()),
+            None => None,
+        };
+        Ok(Self::new(params, gains, mode)
+            .with_contact_gains(contact_gains)
+            .with_authority_schedule(schedule, blocked_gains))
+    }
+
     /// Gains used while the setpoint reports contact (gain scheduling on the contact state of
     /// the contact-aware feedforward).
     pub fn with_contact_gains(mut self, gains: Option<SmcGains>) -> Self {
         self.contact_gains = gains;
+        self
+    }
+
+    /// Gain scheduling on lost authority: `gains` while the command stays saturated
+    /// ([`AuthoritySchedule`] with `params`) and the setpoint reports no contact.
+    pub fn with_authority_schedule(
+        mut self,
+        params: Option<AuthorityScheduleParams>,
+        gains: Option<SmcGains>,
+    ) -> Self {
+        self.authority = params.map(AuthoritySchedule::new);
+        self.blocked_gains = gains;
         self
     }
 
@@ -139,13 +190,21 @@ impl Controller {
                 projected: true,
             };
         }
-        let contact = sp.contact.is_some();
-        if contact != self.in_contact {
-            self.in_contact = contact;
-            let g = match (&self.contact_gains, contact) {
-                (Some(cg), true) => cg.clone(),
-                _ => self.gains.clone(),
-            };
+        let blocked = self.authority.as_ref().is_some_and(AuthoritySchedule::blocked);
+        // Which gains: 0 the run's, 1 the contact preset, 2 the lost-authority preset.
+        let which = match (sp.contact.is_some() && self.contact_gains.is_some(), blocked) {
+            (true, _) => 1,
+            (false, true) if self.blocked_gains.is_some() => 2,
+            _ => 0,
+        };
+        if which != self.active_gains {
+            self.active_gains = which;
+            let g = match which {
+                1 => self.contact_gains.clone(),
+                2 => self.blocked_gains.clone(),
+                _ => None,
+            }
+            .unwrap_or_else(|| self.gains.clone());
             self.smc.set_gains(g);
         }
         // q^: from q_ff onto the manifold tip(q) = X^.
@@ -181,6 +240,9 @@ impl Controller {
             ..
         } = self.smc.step(&state, &setpoint, dt_s);
         self.q_hat = Some(q.clone());
+        if let Some(a) = &mut self.authority {
+            a.step(saturated, dt_s);
+        }
         ControlOutput {
             pressures_pa,
             saturated,

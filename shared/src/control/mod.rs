@@ -3,6 +3,7 @@
 
 pub mod controller;
 pub mod feedforward;
+pub mod schedule;
 pub mod smc;
 
 use std::collections::BTreeMap;
@@ -12,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, Validator};
 use crate::estimate::TipFilterParams;
+use schedule::AuthorityScheduleParams;
 use smc::SmcGains;
 
 /// Everything `launch/control.toml` holds.
@@ -26,6 +28,10 @@ pub struct ControlConfig {
     /// contact state); none: the run's preset throughout.
     #[serde(default)]
     pub contact_preset: Option<String>,
+    /// Gain scheduling on lost authority (another preset while the command stays saturated,
+    /// [`schedule`]); none: no such schedule.
+    #[serde(default)]
+    pub authority_schedule: Option<AuthorityScheduleParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -58,6 +64,15 @@ impl ControlConfig {
                 "contact_preset",
                 c.presets.contains_key(cp),
                 cp,
+                "the name of a preset of [presets]",
+            )?;
+        }
+        if let Some(a) = &c.authority_schedule {
+            a.validate(path)?;
+            v.require(
+                "authority_schedule.preset",
+                c.presets.contains_key(&a.preset),
+                &a.preset,
                 "the name of a preset of [presets]",
             )?;
         }

@@ -5,7 +5,10 @@
 //! - [`tip_filter`]: a Kalman filter of the tip position and velocity with innovation gating,
 //!   re-initialisation and latency compensation by prediction to the control tick. Its design
 //!   is documented in the module.
+//! - [`configuration`]: q^ and q'^ of the controller's model for the tip estimate (MODEL.md
+//!   section 7).
 
+pub mod configuration;
 pub mod stage;
 pub mod tip_filter;
 

@@ -1,0 +1,148 @@
+//! Gain scheduling on lost authority: the controller's own evidence that the arm is blocked.
+//!
+//! The plain collision run (paper Fig. 13) has a contact-blind feedforward: nothing tells the
+//! controller that the arm is pinned on an obstacle. What it does see is that its command
+//! saturates and stays saturated (a chamber held at p_min while the tip error persists): the
+//! loop has lost authority in some direction. Pressing on with the free-arm gains then only
+//! drives the arm harder into, and around, the obstacle, where its camera-delayed loop
+//! oscillates. [`AuthoritySchedule`] switches to the softer contact gains once the command has
+//! saturated for `block_after_s` without a break, and back once it has stayed unsaturated for
+//! `release_after_s`. It uses no knowledge of the obstacles.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Result, Validator};
+
+/// Settings of the schedule, the `[authority_schedule]` table of `launch/control.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AuthorityScheduleParams {
+    /// The preset of `[presets]` used while blocked.
+    pub preset: String,
+    /// Unbroken saturation after which the contact preset is used, s (0.01). Range [0, 10].
+    pub block_after_s: f64,
+    /// Unbroken time without saturation after which the run's preset is used again, s (1.0).
+    /// Range [0, 100].
+    pub release_after_s: f64,
+}
+
+impl AuthorityScheduleParams {
+    /// Checks the ranges; errors name `authority_schedule.<key>` in `path`.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        let v = Validator::new(path, "authority_schedule");
+        v.within("block_after_s", self.block_after_s, 0.0, 10.0)?;
+        v.within("release_after_s", self.release_after_s, 0.0, 100.0)?;
+        v.require(
+            "preset",
+            !self.preset.is_empty(),
+            &self.preset,
+            "the name of a preset of [presets]",
+        )?;
+        Ok(())
+    }
+}
+
+/// The schedule's state: blocked or free, with the time spent in the current saturation
+/// state.
+///
+/// ```
+/// # use softarm::control::schedule::{AuthoritySchedule, AuthorityScheduleParams};
+/// let mut s = AuthoritySchedule::new(AuthorityScheduleParams {
+///     preset: "blocked".into(),
+///     block_after_s: 0.01,
+///     release_after_s: 0.5,
+/// });
+/// for _ in 0..10 {
+///     s.step(true, 1e-3);
+/// }
+/// assert!(s.blocked());
+/// // A short break in the saturation does not release it.
+/// for _ in 0..100 {
+///     s.step(false, 1e-3);
+/// }
+/// assert!(s.blocked());
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct AuthoritySchedule {
+    params: AuthorityScheduleParams,
+    blocked: bool,
+    saturated: bool,
+    held_s: f64,
+}
+
+impl AuthoritySchedule {
+    /// A free schedule.
+    pub fn new(params: AuthorityScheduleParams) -> Self {
+        Self {
+            params,
+            blocked: false,
+            saturated: false,
+            held_s: 0.0,
+        }
+    }
+
+    /// True while the contact gains apply.
+    pub fn blocked(&self) -> bool {
+        self.blocked
+    }
+
+    /// Records a tick of length `dt_s` (s) whose command was `saturated` or not; returns
+    /// [`AuthoritySchedule::blocked`] after it.
+    pub fn step(&mut self, saturated: bool, dt_s: f64) -> bool {
+        if saturated == self.saturated {
+            self.held_s += dt_s.max(0.0);
+        } else {
+            self.saturated = saturated;
+            self.held_s = dt_s.max(0.0);
+        }
+        if saturated && self.held_s >= self.params.block_after_s - 1e-12 {
+            self.blocked = true;
+        }
+        if !saturated && self.held_s >= self.params.release_after_s - 1e-12 {
+            self.blocked = false;
+        }
+        self.blocked
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn schedule() -> AuthoritySchedule {
+        AuthoritySchedule::new(AuthorityScheduleParams {
+            preset: "blocked".into(),
+            block_after_s: 0.01,
+            release_after_s: 0.5,
+        })
+    }
+
+    /// Saturation shorter than `block_after_s`, however often, does not block.
+    #[test]
+    fn brief_saturations_do_not_block() {
+        let mut s = schedule();
+        for k in 0..10_000 {
+            assert!(!s.step(k % 10 < 5, 1e-3), "tick {k}");
+        }
+    }
+
+    /// Blocked after an unbroken saturation; released only after an unbroken free spell.
+    #[test]
+    fn blocks_and_releases_with_hysteresis() {
+        let mut s = schedule();
+        for _ in 0..9 {
+            assert!(!s.step(true, 1e-3));
+        }
+        assert!(s.step(true, 1e-3));
+        // Flicker keeps it blocked.
+        for k in 0..5_000 {
+            assert!(s.step(k % 100 == 0, 1e-3));
+        }
+        for _ in 0..499 {
+            s.step(false, 1e-3);
+        }
+        assert!(!s.step(false, 1e-3), "released after 0.5 s free");
+    }
+}
