@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Parser;
 use softarm::estimate::Estimator;
-use softarm::msg::{MarkerSample, StateEstimate};
+use softarm::msg::{CONTROLLER_COORDS, MarkerSample, StateEstimate};
 use softarm::pipeline::{self, CommonArgs, RunSetup};
 use softarm::services::{MarkerService, StateService};
 
@@ -23,6 +23,21 @@ struct Cli {
     common: CommonArgs,
 }
 
+/// q^ and q'^ of the estimator as the sample's arrays (zero without a configuration estimate).
+fn configuration_arrays(e: &Estimator) -> ([f64; CONTROLLER_COORDS], [f64; CONTROLLER_COORDS]) {
+    let mut q = [0.0; CONTROLLER_COORDS];
+    let mut qd = [0.0; CONTROLLER_COORDS];
+    if let Some((cq, cqd)) = e.configuration() {
+        for (d, s) in q.iter_mut().zip(cq.iter()) {
+            *d = *s;
+        }
+        for (d, s) in qd.iter_mut().zip(cqd.iter()) {
+            *d = *s;
+        }
+    }
+    (q, qd)
+}
+
 fn main() -> ExitCode {
     pipeline::main_with("estimator", run)
 }
@@ -31,7 +46,7 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("estimator", &cli.common).context("loading the run's settings")?;
     let start = setup.start_estimate().context("computing the start pose")?;
-    let mut estimator = Estimator::new(setup.control.tip_filter.clone());
+    let mut estimator = Estimator::with_configuration(setup.control.tip_filter.clone(), &setup.params);
     let bus = setup.bus()?;
     let markers = bus.open_receiver::<MarkerService>()?;
     let state = bus.open_sender::<StateService>()?;
@@ -77,6 +92,10 @@ fn run() -> anyhow::Result<()> {
         if rejected {
             flags |= StateEstimate::FLAG_REJECTED;
         }
+        if !estimator.configuration_projected() {
+            flags |= StateEstimate::FLAG_FXG;
+        }
+        let (q, qd) = configuration_arrays(&estimator);
         let (frame, frame_received_ns) = fused.unwrap_or_default();
         state.send(StateEstimate {
             seq,
@@ -89,6 +108,9 @@ fn run() -> anyhow::Result<()> {
             t_state_ns: clock.ns(tip.t_s),
             tip_position_m: [tip.position_m.x, tip.position_m.y, tip.position_m.z],
             tip_velocity_m_s: [tip.velocity_m_s.x, tip.velocity_m_s.y, tip.velocity_m_s.z],
+            q,
+            qd,
+            innovation_m: estimator.innovation_m(),
             flags,
             ..StateEstimate::default()
         })?;

@@ -3,16 +3,17 @@
 //! sample and its time in, a setpoint out.
 //!
 //! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution, and
-//! `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shape is swept against the obstacles
-//! (spheres of radius r_s along the backbone, [`detect_contact`]); where it overlaps, the
+//! `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shapes along the path are swept against
+//! the obstacles (spheres of radius r_s along the backbone); where they overlap, the first
+//! touch along the path ([`first_contact_along`]) fixes segment a, s_c and X_j1, and the
 //! contact-aware equilibrium ([`ContactStatics`]) gives the pressures that hold the tip at X_d
-//! with the arm resting on the obstacle.
+//! with the arm resting on the obstacle there.
 
 use nalgebra::{DVector, Vector3};
 
 use crate::config::Params;
 use crate::model::arm::ArmModel;
-use crate::model::contact::{ContactPoint, ContactStatics, detect_contact};
+use crate::model::contact::{ContactPoint, ContactStatics, detect_contact, first_contact_along};
 use crate::model::obstacle::Obstacle;
 use crate::model::statics::InverseStatics;
 use crate::trajectory::TrajectorySample;
@@ -74,6 +75,8 @@ pub struct Feedforward {
     model_kind: FeedforwardModel,
     q_prev: DVector<f64>,
     radius: f64,
+    /// The first touch along the path while the shapes keep overlapping (MODEL.md 5.1).
+    touch: Option<ContactPoint>,
 }
 
 impl Feedforward {
@@ -88,6 +91,7 @@ impl Feedforward {
             obstacles,
             model_kind,
             q_prev,
+            touch: None,
         }
     }
 
@@ -98,6 +102,7 @@ impl Feedforward {
 
     /// The setpoint for time `t_s` and desired motion `desired`.
     pub fn setpoint(&mut self, t_s: f64, desired: &TrajectorySample) -> Setpoint {
+        let q_before = self.q_prev.clone();
         let sol = self.inverse.solve(&desired.position, &self.q_prev);
         if sol.q.iter().all(|v| v.is_finite()) {
             self.q_prev = sol.q.clone();
@@ -119,8 +124,24 @@ impl Feedforward {
         if self.obstacles.is_empty() || self.model_kind == FeedforwardModel::Static {
             return sp;
         }
-        let Some(touch) = detect_contact(&sol.q, self.radius, &self.obstacles) else {
+        // The sweep along the path (MODEL.md 5.1): no overlap, non-contact; the first shape
+        // that overlaps gives the first touch between it and the previous shape, kept while
+        // the shapes overlap.
+        if detect_contact(&sol.q, self.radius, &self.obstacles).is_none() {
+            self.touch = None;
             return sp;
+        }
+        let touch = match self.touch {
+            Some(t) => t,
+            None => {
+                let Some(t) =
+                    first_contact_along(&q_before, &sol.q, self.radius, &self.obstacles)
+                else {
+                    return sp;
+                };
+                self.touch = Some(t);
+                t
+            }
         };
         sp.contact = Some(ContactState {
             segment: touch.segment,

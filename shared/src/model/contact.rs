@@ -3,7 +3,10 @@
 //! 1. Detection (paper Fig. 3): the arm is a string of spheres of radius r_s along its
 //!    backbone; [`detect_contact`] tests a configuration's spheres against the obstacles and
 //!    reports the deepest overlap: segment a, arc fraction s_c and the contact point X_j1 on the
-//!    obstacle.
+//!    obstacle. Along a path, the first overlap counts ([`first_contact_along`]): between the
+//!    last shape without overlap and the first with one, the sweep is refined by bisection to
+//!    the shape that just touches, and its touch gives X_j1, a and s_c, kept while the path's
+//!    shapes keep overlapping (the feedforward stage does this).
 //! 2. The contact-aware equilibrium (paper Fig. 4, eqs. 11-12 made sound): segment a is split
 //!    at s_c into a front and a rear arc, each of constant curvature, driven by the same three
 //!    chambers. Unknowns: the (n+1)-arc configuration, the six pressures and the normal force
@@ -69,6 +72,42 @@ pub fn detect_contact(
         }
     }
     best
+}
+
+/// Bisection steps of [`first_contact_along`]: the touching shape to 2^-30 of the step.
+const SWEEP_BISECTIONS: usize = 30;
+
+/// The first overlap along the sweep from `q_free` (no overlap) to `q_touch` (overlap) in
+/// configuration space, `q(u) = q_free + u (q_touch - q_free)`, u in [0, 1]: the overlap of the
+/// shape at the smallest u that overlaps, found by bisection (paper Fig. 3: the first touch of
+/// the shapes swept along the desired path). `None` if `q_touch` does not overlap; if `q_free`
+/// already overlaps, its own overlap.
+pub fn first_contact_along(
+    q_free: &DVector<f64>,
+    q_touch: &DVector<f64>,
+    radius: f64,
+    obstacles: &[Obstacle],
+) -> Option<ContactPoint> {
+    if q_free.len() != q_touch.len() {
+        return detect_contact(q_touch, radius, obstacles);
+    }
+    if let Some(c) = detect_contact(q_free, radius, obstacles) {
+        return Some(c);
+    }
+    let mut hit = detect_contact(q_touch, radius, obstacles)?;
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..SWEEP_BISECTIONS {
+        let mid = 0.5 * (lo + hi);
+        let q = q_free + (q_touch - q_free) * mid;
+        match detect_contact(&q, radius, obstacles) {
+            Some(c) => {
+                hit = c;
+                hi = mid;
+            }
+            None => lo = mid,
+        }
+    }
+    Some(hit)
 }
 
 /// Result of the contact-aware equilibrium solve.
@@ -371,6 +410,35 @@ mod tests {
         let c = detect_contact(&goal.q, p.arm.contact_radius_m, &[capsule()]).expect("contact");
         assert!(c.depth_m > 0.01, "{c:?}");
         assert!((c.surface_point_m.x + 0.16).abs() < 0.03, "{c:?}");
+    }
+
+    /// The sweep reports the first touch along the path, not the deepest overlap of the last
+    /// shape: from the straight start pose to the collide target's shape, the touching shape's
+    /// overlap is (almost) zero deep and touches the capsule elsewhere than the final shape's
+    /// deepest overlap.
+    #[test]
+    fn sweep_reports_the_first_touch_along_the_path() {
+        let p = Params::default_arm();
+        let model = ArmModel::controller(&p.arm);
+        let mut inv = InverseStatics::new(model.clone(), p.feedforward.clone());
+        let start = inv.solve(&Vector3::new(0.0, 0.0, 0.56), &model.straight(0.56));
+        let goal = inv.solve(&Vector3::new(-0.2, 0.0, 0.53), &start.q);
+        let r = p.arm.contact_radius_m;
+        let obs = [capsule()];
+        let deepest = detect_contact(&goal.q, r, &obs).expect("contact");
+        let first = first_contact_along(&start.q, &goal.q, r, &obs).expect("contact");
+        assert!(first.depth_m < 1e-6, "{first:?}");
+        assert!(deepest.depth_m > 0.01);
+        // The arm rolls onto the capsule: the first touch is elsewhere on its surface.
+        assert!(
+            (first.normal - deepest.normal).norm() > 0.1
+                && (first.surface_point_m - deepest.surface_point_m).norm() > 3e-3,
+            "{first:?} vs {deepest:?}"
+        );
+        // No overlap at the end: none; overlap at the start: the start's own.
+        assert!(first_contact_along(&start.q, &start.q, r, &obs).is_none());
+        let again = first_contact_along(&goal.q, &start.q, r, &obs).expect("contact");
+        assert_eq!(again, deepest);
     }
 
     /// The contact-aware solve satisfies its equations: tip at X_d, the split point at r_s from
