@@ -455,6 +455,30 @@ mod tests {
         );
     }
 
+    /// Regression: the plain collision run with the camera oscillated (the arm snapped around
+    /// the rod, 23.6 kPa chatter, errors of 18 cm). Now it stays pinned on the rod like the
+    /// ideal run: chatter at most 5 kPa and no error beyond the 4 cm the rod keeps it short.
+    #[test]
+    fn collide_with_camera_stays_stable() {
+        let r = run_named("collide", Sensing::Camera, "default");
+        let m = &r.metrics;
+        assert!(m.chatter_rms_pa <= 5e3, "{m:?}");
+        assert!(m.whole.x.peak_abs < 0.045 && m.whole.z.peak_abs < 0.02, "{m:?}");
+        assert!(m.max_pressure_pa <= 1.2e6);
+    }
+
+    /// Swing with the camera: errors at most one third of the paper's rig figures (x 21/40.4
+    /// mm, z 9.8/20 mm). Regression: gated frames during the fast leg made the estimate jump
+    /// (z peak 9.3 mm).
+    #[test]
+    fn swing_with_camera_meets_one_third_of_the_rig_figures() {
+        let r = run_named("swing", Sensing::Camera, "default");
+        let m = &r.metrics;
+        assert!(m.whole.x.mean_abs <= 0.021 / 3.0 && m.whole.x.peak_abs <= 0.0404 / 3.0, "{m:?}");
+        assert!(m.whole.z.mean_abs <= 0.0098 / 3.0 && m.whole.z.peak_abs <= 0.020 / 3.0, "{m:?}");
+        assert!(m.chatter_rms_pa <= 5e3, "{m:?}");
+    }
+
     /// The paper's law with sgn(s) is accurate with ideal sensing but makes the pressures
     /// chatter by far more than a valve can follow (the reason for the default preset).
     #[test]
