@@ -20,6 +20,7 @@ pub mod msg;
 pub mod pipeline;
 pub mod plant;
 pub mod record;
+pub mod rig;
 pub mod scenario;
 pub mod services;
 pub mod sim;
