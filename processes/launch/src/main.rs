@@ -11,19 +11,13 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
 
-/// What runs simulated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Profile {
-    /// Everything simulated: rig-sim, camera-sim, pressure-io with its sim backend.
-    Sim,
-    /// The real rig: camera and valve adapters (not implemented yet: refused).
-    Rig,
-}
+mod profile;
+use profile::Profile;
 
 /// Starts the softarm pipeline (recorder, rig-sim, pressure-io, feedforward, smc, estimator,
 /// camera, in this order, each once the previous printed READY), supervises it, stops it at
@@ -36,10 +30,14 @@ struct Cli {
     /// What runs simulated.
     #[arg(long, value_enum, default_value = "sim")]
     profile: Profile,
-    /// The camera process: `sim` (camera-sim) or the path of an executable that takes the
-    /// common flags, publishes softarm/marker and prints `READY <anything>`.
-    #[arg(long, default_value = "sim", value_name = "sim|PATH")]
-    camera: String,
+    /// The camera process: `sim` (camera-sim), `udp` (camera-udp), `replay` (camera-replay,
+    /// with --replay FILE), `v4l` (camera-v4l), or the path of an executable that takes the
+    /// common flags, publishes softarm/marker and prints `READY <anything>`. Default: `sim`
+    /// with --profile sim, the rig file's [launch] camera with --profile rig.
+    #[arg(long, value_name = "NAME|PATH")]
+    camera: Option<String>,
+    #[command(flatten)]
+    rig: profile::RigArgs,
     /// Scenario name or file.
     #[arg(long, default_value = "reach")]
     scenario: String,
@@ -191,13 +189,6 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<bool> {
     let cli = Cli::parse();
-    if cli.profile == Profile::Rig {
-        bail!(
-            "profile `rig` needs the rig's camera and valve adapters (a camera process for the \
-             real camera and pressure-io --backend rig), which do not exist yet; use \
-             --profile sim, or --camera PATH with your own camera process"
-        );
-    }
     if cli.trace.is_some() {
         eprintln!("softarm-launch: --trace is accepted but not written yet (issue 5)");
     }
@@ -253,20 +244,19 @@ fn run() -> anyhow::Result<bool> {
         (PREFIX_ENV.to_string(), prefix.clone()),
         (EPOCH_ENV.to_string(), pipeline::monotonic_ns().to_string()),
     ];
-    let camera = if cli.camera == "sim" {
-        bin_dir.join("camera-sim")
-    } else {
-        PathBuf::from(&cli.camera)
-    };
-    let order: [(&'static str, PathBuf, bool); 7] = [
-        ("recorder", bin_dir.join("recorder"), false),
-        ("rig-sim", bin_dir.join("rig-sim"), false),
-        ("pressure-io", bin_dir.join("pressure-io"), false),
-        ("feedforward", bin_dir.join("feedforward"), true),
-        ("smc", bin_dir.join("smc"), false),
-        ("estimator", bin_dir.join("estimator"), true),
-        ("camera", camera, true),
-    ];
+    let order = profile::stages(
+        cli.profile,
+        cli.camera.as_deref(),
+        &cli.rig,
+        &bin_dir,
+        &common,
+        &log,
+        cli.lockstep,
+    )?;
+    if cli.rig.dry_run {
+        print!("{}", profile::dry_run(&order, &env));
+        return Ok(true);
+    }
     println!(
         "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}",
         if cli.lockstep {
@@ -281,11 +271,13 @@ fn run() -> anyhow::Result<bool> {
     let mut stages: Vec<Stage> = Vec::new();
     let mut failed = false;
     let started = Instant::now();
-    for (name, program, restartable) in order {
-        let mut args = common.clone();
-        if name == "recorder" {
-            args.extend(["--log".into(), log.display().to_string()]);
-        }
+    for profile::StagePlan {
+        name,
+        program,
+        args,
+        restartable,
+    } in order
+    {
         match spawn(&program, &args, &env, name, timeout) {
             Ok(child) => stages.push(Stage {
                 name,
@@ -294,7 +286,7 @@ fn run() -> anyhow::Result<bool> {
                 child,
                 status: None,
                 restarts: 0,
-                restartable: restartable && !cli.lockstep,
+                restartable,
             }),
             Err(e) => {
                 eprintln!("softarm-launch: {e:#}");
@@ -397,7 +389,9 @@ fn run() -> anyhow::Result<bool> {
             .arg(&log)
             .status()
             .context("running softarm report-table")?;
-        if !status.success() {
+        // On the rig there is no true tip (no rig-sim): the table needs one, so its absence
+        // is no failure of the run.
+        if !status.success() && cli.profile == Profile::Sim {
             eprintln!("softarm-launch: softarm report-table failed ({status})");
             failed = true;
         }

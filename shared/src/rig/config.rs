@@ -193,8 +193,18 @@ impl RigSettings {
             "a rotation matrix (orthonormal rows within 1e-6, determinant +1)",
         )?;
         for i in 0..3 {
-            v.within(&format!("translation_m[{i}]"), u.translation_m[i], -100.0, 100.0)?;
-            v.within(&format!("workspace_min_m[{i}]"), u.workspace_min_m[i], -100.0, 100.0)?;
+            v.within(
+                &format!("translation_m[{i}]"),
+                u.translation_m[i],
+                -100.0,
+                100.0,
+            )?;
+            v.within(
+                &format!("workspace_min_m[{i}]"),
+                u.workspace_min_m[i],
+                -100.0,
+                100.0,
+            )?;
             v.within(
                 &format!("workspace_max_m[{i}]"),
                 u.workspace_max_m[i],
@@ -235,7 +245,12 @@ impl RigSettings {
         )?;
         v.count("baud", s.baud as usize, 1200, 12_000_000)?;
         v.within("reply_timeout_ms", s.reply_timeout_ms, 1.0, 10_000.0)?;
-        v.count("device_fallback_ms", usize::from(s.device_fallback_ms), 5, 60_000)?;
+        v.count(
+            "device_fallback_ms",
+            usize::from(s.device_fallback_ms),
+            5,
+            60_000,
+        )?;
         Ok(())
     }
 }
@@ -309,15 +324,24 @@ mod tests {
     fn bad_rig_files_are_refused_naming_file_key_and_range() {
         let p = Path::new("my-rig.toml");
         let cases = [
-            (with("[serial]", "[serial]\nspeed = 3"), "unknown field `speed`"),
+            (
+                with("[serial]", "[serial]\nspeed = 3"),
+                "unknown field `speed`",
+            ),
             (with("scale = 1.0", "scale = \"mm\""), "scale"),
             (
                 with("max_age_ms = 50.0", "max_age_ms = 0.0"),
                 "key `camera_udp.max_age_ms` = 0 is out of range: must be in [0.1, 10000]",
             ),
-            (with("bind = \"127.0.0.1:9870\"", "bind = \"localhost\""), "camera_udp.bind"),
             (
-                with("allowed_senders = [\"127.0.0.1\"]", "allowed_senders = [\"me\"]"),
+                with("bind = \"127.0.0.1:9870\"", "bind = \"localhost\""),
+                "camera_udp.bind",
+            ),
+            (
+                with(
+                    "allowed_senders = [\"127.0.0.1\"]",
+                    "allowed_senders = [\"me\"]",
+                ),
                 "camera_udp.allowed_senders[0]",
             ),
             (
@@ -328,7 +352,10 @@ mod tests {
                 with("reply_timeout_ms = 20.0", "reply_timeout_ms = -1.0"),
                 "serial.reply_timeout_ms",
             ),
-            (with("camera = \"udp\"", "camera = \"webcam\""), "launch.camera"),
+            (
+                with("camera = \"udp\"", "camera = \"webcam\""),
+                "launch.camera",
+            ),
         ];
         for (text, want) in cases {
             let e = RigSettings::from_toml_str(&text, p)

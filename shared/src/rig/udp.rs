@@ -477,6 +477,23 @@ mod tests {
         assert_eq!(&b[72..76], &crc32fast::hash(&b[..72]).to_le_bytes());
     }
 
+    /// The bytes `launch/tools/mocap_udp_sender.py` writes for `encode(5, 123, (0.1, 0.2,
+    /// 0.3))` (Python's struct and zlib.crc32) decode to that marker.
+    #[test]
+    fn python_reference_sender_bytes_decode() {
+        let hex = "53414d4b0100010005000000000000007b000000000000009a9999999999b93f9a9999999999c93f\
+                   333333333333d33f000000000000000000000000000000000000000000000000c41a3220";
+        let bytes: Vec<u8> = (0..hex.len() / 2)
+            .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).expect("hex"))
+            .collect();
+        let d = decode(&bytes).expect("valid");
+        assert_eq!(
+            (d.seq, d.t_capture_ns, d.position),
+            (5, 123, [0.1, 0.2, 0.3])
+        );
+        assert!(d.is_valid() && !d.has_velocity());
+    }
+
     #[test]
     fn malformed_datagrams_are_rejected_with_their_reason() {
         let good = dgram(1, 0, [0.0; 3]);
@@ -506,7 +523,10 @@ mod tests {
     fn filter_rejects_duplicates_reordering_stale_future_and_outside() {
         let mut f = MarkerFilter::new(settings());
         let now = 1_000 * MS;
-        assert!(f.accept(&dgram(10, now - 8 * MS, [0.0, 0.0, 0.5]), now).is_ok());
+        assert!(
+            f.accept(&dgram(10, now - 8 * MS, [0.0, 0.0, 0.5]), now)
+                .is_ok()
+        );
         assert_eq!(
             f.accept(&dgram(10, now - 7 * MS, [0.0, 0.0, 0.5]), now),
             Err(Reject::Duplicate)
@@ -544,8 +564,14 @@ mod tests {
         let mut f = MarkerFilter::new(settings());
         let now = 1_000 * MS;
         assert!(f.accept(&dgram(5_000, now, [0.0; 3]), now).is_ok());
-        assert_eq!(f.accept(&dgram(0, now, [0.0; 3]), now), Err(Reject::OutOfOrder));
-        assert_eq!(f.accept(&dgram(1, now, [0.0; 3]), now), Err(Reject::OutOfOrder));
+        assert_eq!(
+            f.accept(&dgram(0, now, [0.0; 3]), now),
+            Err(Reject::OutOfOrder)
+        );
+        assert_eq!(
+            f.accept(&dgram(1, now, [0.0; 3]), now),
+            Err(Reject::OutOfOrder)
+        );
         assert!(f.accept(&dgram(2, now, [0.0; 3]), now).is_ok());
         assert!(f.accept(&dgram(3, now, [0.0; 3]), now).is_ok());
         assert_eq!(f.resyncs, 1);

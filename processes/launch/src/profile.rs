@@ -1,0 +1,315 @@
+//! What a run starts: the stages of the `sim` and `rig` profiles, the camera chosen by
+//! `--camera NAME|PATH`, and the `--dry-run` listing.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use softarm::rig::config::RigSettings;
+
+/// What runs simulated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Profile {
+    /// Everything simulated: rig-sim, the camera (camera-sim unless --camera), pressure-io with
+    /// its sim backend.
+    Sim,
+    /// The real rig: no rig-sim; the camera of the rig file ([launch] camera, or --camera) and
+    /// pressure-io with its serial backend ([serial] of the rig file). Real time only.
+    Rig,
+}
+
+/// The launcher's flags about the rig and the stages.
+#[derive(Debug, Clone, Args)]
+pub struct RigArgs {
+    /// Rig settings file, handed to camera-udp, camera-v4l and pressure-io (default:
+    /// launch/rig.toml, compiled in).
+    #[arg(long, value_name = "FILE")]
+    pub rig_config: Option<PathBuf>,
+    /// With --camera replay: the recorder's log (or CSV of t_s,x,y,z) to replay.
+    #[arg(long, value_name = "FILE")]
+    pub replay: Option<PathBuf>,
+    /// Print the stages that would start (program, arguments, environment) and exit.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+/// One stage to start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StagePlan {
+    /// Its name in the launcher's messages and stop order.
+    pub name: &'static str,
+    /// The executable.
+    pub program: PathBuf,
+    /// Its arguments.
+    pub args: Vec<String>,
+    /// Whether a crash may be answered with a restart (real time).
+    pub restartable: bool,
+}
+
+/// The executable of a camera name: `sim`, `udp`, `replay`, `v4l` are the project's camera
+/// processes in `bin_dir`; anything else is a path.
+pub fn camera_program(camera: &str, bin_dir: &Path) -> PathBuf {
+    match camera {
+        "sim" | "udp" | "replay" | "v4l" => bin_dir.join(format!("camera-{camera}")),
+        path => PathBuf::from(path),
+    }
+}
+
+/// The stages of a run in start order. `common` holds the flags every stage gets; `camera` is
+/// `--camera` if given.
+pub fn stages(
+    profile: Profile,
+    camera: Option<&str>,
+    rig: &RigArgs,
+    bin_dir: &Path,
+    common: &[String],
+    log: &Path,
+    lockstep: bool,
+) -> anyhow::Result<Vec<StagePlan>> {
+    let settings = RigSettings::load_or_default(rig.rig_config.as_deref())
+        .context("loading the rig settings")?;
+    let camera = match (camera, profile) {
+        (Some(c), _) => c.to_string(),
+        (None, Profile::Sim) => "sim".to_string(),
+        (None, Profile::Rig) => settings.launch.camera.clone(),
+    };
+    if profile == Profile::Rig && lockstep {
+        bail!("profile `rig` runs in real time only: the real arm has no simulated clock");
+    }
+    if lockstep && matches!(camera.as_str(), "udp" | "v4l") {
+        bail!("--camera {camera} runs in real time only (no --lockstep)");
+    }
+    if profile == Profile::Rig && camera == "sim" {
+        bail!("--camera sim needs rig-sim's truth: use --profile sim");
+    }
+    let rig_config: Vec<String> = rig
+        .rig_config
+        .iter()
+        .flat_map(|p| ["--rig-config".to_string(), p.display().to_string()])
+        .collect();
+    let mut camera_args = common.to_vec();
+    match camera.as_str() {
+        "udp" | "v4l" => camera_args.extend(rig_config.iter().cloned()),
+        "replay" => {
+            let file = rig
+                .replay
+                .as_ref()
+                .context("--camera replay needs --replay FILE (a recorder's log or a CSV)")?;
+            camera_args.extend(["--replay".into(), file.display().to_string()]);
+        }
+        _ => {}
+    }
+    let with = |extra: &[String]| {
+        let mut a = common.to_vec();
+        a.extend(extra.iter().cloned());
+        a
+    };
+    let stage = |name, program: PathBuf, args, restartable| StagePlan {
+        name,
+        program,
+        args,
+        restartable: restartable && !lockstep,
+    };
+    let mut out = vec![stage(
+        "recorder",
+        bin_dir.join("recorder"),
+        with(&["--log".into(), log.display().to_string()]),
+        false,
+    )];
+    match profile {
+        Profile::Sim => {
+            out.push(stage("rig-sim", bin_dir.join("rig-sim"), with(&[]), false));
+            out.push(stage(
+                "pressure-io",
+                bin_dir.join("pressure-io"),
+                with(&[]),
+                false,
+            ));
+        }
+        Profile::Rig => {
+            let mut extra = vec!["--backend".to_string(), "serial".into()];
+            extra.extend(rig_config.iter().cloned());
+            out.push(stage(
+                "pressure-io",
+                bin_dir.join("pressure-io"),
+                with(&extra),
+                false,
+            ));
+        }
+    }
+    out.push(stage(
+        "feedforward",
+        bin_dir.join("feedforward"),
+        with(&[]),
+        true,
+    ));
+    out.push(stage("smc", bin_dir.join("smc"), with(&[]), false));
+    out.push(stage(
+        "estimator",
+        bin_dir.join("estimator"),
+        with(&[]),
+        true,
+    ));
+    out.push(stage(
+        "camera",
+        camera_program(&camera, bin_dir),
+        camera_args,
+        true,
+    ));
+    Ok(out)
+}
+
+/// Quotes an argument for a shell if it needs it.
+fn quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// The `--dry-run` listing: the environment, then one line per stage in start order, each a
+/// command line that can be pasted into a shell (a missing executable is marked).
+pub fn dry_run(stages: &[StagePlan], env: &[(String, String)]) -> String {
+    let mut out = String::from("softarm-launch: dry run; would start, in this order:\n");
+    let env_line: Vec<String> = env
+        .iter()
+        .map(|(k, v)| format!("{k}={}", quote(v)))
+        .collect();
+    out.push_str(&format!("  environment: {}\n", env_line.join(" ")));
+    for (i, s) in stages.iter().enumerate() {
+        let args: Vec<String> = s.args.iter().map(|a| quote(a)).collect();
+        out.push_str(&format!(
+            "  {}. {}: {} {}{}{}\n",
+            i + 1,
+            s.name,
+            quote(&s.program.display().to_string()),
+            args.join(" "),
+            if s.restartable {
+                "  (restarted on a crash)"
+            } else {
+                ""
+            },
+            if s.program.exists() {
+                ""
+            } else {
+                "  [executable not found]"
+            },
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(
+        profile: Profile,
+        camera: Option<&str>,
+        rig: RigArgs,
+        lockstep: bool,
+    ) -> anyhow::Result<Vec<StagePlan>> {
+        stages(
+            profile,
+            camera,
+            &rig,
+            Path::new("/bin-dir"),
+            &["--prefix".into(), "p_".into()],
+            Path::new("run.log"),
+            lockstep,
+        )
+    }
+
+    fn no_rig() -> RigArgs {
+        RigArgs {
+            rig_config: None,
+            replay: None,
+            dry_run: true,
+        }
+    }
+
+    #[test]
+    fn sim_profile_starts_the_seven_stages_with_camera_sim() {
+        let s = plan(Profile::Sim, None, no_rig(), false).expect("plan");
+        let names: Vec<_> = s.iter().map(|s| s.name).collect();
+        assert_eq!(
+            names,
+            [
+                "recorder",
+                "rig-sim",
+                "pressure-io",
+                "feedforward",
+                "smc",
+                "estimator",
+                "camera"
+            ]
+        );
+        assert_eq!(s[6].program, Path::new("/bin-dir/camera-sim"));
+        assert_eq!(s[0].args, ["--prefix", "p_", "--log", "run.log"]);
+    }
+
+    #[test]
+    fn rig_profile_has_no_rig_sim_and_a_serial_pressure_io_and_the_rig_files_camera() {
+        let rig = RigArgs {
+            rig_config: Some("my-rig.toml".into()),
+            ..no_rig()
+        };
+        // my-rig.toml does not exist: the rig file is read, and its error names it.
+        let e = plan(Profile::Rig, None, rig, false).expect_err("missing file");
+        assert!(format!("{e:#}").contains("my-rig.toml"), "{e:#}");
+        let s = plan(Profile::Rig, None, no_rig(), false).expect("plan");
+        let names: Vec<_> = s.iter().map(|s| s.name).collect();
+        assert_eq!(
+            names,
+            [
+                "recorder",
+                "pressure-io",
+                "feedforward",
+                "smc",
+                "estimator",
+                "camera"
+            ]
+        );
+        assert!(s[1].args.ends_with(&["--backend".into(), "serial".into()]));
+        assert_eq!(s[5].program, Path::new("/bin-dir/camera-udp"));
+        assert!(
+            plan(Profile::Rig, None, no_rig(), true).is_err(),
+            "no lockstep on the rig"
+        );
+    }
+
+    #[test]
+    fn camera_flag_swaps_the_camera_process() {
+        let s = plan(Profile::Sim, Some("udp"), no_rig(), false).expect("plan");
+        assert_eq!(s[6].program, Path::new("/bin-dir/camera-udp"));
+        let s = plan(Profile::Sim, Some("/opt/my-camera"), no_rig(), true).expect("plan");
+        assert_eq!(s[6].program, Path::new("/opt/my-camera"));
+        assert!(!s[6].restartable, "no restarts in lockstep");
+        assert!(
+            plan(Profile::Sim, Some("replay"), no_rig(), true).is_err(),
+            "replay needs a file"
+        );
+        let rig = RigArgs {
+            replay: Some("old.log".into()),
+            ..no_rig()
+        };
+        let s = plan(Profile::Sim, Some("replay"), rig, true).expect("plan");
+        assert!(s[6].args.ends_with(&["--replay".into(), "old.log".into()]));
+        assert!(
+            plan(Profile::Sim, Some("udp"), no_rig(), true).is_err(),
+            "udp is real time"
+        );
+    }
+
+    #[test]
+    fn dry_run_lists_every_stage_as_a_command_line() {
+        let s = plan(Profile::Sim, None, no_rig(), false).expect("plan");
+        let text = dry_run(&s, &[("SOFTARM_IOX2_PREFIX".into(), "p_".into())]);
+        assert!(text.contains("SOFTARM_IOX2_PREFIX=p_"));
+        assert!(text.contains("7. camera: /bin-dir/camera-sim --prefix p_  (restarted on a crash)  [executable not found]"), "{text}");
+    }
+}
