@@ -393,7 +393,8 @@ pub struct AppliedPressure {
     /// Pressures measured by the backend, Pa (0 if the backend cannot measure).
     pub measured_pa: [f64; CHAMBERS],
     /// Bit 0 [`Self::FLAG_SAFE_STATE`], bit 1 [`Self::FLAG_CLAMPED`], bit 2
-    /// [`Self::FLAG_STALE_COMMAND`].
+    /// [`Self::FLAG_STALE_COMMAND`], bit 3 [`Self::FLAG_DEVICE_FAULT`], bit 4
+    /// [`Self::FLAG_DEVICE_FALLBACK`].
     pub flags: u32,
     /// Number of chambers clamped to a limit in this sample.
     pub clamp_count: u32,
@@ -406,6 +407,12 @@ impl AppliedPressure {
     pub const FLAG_CLAMPED: u32 = 1 << 1;
     /// Flag bit 2: the command was older than allowed when written.
     pub const FLAG_STALE_COMMAND: u32 = 1 << 2;
+    /// Flag bit 3: the actuator device is not answering (serial backend: no valid reply within
+    /// its timeout); only safe pressures are written until it answers again.
+    pub const FLAG_DEVICE_FAULT: u32 = 1 << 3;
+    /// Flag bit 4: the actuator device reports that its own fallback is active (it missed the
+    /// host's frames for its deadline).
+    pub const FLAG_DEVICE_FALLBACK: u32 = 1 << 4;
 }
 
 /// The simulated plant's truth and, in lockstep, the clock (service `softarm/rig`,

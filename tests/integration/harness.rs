@@ -19,8 +19,11 @@ use std::time::{Duration, Instant};
 use softarm::services::{RunConfig, cleanup_prefix, files_of_prefix};
 
 /// The packages whose binaries the tests run.
-pub const PACKAGES: [&str; 9] = [
+pub const PACKAGES: [&str; 12] = [
     "softarm-cli",
+    "softarm-camera-udp",
+    "softarm-camera-replay",
+    "softarm-camera-v4l",
     "softarm-rig-sim",
     "softarm-camera-sim",
     "softarm-estimator",

@@ -8,3 +8,4 @@ mod harness;
 mod launch;
 mod pipeline;
 mod python;
+mod rig;

@@ -2,6 +2,7 @@
 //! `softarm/command` to [p_min, p_max] itself (counting clamps), writes it to its backend and
 //! reports what it wrote on `softarm/applied`; goes to safe pressures when commands stop.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -11,13 +12,16 @@ use softarm::msg::{AppliedPressure, CHAMBERS, PressureCommand};
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
 use softarm::services::{AppliedService, CommandService, Sender};
 
+mod serial;
+
 /// The actuator backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Backend {
     /// Publish on softarm/applied for rig-sim (the simulated valves).
     Sim,
-    /// The rig's valve I/O (does not exist yet: refused).
-    Rig,
+    /// The valve microcontroller on a serial port ([serial] of the rig file; protocol in
+    /// README.md), real time only; publishes the measured pressures it reads back.
+    Serial,
 }
 
 /// The pressure I/O: clamps each command of softarm/command to the arm's [p_min, p_max]
@@ -43,6 +47,9 @@ struct Cli {
     /// Time without a command after which the safe pressures are written (real time), ms.
     #[arg(long, default_value_t = 50, value_name = "MS")]
     command_timeout_ms: u64,
+    /// Rig settings file, for --backend serial (default: launch/rig.toml, compiled in).
+    #[arg(long, value_name = "FILE")]
+    rig_config: Option<PathBuf>,
 }
 
 /// The pressure limits, the backend and the counters.
@@ -55,11 +62,20 @@ struct Io {
     seq: u64,
     clamps: u64,
     safe: bool,
+    /// The serial backend (None: sim, publishing is the write).
+    device: Option<serial::SerialBackend>,
 }
 
 impl Io {
     /// Clamps and writes one command; `now_ns` stamps the write.
     fn write(&mut self, c: &PressureCommand, now_ns: u64) -> pipeline::Result<()> {
+        if self
+            .device
+            .as_ref()
+            .is_some_and(serial::SerialBackend::in_fault)
+        {
+            return self.go_safe(now_ns);
+        }
         let mut pressures = c.pressures_pa;
         let mut clamped = 0u32;
         for p in &mut pressures {
@@ -116,7 +132,18 @@ impl Io {
         })
     }
 
-    fn publish(&mut self, a: AppliedPressure) -> pipeline::Result<()> {
+    fn publish(&mut self, mut a: AppliedPressure) -> pipeline::Result<()> {
+        if let Some(d) = &mut self.device {
+            let safe = a.flags & AppliedPressure::FLAG_SAFE_STATE != 0;
+            let r = d.write(&a.pressures_pa, safe, a.t_written_ns);
+            a.measured_pa = r.measured_pa;
+            if r.device_fault {
+                a.flags |= AppliedPressure::FLAG_DEVICE_FAULT;
+            }
+            if r.device_fallback {
+                a.flags |= AppliedPressure::FLAG_DEVICE_FALLBACK;
+            }
+        }
         self.out.send(a)?;
         self.seq += 1;
         Ok(())
@@ -129,12 +156,6 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    if cli.backend == Backend::Rig {
-        bail!(
-            "backend `rig` (the rig's valve I/O) is not implemented yet; use --backend sim with \
-             rig-sim"
-        );
-    }
     let safe_fixed = match cli.safe.as_str() {
         "hold" => None,
         v => Some(
@@ -145,6 +166,19 @@ fn run() -> anyhow::Result<()> {
         ),
     };
     let setup = RunSetup::load("pressure-io", &cli.common).context("loading the run's settings")?;
+    let device = match cli.backend {
+        Backend::Sim => None,
+        Backend::Serial => {
+            if setup.clock.is_lockstep() {
+                bail!(
+                    "--backend serial runs in real time only (a real device has no simulated clock)"
+                );
+            }
+            let rig = softarm::rig::config::RigSettings::load_or_default(cli.rig_config.as_deref())
+                .context("loading the rig settings")?;
+            Some(serial::SerialBackend::open(&rig.serial)?)
+        }
+    };
     let bus = setup.bus()?;
     let commands = bus.open_receiver::<CommandService>()?;
     let mut io = Io {
@@ -156,6 +190,7 @@ fn run() -> anyhow::Result<()> {
         seq: 0,
         clamps: 0,
         safe: false,
+        device,
     };
     pipeline::ready(setup.name);
     let result = match setup.clock {
@@ -178,6 +213,19 @@ fn run() -> anyhow::Result<()> {
         clamped_chambers = io.clamps,
         "pressure-io stopped"
     );
+    if let Some(d) = &io.device {
+        let s = d.stats();
+        tracing::info!(
+            sent = s.sent,
+            lost = s.lost,
+            replies = s.replies,
+            skipped_bytes = s.skipped_bytes,
+            bad_frames = s.bad_frames,
+            faults = s.faults,
+            device_bad_frames = s.device_bad_frames,
+            "serial link"
+        );
+    }
     result?;
     Ok(())
 }

@@ -1,0 +1,287 @@
+//! The `serial` backend: writes each applied pressure set to the valve microcontroller as a
+//! command frame (`softarm::rig::serial`, specified in README.md) and reads its replies with
+//! the measured pressures on a reader thread.
+//!
+//! Faults. When no valid reply has arrived for `reply_timeout_ms` (the device stopped
+//! answering, the cable is out, garbage only), the link is in fault: [`SerialBackend::write`]
+//! reports it, pressure-io then writes only its safe pressures (flagged safe in the frame) and
+//! publishes `FLAG_DEVICE_FAULT`; the fault is logged once and counted, and it clears when
+//! valid replies come back. A write that would block (the device does not read) loses that
+//! frame (counted) instead of stalling the control loop. The firmware's own deadline
+//! (`device_fallback_ms`, sent in every frame) covers a host that stops writing.
+
+use std::fs::{File, OpenOptions};
+use std::io::{ErrorKind, Read, Write};
+use std::os::fd::AsFd;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use anyhow::{Context, bail};
+use nix::fcntl::OFlag;
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use nix::sys::termios::{self, BaudRate, SetArg};
+use softarm::msg::CHAMBERS;
+use softarm::pipeline::monotonic_ns;
+use softarm::rig::config::SerialSettings;
+use softarm::rig::serial::{
+    self as proto, CMD_FLAG_SAFE, DecoderCounts, Frame, FrameDecoder, KIND_COMMAND, KIND_REPLY,
+    STATUS_FALLBACK,
+};
+
+/// What the reader thread last learned from the device.
+#[derive(Debug, Clone, Copy, Default)]
+struct LinkStatus {
+    /// `CLOCK_MONOTONIC` of the last valid reply, ns.
+    last_reply_ns: Option<u64>,
+    /// Its measured pressures, Pa.
+    measured_pa: [f64; CHAMBERS],
+    /// Its status bits.
+    status: u8,
+    /// The device's count of rejected frames.
+    device_bad_frames: u16,
+    /// Valid replies.
+    replies: u64,
+    /// What the stream decoder skipped.
+    decoder: DecoderCounts,
+}
+
+/// What one write reports back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WriteReport {
+    /// The last measured pressures, Pa (zeros before the first reply).
+    pub measured_pa: [f64; CHAMBERS],
+    /// No valid reply for `reply_timeout_ms`.
+    pub device_fault: bool,
+    /// The device reports that its own fallback is active.
+    pub device_fallback: bool,
+}
+
+/// The link's counters, logged at exit.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LinkStats {
+    /// Command frames written.
+    pub sent: u64,
+    /// Frames lost because the device did not read (write would block) or a write failed.
+    pub lost: u64,
+    /// Valid replies received.
+    pub replies: u64,
+    /// Bytes skipped by the decoder (garbage, cut frames).
+    pub skipped_bytes: u64,
+    /// Candidate reply frames with a bad CRC or kind.
+    pub bad_frames: u64,
+    /// Times the link went into fault.
+    pub faults: u64,
+    /// The device's own count of rejected frames.
+    pub device_bad_frames: u16,
+}
+
+/// The serial link to the valve controller.
+pub struct SerialBackend {
+    port: File,
+    status: Arc<Mutex<LinkStatus>>,
+    stop: Arc<AtomicBool>,
+    reader: Option<JoinHandle<()>>,
+    seq: u16,
+    fallback_ms: u16,
+    reply_timeout_ns: u64,
+    /// Time of the oldest write not answered yet.
+    unanswered_since_ns: Option<u64>,
+    fault: bool,
+    stats: LinkStats,
+}
+
+fn baud_rate(baud: u32) -> anyhow::Result<BaudRate> {
+    Ok(match baud {
+        9600 => BaudRate::B9600,
+        19200 => BaudRate::B19200,
+        38400 => BaudRate::B38400,
+        57600 => BaudRate::B57600,
+        115_200 => BaudRate::B115200,
+        230_400 => BaudRate::B230400,
+        460_800 => BaudRate::B460800,
+        500_000 => BaudRate::B500000,
+        921_600 => BaudRate::B921600,
+        1_000_000 => BaudRate::B1000000,
+        2_000_000 => BaudRate::B2000000,
+        other => bail!(
+            "baud {other} is not supported: use 9600, 19200, 38400, 57600, 115200, 230400, \
+             460800, 500000, 921600, 1000000 or 2000000"
+        ),
+    })
+}
+
+/// Opens `path` as a raw serial port (no echo, no line editing, 8N1) at `baud`, non-blocking.
+pub fn open_port(path: &Path, baud: u32) -> anyhow::Result<File> {
+    let port = OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags((OFlag::O_NOCTTY | OFlag::O_NONBLOCK).bits())
+        .open(path)
+        .with_context(|| format!("opening the serial device {}", path.display()))?;
+    let mut t = termios::tcgetattr(port.as_fd())
+        .with_context(|| format!("{} is not a serial device (tcgetattr)", path.display()))?;
+    termios::cfmakeraw(&mut t);
+    termios::cfsetspeed(&mut t, baud_rate(baud)?).context("setting the baud rate")?;
+    termios::tcsetattr(port.as_fd(), SetArg::TCSANOW, &t).context("configuring the port")?;
+    termios::tcflush(port.as_fd(), termios::FlushArg::TCIOFLUSH).context("flushing the port")?;
+    Ok(port)
+}
+
+fn reader(mut port: File, status: Arc<Mutex<LinkStatus>>, stop: Arc<AtomicBool>) {
+    let mut decoder = FrameDecoder::new();
+    let mut buf = [0u8; 512];
+    while !stop.load(Ordering::Relaxed) {
+        // Wait for bytes (100 ms at most, to see the stop flag).
+        let mut fds = [PollFd::new(port.as_fd(), PollFlags::POLLIN)];
+        match poll(&mut fds, PollTimeout::from(100u8)) {
+            Ok(0) => continue,
+            Ok(_) => {}
+            Err(nix::errno::Errno::EINTR) => continue,
+            Err(e) => {
+                tracing::error!(error = %e, "serial reader: poll failed; reader stopped");
+                return;
+            }
+        }
+        let n = match port.read(&mut buf) {
+            Ok(0) => {
+                // Hang-up (the device went away): wait before looking again.
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                continue;
+            }
+            Ok(n) => n,
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {
+                continue;
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "serial reader: read failed");
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                continue;
+            }
+        };
+        let frames = decoder.push(&buf[..n]);
+        let now = monotonic_ns();
+        let Ok(mut s) = status.lock() else { return };
+        for f in frames.iter().filter(|f| f.kind == KIND_REPLY) {
+            s.last_reply_ns = Some(now);
+            for (m, u) in s.measured_pa.iter_mut().zip(f.pressures_hpa) {
+                *m = proto::units_to_pa(u);
+            }
+            s.status = f.flags;
+            s.device_bad_frames = f.extra;
+            s.replies += 1;
+        }
+        s.decoder = decoder.counts;
+    }
+}
+
+impl SerialBackend {
+    /// Opens the device of `settings` and starts the reader thread.
+    pub fn open(settings: &SerialSettings) -> anyhow::Result<Self> {
+        let port = open_port(Path::new(&settings.device), settings.baud)?;
+        let status = Arc::new(Mutex::new(LinkStatus::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let reader_port = port
+            .try_clone()
+            .context("cloning the serial port's handle")?;
+        let (st, sp) = (Arc::clone(&status), Arc::clone(&stop));
+        let reader = std::thread::Builder::new()
+            .name("serial-reader".into())
+            .spawn(move || reader(reader_port, st, sp))
+            .context("starting the serial reader thread")?;
+        Ok(Self {
+            port,
+            status,
+            stop,
+            reader: Some(reader),
+            seq: 0,
+            fallback_ms: settings.device_fallback_ms,
+            reply_timeout_ns: (settings.reply_timeout_ms * 1e6) as u64,
+            unanswered_since_ns: None,
+            fault: false,
+            stats: LinkStats::default(),
+        })
+    }
+
+    /// Whether the link is in fault (as of the last write).
+    pub fn in_fault(&self) -> bool {
+        self.fault
+    }
+
+    /// Writes one set of pressures (already within limits; `safe` marks the host's safe
+    /// state) at `now_ns`, and reports the device's last measurement and the link's state.
+    pub fn write(
+        &mut self,
+        pressures_pa: &[f64; CHAMBERS],
+        safe: bool,
+        now_ns: u64,
+    ) -> WriteReport {
+        let mut hpa = [0u16; CHAMBERS];
+        for (u, p) in hpa.iter_mut().zip(pressures_pa) {
+            *u = proto::pa_to_units(*p);
+        }
+        let frame = proto::encode(&Frame {
+            kind: KIND_COMMAND,
+            flags: if safe { CMD_FLAG_SAFE } else { 0 },
+            seq: self.seq,
+            pressures_hpa: hpa,
+            extra: self.fallback_ms,
+        });
+        self.seq = self.seq.wrapping_add(1);
+        let s = self.status.lock().map(|s| *s).unwrap_or_default();
+        // The device answers every frame: it is silent if a write has gone unanswered for
+        // longer than the timeout.
+        if let (Some(t0), Some(r)) = (self.unanswered_since_ns, s.last_reply_ns)
+            && r >= t0
+        {
+            self.unanswered_since_ns = None;
+        }
+        let waited = self
+            .unanswered_since_ns
+            .map_or(0, |t0| now_ns.saturating_sub(t0));
+        let silent = waited > self.reply_timeout_ns;
+        match self.port.write(&frame) {
+            Ok(n) if n == frame.len() => self.stats.sent += 1,
+            Ok(_) | Err(_) => self.stats.lost += 1,
+        }
+        if self.unanswered_since_ns.is_none() {
+            self.unanswered_since_ns = Some(now_ns);
+        }
+        if silent && !self.fault {
+            self.stats.faults += 1;
+            tracing::warn!(
+                silent_ms = waited as f64 * 1e-6,
+                replies = s.replies,
+                "valve controller not answering: device fault, writing safe pressures"
+            );
+        } else if !silent && self.fault {
+            tracing::info!("valve controller answering again: fault cleared");
+        }
+        self.fault = silent;
+        self.stats.replies = s.replies;
+        self.stats.skipped_bytes = s.decoder.skipped_bytes;
+        self.stats.bad_frames = s.decoder.bad_frames;
+        self.stats.device_bad_frames = s.device_bad_frames;
+        WriteReport {
+            measured_pa: s.measured_pa,
+            device_fault: silent,
+            device_fallback: s.status & STATUS_FALLBACK != 0,
+        }
+    }
+
+    /// The link's counters.
+    pub fn stats(&self) -> LinkStats {
+        self.stats
+    }
+}
+
+impl Drop for SerialBackend {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+    }
+}

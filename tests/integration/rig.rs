@@ -1,0 +1,571 @@
+//! The rig adapters against fake peers on this machine: pressure-io's serial backend against a
+//! fake valve controller on a pseudo-terminal, camera-udp against datagrams sent from here and
+//! from the reference Python sender, camera-replay against a recorded log, and the launcher's
+//! rig profile as a dry run.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::fd::AsFd;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use nix::sys::signal::{Signal, kill};
+use nix::sys::termios;
+use nix::unistd::Pid;
+use softarm::msg::{AppliedPressure, MarkerSample, PressureCommand};
+use softarm::rig::serial::{self as proto, CMD_FLAG_SAFE, Frame, FrameDecoder, KIND_REPLY};
+use softarm::rig::udp::{self, Datagram};
+use softarm::services::{AppliedService, Bus, CommandService, MarkerService};
+
+use crate::harness::{Run, bin_dir, workspace_root};
+
+/// A process of a test, with its stdout lines; killed on drop (the [`Run`] removes the
+/// prefix's files).
+pub struct Proc {
+    name: String,
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    err: PathBuf,
+}
+
+impl Proc {
+    /// Starts `program` with `args` under the run's prefix and waits for a line starting with
+    /// `READY`.
+    pub fn start(run: &Run, name: &str, program: &Path, args: &[String]) -> Proc {
+        let err = run.dir.join(format!("{name}.err"));
+        let mut child = Command::new(program)
+            .args(args)
+            .env(softarm::services::PREFIX_ENV, run.prefix())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(File::create(&err).expect("stderr file"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
+        let stdout = child.stdout.take().expect("piped");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        let p = Proc {
+            name: name.into(),
+            child,
+            lines,
+            err,
+        };
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            match p
+                .lines
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            {
+                Ok(l) if l.starts_with("READY") => return p,
+                Ok(_) => {}
+                Err(_) => panic!("{name} printed no READY line; stderr:\n{}", p.stderr()),
+            }
+        }
+    }
+
+    /// Its stderr so far.
+    pub fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.err).unwrap_or_default()
+    }
+
+    /// SIGTERM, then waits (60 s hang guard) for its exit.
+    pub fn terminate(&mut self) -> ExitStatus {
+        let pid = Pid::from_raw(i32::try_from(self.child.id()).expect("pid"));
+        let _ = kill(pid, Signal::SIGTERM);
+        self.wait(Duration::from_secs(60))
+    }
+
+    /// Waits up to `timeout` for its exit.
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return s;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{} still running; stderr:\n{}",
+                self.name,
+                self.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The compiled-in rig file with some lines replaced, written into the run's directory.
+fn rig_file(run: &Run, edits: &[(&str, String)]) -> PathBuf {
+    let mut text = softarm::rig::config::DEFAULT_RIG_TOML.to_string();
+    for (key, line) in edits {
+        let start = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} =")))
+            .unwrap_or_else(|| panic!("no key {key}"))
+            .to_string();
+        text = text.replacen(&start, line, 1);
+    }
+    let p = run.dir.join("rig.toml");
+    std::fs::write(&p, text).expect("rig file");
+    p
+}
+
+// ---------------------------------------------------------------------------------------------
+// Serial: the fake valve controller.
+
+/// What the fake device does with the command frames it receives.
+const ANSWER: u8 = 0;
+/// Answers, but with garbage between replies, every 4th reply corrupted and every 3rd lost.
+const NOISY: u8 = 1;
+/// Reads and never answers.
+const SILENT: u8 = 2;
+
+/// The measured pressure the fake device reports for a set-point: 10 hPa (1 kPa) below it.
+fn measured_of(setpoint_hpa: u16) -> u16 {
+    setpoint_hpa.saturating_sub(10)
+}
+
+struct FakeDevice {
+    mode: Arc<AtomicU8>,
+    stop: Arc<AtomicBool>,
+    received: Arc<Mutex<Vec<Frame>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    /// The pty's slave side, kept open so the master never sees a hang-up.
+    _slave: std::os::fd::OwnedFd,
+    path: PathBuf,
+}
+
+impl FakeDevice {
+    fn open() -> FakeDevice {
+        let pty = nix::pty::openpty(None, None).expect("openpty");
+        let mut t = termios::tcgetattr(pty.slave.as_fd()).expect("tcgetattr");
+        termios::cfmakeraw(&mut t);
+        termios::tcsetattr(pty.slave.as_fd(), termios::SetArg::TCSANOW, &t).expect("raw");
+        let path = nix::unistd::ttyname(pty.slave.as_fd()).expect("ttyname");
+        let mode = Arc::new(AtomicU8::new(ANSWER));
+        let stop = Arc::new(AtomicBool::new(false));
+        let received = Arc::new(Mutex::new(Vec::new()));
+        let mut master = File::from(pty.master);
+        let (m, s, r) = (Arc::clone(&mode), Arc::clone(&stop), Arc::clone(&received));
+        let thread = std::thread::spawn(move || {
+            let mut dec = FrameDecoder::new();
+            let mut buf = [0u8; 256];
+            let mut n_reply = 0u64;
+            while !s.load(Ordering::Relaxed) {
+                let mut fds = [PollFd::new(master.as_fd(), PollFlags::POLLIN)];
+                if !matches!(poll(&mut fds, PollTimeout::from(50u8)), Ok(n) if n > 0) {
+                    continue;
+                }
+                let Ok(n) = master.read(&mut buf) else {
+                    continue;
+                };
+                for f in dec.push(&buf[..n]) {
+                    r.lock().expect("lock").push(f);
+                    let mode = m.load(Ordering::Relaxed);
+                    if mode == SILENT {
+                        continue;
+                    }
+                    n_reply += 1;
+                    let mut reply = proto::encode(&Frame {
+                        kind: KIND_REPLY,
+                        flags: 0,
+                        seq: f.seq,
+                        pressures_hpa: f.pressures_hpa.map(measured_of),
+                        extra: 0,
+                    });
+                    let mut out = Vec::new();
+                    if mode == NOISY {
+                        if n_reply % 3 == 0 {
+                            continue; // lost
+                        }
+                        out.extend([0x00, 0xA5, 0x13, 0x5A, 0xFF]);
+                        if n_reply % 4 == 0 {
+                            reply[8] ^= 0x20; // corrupted
+                        }
+                    }
+                    out.extend(reply);
+                    let _ = master.write_all(&out);
+                }
+            }
+        });
+        FakeDevice {
+            mode,
+            stop,
+            received,
+            thread: Some(thread),
+            _slave: pty.slave,
+            path,
+        }
+    }
+
+    fn set(&self, mode: u8) {
+        self.mode.store(mode, Ordering::Relaxed);
+    }
+
+    /// The frames received since the last call.
+    fn take(&self) -> Vec<Frame> {
+        std::mem::take(&mut *self.received.lock().expect("lock"))
+    }
+}
+
+impl Drop for FakeDevice {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn command(seq: u64, p: [f64; 6]) -> PressureCommand {
+    PressureCommand {
+        seq,
+        t_ns: softarm::pipeline::monotonic_ns(),
+        pressures_pa: p,
+        ..PressureCommand::default()
+    }
+}
+
+/// Sends `n` commands about 1 ms apart and returns the applied samples received meanwhile.
+fn drive(
+    cmd: &softarm::services::Sender<CommandService>,
+    applied: &softarm::services::Receiver<AppliedService>,
+    seq: &mut u64,
+    n: usize,
+    p: impl Fn(usize) -> [f64; 6],
+) -> Vec<AppliedPressure> {
+    let mut got = Vec::new();
+    for i in 0..n {
+        cmd.send(command(*seq, p(i))).expect("send");
+        *seq += 1;
+        std::thread::sleep(Duration::from_millis(1));
+        while let Some(a) = applied.try_receive().expect("receive") {
+            got.push(a);
+        }
+    }
+    got
+}
+
+/// Collects applied samples until `done` holds for one (hang guard `timeout`).
+fn until(
+    applied: &softarm::services::Receiver<AppliedService>,
+    timeout: Duration,
+    mut step: impl FnMut(),
+    done: impl Fn(&AppliedPressure) -> bool,
+) -> Vec<AppliedPressure> {
+    let deadline = Instant::now() + timeout;
+    let mut got = Vec::new();
+    loop {
+        step();
+        let _ = applied.wait(Duration::from_millis(5));
+        while let Some(a) = applied.try_receive().expect("receive") {
+            got.push(a);
+        }
+        if got.iter().any(&done) {
+            return got;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "condition not reached in {timeout:?}: {:?}",
+            got.last()
+        );
+    }
+}
+
+/// pressure-io --backend serial against a fake valve controller on a pseudo-terminal:
+/// limits enforced before the wire, measured pressures read back and published, garbage
+/// bytes, corrupted and lost replies survived, safe pressures when the controller goes
+/// silent, a device fault (safe pressures, flagged, logged) when the device stops answering,
+/// and recovery when it answers again.
+#[test]
+fn serial_backend_survives_a_bad_device_and_goes_safe() {
+    let run = Run::new("ser");
+    let dev = FakeDevice::open();
+    let rig = rig_file(
+        &run,
+        &[
+            ("device", format!("device = \"{}\"", dev.path.display())),
+            // Generous: a loaded CI machine must not see a fault where there is none.
+            ("reply_timeout_ms", "reply_timeout_ms = 300.0".into()),
+        ],
+    );
+    let args: Vec<String> = [
+        "--backend",
+        "serial",
+        "--rig-config",
+        &rig.display().to_string(),
+        "--safe",
+        "100000",
+        "--command-timeout-ms",
+        "300",
+        "--prefix",
+        run.prefix(),
+    ]
+    .iter()
+    .map(ToString::to_string)
+    .collect();
+    let mut io = Proc::start(&run, "pressure-io", &bin_dir().join("pressure-io"), &args);
+    let bus = Bus::new("serial-test", &run.cfg).expect("bus");
+    let cmd = bus.open_sender::<CommandService>().expect("command sender");
+    let applied = bus
+        .open_receiver::<AppliedService>()
+        .expect("applied receiver");
+    let mut seq = 0;
+
+    // Limits: out-of-range and NaN set-points are clamped before they reach the wire.
+    let wild = [5e6, -1e5, f64::NAN, 150_000.0, 1.2e6, 0.0];
+    let got = drive(&cmd, &applied, &mut seq, 300, |_| wild);
+    let frames = dev.take();
+    assert!(frames.len() >= 250, "device got {} frames", frames.len());
+    for f in &frames {
+        assert_eq!(f.pressures_hpa, [12000, 0, 0, 1500, 12000, 0], "{f:?}");
+        assert_eq!(f.extra, 100, "the device deadline travels in every frame");
+    }
+    let last = got.last().expect("applied samples");
+    assert_eq!(last.pressures_pa, [1.2e6, 0.0, 0.0, 150_000.0, 1.2e6, 0.0]);
+    assert_eq!(last.clamp_count, 3);
+    assert!(last.flags & AppliedPressure::FLAG_CLAMPED != 0);
+    // Measured pressures read back: 1 kPa below the set-points, as the device reports.
+    assert_eq!(
+        last.measured_pa,
+        [1.199e6, 0.0, 0.0, 149_000.0, 1.199e6, 0.0]
+    );
+    assert!(
+        got.iter()
+            .all(|a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0)
+    );
+
+    // Garbage, corrupted and lost replies: still no fault, measurements still arrive.
+    dev.set(NOISY);
+    let got = drive(&cmd, &applied, &mut seq, 300, |i| [1000.0 * i as f64; 6]);
+    assert!(
+        got.iter()
+            .all(|a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0)
+    );
+    let last = got.last().expect("applied");
+    assert!(
+        last.measured_pa[0] > 100_000.0,
+        "measurements keep arriving: {last:?}"
+    );
+    dev.set(ANSWER);
+    dev.take();
+
+    // The controller goes silent: safe pressures (100 kPa, flagged) on the wire and published.
+    let got = until(
+        &applied,
+        Duration::from_secs(30),
+        || {},
+        |a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0,
+    );
+    let safe = got
+        .iter()
+        .find(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0)
+        .expect("safe");
+    assert_eq!(safe.pressures_pa, [100_000.0; 6]);
+    let frames = dev.take();
+    let f = frames.last().expect("a safe frame");
+    assert_eq!(
+        (f.flags & CMD_FLAG_SAFE, f.pressures_hpa),
+        (CMD_FLAG_SAFE, [1000; 6])
+    );
+
+    // The device stops answering: device fault, only safe pressures written, logged once.
+    dev.set(SILENT);
+    let got = until(
+        &applied,
+        Duration::from_secs(30),
+        || {
+            cmd.send(command(seq, [500_000.0; 6])).expect("send");
+            seq += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        },
+        |a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0,
+    );
+    let fault = got
+        .iter()
+        .position(|a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0)
+        .expect("fault");
+    let after = drive(&cmd, &applied, &mut seq, 50, |_| [500_000.0; 6]);
+    for a in got[fault..].iter().chain(&after) {
+        assert_eq!(
+            a.pressures_pa, [100_000.0; 6],
+            "only safe pressures in fault"
+        );
+        assert!(a.flags & AppliedPressure::FLAG_SAFE_STATE != 0);
+    }
+    let frames = dev.take();
+    assert!(
+        frames
+            .iter()
+            .rev()
+            .take(20)
+            .all(|f| f.flags & CMD_FLAG_SAFE != 0 && f.pressures_hpa == [1000; 6])
+    );
+
+    // It answers again: the fault clears and commands pass.
+    dev.set(ANSWER);
+    let got = until(
+        &applied,
+        Duration::from_secs(30),
+        || {
+            cmd.send(command(seq, [500_000.0; 6])).expect("send");
+            seq += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        },
+        |a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0 && a.pressures_pa == [500_000.0; 6],
+    );
+    assert!(!got.is_empty());
+
+    let status = io.terminate();
+    let err = io.stderr();
+    assert!(status.success(), "{status}\n{err}");
+    assert_eq!(
+        err.matches("not answering").count(),
+        1,
+        "the fault is logged once:\n{err}"
+    );
+    assert!(err.contains("answering again"), "{err}");
+    let stats = err
+        .lines()
+        .find(|l| l.contains("serial link"))
+        .expect("link stats");
+    assert!(
+        !stats.contains("bad_frames=0") && !stats.contains("skipped_bytes=0"),
+        "{stats}"
+    );
+    assert!(stats.contains("faults=1"), "{stats}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// camera-udp.
+
+/// A free UDP port on loopback (bound and released).
+fn free_port() -> u16 {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    s.local_addr().expect("addr").port()
+}
+
+fn datagram(seq: u64, t: u64, p: [f64; 3]) -> [u8; udp::DATAGRAM_LEN] {
+    udp::encode(&Datagram {
+        flags: udp::FLAG_VALID,
+        seq,
+        t_capture_ns: t,
+        position: p,
+        velocity: [0.0; 3],
+    })
+}
+
+/// camera-udp publishes the accepted datagrams, in the rig frame (a mocap in mm here), and
+/// rejects malformed, duplicate, out-of-order, stale, future, not-seen and foreign ones,
+/// counting each reason.
+#[test]
+fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
+    let run = Run::new("udp");
+    let port = free_port();
+    let rig = rig_file(
+        &run,
+        &[
+            ("bind", format!("bind = \"127.0.0.1:{port}\"")),
+            ("scale", "scale = 0.001".into()),
+            ("translation_m", "translation_m = [0.0, 0.0, 0.1]".into()),
+        ],
+    );
+    let args: Vec<String> = [
+        "--rig-config",
+        &rig.display().to_string(),
+        "--prefix",
+        run.prefix(),
+    ]
+    .iter()
+    .map(ToString::to_string)
+    .collect();
+    let mut cam = Proc::start(&run, "camera-udp", &bin_dir().join("camera-udp"), &args);
+    let bus = Bus::new("udp-test", &run.cfg).expect("bus");
+    let markers = bus
+        .open_receiver::<MarkerService>()
+        .expect("marker receiver");
+    let tx = std::net::UdpSocket::bind("127.0.0.1:0").expect("sender");
+    tx.connect(("127.0.0.1", port)).expect("connect");
+    let foreign = std::net::UdpSocket::bind("127.0.0.2:0").expect("a second loopback address");
+    let now = softarm::pipeline::monotonic_ns;
+    let ms = 1_000_000;
+    let send = |b: &[u8]| {
+        tx.send(b).expect("send");
+    };
+    send(&datagram(1, now() - 8 * ms, [10.0, 0.0, 460.0])); // good: (0.01, 0, 0.56)
+    send(&datagram(1, now(), [10.0, 0.0, 460.0])); // duplicate
+    send(&datagram(0, now(), [10.0, 0.0, 460.0])); // out of order
+    send(&datagram(2, now() - 500 * ms, [10.0, 0.0, 460.0])); // stale
+    send(&datagram(3, now() + 500 * ms, [10.0, 0.0, 460.0])); // future
+    send(&datagram(4, now(), [10.0, 0.0, 5000.0])); // outside the workspace
+    send(&datagram(5, now(), [10.0, 0.0, 460.0])[..70]); // cut
+    let mut bad = datagram(6, now(), [10.0, 0.0, 460.0]);
+    bad[30] ^= 4;
+    send(&bad); // checksum
+    let mut nan = Datagram {
+        flags: udp::FLAG_VALID,
+        seq: 7,
+        t_capture_ns: now(),
+        position: [f64::NAN, 0.0, 0.0],
+        velocity: [0.0; 3],
+    };
+    send(&udp::encode(&nan)); // non-finite
+    nan.flags = 0;
+    send(&udp::encode(&nan)); // not seen
+    foreign
+        .send_to(&datagram(8, now(), [0.0; 3]), ("127.0.0.1", port))
+        .expect("send");
+    send(&datagram(9, now() - 2 * ms, [-20.0, 5.0, 430.0])); // good: (-0.02, 0.005, 0.53)
+    let mut got: Vec<MarkerSample> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while got.len() < 2 {
+        assert!(
+            Instant::now() < deadline,
+            "markers: {got:?}\n{}",
+            cam.stderr()
+        );
+        let _ = markers.wait(Duration::from_millis(50));
+        while let Some(m) = markers.try_receive().expect("receive") {
+            got.push(m);
+        }
+    }
+    assert_eq!(got.iter().map(|m| m.frame_seq).collect::<Vec<_>>(), [1, 9]);
+    let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+    assert!(close(got[0].position_m, [0.01, 0.0, 0.56]), "{:?}", got[0]);
+    assert!(
+        close(got[1].position_m, [-0.02, 0.005, 0.53]),
+        "{:?}",
+        got[1]
+    );
+    assert!(got.iter().all(MarkerSample::is_valid));
+    let status = cam.terminate();
+    let err = cam.stderr();
+    assert!(status.success(), "{status}\n{err}");
+    let summary = err
+        .lines()
+        .find(|l| l.contains("camera-udp stopped"))
+        .expect("summary");
+    assert!(
+        summary.contains(
+            "reasons=length=1 checksum=1 non_finite=1 sender=1 not_seen=1 duplicate=1 out_of_order=1 stale=1 future=1 workspace=1"
+        ),
+        "{summary}"
+    );
+    assert!(summary.contains("accepted=2"), "{summary}");
+}
