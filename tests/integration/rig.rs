@@ -110,20 +110,43 @@ impl Drop for Proc {
     }
 }
 
-/// The compiled-in rig file with some lines replaced, written into the run's directory.
-fn rig_file(run: &Run, edits: &[(&str, String)]) -> PathBuf {
+/// The compiled-in rig file with the line of `key` in `[table]` replaced by `line`, for each
+/// edit, written into the run's directory.
+fn rig_file(run: &Run, edits: &[(&str, &str, String)]) -> PathBuf {
     let mut text = softarm::rig::config::DEFAULT_RIG_TOML.to_string();
-    for (key, line) in edits {
-        let start = text
-            .lines()
-            .find(|l| l.starts_with(&format!("{key} =")))
-            .unwrap_or_else(|| panic!("no key {key}"))
-            .to_string();
-        text = text.replacen(&start, line, 1);
+    for (table, key, line) in edits {
+        let header = format!("[{table}]");
+        let at = text
+            .find(&header)
+            .unwrap_or_else(|| panic!("no table {table}"));
+        let rel = text[at..]
+            .find(&format!("\n{key} ="))
+            .unwrap_or_else(|| panic!("no key {table}.{key}"));
+        let start = at + rel + 1;
+        let end = text[start..].find('\n').map_or(text.len(), |e| start + e);
+        text.replace_range(start..end, line);
     }
     let p = run.dir.join("rig.toml");
     std::fs::write(&p, text).expect("rig file");
     p
+}
+
+/// `text` without ANSI colour sequences (the processes' logs are coloured).
+fn plain(text: &str) -> String {
+    let mut out = String::new();
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -300,9 +323,17 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
     let rig = rig_file(
         &run,
         &[
-            ("device", format!("device = \"{}\"", dev.path.display())),
+            (
+                "serial",
+                "device",
+                format!("device = \"{}\"", dev.path.display()),
+            ),
             // Generous: a loaded CI machine must not see a fault where there is none.
-            ("reply_timeout_ms", "reply_timeout_ms = 300.0".into()),
+            (
+                "serial",
+                "reply_timeout_ms",
+                "reply_timeout_ms = 300.0".into(),
+            ),
         ],
     );
     let args: Vec<String> = [
@@ -378,7 +409,18 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         .find(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0)
         .expect("safe");
     assert_eq!(safe.pressures_pa, [100_000.0; 6]);
-    let frames = dev.take();
+    // The device thread may still be reading: wait (hang guard) for the safe frame.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut frames = dev.take();
+    while !frames.iter().any(|f| f.flags & CMD_FLAG_SAFE != 0) {
+        assert!(
+            Instant::now() < deadline,
+            "no safe frame: {:?}",
+            frames.last()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+        frames.extend(dev.take());
+    }
     let f = frames.last().expect("a safe frame");
     assert_eq!(
         (f.flags & CMD_FLAG_SAFE, f.pressures_hpa),
@@ -409,14 +451,31 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         );
         assert!(a.flags & AppliedPressure::FLAG_SAFE_STATE != 0);
     }
-    let frames = dev.take();
-    assert!(
-        frames
-            .iter()
-            .rev()
-            .take(20)
-            .all(|f| f.flags & CMD_FLAG_SAFE != 0 && f.pressures_hpa == [1000; 6])
-    );
+    // Once in fault, only safe frames go to the device. Frame `seq` counts writes as the
+    // applied `seq` counts publications (one frame per applied sample), so the frames from
+    // the first faulted sample on are known; wait (hang guard) for 20 of them.
+    let from = u16::try_from(got[fault].seq).expect("fewer than 65536 frames");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut frames = dev.take();
+    loop {
+        let faulted: Vec<_> = frames.iter().filter(|f| f.seq >= from).collect();
+        if faulted.len() >= 20 {
+            assert!(
+                faulted
+                    .iter()
+                    .all(|f| f.flags & CMD_FLAG_SAFE != 0 && f.pressures_hpa == [1000; 6]),
+                "a non-safe frame in fault"
+            );
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{} frames after the fault",
+            faulted.len()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+        frames.extend(dev.take());
+    }
 
     // It answers again: the fault clears and commands pass.
     dev.set(ANSWER);
@@ -433,7 +492,7 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
     assert!(!got.is_empty());
 
     let status = io.terminate();
-    let err = io.stderr();
+    let err = plain(&io.stderr());
     assert!(status.success(), "{status}\n{err}");
     assert_eq!(
         err.matches("not answering").count(),
@@ -481,9 +540,13 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
     let rig = rig_file(
         &run,
         &[
-            ("bind", format!("bind = \"127.0.0.1:{port}\"")),
-            ("scale", "scale = 0.001".into()),
-            ("translation_m", "translation_m = [0.0, 0.0, 0.1]".into()),
+            ("camera_udp", "bind", format!("bind = \"127.0.0.1:{port}\"")),
+            ("camera_udp", "scale", "scale = 0.001".into()),
+            (
+                "camera_udp",
+                "translation_m",
+                "translation_m = [0.0, 0.0, 0.1]".into(),
+            ),
         ],
     );
     let args: Vec<String> = [
@@ -555,7 +618,7 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
     );
     assert!(got.iter().all(MarkerSample::is_valid));
     let status = cam.terminate();
-    let err = cam.stderr();
+    let err = plain(&cam.stderr());
     assert!(status.success(), "{status}\n{err}");
     let summary = err
         .lines()
@@ -563,9 +626,212 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
         .expect("summary");
     assert!(
         summary.contains(
-            "reasons=length=1 checksum=1 non_finite=1 sender=1 not_seen=1 duplicate=1 out_of_order=1 stale=1 future=1 workspace=1"
+            "length=1 checksum=1 non_finite=1 sender=1 not_seen=1 duplicate=1 out_of_order=1 stale=1 future=1 workspace=1"
         ),
         "{summary}"
     );
     assert!(summary.contains("accepted=2"), "{summary}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Whole runs through the launcher.
+
+fn launcher_args(run: &Run, log: &Path, extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = ["--prefix", run.prefix(), "--bin-dir"]
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    a.push(bin_dir().display().to_string());
+    a.push("--log".into());
+    a.push(log.display().to_string());
+    a.extend(extra.iter().map(ToString::to_string));
+    a
+}
+
+/// Runs the launcher (and whatever `run` already started) to the end; panics with the output
+/// if anything failed.
+fn launch_to_end(run: &mut Run, args: &[String]) -> String {
+    run.spawn("launch", &bin_dir().join("softarm-launch"), args, &[]);
+    let statuses = run.wait_all(Duration::from_secs(300));
+    // The reader thread may not have passed on the last lines yet: wait for the line every
+    // run ends with (the dry run's last stage, or the launcher's summary), hang guard 10 s.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut lines = run.stdout("launch");
+    while !lines.iter().any(|l| {
+        l.contains("6. camera")
+            || l.contains("7. camera")
+            || l.starts_with("| ")
+            || l.contains("ticks:")
+    }) && Instant::now() < deadline
+    {
+        std::thread::sleep(Duration::from_millis(20));
+        lines.extend(run.stdout("launch"));
+    }
+    let out = lines.join("\n");
+    assert!(
+        statuses.iter().all(|(_, s)| s.success()),
+        "{statuses:?}\nstdout:\n{out}\n{}",
+        run.all_stderr()
+    );
+    out
+}
+
+/// The recorded run's errors, as `softarm report-table` computes them.
+fn metrics_of(log: &Path) -> softarm::sim::Metrics {
+    let contents = softarm::record::read_log(log).expect("log");
+    let rebuilt = softarm::pipeline::replay::rebuild(&contents).expect("ticks");
+    let sc = softarm::pipeline::load_scenario(&contents.header.scenario).expect("scenario");
+    assert!(rebuilt.ticks.len() > 1000, "{} ticks", rebuilt.ticks.len());
+    softarm::sim::metrics(&rebuilt.ticks, sc.settled_window_s())
+}
+
+fn commands_of(log: &Path) -> Vec<(u64, [u64; 6])> {
+    softarm::record::read_log(log)
+        .expect("log")
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            softarm::record::Record::Command(c) => {
+                Some((c.t_tick_ns, c.pressures_pa.map(f64::to_bits)))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// camera-replay of a lockstep run's log, in lockstep, gives that run again: the same
+/// commands bit for bit.
+#[test]
+fn camera_replay_of_a_lockstep_log_reproduces_the_run() {
+    let mut first = Run::new("rp1");
+    let log1 = first.dir.join("camera-sim.log");
+    let a = launcher_args(
+        &first,
+        &log1,
+        &["--lockstep", "--scenario", "reach", "--duration", "1"],
+    );
+    launch_to_end(&mut first, &a);
+    let mut second = Run::new("rp2");
+    let log2 = second.dir.join("replay.log");
+    let replay = log1.display().to_string();
+    let a = launcher_args(
+        &second,
+        &log2,
+        &[
+            "--lockstep",
+            "--scenario",
+            "reach",
+            "--duration",
+            "1",
+            "--camera",
+            "replay",
+            "--replay",
+            &replay,
+        ],
+    );
+    launch_to_end(&mut second, &a);
+    let (c1, c2) = (commands_of(&log1), commands_of(&log2));
+    assert_eq!(c1.len(), 4001);
+    assert!(c1 == c2, "the replayed run differs from the recorded one");
+}
+
+/// `--dry-run` of the rig profile lists the stages (no rig-sim, pressure-io on its serial
+/// backend, camera-udp) and starts nothing.
+#[test]
+fn launcher_dry_run_of_the_rig_profile_starts_nothing() {
+    let mut run = Run::new("dry");
+    let log = run.dir.join("never.log");
+    let a = launcher_args(&run, &log, &["--profile", "rig", "--dry-run"]);
+    let out = launch_to_end(&mut run, &a);
+    assert!(out.contains("dry run"), "{out}");
+    assert!(!out.contains("rig-sim"), "{out}");
+    assert!(
+        out.contains("2. pressure-io: ") && out.contains("--backend serial"),
+        "{out}"
+    );
+    assert!(
+        out.contains("6. camera: ") && out.contains("camera-udp"),
+        "{out}"
+    );
+    assert!(!log.exists(), "a dry run writes no log");
+    assert!(run.leftovers().is_empty(), "{:?}", run.leftovers());
+}
+
+fn python_has_iceoryx2() -> Result<(), String> {
+    match Command::new("python3")
+        .args(["-c", "import iceoryx2"])
+        .output()
+    {
+        Ok(o) if o.status.success() => Ok(()),
+        Ok(o) => Err(String::from_utf8_lossy(&o.stderr).trim().to_string()),
+        Err(e) => Err(format!("python3 not runnable: {e}")),
+    }
+}
+
+/// The "done when": a real-time `reach` with camera-udp fed by the reference Python
+/// sender, which reads the simulated rig's true tip (softarm/rig) and sends it as a 120 Hz
+/// camera would (0.5 mm noise, 8 ms delay), has the error table of the same run with
+/// camera-sim, within noise. Skipped, with the reason, without the iceoryx2 Python package.
+#[test]
+fn reach_with_camera_udp_fed_by_the_python_sender_matches_camera_sim() {
+    if let Err(reason) = python_has_iceoryx2() {
+        println!("skipped: python3 cannot import iceoryx2 ({reason})");
+        return;
+    }
+    let duration = "4";
+    let mut sim = Run::new("rts");
+    let sim_log = sim.dir.join("sim.log");
+    let a = launcher_args(
+        &sim,
+        &sim_log,
+        &["--scenario", "reach", "--duration", duration],
+    );
+    launch_to_end(&mut sim, &a);
+
+    let mut udp = Run::new("rtu");
+    let udp_log = udp.dir.join("udp.log");
+    let port = free_port();
+    let rig = rig_file(
+        &udp,
+        &[("camera_udp", "bind", format!("bind = \"127.0.0.1:{port}\""))],
+    );
+    let sender = workspace_root().join("launch/tools/mocap_udp_sender.py");
+    let sender_args: Vec<String> = [
+        sender.display().to_string(),
+        "--from-rig".into(),
+        "--port".into(),
+        port.to_string(),
+        "--exit-when-receiver-gone".into(),
+    ]
+    .to_vec();
+    udp.spawn("sender", Path::new("python3"), &sender_args, &[]);
+    let rig_arg = rig.display().to_string();
+    let a = launcher_args(
+        &udp,
+        &udp_log,
+        &[
+            "--scenario",
+            "reach",
+            "--duration",
+            duration,
+            "--camera",
+            "udp",
+            "--rig-config",
+            &rig_arg,
+        ],
+    );
+    launch_to_end(&mut udp, &a);
+
+    let (ms, mu) = (metrics_of(&sim_log), metrics_of(&udp_log));
+    println!("camera-sim: {:?}\ncamera-udp: {:?}", ms.whole, mu.whole);
+    let near = |a: f64, b: f64| (a - b).abs() <= 1.5e-3_f64.max(0.5 * b);
+    for (axis, s, u) in [("x", ms.whole.x, mu.whole.x), ("z", ms.whole.z, mu.whole.z)] {
+        assert!(
+            near(u.mean_abs, s.mean_abs),
+            "{axis}: mean |error| {:.2} mm with camera-udp, {:.2} mm with camera-sim",
+            u.mean_abs * 1e3,
+            s.mean_abs * 1e3
+        );
+        assert!(u.peak_abs < 0.02, "{axis}: peak {:.1} mm", u.peak_abs * 1e3);
+    }
 }

@@ -69,10 +69,8 @@ struct Io {
 impl Io {
     /// Clamps and writes one command; `now_ns` stamps the write.
     fn write(&mut self, c: &PressureCommand, now_ns: u64) -> pipeline::Result<()> {
-        if self
-            .device
-            .as_ref()
-            .is_some_and(serial::SerialBackend::in_fault)
+        if let Some(d) = &mut self.device
+            && d.poll_fault(now_ns)
         {
             return self.go_safe(now_ns);
         }

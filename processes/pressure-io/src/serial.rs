@@ -205,9 +205,36 @@ impl SerialBackend {
         })
     }
 
-    /// Whether the link is in fault (as of the last write).
-    pub fn in_fault(&self) -> bool {
-        self.fault
+    /// Updates and returns the fault state at `now_ns`: the device answers every frame, so it
+    /// is silent if a write has gone unanswered for longer than the reply timeout. Logs the
+    /// change into and out of fault once each.
+    pub fn poll_fault(&mut self, now_ns: u64) -> bool {
+        let s = self.status.lock().map(|s| *s).unwrap_or_default();
+        if let (Some(t0), Some(r)) = (self.unanswered_since_ns, s.last_reply_ns)
+            && r >= t0
+        {
+            self.unanswered_since_ns = None;
+        }
+        let waited = self
+            .unanswered_since_ns
+            .map_or(0, |t0| now_ns.saturating_sub(t0));
+        let silent = waited > self.reply_timeout_ns;
+        if silent && !self.fault {
+            self.stats.faults += 1;
+            tracing::warn!(
+                silent_ms = waited as f64 * 1e-6,
+                replies = s.replies,
+                "valve controller not answering: device fault, writing safe pressures"
+            );
+        } else if !silent && self.fault {
+            tracing::info!("valve controller answering again: fault cleared");
+        }
+        self.fault = silent;
+        self.stats.replies = s.replies;
+        self.stats.skipped_bytes = s.decoder.skipped_bytes;
+        self.stats.bad_frames = s.decoder.bad_frames;
+        self.stats.device_bad_frames = s.device_bad_frames;
+        silent
     }
 
     /// Writes one set of pressures (already within limits; `safe` marks the host's safe
@@ -230,18 +257,7 @@ impl SerialBackend {
             extra: self.fallback_ms,
         });
         self.seq = self.seq.wrapping_add(1);
-        let s = self.status.lock().map(|s| *s).unwrap_or_default();
-        // The device answers every frame: it is silent if a write has gone unanswered for
-        // longer than the timeout.
-        if let (Some(t0), Some(r)) = (self.unanswered_since_ns, s.last_reply_ns)
-            && r >= t0
-        {
-            self.unanswered_since_ns = None;
-        }
-        let waited = self
-            .unanswered_since_ns
-            .map_or(0, |t0| now_ns.saturating_sub(t0));
-        let silent = waited > self.reply_timeout_ns;
+        let silent = self.poll_fault(now_ns);
         match self.port.write(&frame) {
             Ok(n) if n == frame.len() => self.stats.sent += 1,
             Ok(_) | Err(_) => self.stats.lost += 1,
@@ -249,21 +265,7 @@ impl SerialBackend {
         if self.unanswered_since_ns.is_none() {
             self.unanswered_since_ns = Some(now_ns);
         }
-        if silent && !self.fault {
-            self.stats.faults += 1;
-            tracing::warn!(
-                silent_ms = waited as f64 * 1e-6,
-                replies = s.replies,
-                "valve controller not answering: device fault, writing safe pressures"
-            );
-        } else if !silent && self.fault {
-            tracing::info!("valve controller answering again: fault cleared");
-        }
-        self.fault = silent;
-        self.stats.replies = s.replies;
-        self.stats.skipped_bytes = s.decoder.skipped_bytes;
-        self.stats.bad_frames = s.decoder.bad_frames;
-        self.stats.device_bad_frames = s.device_bad_frames;
+        let s = self.status.lock().map(|s| *s).unwrap_or_default();
         WriteReport {
             measured_pa: s.measured_pa,
             device_fault: silent,
