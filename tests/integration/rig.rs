@@ -505,10 +505,10 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         .find(|l| l.contains("serial link"))
         .expect("link stats");
     assert!(
-        !stats.contains("bad_frames=0") && !stats.contains("skipped_bytes=0"),
+        !stats.contains(" bad_frames=0 ") && !stats.contains(" skipped_bytes=0 "),
         "{stats}"
     );
-    assert!(stats.contains("faults=1"), "{stats}");
+    assert!(stats.contains(" faults=1 "), "{stats}");
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -89,6 +89,8 @@ pub struct SerialBackend {
     reply_timeout_ns: u64,
     /// Time of the oldest write not answered yet.
     unanswered_since_ns: Option<u64>,
+    /// Writes since the last reply.
+    unanswered_writes: u64,
     fault: bool,
     stats: LinkStats,
 }
@@ -200,25 +202,28 @@ impl SerialBackend {
             fallback_ms: settings.device_fallback_ms,
             reply_timeout_ns: (settings.reply_timeout_ms * 1e6) as u64,
             unanswered_since_ns: None,
+            unanswered_writes: 0,
             fault: false,
             stats: LinkStats::default(),
         })
     }
 
     /// Updates and returns the fault state at `now_ns`: the device answers every frame, so it
-    /// is silent if a write has gone unanswered for longer than the reply timeout. Logs the
-    /// change into and out of fault once each.
+    /// is silent if writes have gone unanswered for longer than the reply timeout (at least
+    /// two: one lost reply before a pause of the commands is a lost frame, not a fault). Logs
+    /// the change into and out of fault once each.
     pub fn poll_fault(&mut self, now_ns: u64) -> bool {
         let s = self.status.lock().map(|s| *s).unwrap_or_default();
         if let (Some(t0), Some(r)) = (self.unanswered_since_ns, s.last_reply_ns)
             && r >= t0
         {
             self.unanswered_since_ns = None;
+            self.unanswered_writes = 0;
         }
         let waited = self
             .unanswered_since_ns
             .map_or(0, |t0| now_ns.saturating_sub(t0));
-        let silent = waited > self.reply_timeout_ns;
+        let silent = self.unanswered_writes >= 2 && waited > self.reply_timeout_ns;
         if silent && !self.fault {
             self.stats.faults += 1;
             tracing::warn!(
@@ -265,6 +270,7 @@ impl SerialBackend {
         if self.unanswered_since_ns.is_none() {
             self.unanswered_since_ns = Some(now_ns);
         }
+        self.unanswered_writes += 1;
         let s = self.status.lock().map(|s| *s).unwrap_or_default();
         WriteReport {
             measured_pa: s.measured_pa,

@@ -9,3 +9,14 @@
 pub mod config;
 pub mod serial;
 pub mod udp;
+
+/// Cases of each fuzz property of this module's parsers: 50 000 by default (two properties a
+/// parser, so 10^5 random and mutated inputs per test run); `SOFTARM_FUZZ_CASES=500000` for the
+/// longer run of 10^6 (`SOFTARM_FUZZ_CASES=500000 cargo test --release -p softarm rig::`).
+#[cfg(test)]
+pub(crate) fn fuzz_cases() -> u32 {
+    std::env::var("SOFTARM_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50_000)
+}

@@ -275,7 +275,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(50_000))]
+        #![proptest_config(ProptestConfig::with_cases(crate::rig::fuzz_cases()))]
 
         /// Fuzz (random streams): never a panic, every byte accounted for, the buffer stays
         /// below one frame.

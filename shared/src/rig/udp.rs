@@ -630,7 +630,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(50_000))]
+        #![proptest_config(ProptestConfig::with_cases(crate::rig::fuzz_cases()))]
 
         /// Fuzz (random bytes): never a panic, and anything accepted is finite and inside the
         /// workspace.
