@@ -6,6 +6,7 @@
 //!   re-initialisation and latency compensation by prediction to the control tick. Its design
 //!   is documented in the module.
 
+pub mod guard;
 pub mod stage;
 pub mod tip_filter;
 

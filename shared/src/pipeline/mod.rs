@@ -23,6 +23,7 @@
 
 pub mod convert;
 pub mod replay;
+pub mod watchdog;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
