@@ -5,9 +5,15 @@
 //! of the payload, and the payload: one [`Record`] in bincode's standard configuration. The first
 //! record is a [`Record::Header`]. A reader stops at the first incomplete or corrupt record and
 //! says so ([`LogContents::tail_cut`]), so a log cut by a crash loses at most the record being
-//! written.
+//! written (and what the writer had not flushed yet).
+//!
+//! Log files are created readable and writable by their owner only (mode 0600,
+//! [`create_log_file`]); [`append_log_file`] reopens a log cut by a crash for a writer that
+//! continues it (the recorder after a restart): it drops the incomplete tail and appends.
 
-use std::io::{BufWriter, Read, Write};
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+use std::os::unix::fs::{OpenOptionsExt as _, PermissionsExt as _};
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -194,6 +200,45 @@ impl<W: Write> LogWriter<W> {
     pub fn records(&self) -> u64 {
         self.records
     }
+
+    /// A writer continuing a log on `out`, positioned after its last complete record, which
+    /// holds `records` records already (see [`append_log_file`]).
+    pub fn resume(out: W, records: u64) -> Self {
+        Self { out, records }
+    }
+}
+
+/// The mode of every log file: read and write for the owner only.
+pub const LOG_MODE: u32 = 0o600;
+
+/// Creates (or truncates) the log file `path` with mode [`LOG_MODE`] (also when it existed
+/// with another mode).
+pub fn create_log_file(path: &Path) -> std::io::Result<File> {
+    let f = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(LOG_MODE)
+        .open(path)?;
+    f.set_permissions(std::fs::Permissions::from_mode(LOG_MODE))?;
+    Ok(f)
+}
+
+/// Reopens the log `path` to continue it: reads it up to its last complete record, cuts what
+/// follows (an incomplete record left by a crash) and returns the file positioned at the end,
+/// with the number of records it holds. Refuses a file that is not a log.
+pub fn append_log_file(path: &Path) -> Result<(File, u64), RecordError> {
+    let mut f = OpenOptions::new().read(true).write(true).open(path)?;
+    f.set_permissions(std::fs::Permissions::from_mode(LOG_MODE))?;
+    let mut bytes = Vec::new();
+    f.read_to_end(&mut bytes)?;
+    let (records, end) = scan(&bytes)?;
+    if records.is_empty() {
+        return Err(RecordError::Format("the log holds no header".into()));
+    }
+    f.set_len(end as u64)?;
+    f.seek(SeekFrom::Start(end as u64))?;
+    Ok((f, records.len() as u64))
 }
 
 /// Everything read from a log.
@@ -235,47 +280,8 @@ pub fn read_log(path: &Path) -> Result<LogContents, RecordError> {
 
 /// Parses a log held in memory.
 pub fn parse_log(bytes: &[u8]) -> Result<LogContents, RecordError> {
-    if bytes.len() < 12 || bytes[..8] != MAGIC {
-        return Err(RecordError::Format("missing the SOFTARM magic".into()));
-    }
-    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-    if version != VERSION {
-        return Err(RecordError::Format(format!("file has version {version}")));
-    }
-    let mut pos = 12;
-    let mut records = Vec::new();
-    let mut tail_cut = false;
-    while pos < bytes.len() {
-        if bytes.len() - pos < 8 {
-            tail_cut = true;
-            break;
-        }
-        let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
-        let crc = u32::from_le_bytes([
-            bytes[pos + 4],
-            bytes[pos + 5],
-            bytes[pos + 6],
-            bytes[pos + 7],
-        ]);
-        let start = pos + 8;
-        if len > MAX_RECORD_BYTES || bytes.len() - start < len as usize {
-            tail_cut = true;
-            break;
-        }
-        let payload = &bytes[start..start + len as usize];
-        if crc32fast::hash(payload) != crc {
-            tail_cut = true;
-            break;
-        }
-        match bincode::serde::decode_from_slice::<Record, _>(payload, bincode::config::standard()) {
-            Ok((r, _)) => records.push(r),
-            Err(_) => {
-                tail_cut = true;
-                break;
-            }
-        }
-        pos = start + len as usize;
-    }
+    let (records, end) = scan(bytes)?;
+    let tail_cut = end < bytes.len();
     let mut it = records.into_iter();
     let header = match it.next() {
         Some(Record::Header(h)) => h,
@@ -290,6 +296,49 @@ pub fn parse_log(bytes: &[u8]) -> Result<LogContents, RecordError> {
         records: it.collect(),
         tail_cut,
     })
+}
+
+/// The complete records of `bytes` and the offset where the last one ends.
+fn scan(bytes: &[u8]) -> Result<(Vec<Record>, usize), RecordError> {
+    if bytes.len() < 12 || bytes[..8] != MAGIC {
+        return Err(RecordError::Format("missing the SOFTARM magic".into()));
+    }
+    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    if version != VERSION {
+        return Err(RecordError::Format(format!("file has version {version}")));
+    }
+    let mut pos = 12;
+    let mut records = Vec::new();
+    while pos < bytes.len() {
+        if bytes.len() - pos < 8 {
+            break;
+        }
+        let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
+        let crc = u32::from_le_bytes([
+            bytes[pos + 4],
+            bytes[pos + 5],
+            bytes[pos + 6],
+            bytes[pos + 7],
+        ]);
+        let start = pos + 8;
+        if len > MAX_RECORD_BYTES || bytes.len() - start < len as usize {
+            break;
+        }
+        let payload = &bytes[start..start + len as usize];
+        if crc32fast::hash(payload) != crc {
+            break;
+        }
+        // The limit bounds what a corrupt length prefix inside a record can make the decoder
+        // allocate.
+        let config = bincode::config::standard().with_limit::<{ MAX_RECORD_BYTES as usize }>();
+        match bincode::serde::decode_from_slice::<Record, _>(payload, config) {
+            // A record must use its whole frame: trailing bytes are corruption too.
+            Ok((r, used)) if used == payload.len() => records.push(r),
+            _ => break,
+        }
+        pos = start + len as usize;
+    }
+    Ok((records, pos))
 }
 
 /// The header of a log of scenario `sc`, written by `writer`.
@@ -331,7 +380,7 @@ pub fn write_run_log(
     seed: u64,
     ticks: &[TickRecord],
 ) -> Result<(), RecordError> {
-    let f = std::fs::File::create(path)?;
+    let f = create_log_file(path)?;
     let header = scenario_header(
         &format!("softarm simulate {}", env!("CARGO_PKG_VERSION")),
         sc,
@@ -439,5 +488,145 @@ mod tests {
                 .to_string()
                 .contains("version 99")
         );
+    }
+
+    /// `PROPTEST_CASES` if set, else `default`.
+    fn cases(default: u32) -> u32 {
+        std::env::var("PROPTEST_CASES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    }
+
+    /// A small log of mixed records (the kinds a recorder writes).
+    fn mixed_log() -> (Vec<u8>, Vec<Record>) {
+        let mut w = LogWriter::new(Vec::new(), header()).expect("header");
+        let mut recs = Vec::new();
+        for k in 0..12u64 {
+            let r = match k % 4 {
+                0 => Record::Tick(tick(k as f64)),
+                1 => Record::Marker(MarkerSample::new(k, k * 10, k, k * 9, [0.1, 0.2, 0.5])),
+                2 => Record::Applied(AppliedPressure {
+                    seq: k,
+                    pressures_pa: [2e5; 6],
+                    ..AppliedPressure::default()
+                }),
+                _ => Record::Losses(vec![ServiceLoss {
+                    service: "softarm/applied".into(),
+                    received: k,
+                    lost: 0,
+                    restarts: 0,
+                }]),
+            };
+            w.write(&r).expect("write");
+            recs.push(r);
+        }
+        (w.out, recs)
+    }
+
+    /// Record boundaries (offsets after each complete record, header included).
+    fn boundaries(bytes: &[u8]) -> Vec<usize> {
+        let mut out = vec![];
+        let mut pos = 12;
+        while pos + 8 <= bytes.len() {
+            let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
+            pos += 8 + len as usize;
+            out.push(pos);
+        }
+        out
+    }
+
+    #[test]
+    fn log_files_are_created_owner_only_and_appended_after_the_last_complete_record() {
+        let dir = std::env::temp_dir().join(format!("softarm-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("a.log");
+        // An existing file with a looser mode is tightened.
+        std::fs::write(&path, b"old").expect("old file");
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).expect("chmod");
+        let (bytes, recs) = mixed_log();
+        create_log_file(&path).expect("create").write_all(&bytes[..bytes.len() - 5]).expect("write");
+        let mode = std::fs::metadata(&path).expect("meta").permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+        // Cut by a crash inside the last record: appending drops it and continues.
+        let (f, n) = append_log_file(&path).expect("append");
+        assert_eq!(n, recs.len() as u64); // header + all but the cut one
+        let mut w = LogWriter::resume(BufWriter::new(f), n);
+        w.write(&recs[11]).expect("write");
+        w.flush().expect("flush");
+        drop(w);
+        let log = read_log(&path).expect("read");
+        assert!(!log.tail_cut);
+        assert_eq!(log.records, recs);
+        assert!(append_log_file(&dir.join("missing.log")).is_err());
+        std::fs::write(&path, b"not a log at all").expect("write");
+        assert!(append_log_file(&path).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(cases(100_000)))]
+        /// Random bytes, and a valid log with random bytes flipped, cut, or both (also with
+        /// the frame's checksum recomputed, so that the decoder itself sees corrupt payloads):
+        /// the reader never panics, and reads exactly the complete intact records before the
+        /// first damage, saying whether the tail was cut.
+        #[test]
+        fn random_and_mutated_logs_read_up_to_the_last_complete_record(
+            random in proptest::collection::vec(any::<u8>(), 0..64),
+            flips in proptest::collection::vec((any::<usize>(), 1u8..=255), 0..4),
+            cut in any::<usize>(),
+            fix_crc in any::<bool>(),
+            with_magic in any::<bool>(),
+        ) {
+            // Pure noise (with or without a valid magic and version): never a panic.
+            let mut noise = if with_magic { log_bytes(0)[..12].to_vec() } else { vec![] };
+            noise.extend_from_slice(&random);
+            let _ = parse_log(&noise);
+
+            let (full, recs) = mixed_log();
+            let bounds = boundaries(&full);
+            let mut bytes = full.clone();
+            let mut first_damage = usize::MAX;
+            for (at, x) in &flips {
+                let i = 12 + at % (bytes.len() - 12);
+                bytes[i] ^= x;
+                first_damage = first_damage.min(i);
+            }
+            let cut = 12 + cut % (bytes.len() - 11);
+            bytes.truncate(cut);
+            if fix_crc {
+                // Recompute every frame's CRC that still fits, so damage reaches the decoder.
+                let mut pos = 12;
+                while pos + 8 <= bytes.len() {
+                    let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]) as usize;
+                    if len > bytes.len() - pos - 8 { break; }
+                    let crc = crc32fast::hash(&bytes[pos + 8..pos + 8 + len]).to_le_bytes();
+                    bytes[pos + 4..pos + 8].copy_from_slice(&crc);
+                    pos += 8 + len;
+                }
+            }
+            match parse_log(&bytes) {
+                Ok(log) => {
+                    // Records intact before the first damage and the cut must all be read, in order.
+                    let intact = bounds.iter().filter(|b| **b <= cut.min(first_damage)).count();
+                    let read = log.records.len() + 1;
+                    if !fix_crc {
+                        prop_assert!(read >= intact.min(bounds.len()), "read {read}, intact {intact}");
+                    }
+                    for (a, b) in log.records.iter().zip(&recs).take(intact.saturating_sub(1)) {
+                        prop_assert_eq!(a, b);
+                    }
+                    let undamaged = flips.is_empty() || flips.iter().all(|(_, x)| *x == 0);
+                    if undamaged {
+                        prop_assert_eq!(log.tail_cut, !bounds.contains(&cut));
+                        prop_assert_eq!(read, intact);
+                    }
+                }
+                // Only a damaged header (or magic/version) may refuse the file.
+                Err(_) => prop_assert!(first_damage < bounds[0] || cut < bounds[0]),
+            }
+        }
     }
 }

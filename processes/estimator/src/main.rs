@@ -2,13 +2,18 @@
 //! between the camera (`softarm/marker`) and the smc (`softarm/state`).
 
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
 use softarm::estimate::Estimator;
+use softarm::estimate::guard::{MarkerFault, MarkerGuard};
 use softarm::msg::{MarkerSample, StateEstimate};
+use softarm::pipeline::watchdog::Watchdog;
 use softarm::pipeline::{self, CommonArgs, RunSetup};
 use softarm::services::{MarkerService, StateService};
+
+mod watchdog;
 
 /// The tip estimator: fuses the marker frames of softarm/marker and publishes the tip state on
 /// softarm/state, valid at the capture time of the last accepted frame (the smc extrapolates it
@@ -16,11 +21,21 @@ use softarm::services::{MarkerService, StateService};
 ///
 /// Lockstep: one estimate per tick, when the camera's "tick complete" sample arrives; exits
 /// after the last tick. Real time: one estimate per marker sample, until SIGINT/SIGTERM.
+///
+/// Every marker passes a guard first (non-finite values, positions outside the workspace,
+/// stamps from the future or too old, repeated or reordered frames and, in real time, a frozen
+/// camera are refused and counted). Watchdog (real time): when no good frame came for
+/// --frame-timeout-ms, it publishes its last estimate flagged stale, not extrapolated, at each
+/// missed deadline and marker until a good frame arrives; each outage is logged once.
 #[derive(Debug, Parser)]
 #[command(name = "estimator", version, about, long_about)]
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    /// Time without a good camera frame after which the estimate is published stale (real
+    /// time), ms (frames come every 8.3 ms at 120 Hz).
+    #[arg(long, default_value_t = 15, value_name = "MS")]
+    frame_timeout_ms: u64,
 }
 
 fn main() -> ExitCode {
@@ -32,6 +47,18 @@ fn run() -> anyhow::Result<()> {
     let setup = RunSetup::load("estimator", &cli.common).context("loading the run's settings")?;
     let start = setup.start_estimate().context("computing the start pose")?;
     let mut estimator = Estimator::new(setup.control.tip_filter.clone());
+    // Frozen-camera detection in real time only: a noise-free simulated camera repeats values.
+    let mut guard = MarkerGuard::for_arm(
+        setup.params.arm.sections,
+        setup.params.arm.section_natural_length_m,
+        setup.control.tip_filter.stale_after_s,
+        (!setup.clock.is_lockstep()).then_some(3),
+    );
+    let mut dog = Watchdog::new(
+        "softarm/marker",
+        Duration::from_millis(cli.frame_timeout_ms.max(1)),
+    );
+    let timeout = dog.timeout();
     let bus = setup.bus()?;
     let markers = bus.open_receiver::<MarkerService>()?;
     let state = bus.open_sender::<StateService>()?;
@@ -42,36 +69,49 @@ fn run() -> anyhow::Result<()> {
     let mut fused: Option<(MarkerSample, u64)> = None;
     let mut rejected = false;
     let mut seq = 0u64;
-    let mut on_marker = |m: MarkerSample| -> pipeline::Result<bool> {
-        let received_ns = if lockstep {
-            m.t_ns
-        } else {
-            pipeline::monotonic_ns()
+    // `None`: the frame deadline passed (real time).
+    let mut on_marker = |input: Option<MarkerSample>| -> pipeline::Result<bool> {
+        let received_ns = match input {
+            Some(m) if lockstep => m.t_ns,
+            _ => pipeline::monotonic_ns(),
         };
-        if m.is_valid() {
-            let outcome = estimator.on_frame(
-                clock.secs(received_ns),
-                clock.secs(m.t_capture_ns),
-                m.position(),
-                m.velocity(),
-            );
-            rejected = !outcome.is_accepted();
-            if outcome.is_accepted() {
-                fused = Some((m, received_ns));
+        if let Some(m) = input {
+            let checked = m.is_valid().then(|| guard.check(&m, received_ns));
+            if let Some(Err(fault)) = checked
+                && guard.count(fault) == 1
+            {
+                tracing::warn!(fault = fault.name(), "marker refused (further ones are counted)");
+            }
+            if let Some(Ok(())) = checked {
+                let outcome = estimator.on_frame(
+                    clock.secs(received_ns),
+                    clock.secs(m.t_capture_ns),
+                    m.position(),
+                    m.velocity(),
+                );
+                rejected = !outcome.is_accepted();
+                if outcome.is_accepted() {
+                    fused = Some((m, received_ns));
+                    dog.feed(received_ns);
+                }
+            }
+            if lockstep && !m.completes_tick() {
+                return Ok(false);
             }
         }
-        if lockstep && !m.completes_tick() {
+        let silent = !lockstep && dog.check(received_ns);
+        if input.is_none() && !silent {
             return Ok(false);
         }
         let t_now = clock.secs(received_ns);
         let tip = estimator.latest().unwrap_or(start);
         let published_ns = if lockstep {
-            m.t_ns
+            received_ns
         } else {
             pipeline::monotonic_ns()
         };
         let mut flags = 0;
-        if estimator.latest().is_none() || estimator.is_stale(t_now) {
+        if silent || estimator.latest().is_none() || estimator.is_stale(t_now) {
             flags |= StateEstimate::FLAG_STALE;
         }
         if rejected {
@@ -93,10 +133,31 @@ fn run() -> anyhow::Result<()> {
             ..StateEstimate::default()
         })?;
         seq += 1;
-        Ok(lockstep && setup.plan.tick_of_ns(m.t_ns) >= setup.plan.last_tick)
+        Ok(lockstep
+            && input.is_some_and(|m| setup.plan.tick_of_ns(m.t_ns) >= setup.plan.last_tick))
     };
-    pipeline::wait_for(&markers, &|| "the next marker".into(), &mut on_marker)?;
+    if lockstep {
+        pipeline::wait_for(&markers, &|| "the next marker".into(), |m| {
+            on_marker(Some(m))
+        })?;
+    } else {
+        watchdog::run_realtime(&markers, timeout, &mut on_marker)?;
+    }
     let (accepted, rejected) = estimator.counts();
-    tracing::info!(accepted, rejected, published = seq, "estimator stopped");
+    let refused: Vec<_> = MarkerFault::ALL
+        .iter()
+        .zip(guard.counts())
+        .filter(|(_, n)| *n > 0)
+        .map(|(f, n)| format!("{}: {n}", f.name()))
+        .collect();
+    tracing::info!(
+        accepted,
+        rejected,
+        refused = ?refused,
+        camera_restarts = guard.camera_restarts(),
+        watchdog_events = dog.events(),
+        published = seq,
+        "estimator stopped"
+    );
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! `softarm-launch`: starts the pipeline's processes in dependency order, waits for each
-//! `READY` line, supervises them, stops them (pressure-io last), removes the run's
-//! shared-memory files and prints the run's error table and latency summary. The script
+//! `READY` line, supervises them, restarts crashed ones (real time), stops them (the recorder
+//! last), removes the run's shared-memory files and prints the run's error table and latency summary. The script
 //! `launch/softarm-launch` builds and runs it; `launch/README.md` is its manual.
 
 use std::io::{BufRead, BufReader};
@@ -16,6 +16,9 @@ use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
 
+mod restart;
+use restart::MAX_RESTARTS;
+
 /// What runs simulated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Profile {
@@ -26,10 +29,13 @@ enum Profile {
 }
 
 /// Starts the softarm pipeline (recorder, rig-sim, pressure-io, feedforward, smc, estimator,
-/// camera, in this order, each once the previous printed READY), supervises it, stops it at
-/// the end of the run or on Ctrl-C (pressure-io last, after it went to safe pressures), removes
-/// the run's shared-memory files and prints the scenario's error table and the latency summary
-/// from the recorder's log. Exits non-zero if any stage failed.
+/// camera, in this order, each once the previous printed READY, printing each pid), supervises
+/// it (real time: a stage that exits early is restarted, up to 3 times, the recorder
+/// appending to its log), stops it at the end of the run or on Ctrl-C (the control chain
+/// first, then pressure-io after it went to safe pressures, rig-sim, and the recorder last),
+/// removes the run's shared-memory files and prints the scenario's error table and the
+/// latency summary from the recorder's log. Exits non-zero if any stage failed and was not
+/// recovered by a restart.
 #[derive(Debug, Parser)]
 #[command(name = "softarm-launch", version, about, long_about)]
 struct Cli {
@@ -85,9 +91,6 @@ struct Stage {
     restarts: u32,
     restartable: bool,
 }
-
-/// How often a crashed stage is restarted at most (real time, where the profile allows).
-const MAX_RESTARTS: u32 = 3;
 
 /// Time a stage gets to exit after SIGTERM before SIGKILL.
 const STOP_GRACE: Duration = Duration::from_secs(5);
@@ -258,14 +261,14 @@ fn run() -> anyhow::Result<bool> {
     } else {
         PathBuf::from(&cli.camera)
     };
-    let order: [(&'static str, PathBuf, bool); 7] = [
-        ("recorder", bin_dir.join("recorder"), false),
-        ("rig-sim", bin_dir.join("rig-sim"), false),
-        ("pressure-io", bin_dir.join("pressure-io"), false),
-        ("feedforward", bin_dir.join("feedforward"), true),
-        ("smc", bin_dir.join("smc"), false),
-        ("estimator", bin_dir.join("estimator"), true),
-        ("camera", camera, true),
+    let order: [(&'static str, PathBuf); 7] = [
+        ("recorder", bin_dir.join("recorder")),
+        ("rig-sim", bin_dir.join("rig-sim")),
+        ("pressure-io", bin_dir.join("pressure-io")),
+        ("feedforward", bin_dir.join("feedforward")),
+        ("smc", bin_dir.join("smc")),
+        ("estimator", bin_dir.join("estimator")),
+        ("camera", camera),
     ];
     println!(
         "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}",
@@ -281,21 +284,24 @@ fn run() -> anyhow::Result<bool> {
     let mut stages: Vec<Stage> = Vec::new();
     let mut failed = false;
     let started = Instant::now();
-    for (name, program, restartable) in order {
+    for (name, program) in order {
         let mut args = common.clone();
         if name == "recorder" {
             args.extend(["--log".into(), log.display().to_string()]);
         }
         match spawn(&program, &args, &env, name, timeout) {
-            Ok(child) => stages.push(Stage {
-                name,
-                program,
-                args,
-                child,
-                status: None,
-                restarts: 0,
-                restartable: restartable && !cli.lockstep,
-            }),
+            Ok(child) => {
+                println!("softarm-launch: started {name} (pid {})", child.id());
+                stages.push(Stage {
+                    name,
+                    program,
+                    args,
+                    child,
+                    status: None,
+                    restarts: 0,
+                    restartable: restart::restartable(name, cli.lockstep),
+                });
+            }
             Err(e) => {
                 eprintln!("softarm-launch: {e:#}");
                 failed = true;
@@ -321,15 +327,20 @@ fn run() -> anyhow::Result<bool> {
                 continue;
             }
             eprintln!("softarm-launch: stage {} exited: {status}", s.name);
-            failed = true;
             if s.restartable && s.restarts < MAX_RESTARTS {
                 s.restarts += 1;
                 eprintln!(
                     "softarm-launch: restarting {} ({}/{MAX_RESTARTS})",
                     s.name, s.restarts
                 );
+                s.args = restart::restart_args(s.name, &s.args);
                 match spawn(&s.program, &s.args, &env, s.name, timeout) {
                     Ok(child) => {
+                        println!(
+                            "softarm-launch: restarted {} (pid {})",
+                            s.name,
+                            child.id()
+                        );
                         s.child = child;
                         s.status = None;
                         all_done = false;
@@ -338,6 +349,7 @@ fn run() -> anyhow::Result<bool> {
                     Err(e) => eprintln!("softarm-launch: {e:#}"),
                 }
             }
+            failed = true;
             abort = true;
             break;
         }
@@ -350,16 +362,16 @@ fn run() -> anyhow::Result<bool> {
     if pipeline::stop_requested() {
         eprintln!("softarm-launch: interrupted: stopping the pipeline");
     }
-    // Stop: the control chain first, so pressure-io sees its commands stop and goes to safe
-    // pressures (its deadline is 50 ms) while the recorder still records; then the rest, and
-    // pressure-io last.
-    for name in ["camera", "estimator", "smc", "feedforward"] {
+    // Stop (restart.rs): the control chain first, so pressure-io sees its commands stop and
+    // goes to safe pressures (its deadline is 10 ms) while the recorder still records; then
+    // pressure-io, rig-sim, and the recorder last.
+    for name in restart::STOP_FIRST {
         if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
             stop(s);
         }
     }
     std::thread::sleep(Duration::from_millis(150));
-    for name in ["rig-sim", "recorder", "pressure-io"] {
+    for name in restart::STOP_LAST {
         if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
             stop(s);
         }
@@ -374,6 +386,17 @@ fn run() -> anyhow::Result<bool> {
             }
             None => failed = true,
         }
+    }
+    let restarted: Vec<String> = stages
+        .iter()
+        .filter(|s| s.restarts > 0)
+        .map(|s| format!("{} {}", s.name, s.restarts))
+        .collect();
+    if !restarted.is_empty() {
+        println!(
+            "softarm-launch: stages restarted after a crash: {}",
+            restarted.join(", ")
+        );
     }
     let removed = cleanup_prefix(&prefix)?;
     let left = files_of_prefix(&prefix)?;

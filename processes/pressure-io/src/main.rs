@@ -11,6 +11,9 @@ use softarm::msg::{AppliedPressure, CHAMBERS, PressureCommand};
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
 use softarm::services::{AppliedService, CommandService, Sender};
 
+mod watchdog;
+use watchdog::{CommandWatch, Verdict};
+
 /// The actuator backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Backend {
@@ -24,10 +27,12 @@ enum Backend {
 /// (launch/arm.toml), counts the clamped chambers, writes the pressures to the backend and
 /// publishes them on softarm/applied.
 ///
-/// Safe state: when no command has arrived for --command-timeout-ms (real time), and on
-/// SIGINT/SIGTERM before exiting, it writes the safe pressures (--safe: hold the last valid
-/// command, or a fixed pressure) flagged "safe state". Lockstep: one applied sample per
-/// command; exits after the last tick.
+/// Safe state (real time): it starts in it, and writes the safe pressures (--safe: hold the
+/// last valid command, or a fixed pressure) flagged "safe state" when no command has arrived
+/// for --command-timeout-ms, when a command is non-finite, stale (stamped more than the
+/// timeout before or after now) or a safe command of the smc, and on SIGINT/SIGTERM before
+/// exiting. Each outage is logged once with its cause and counted. Lockstep: one applied
+/// sample per command (a NaN is clamped to p_min); exits after the last tick.
 #[derive(Debug, Parser)]
 #[command(name = "pressure-io", version, about, long_about)]
 struct Cli {
@@ -40,8 +45,9 @@ struct Cli {
     /// (clamped to the limits).
     #[arg(long, default_value = "hold", value_name = "hold|PA")]
     safe: String,
-    /// Time without a command after which the safe pressures are written (real time), ms.
-    #[arg(long, default_value_t = 50, value_name = "MS")]
+    /// Time without a good command after which the safe pressures are written (real time),
+    /// ms; also the largest age of a command written.
+    #[arg(long, default_value_t = 10, value_name = "MS")]
     command_timeout_ms: u64,
 }
 
@@ -61,19 +67,7 @@ impl Io {
     /// Clamps and writes one command; `now_ns` stamps the write.
     fn write(&mut self, c: &PressureCommand, now_ns: u64) -> pipeline::Result<()> {
         let mut pressures = c.pressures_pa;
-        let mut clamped = 0u32;
-        for p in &mut pressures {
-            // A non-finite command is clamped to p_min (NaN fails both comparisons).
-            let v = if p.is_nan() {
-                self.p_min
-            } else {
-                p.clamp(self.p_min, self.p_max)
-            };
-            if v.to_bits() != p.to_bits() {
-                clamped += 1;
-            }
-            *p = v;
-        }
+        let clamped = watchdog::clamp(&mut pressures, self.p_min, self.p_max);
         self.clamps += u64::from(clamped);
         self.last_valid = Some(pressures);
         self.safe = false;
@@ -103,7 +97,7 @@ impl Io {
             (None, None) => return Ok(()),
         };
         if !self.safe {
-            tracing::warn!(?pressures, "commands stopped: safe pressures");
+            tracing::info!(?pressures, "safe pressures written");
         }
         self.safe = true;
         self.publish(AppliedPressure {
@@ -157,6 +151,7 @@ fn run() -> anyhow::Result<()> {
         clamps: 0,
         safe: false,
     };
+    let mut watch = CommandWatch::new(Duration::from_millis(cli.command_timeout_ms.max(1)));
     pipeline::ready(setup.name);
     let result = match setup.clock {
         Clock::Lockstep(plan) => {
@@ -166,7 +161,7 @@ fn run() -> anyhow::Result<()> {
             })
             .map(|_| ())
         }
-        Clock::Realtime { .. } => realtime(&commands, &mut io, cli.command_timeout_ms),
+        Clock::Realtime { .. } => realtime(&commands, &mut io, &mut watch),
     };
     // Stopped by a signal, an error or the end of a real-time run: leave the actuators safe.
     // (A completed lockstep run ends on its last command.)
@@ -176,6 +171,7 @@ fn run() -> anyhow::Result<()> {
     tracing::info!(
         written = io.seq,
         clamped_chambers = io.clamps,
+        watchdog_events = watch.events(),
         "pressure-io stopped"
     );
     result?;
@@ -185,22 +181,28 @@ fn run() -> anyhow::Result<()> {
 fn realtime(
     commands: &softarm::services::Receiver<CommandService>,
     io: &mut Io,
-    timeout_ms: u64,
+    watch: &mut CommandWatch,
 ) -> pipeline::Result<()> {
     let waitset = pipeline::waitset()?;
     let guard = waitset
-        .attach_deadline(
-            commands.listener(),
-            Duration::from_millis(timeout_ms.max(1)),
-        )
+        .attach_deadline(commands.listener(), watch.timeout())
         .map_err(pipeline::attach_error("softarm/command"))?;
+    // Start (and restart after a crash) in the safe state: a fixed safe pressure is written
+    // at once; `hold` writes nothing until a command arrives (the valves hold what they have).
+    tracing::info!("starting in the safe state");
+    io.safe = true;
+    io.go_safe(pipeline::monotonic_ns())?;
     pipeline::run_waitset(&waitset, |id| {
         if id.has_event_from(&guard) {
             commands.drain_notifications()?;
             while let Some(c) = commands.try_receive()? {
-                io.write(&c, pipeline::monotonic_ns())?;
+                let now = pipeline::monotonic_ns();
+                match watch.judge(&c, now) {
+                    Verdict::Write => io.write(&c, now)?,
+                    Verdict::Safe(_) => io.go_safe(now)?,
+                }
             }
-        } else if id.has_missed_deadline(&guard) {
+        } else if id.has_missed_deadline(&guard) && watch.on_deadline(pipeline::monotonic_ns()) {
             io.go_safe(pipeline::monotonic_ns())?;
         }
         Ok(true)

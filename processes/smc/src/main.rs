@@ -13,6 +13,9 @@ use softarm::pipeline::{self, Clock, CommonArgs, PipelineError, RunSetup, conver
 use softarm::scenario::ControllerMode;
 use softarm::services::{CommandService, Sender, SetpointService, StateService};
 
+mod watchdog;
+use watchdog::StateWatch;
+
 /// The sliding mode controller: per control tick, the latest tip estimate (softarm/state,
 /// extrapolated to the tick) and the tick's setpoint (softarm/setpoint) give one pressure
 /// command on softarm/command, carrying the estimate's per-hop stamps.
@@ -20,12 +23,19 @@ use softarm::services::{CommandService, Sender, SetpointService, StateService};
 /// Lockstep: for k = 0..=last it waits until it holds the setpoint of t_k and the estimate of
 /// tick k, then commands; exits after the last tick. Real time: commands on its timer at the
 /// control rate (launch/control.toml) and at once when a new estimate arrives, with the newest
-/// setpoint not later than now; silent until it has both an estimate and a setpoint.
+/// setpoint not later than now; silent until it has both an estimate and a setpoint. Its
+/// watchdog (real time): when no usable estimate came for --state-timeout-ms, or one is stale
+/// or non-finite, it sends safe commands (flag SAFE) at every tick until a fresh estimate
+/// arrives; each outage is logged once and counted. Non-finite setpoints are dropped.
 #[derive(Debug, Parser)]
 #[command(name = "smc", version, about, long_about)]
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    /// Time without a usable state estimate after which safe commands are sent (real time),
+    /// ms (the camera's frames come every 8.3 ms at 120 Hz).
+    #[arg(long, default_value_t = 15, value_name = "MS")]
+    state_timeout_ms: u64,
 }
 
 /// The controller and its output.
@@ -141,8 +151,9 @@ fn run() -> anyhow::Result<()> {
     let timer = waitset
         .attach_interval(Duration::from_nanos(plan.dt_ns))
         .map_err(pipeline::attach_error("the control timer"))?;
+    let mut watch = StateWatch::new(Duration::from_millis(cli.state_timeout_ms.max(1)));
     let state_guard = waitset
-        .attach_notification(states.listener())
+        .attach_deadline(states.listener(), watch.timeout())
         .map_err(pipeline::attach_error("softarm/state"))?;
     let sp_guard = waitset
         .attach_notification(setpoints.listener())
@@ -154,20 +165,37 @@ fn run() -> anyhow::Result<()> {
         if id.has_event_from(&sp_guard) {
             setpoints.drain_notifications()?;
             while let Some(sp) = setpoints.try_receive()? {
-                held.insert(sp.t_setpoint_ns, sp);
+                if watch.setpoint_ok(&sp) {
+                    held.insert(sp.t_setpoint_ns, sp);
+                }
             }
         }
         if id.has_event_from(&state_guard) {
             states.drain_notifications()?;
             if let Some(s) = states.latest()? {
-                latest = Some((s, pipeline::monotonic_ns()));
+                let now = pipeline::monotonic_ns();
+                if watch.judge(&s, now) {
+                    latest = Some((s, now));
+                }
                 fire = true;
             }
+        } else if id.has_missed_deadline(&state_guard) {
+            watch.on_deadline(pipeline::monotonic_ns());
         }
         if !fire {
             return Ok(true);
         }
         let now = pipeline::monotonic_ns();
+        if watch.is_tripped() {
+            // Keep only the newest setpoint not later than now (and the later ones).
+            if let Some((&t_sp, _)) = held.range(..=now).next_back() {
+                held = held.split_off(&t_sp);
+            }
+            let sp = held.values().next().filter(|sp| sp.t_setpoint_ns <= now);
+            stage.out.send(watchdog::safe_command(stage.seq, now, sp))?;
+            stage.seq += 1;
+            return Ok(true);
+        }
         // The newest setpoint not later than now; older ones are dropped.
         let Some((&t_sp, _)) = held.range(..=now).next_back() else {
             return Ok(true);
@@ -183,5 +211,11 @@ fn run() -> anyhow::Result<()> {
         last_tick_ns = Some(now);
         Ok(true)
     })?;
+    tracing::info!(
+        commands = stage.seq,
+        watchdog_events = watch.events(),
+        dropped_setpoints = watch.bad_setpoints(),
+        "smc stopped"
+    );
     Ok(())
 }
