@@ -489,4 +489,181 @@ mod tests {
         .unwrap_err();
         assert!(e.to_string().contains("arm.chamber_angles_deg"), "{e}");
     }
+
+    // --- Issue 7, item 3: every settings file refuses unknown keys, wrong types and
+    // out-of-range values with the file, the key and the allowed range; random mutations
+    // never panic. ---
+
+    use crate::control::{ControlConfig, DEFAULT_CONTROL_TOML};
+    use crate::scenario::Scenario;
+
+    const REACH_TOML: &str = include_str!("../../launch/scenarios/reach.toml");
+
+    fn replaced(text: &str, from: &str, to: &str) -> String {
+        assert!(text.contains(from), "fixture text `{from}` not found");
+        text.replacen(from, to, 1)
+    }
+
+    fn control(from: &str, to: &str) -> String {
+        ControlConfig::from_toml_str(&replaced(DEFAULT_CONTROL_TOML, from, to), Path::new("c.toml"))
+            .map(|_| ())
+            .unwrap_err()
+            .to_string()
+    }
+
+    fn scenario(from: &str, to: &str) -> String {
+        Scenario::from_toml_str(&replaced(REACH_TOML, from, to), Path::new("s.toml"))
+            .map(|_| ())
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn arm_file_errors_name_the_file_key_and_range() {
+        let e = with_replaced("mass_kg = 2.5", "mass_kg = \"heavy\"").unwrap_err().to_string();
+        assert!(e.contains("t.toml") && e.contains("mass_kg"), "{e}");
+        let e = with_replaced("lag_s = 0.03", "lag_s = -0.03").unwrap_err().to_string();
+        assert!(e.contains("t.toml") && e.contains("actuator.lag_s") && e.contains("must be"), "{e}");
+        let e = with_replaced("[camera]\n", "[camera]\nframe_rate = 1\n").unwrap_err().to_string();
+        assert!(e.contains("t.toml") && e.contains("frame_rate"), "{e}");
+        let e = with_replaced("rate_hz = 120.0", "rate_hz = nan").unwrap_err().to_string();
+        assert!(e.contains("t.toml") && e.contains("camera.rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn control_file_errors_name_the_file_key_and_range() {
+        let e = control("[tip_filter]\n", "[tip_filter]\ngain = 2\n");
+        assert!(e.contains("c.toml") && e.contains("gain"), "{e}");
+        let e = control("rate_hz = 1000.0", "rate_hz = \"fast\"");
+        assert!(e.contains("c.toml") && e.contains("rate_hz"), "{e}");
+        let e = control("rate_hz = 1000.0", "rate_hz = 1e9");
+        assert!(e.contains("c.toml") && e.contains("control.rate_hz") && e.contains("20000"), "{e}");
+        let e = control("stale_after_s = 0.1", "stale_after_s = 100.0");
+        assert!(e.contains("c.toml") && e.contains("stale_after_s") && e.contains("must be"), "{e}");
+    }
+
+    #[test]
+    fn scenario_file_errors_name_the_file_key_and_range() {
+        let e = scenario("seed = 7", "seed = 7\nspeed = 3");
+        assert!(e.contains("s.toml") && e.contains("speed"), "{e}");
+        let e = scenario("seed = 7", "seed = \"seven\"");
+        assert!(e.contains("s.toml") && e.contains("seed"), "{e}");
+        let e = scenario("duration_s = 2.0", "duration_s = -2.0");
+        assert!(e.contains("s.toml") && e.contains("duration_s") && e.contains("must be"), "{e}");
+    }
+
+    /// `PROPTEST_CASES` if set, else `default`.
+    fn cases(default: u32) -> u32 {
+        std::env::var("PROPTEST_CASES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    }
+
+    /// A mutation of a settings file's text.
+    #[derive(Debug, Clone)]
+    enum Mutation {
+        /// Replace the n-th number by this text.
+        Number(usize, &'static str),
+        /// Overwrite the byte at this position.
+        Byte(usize, u8),
+        /// Delete a range of bytes.
+        Delete(usize, usize),
+        /// Insert a line with an unknown key after the n-th line.
+        UnknownKey(usize),
+    }
+
+    const ODD_VALUES: [&str; 14] = [
+        "nan", "inf", "-inf", "1e308", "-1e308", "0", "-1", "1e-320", "\"text\"", "[1, 2]",
+        "true", "{ a = 1 }", "18446744073709551616", "",
+    ];
+
+    fn mutation() -> impl proptest::strategy::Strategy<Value = Mutation> {
+        use proptest::prelude::*;
+        prop_oneof![
+            (any::<usize>(), proptest::sample::select(&ODD_VALUES[..])).prop_map(|(n, v)| Mutation::Number(n, v)),
+            (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Mutation::Byte(i, b)),
+            (any::<usize>(), 1usize..40).prop_map(|(i, n)| Mutation::Delete(i, n)),
+            any::<usize>().prop_map(Mutation::UnknownKey),
+        ]
+    }
+
+    fn apply(text: &str, m: &Mutation) -> String {
+        let mut bytes = text.as_bytes().to_vec();
+        if bytes.is_empty() {
+            return String::new();
+        }
+        match m {
+            Mutation::Number(n, v) => {
+                // Numbers: maximal runs of digits (with sign, point, exponent) after `= ` or `[`.
+                let re: Vec<(usize, usize)> = {
+                    let mut spans = vec![];
+                    let b = text.as_bytes();
+                    let mut i = 0;
+                    while i < b.len() {
+                        if b[i].is_ascii_digit() && (i == 0 || !b[i - 1].is_ascii_alphanumeric() && b[i - 1] != b'_') {
+                            let start = if i > 0 && b[i - 1] == b'-' { i - 1 } else { i };
+                            let mut j = i;
+                            while j < b.len() && (b[j].is_ascii_digit() || b"._eE+-".contains(&b[j])) {
+                                j += 1;
+                            }
+                            spans.push((start, j));
+                            i = j;
+                        } else {
+                            i += 1;
+                        }
+                    }
+                    spans
+                };
+                if let Some(&(a, b)) = re.get(n % re.len().max(1)) {
+                    bytes.splice(a..b, v.bytes());
+                }
+            }
+            Mutation::Byte(i, b) => {
+                let i = i % bytes.len();
+                bytes[i] = *b;
+            }
+            Mutation::Delete(i, n) => {
+                let i = i % bytes.len();
+                let j = (i + n).min(bytes.len());
+                bytes.drain(i..j);
+            }
+            Mutation::UnknownKey(n) => {
+                let lines: Vec<usize> = bytes.iter().enumerate().filter(|(_, c)| **c == b'\n').map(|(i, _)| i).collect();
+                if let Some(&at) = lines.get(n % lines.len().max(1)) {
+                    bytes.splice(at + 1..at + 1, b"surely_unknown_key = 1\n".iter().copied());
+                }
+            }
+        }
+        // Invalid UTF-8 is what a user's editor may write too: read it lossily, as a file
+        // that fails to decode would be refused before parsing anyway.
+        String::from_utf8_lossy(&bytes).into_owned()
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(cases(100_000)))]
+        /// Random mutations of launch/arm.toml, launch/control.toml and a scenario file: the
+        /// reader never panics; it gives a value that passes validation again, or an error
+        /// that names the file.
+        #[test]
+        fn mutated_settings_files_give_a_valid_value_or_an_error_naming_the_file(
+            which in 0usize..3,
+            muts in proptest::collection::vec(mutation(), 1..4),
+        ) {
+            let base = [DEFAULT_ARM_TOML, DEFAULT_CONTROL_TOML, REACH_TOML][which];
+            let mut text = base.to_string();
+            for m in &muts {
+                text = apply(&text, m);
+            }
+            let path = Path::new("mutated.toml");
+            let result = match which {
+                0 => Params::from_toml_str(&text, path).and_then(|p| p.validate(path)).map_err(|e| e.to_string()),
+                1 => ControlConfig::from_toml_str(&text, path).map(|_| ()).map_err(|e| e.to_string()),
+                _ => Scenario::from_toml_str(&text, path).map(|_| ()).map_err(|e| e.to_string()),
+            };
+            if let Err(msg) = result {
+                proptest::prop_assert!(msg.contains("mutated.toml"), "{}", msg);
+            }
+        }
+    }
 }

@@ -201,6 +201,11 @@ impl<W: Write> LogWriter<W> {
         self.records
     }
 
+    /// The output the records go to.
+    pub fn get_ref(&self) -> &W {
+        &self.out
+    }
+
     /// A writer continuing a log on `out`, positioned after its last complete record, which
     /// holds `records` records already (see [`append_log_file`]).
     pub fn resume(out: W, records: u64) -> Self {

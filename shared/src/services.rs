@@ -536,6 +536,8 @@ impl Bus {
                 prefix: cfg.prefix().to_string(),
                 source,
             })?;
+        // iceoryx2 creates its global management segment world-writable: restrict it.
+        restrict_to_owner(cfg.prefix());
         Ok(Self {
             node,
             prefix: cfg.prefix().to_string(),
@@ -845,6 +847,32 @@ impl<S: ServiceSpec> Receiver<S> {
     /// Samples lost, received and publisher restarts seen so far.
     pub fn loss(&self) -> LossCounter {
         self.loss.get()
+    }
+}
+
+/// Removes the group and other permission bits of every file of `prefix` in `/dev/shm` that
+/// has them. iceoryx2 0.10 creates its shared memory and files with mode 0600 (0400 for
+/// static service descriptions) except the per-prefix global management segment
+/// `<prefix>iox2_..._node....global_mgmt`, which it creates with global access (0666,
+/// `iceoryx2/src/node/global_management_segment.rs`, `.enable_global_access(true)`; no
+/// setting of its `Config` changes that). Every process of a run is the same user, so 0600
+/// changes nothing for them. Best effort: a file removed meanwhile is skipped.
+pub fn restrict_to_owner(prefix: &str) {
+    use std::os::unix::fs::PermissionsExt as _;
+    let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
+        return;
+    };
+    for e in entries.flatten() {
+        if !e.file_name().to_string_lossy().starts_with(prefix) {
+            continue;
+        }
+        if let Ok(m) = e.metadata()
+            && m.is_file()
+            && m.permissions().mode() & 0o077 != 0
+        {
+            let mode = m.permissions().mode() & 0o700;
+            let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(mode));
+        }
     }
 }
 

@@ -224,6 +224,16 @@ impl Run {
             .collect()
     }
 
+    /// The process id of the (last started) child `name`.
+    pub fn pid(&self, name: &str) -> u32 {
+        self.stages
+            .iter()
+            .rev()
+            .find(|s| s.name == name)
+            .map(|s| s.child.id())
+            .unwrap_or_else(|| panic!("no stage {name}"))
+    }
+
     /// The stderr of `name`.
     pub fn stderr(&self, name: &str) -> String {
         std::fs::read_to_string(self.dir.join(format!("{name}.err"))).unwrap_or_default()

@@ -34,7 +34,7 @@ struct Cli {
     common: CommonArgs,
     /// Time without a good camera frame after which the estimate is published stale (real
     /// time), ms (frames come every 8.3 ms at 120 Hz).
-    #[arg(long, default_value_t = 15, value_name = "MS")]
+    #[arg(long, default_value_t = 12, value_name = "MS")]
     frame_timeout_ms: u64,
 }
 

@@ -25,7 +25,9 @@ use softarm::sim::Sensing;
 ///
 /// Lockstep: exits once the rig state and the applied pressure of the last tick are recorded.
 /// Real time: until SIGINT/SIGTERM. Start it first: samples published before it connects are
-/// not recorded.
+/// not recorded. The log is created with mode 0600 and flushed every 100 ms, so a recorder
+/// killed with SIGKILL leaves a log readable up to its last complete record; --append (the
+/// launcher's restart) continues such a log after that record.
 #[derive(Debug, Parser)]
 #[command(name = "recorder", version, about, long_about)]
 struct Cli {
@@ -34,7 +36,14 @@ struct Cli {
     /// The log file to write.
     #[arg(long, value_name = "FILE", default_value = "softarm-run.log")]
     log: PathBuf,
+    /// Continue an existing log (after a crash) instead of starting a new one: drop its
+    /// incomplete tail and append; a missing file is started new.
+    #[arg(long)]
+    append: bool,
 }
+
+/// How often the log is flushed to the file (what a SIGKILL can lose at most).
+const FLUSH_PERIOD: Duration = Duration::from_millis(100);
 
 type Writer = LogWriter<BufWriter<File>>;
 
@@ -72,7 +81,6 @@ fn main() -> ExitCode {
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("recorder", &cli.common).context("loading the run's settings")?;
-    let file = File::create(&cli.log).with_context(|| format!("creating {}", cli.log.display()))?;
     let header = record::scenario_header(
         &format!("softarm recorder {}", env!("CARGO_PKG_VERSION")),
         &setup.scenario,
@@ -81,20 +89,34 @@ fn run() -> anyhow::Result<()> {
         setup.seed,
         softarm::msg::PLANT_COORDS / 3,
     );
-    let mut log = LogWriter::new(BufWriter::new(file), header)?;
-    log.write(&Record::Pipeline(PipelineHeader {
-        clock: setup.mode.name().to_string(),
-        rate_hz: setup.plan.rate_hz,
-        preroll_ticks: setup.plan.preroll,
-        last_tick: setup.plan.last_tick,
-        duration_s: setup.scenario.duration_s,
-        run_start_ns: if setup.clock.is_lockstep() {
-            0
-        } else {
-            setup.run_start_ns
-        },
-        prefix: setup.run.prefix().to_string(),
-    }))?;
+    if cli.append && cli.log.exists() {
+        let (file, records) = record::append_log_file(&cli.log)
+            .with_context(|| format!("reopening {} to append", cli.log.display()))?;
+        tracing::warn!(records, log = %cli.log.display(), "continuing the log after a restart");
+        run_log(&setup, &cli, LogWriter::resume(BufWriter::new(file), records))
+    } else {
+        let file = record::create_log_file(&cli.log)
+            .with_context(|| format!("creating {}", cli.log.display()))?;
+        let mut log = LogWriter::new(BufWriter::new(file), header)?;
+        log.write(&Record::Pipeline(PipelineHeader {
+            clock: setup.mode.name().to_string(),
+            rate_hz: setup.plan.rate_hz,
+            preroll_ticks: setup.plan.preroll,
+            last_tick: setup.plan.last_tick,
+            duration_s: setup.scenario.duration_s,
+            run_start_ns: if setup.clock.is_lockstep() {
+                0
+            } else {
+                setup.run_start_ns
+            },
+            prefix: setup.run.prefix().to_string(),
+        }))?;
+        run_log(&setup, &cli, log)
+    }
+}
+
+/// Records until the end of the run into `log`.
+fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     let bus = setup.bus()?;
     let marker = bus.open_receiver::<MarkerService>()?;
     let state = bus.open_receiver::<StateService>()?;
@@ -121,7 +143,7 @@ fn run() -> anyhow::Result<()> {
         );
     }
     let flush = waitset
-        .attach_interval(Duration::from_secs(1))
+        .attach_interval(FLUSH_PERIOD)
         .map_err(pipeline::attach_error("the flush timer"))?;
     pipeline::ready(setup.name);
     let last = match setup.clock {

@@ -34,7 +34,7 @@ struct Cli {
     common: CommonArgs,
     /// Time without a usable state estimate after which safe commands are sent (real time),
     /// ms (the camera's frames come every 8.3 ms at 120 Hz).
-    #[arg(long, default_value_t = 15, value_name = "MS")]
+    #[arg(long, default_value_t = 12, value_name = "MS")]
     state_timeout_ms: u64,
 }
 

@@ -1360,10 +1360,34 @@ pub fn write_report(
     Ok(Written { metrics: m, files })
 }
 
+/// A recorder's log (a pipeline run) with its samples replaced by the ticks rebuilt from them
+/// (`softarm::pipeline::replay`); any other log as it is.
+fn with_pipeline_ticks(log: LogContents) -> anyhow::Result<LogContents> {
+    if log.pipeline().is_none() {
+        return Ok(log);
+    }
+    let rebuilt = softarm::pipeline::replay::rebuild(&log).context("rebuilding the ticks")?;
+    println!(
+        "rebuilt {} ticks from the recorder's samples ({} incomplete)",
+        rebuilt.ticks.len(),
+        rebuilt.incomplete
+    );
+    Ok(LogContents {
+        header: log.header,
+        records: rebuilt
+            .ticks
+            .into_iter()
+            .map(softarm::record::Record::Tick)
+            .collect(),
+        tail_cut: log.tail_cut,
+    })
+}
+
 /// Runs `softarm report`.
 pub fn run(params: &Params, args: &ReportArgs) -> anyhow::Result<()> {
     let log = load(&args.log)?;
     println!("{}", read_summary(&args.log, &log));
+    let log = with_pipeline_ticks(log)?;
     let painter = match register_font(args.font.as_deref()) {
         Ok((_, painter)) => Some(painter),
         Err(why) => {

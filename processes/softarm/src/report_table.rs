@@ -45,12 +45,7 @@ fn latency_line(what: &str, p: &Percentiles) -> String {
 pub fn run(args: &ReportTableArgs) -> anyhow::Result<()> {
     let log = softarm::record::read_log(&args.log)
         .with_context(|| format!("reading {}", args.log.display()))?;
-    if log.tail_cut {
-        eprintln!(
-            "softarm: warning: {} ends in an incomplete record (cut by a crash?)",
-            args.log.display()
-        );
-    }
+    println!("{}", crate::export::read_summary(&args.log, &log));
     let sc = pipeline::load_scenario(&log.header.scenario)
         .with_context(|| format!("the log's scenario `{}`", log.header.scenario))?;
     let sensing = match log.header.sensing.as_str() {
