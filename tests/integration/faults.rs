@@ -45,6 +45,24 @@ fn wait_line(run: &Run, name: &str, needle: &str, seen: &mut Vec<String>, timeou
     }
 }
 
+/// `text` without the ANSI colour sequences of the log lines.
+fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// The pid in a launcher line `... <stage> (pid N)`.
 fn pid_of(line: &str) -> u32 {
     line.rsplit("(pid ")
@@ -127,7 +145,7 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
     assert_ne!(pid_of(&restarted), pid_of(&target));
     let statuses = run.wait_all(Duration::from_secs(120));
     seen.extend(run.stdout("launch"));
-    let err = run.stderr("launch");
+    let err = strip_ansi(&run.stderr("launch"));
     let out = seen.join("\n");
     // The run completes: every other stage ran to the end, the report was printed.
     assert!(
@@ -174,8 +192,13 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
                 delay as f64 * 1e-6
             );
             assert!(resumed(back), "the loop did not resume after {stage} restarted");
-            // The watchdogs that saw it: at least one event, each logged once and counted.
-            assert!(trips >= 1 && trips as u64 == counted, "{trips} lines, {counted} counted\n{err}");
+            // The watchdogs that saw it: at least one event, each logged once and counted (the
+            // killed process logs events too but never prints its count).
+            assert!(counted >= 1 && trips as u64 >= counted, "{trips} lines, {counted} counted\n{err}");
+            if stage == "camera" {
+                // Nothing logs events but the processes that print their counts.
+                assert_eq!(trips as u64, counted, "{err}");
+            }
             Some(delay)
         }
         "pressure-io" => {

@@ -99,7 +99,12 @@ fn run() -> anyhow::Result<()> {
                 return Ok(false);
             }
         }
-        let silent = !lockstep && dog.check(received_ns);
+        let silent = !lockstep
+            && if input.is_some() {
+                dog.check(received_ns)
+            } else {
+                dog.deadline_missed(received_ns)
+            };
         if input.is_none() && !silent {
             return Ok(false);
         }

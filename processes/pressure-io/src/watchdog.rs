@@ -66,7 +66,7 @@ impl CommandWatch {
     /// The deadline passed without a command at `now_ns`: whether the safe pressures are due
     /// (armed and silent for longer than the timeout).
     pub fn on_deadline(&mut self, now_ns: u64) -> bool {
-        self.dog.check(now_ns)
+        self.dog.deadline_missed(now_ns)
     }
 
     /// Watchdog events so far.
@@ -149,7 +149,7 @@ mod tests {
         let mut w = CommandWatch::new(Duration::from_millis(10));
         assert!(!w.on_deadline(50 * MS), "not armed before the first command");
         w.judge(&command(100 * MS, 2e5), 100 * MS);
-        assert!(!w.on_deadline(110 * MS));
+        assert!(w.on_deadline(110 * MS));
         assert!(w.on_deadline(111 * MS));
         assert!(w.on_deadline(130 * MS));
         assert_eq!(w.events(), 1);

@@ -59,7 +59,7 @@ impl StateWatch {
 
     /// The state deadline passed at `now_ns`; returns whether the smc is in its safe state.
     pub fn on_deadline(&mut self, now_ns: u64) -> bool {
-        self.dog.check(now_ns)
+        self.dog.deadline_missed(now_ns)
     }
 
     /// Whether the smc must send safe commands.
@@ -139,7 +139,7 @@ mod tests {
     fn silence_and_invalid_estimates_trip_the_safe_state() {
         let mut w = StateWatch::new(Duration::from_millis(15));
         assert!(w.judge(&state(0), 0));
-        assert!(!w.on_deadline(15 * MS));
+        assert!(w.on_deadline(15 * MS));
         assert!(w.on_deadline(16 * MS));
         assert!(w.judge(&state(0), 20 * MS));
         let mut s = state(0);

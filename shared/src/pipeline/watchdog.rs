@@ -109,6 +109,17 @@ impl Watchdog {
         self.is_tripped()
     }
 
+    /// The WaitSet reports that the deadline passed without a sample at `now_ns`: trips on
+    /// silence if armed (the WaitSet measured the silence; the stamps of the last good sample
+    /// may lag its notification by a few microseconds). Returns whether tripped.
+    pub fn deadline_missed(&mut self, now_ns: u64) -> bool {
+        if let Some(last) = self.last_good_ns {
+            let since_ns = now_ns.saturating_sub(last);
+            self.trip(Cause::Silent { since_ns }, now_ns);
+        }
+        self.is_tripped()
+    }
+
     /// Trips for `cause` at `now_ns`. A new event is logged once at WARN and counted (returns
     /// true); a trip while tripped is the same event (returns false).
     pub fn trip(&mut self, cause: Cause, now_ns: u64) -> bool {
@@ -240,9 +251,15 @@ mod tests {
         assert!(!w.check(205 * MS));
         assert!(w.check(300 * MS));
         assert_eq!(w.events(), 2);
+        // A missed WaitSet deadline trips even if the stamps say just under the timeout.
+        assert!(w.feed(301 * MS));
+        assert!(w.deadline_missed(310 * MS));
+        assert_eq!(w.events(), 3);
+        assert!(w.feed(320 * MS));
         // A further cause during a trip is the same event.
-        assert!(!w.trip(Cause::Stale, 301 * MS));
-        assert_eq!(w.events(), 2);
+        assert!(w.deadline_missed(321 * MS));
+        assert!(!w.trip(Cause::Stale, 322 * MS));
+        assert_eq!(w.events(), 4);
     }
 
     #[test]
