@@ -104,27 +104,24 @@ pub fn stages(
         a.extend(extra.iter().cloned());
         a
     };
-    let stage = |name, program: PathBuf, args, restartable| StagePlan {
+    let stage = |name, program: PathBuf, args| StagePlan {
         name,
         program,
         args,
-        restartable: restartable && !lockstep,
+        restartable: crate::restart::restartable(name, lockstep),
     };
     let mut out = vec![stage(
         "recorder",
         bin_dir.join("recorder"),
         with(&["--log".into(), log.display().to_string()]),
-        false,
     )];
     match profile {
         Profile::Sim => {
-            out.push(stage("rig-sim", bin_dir.join("rig-sim"), with(&[]), false));
+            out.push(stage("rig-sim", bin_dir.join("rig-sim"), with(&[])));
             out.push(stage(
                 "pressure-io",
                 bin_dir.join("pressure-io"),
-                with(&[]),
-                false,
-            ));
+                with(&[])));
         }
         Profile::Rig => {
             let mut extra = vec!["--backend".to_string(), "serial".into()];
@@ -132,30 +129,22 @@ pub fn stages(
             out.push(stage(
                 "pressure-io",
                 bin_dir.join("pressure-io"),
-                with(&extra),
-                false,
-            ));
+                with(&extra)));
         }
     }
     out.push(stage(
         "feedforward",
         bin_dir.join("feedforward"),
-        with(&[]),
-        true,
-    ));
-    out.push(stage("smc", bin_dir.join("smc"), with(&[]), false));
+        with(&[])));
+    out.push(stage("smc", bin_dir.join("smc"), with(&[])));
     out.push(stage(
         "estimator",
         bin_dir.join("estimator"),
-        with(&[]),
-        true,
-    ));
+        with(&[])));
     out.push(stage(
         "camera",
         camera_program(&camera, bin_dir),
-        camera_args,
-        true,
-    ));
+        camera_args));
     Ok(out)
 }
 

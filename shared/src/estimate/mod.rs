@@ -9,6 +9,7 @@
 //!   section 7).
 
 pub mod configuration;
+pub mod guard;
 pub mod stage;
 pub mod tip_filter;
 
