@@ -347,7 +347,8 @@ pub struct PressureCommand {
     pub setpoint_seq: u64,
     /// Commanded chamber pressures, chamber order 1..6, Pa.
     pub pressures_pa: [f64; CHAMBERS],
-    /// Bit 0 [`Self::FLAG_SATURATED`], bit 1 [`Self::FLAG_SAFE`].
+    /// Bit 0 [`Self::FLAG_SATURATED`], bit 1 [`Self::FLAG_SAFE`], bit 2
+    /// [`Self::FLAG_TIMER_TICK`].
     pub flags: u32,
     /// Explicit padding, always zero.
     pub _pad: [u8; 4],
@@ -358,6 +359,9 @@ impl PressureCommand {
     pub const FLAG_SATURATED: u32 = 1 << 0;
     /// Flag bit 1: a safe command (the controller has no valid input).
     pub const FLAG_SAFE: u32 = 1 << 1;
+    /// Flag bit 2 (real time): the tick was started by the control timer, not by a new
+    /// estimate (its `t_tick_ns` measures the period jitter).
+    pub const FLAG_TIMER_TICK: u32 = 1 << 2;
 
     /// Copies the hop stamps of the state estimate `s` this command is computed from.
     pub fn trace_from(&mut self, s: &StateEstimate, t_smc_receive_ns: u64) {
@@ -459,13 +463,15 @@ pub enum LatencyStage {
     SmcToPressureIo = 4,
     /// Frame capture to pressure-io write.
     EndToEnd = 5,
-    /// Deviation of the control period from its nominal value.
+    /// Deviation of the control period from its nominal value (timer ticks only).
     PeriodJitter = 6,
+    /// Camera publish to pressure-io write: the pipeline's critical path (stages 0 to 4).
+    CriticalPath = 7,
 }
 
 impl LatencyStage {
     /// Number of stages.
-    pub const COUNT: usize = 7;
+    pub const COUNT: usize = 8;
     /// Every stage, in row order of [`LatencySummary::stage_ns`].
     pub const ALL: [LatencyStage; Self::COUNT] = [
         Self::CameraToEstimator,
@@ -475,7 +481,22 @@ impl LatencyStage {
         Self::SmcToPressureIo,
         Self::EndToEnd,
         Self::PeriodJitter,
+        Self::CriticalPath,
     ];
+
+    /// A short label of the stage, for tables and logs.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::CameraToEstimator => "camera -> estimator (hop)",
+            Self::EstimatorCompute => "estimator compute",
+            Self::EstimatorToSmc => "estimator -> smc (hop)",
+            Self::SmcCompute => "smc compute",
+            Self::SmcToPressureIo => "smc -> pressure-io (hop)",
+            Self::EndToEnd => "frame capture -> written (end to end)",
+            Self::PeriodJitter => "control period jitter",
+            Self::CriticalPath => "camera publish -> written (critical path)",
+        }
+    }
 
     /// Row index in [`LatencySummary::stage_ns`].
     pub fn index(self) -> usize {
@@ -523,13 +544,16 @@ pub struct LatencySummary {
     pub seq: u64,
     /// Time the summary was published, ns.
     pub t_ns: u64,
-    /// Number of commands the statistics are computed over.
+    /// Number of commands the statistics are computed over (every command since pressure-io
+    /// started: the statistics are cumulative).
     pub count: u64,
     /// Per stage (rows in [`LatencyStage`] order): p50, p99, p99.9, max, ns.
     pub stage_ns: [[u64; 4]; LatencyStage::COUNT],
-    /// Control ticks that missed their deadline.
+    /// Control ticks that missed their deadline: a tick on a new estimate whose estimate was
+    /// published more than one control period before the tick, or a timer tick more than one
+    /// period late.
     pub missed_deadlines: u64,
-    /// Camera frames that never produced a command (sequence gaps).
+    /// Camera frames that never produced a command (gaps in the commands' `frame_seq`).
     pub lost_frames: u64,
 }
 
@@ -563,7 +587,7 @@ const _: () = assert!(size_of::<Setpoint>() == 240 && align_of::<Setpoint>() == 
 const _: () = assert!(size_of::<PressureCommand>() == 144 && align_of::<PressureCommand>() == 8);
 const _: () = assert!(size_of::<AppliedPressure>() == 152 && align_of::<AppliedPressure>() == 8);
 const _: () = assert!(size_of::<RigState>() == 288 && align_of::<RigState>() == 8);
-const _: () = assert!(size_of::<LatencySummary>() == 264 && align_of::<LatencySummary>() == 8);
+const _: () = assert!(size_of::<LatencySummary>() == 296 && align_of::<LatencySummary>() == 8);
 
 /// Parser of `docs/wire-format.md`, shared by the tests that keep the document and the code in
 /// agreement.
@@ -836,7 +860,7 @@ mod tests {
         assert_eq!((m.seq, m.flags, m.position_m), (0, 0, [0.0; 3]));
         assert!(!m.is_valid() && m.velocity().is_none());
         let l = LatencySummary::default();
-        assert_eq!(l.stage_ns, [[0; 4]; 7]);
+        assert_eq!(l.stage_ns, [[0; 4]; 8]);
     }
 
     #[test]

@@ -8,15 +8,33 @@
 //! with `RUST_LOG=debug`. Those records carry an `origin` field holding a full `Debug` dump of
 //! the iceoryx2 builder (kilobytes each); `RUST_LOG=debug,iceoryx2_bb_loggers=info` keeps them
 //! out.
+//!
+//! With [`TRACE_DIR_ENV`] set (the launcher's `--trace` sets it), [`init`] also installs the
+//! span trace ([`spans`]): every per-tick span made with [`crate::tick_span!`] is written to
+//! `<dir>/<name>-<pid>.spans.jsonl` on the `CLOCK_MONOTONIC` clock; [`flush`] (called by
+//! `pipeline::main_with` at exit) makes sure the file is complete.
+
+pub mod spans;
 
 use std::sync::OnceLock;
 
 use iceoryx2::prelude::LogLevel;
 use tracing::level_filters::LevelFilter;
 use tracing_subscriber::EnvFilter;
+use tracing_subscriber::layer::{Layer as _, SubscriberExt as _};
+use tracing_subscriber::util::SubscriberInitExt as _;
+
+#[doc(hidden)]
+pub use tracing as __tracing;
 
 /// Filter used when `RUST_LOG` is unset or invalid.
 pub const DEFAULT_FILTER: &str = "info";
+
+/// Environment variable naming the directory of the span trace files (unset: no trace).
+pub const TRACE_DIR_ENV: &str = "SOFTARM_TRACE_DIR";
+
+/// The span trace of this process, if [`init`] installed one.
+static TRACE: OnceLock<spans::TraceHandle> = OnceLock::new();
 
 /// Installs the global subscriber for the process `name`; later calls do nothing (safe in
 /// tests, where every test may call it). Returns whether this call installed it.
@@ -28,17 +46,47 @@ pub fn init(name: &str) -> bool {
         let filter =
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER));
         iceoryx2::prelude::set_log_level(iceoryx_level(filter.max_level_hint()));
-        let installed = tracing_subscriber::fmt()
-            .with_env_filter(filter)
+        let fmt = tracing_subscriber::fmt::layer()
             .with_writer(std::io::stderr)
+            .with_filter(filter);
+        let mut trace_error = None;
+        let trace = std::env::var_os(TRACE_DIR_ENV).and_then(|dir| {
+            let dir = std::path::PathBuf::from(dir);
+            let path = dir.join(format!("{name}-{}.spans.jsonl", std::process::id()));
+            match std::fs::create_dir_all(&dir).and_then(|()| spans::span_trace(&path)) {
+                Ok((layer, handle)) => {
+                    let _ = TRACE.set(handle);
+                    Some(layer)
+                }
+                Err(e) => {
+                    trace_error = Some(format!("{}: {e}", path.display()));
+                    None
+                }
+            }
+        });
+        let installed = tracing_subscriber::registry()
+            .with(fmt)
+            .with(trace)
             .try_init()
             .is_ok();
         if installed {
             tracing::debug!(process = name, "telemetry initialised");
         }
+        if let Some(e) = trace_error {
+            tracing::warn!(error = e, "span trace disabled: cannot write its file");
+        }
         installed
     });
     first
+}
+
+/// Writes out the span trace, if there is one (call before the process exits).
+pub fn flush() {
+    if let Some(h) = TRACE.get()
+        && !h.flush()
+    {
+        tracing::warn!("the span trace could not be flushed: it may be incomplete");
+    }
 }
 
 /// The iceoryx2 log level that forwards everything `hint` would print.

@@ -41,6 +41,7 @@ fn run() -> anyhow::Result<()> {
     let clock = setup.clock;
     let mut seq = 0u64;
     let mut on_state = |r: RigState| -> pipeline::Result<bool> {
+        let _span = softarm::tick_span!("camera", rig_seq = r.seq).entered();
         let tip = Vector3::from(r.tip_position_m);
         let velocity = Vector3::from(r.tip_velocity_m_s);
         match clock {
@@ -68,6 +69,8 @@ fn run() -> anyhow::Result<()> {
                 let now = pipeline::monotonic_ns();
                 let frames: Vec<_> = camera.deliver_all(clock.secs(now)).collect();
                 for frame in &frames {
+                    let _span =
+                        softarm::tick_span!("camera.publish", frame_seq = frame.seq).entered();
                     marker.send(convert::marker(
                         seq,
                         pipeline::monotonic_ns(),

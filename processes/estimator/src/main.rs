@@ -43,6 +43,7 @@ fn run() -> anyhow::Result<()> {
     let mut rejected = false;
     let mut seq = 0u64;
     let mut on_marker = |m: MarkerSample| -> pipeline::Result<bool> {
+        let _span = softarm::tick_span!("estimator", frame_seq = m.frame_seq).entered();
         let received_ns = if lockstep {
             m.t_ns
         } else {

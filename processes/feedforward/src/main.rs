@@ -48,6 +48,7 @@ impl Stage<'_> {
         t_ns: u64,
         tick_ns: impl Fn(u64) -> u64,
     ) -> anyhow::Result<()> {
+        let _span = softarm::tick_span!("feedforward", from_tick = self.next, upto).entered();
         while self.next <= upto {
             let k = self.next;
             let t_run = self.plan.t_run_s(k);

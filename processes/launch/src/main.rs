@@ -3,6 +3,9 @@
 //! shared-memory files and prints the run's error table and latency summary. The script
 //! `launch/softarm-launch` builds and runs it; `launch/README.md` is its manual.
 
+mod latency;
+mod trace;
+
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
@@ -49,7 +52,9 @@ struct Cli {
     /// Simulated time (deterministic, as fast as the processes compute) instead of real time.
     #[arg(long)]
     lockstep: bool,
-    /// Trace file of per-hop stamps (issue 5; accepted and ignored for now).
+    /// Write a Chrome/Perfetto JSON trace of the run: every stage's per-tick spans on one
+    /// timeline (a track per process, CLOCK_MONOTONIC), with a flow arrow per camera frame.
+    /// Open it in ui.perfetto.dev.
     #[arg(long, value_name = "FILE")]
     trace: Option<PathBuf>,
     /// iceoryx2 prefix of the run (default: a unique one).
@@ -198,9 +203,6 @@ fn run() -> anyhow::Result<bool> {
              --profile sim, or --camera PATH with your own camera process"
         );
     }
-    if cli.trace.is_some() {
-        eprintln!("softarm-launch: --trace is accepted but not written yet (issue 5)");
-    }
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
         None => std::env::current_exe()?
@@ -249,10 +251,21 @@ fn run() -> anyhow::Result<bool> {
     };
     let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
     let run_s = PREROLL_S + setup.scenario.duration_s;
-    let env = vec![
+    let epoch_ns = pipeline::monotonic_ns();
+    let mut env = vec![
         (PREFIX_ENV.to_string(), prefix.clone()),
-        (EPOCH_ENV.to_string(), pipeline::monotonic_ns().to_string()),
+        (EPOCH_ENV.to_string(), epoch_ns.to_string()),
     ];
+    let span_dir = cli.trace.as_deref().map(trace::span_dir);
+    if let Some(dir) = &span_dir {
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the span directory {}", dir.display()))?;
+        env.push((
+            softarm::telemetry::TRACE_DIR_ENV.to_string(),
+            dir.display().to_string(),
+        ));
+    }
     let camera = if cli.camera == "sim" {
         bin_dir.join("camera-sim")
     } else {
@@ -278,6 +291,8 @@ fn run() -> anyhow::Result<bool> {
         log.display()
     );
     let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
+    let mut monitor = latency::LatencyMonitor::open(&run_cfg)
+        .context("opening softarm/latency for the latency table")?;
     let mut stages: Vec<Stage> = Vec::new();
     let mut failed = false;
     let started = Instant::now();
@@ -344,6 +359,7 @@ fn run() -> anyhow::Result<bool> {
         if (cli.lockstep && all_done) || (!cli.lockstep && Instant::now() >= end) {
             break;
         }
+        monitor.poll()?;
         std::thread::sleep(Duration::from_millis(50));
     }
     let wall = started.elapsed();
@@ -375,6 +391,10 @@ fn run() -> anyhow::Result<bool> {
             None => failed = true,
         }
     }
+    // pressure-io published its final summary when it stopped.
+    monitor.poll()?;
+    let summary = monitor.last().copied();
+    drop(monitor);
     let removed = cleanup_prefix(&prefix)?;
     let left = files_of_prefix(&prefix)?;
     if !left.is_empty() {
@@ -404,6 +424,38 @@ fn run() -> anyhow::Result<bool> {
     } else {
         eprintln!("softarm-launch: no log at {}", log.display());
         failed = true;
+    }
+    match summary {
+        Some(s) => println!("\n{}", latency::table(&s, cli.lockstep)),
+        None => eprintln!("softarm-launch: pressure-io published no latency summary"),
+    }
+    if let (Some(file), Some(dir)) = (&cli.trace, &span_dir) {
+        let order = [
+            "camera-sim",
+            "estimator",
+            "smc",
+            "pressure-io",
+            "rig-sim",
+            "feedforward",
+            "recorder",
+        ];
+        match trace::merge(dir, file, epoch_ns, &order) {
+            Ok(m) => {
+                println!(
+                    "trace: {} ({} processes, {} spans, {} frames with a flow); open it in \
+                     ui.perfetto.dev",
+                    file.display(),
+                    m.processes,
+                    m.spans,
+                    m.frames
+                );
+                let _ = std::fs::remove_dir_all(dir);
+            }
+            Err(e) => {
+                eprintln!("softarm-launch: writing the trace: {e:#}");
+                failed = true;
+            }
+        }
     }
     Ok(!failed)
 }

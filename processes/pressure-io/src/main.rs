@@ -2,6 +2,8 @@
 //! `softarm/command` to [p_min, p_max] itself (counting clamps), writes it to its backend and
 //! reports what it wrote on `softarm/applied`; goes to safe pressures when commands stop.
 
+mod latency;
+
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -9,7 +11,9 @@ use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
 use softarm::msg::{AppliedPressure, CHAMBERS, PressureCommand};
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
-use softarm::services::{AppliedService, CommandService, Sender};
+use softarm::services::{AppliedService, CommandService, LatencyService, Sender};
+
+use crate::latency::LatencyReport;
 
 /// The actuator backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -43,6 +47,10 @@ struct Cli {
     /// Time without a command after which the safe pressures are written (real time), ms.
     #[arg(long, default_value_t = 50, value_name = "MS")]
     command_timeout_ms: u64,
+    /// Period of the latency summary (published on softarm/latency and logged; once more at
+    /// exit), s: wall time in real time, simulated time in lockstep.
+    #[arg(long, default_value_t = 2.0, value_name = "S")]
+    latency_every_s: f64,
 }
 
 /// The pressure limits, the backend and the counters.
@@ -144,9 +152,17 @@ fn run() -> anyhow::Result<()> {
                 .with_context(|| format!("--safe must be `hold` or a pressure in Pa, got `{v}`"))?,
         ),
     };
+    if !(cli.latency_every_s.is_finite() && cli.latency_every_s > 0.0) {
+        bail!(
+            "--latency-every-s must be a positive number of seconds, got {}",
+            cli.latency_every_s
+        );
+    }
     let setup = RunSetup::load("pressure-io", &cli.common).context("loading the run's settings")?;
     let bus = setup.bus()?;
     let commands = bus.open_receiver::<CommandService>()?;
+    let mut latency = LatencyReport::new(setup.plan.dt_ns, bus.open_sender::<LatencyService>()?)?;
+    let every = Duration::from_secs_f64(cli.latency_every_s);
     let mut io = Io {
         out: bus.open_sender::<AppliedService>()?,
         p_min: setup.params.arm.p_min_pa,
@@ -160,18 +176,35 @@ fn run() -> anyhow::Result<()> {
     pipeline::ready(setup.name);
     let result = match setup.clock {
         Clock::Lockstep(plan) => {
+            let every_ticks = ((every.as_secs_f64() * plan.rate_hz).round() as u64).max(1);
             pipeline::wait_for(&commands, &|| "the next command".into(), |c| {
+                let _span = softarm::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
                 io.write(&c, c.t_tick_ns)?;
-                Ok(plan.tick_of_ns(c.t_tick_ns) >= plan.last_tick)
+                latency.stats.record(&c, c.t_tick_ns);
+                let k = plan.tick_of_ns(c.t_tick_ns);
+                if k % every_ticks == every_ticks - 1 {
+                    latency.publish(c.t_tick_ns)?;
+                }
+                Ok(k >= plan.last_tick)
             })
             .map(|_| ())
         }
-        Clock::Realtime { .. } => realtime(&commands, &mut io, cli.command_timeout_ms),
+        Clock::Realtime { .. } => realtime(
+            &commands,
+            &mut io,
+            &mut latency,
+            cli.command_timeout_ms,
+            every,
+        ),
     };
     // Stopped by a signal, an error or the end of a real-time run: leave the actuators safe.
     // (A completed lockstep run ends on its last command.)
     if !setup.clock.is_lockstep() || pipeline::stop_requested() || result.is_err() {
         io.go_safe(setup.stamp(setup.plan.last_tick))?;
+    }
+    // The final summary, for the launcher's table.
+    if let Err(e) = latency.publish(setup.stamp(setup.plan.last_tick)) {
+        tracing::warn!(error = %e, "cannot publish the final latency summary");
     }
     tracing::info!(
         written = io.seq,
@@ -185,7 +218,9 @@ fn run() -> anyhow::Result<()> {
 fn realtime(
     commands: &softarm::services::Receiver<CommandService>,
     io: &mut Io,
+    latency: &mut LatencyReport,
     timeout_ms: u64,
+    latency_every: Duration,
 ) -> pipeline::Result<()> {
     let waitset = pipeline::waitset()?;
     let guard = waitset
@@ -194,14 +229,23 @@ fn realtime(
             Duration::from_millis(timeout_ms.max(1)),
         )
         .map_err(pipeline::attach_error("softarm/command"))?;
+    let summary_timer = waitset
+        .attach_interval(latency_every)
+        .map_err(pipeline::attach_error("the latency summary timer"))?;
     pipeline::run_waitset(&waitset, |id| {
         if id.has_event_from(&guard) {
             commands.drain_notifications()?;
             while let Some(c) = commands.try_receive()? {
-                io.write(&c, pipeline::monotonic_ns())?;
+                let _span = softarm::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
+                let written_ns = pipeline::monotonic_ns();
+                io.write(&c, written_ns)?;
+                latency.stats.record(&c, written_ns);
             }
         } else if id.has_missed_deadline(&guard) {
             io.go_safe(pipeline::monotonic_ns())?;
+        }
+        if id.has_event_from(&summary_timer) {
+            latency.publish(pipeline::monotonic_ns())?;
         }
         Ok(true)
     })

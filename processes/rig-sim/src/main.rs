@@ -64,6 +64,7 @@ fn run() -> anyhow::Result<()> {
             if let Some(p) = pressures
                 && k < plan.last_tick
             {
+                let _span = softarm::tick_span!("rig-sim", seq = k).entered();
                 state = plant
                     .step(&p, plan.dt_s)
                     .with_context(|| format!("plant step at tick {k}"))?;
@@ -90,6 +91,7 @@ fn run() -> anyhow::Result<()> {
             }
         }
         if id.has_event_from(&timer) {
+            let _span = softarm::tick_span!("rig-sim", seq).entered();
             state = plant
                 .step(&pressures, plan.dt_s)
                 .map_err(|e| pipeline::PipelineError::Invalid(format!("plant step: {e}")))?;

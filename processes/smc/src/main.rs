@@ -46,7 +46,14 @@ impl Stage {
         est: &StateEstimate,
         received_ns: u64,
         sp: &Setpoint,
+        flags: u32,
     ) -> pipeline::Result<()> {
+        let _span = softarm::tick_span!(
+            "smc",
+            frame_seq = est.frame_seq,
+            timer = flags & PressureCommand::FLAG_TIMER_TICK != 0
+        )
+        .entered();
         let tip = convert::tip_state(est, &self.clock);
         let setpoint = convert::stage_setpoint(sp, &self.clock);
         let out = self
@@ -66,11 +73,12 @@ impl Stage {
             t_smc_publish_ns: published_ns,
             setpoint_seq: sp.seq,
             pressures_pa,
-            flags: if out.saturated {
-                PressureCommand::FLAG_SATURATED
-            } else {
-                0
-            },
+            flags: flags
+                | if out.saturated {
+                    PressureCommand::FLAG_SATURATED
+                } else {
+                    0
+                },
             ..PressureCommand::default()
         };
         c.trace_from(est, received_ns);
@@ -131,7 +139,7 @@ fn run() -> anyhow::Result<()> {
             }
             held = held.split_off(&t_k);
             if let (Some(est), Some(sp)) = (estimate, held.get(&t_k)) {
-                stage.command(t_k, plan.dt_s, &est, est.t_ns, sp)?;
+                stage.command(t_k, plan.dt_s, &est, est.t_ns, sp, 0)?;
             }
         }
         return Ok(());
@@ -151,6 +159,7 @@ fn run() -> anyhow::Result<()> {
     let mut last_tick_ns: Option<u64> = None;
     pipeline::run_waitset(&waitset, |id| {
         let mut fire = id.has_event_from(&timer);
+        let mut flags = PressureCommand::FLAG_TIMER_TICK;
         if id.has_event_from(&sp_guard) {
             setpoints.drain_notifications()?;
             while let Some(sp) = setpoints.try_receive()? {
@@ -159,10 +168,14 @@ fn run() -> anyhow::Result<()> {
         }
         if id.has_event_from(&state_guard) {
             states.drain_notifications()?;
-            if let Some(s) = states.latest()? {
-                latest = Some((s, pipeline::monotonic_ns()));
-                fire = true;
-            }
+        }
+        // A new estimate is taken at every wake-up, also the timer's: when both fired at once
+        // the WaitSet calls back once per attachment, and the estimate must not wait behind a
+        // timer tick computed from the old one. The later state callback then finds nothing.
+        if let Some(s) = states.latest()? {
+            latest = Some((s, pipeline::monotonic_ns()));
+            fire = true;
+            flags = 0;
         }
         if !fire {
             return Ok(true);
@@ -179,7 +192,7 @@ fn run() -> anyhow::Result<()> {
         let dt = last_tick_ns.map_or(plan.dt_s, |t| {
             (now.saturating_sub(t) as f64 * 1e-9).clamp(plan.dt_s * 0.01, plan.dt_s * 2.0)
         });
-        stage.command(now, dt, &est, received_ns, sp)?;
+        stage.command(now, dt, &est, received_ns, sp, flags)?;
         last_tick_ns = Some(now);
         Ok(true)
     })?;

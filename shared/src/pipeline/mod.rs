@@ -531,7 +531,9 @@ pub fn main_with<E: std::fmt::Display>(
 ) -> std::process::ExitCode {
     install_signal_handler();
     crate::telemetry::init(name);
-    match body() {
+    let result = body();
+    crate::telemetry::flush();
+    match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{name}: error: {e:#}");
