@@ -5,6 +5,7 @@
 
 mod cli;
 mod harness;
+mod latency;
 mod launch;
 mod pipeline;
 mod python;

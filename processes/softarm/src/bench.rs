@@ -1,4 +1,7 @@
-//! `softarm bench`: medians (and p99) of the model's computations, measured in one run.
+//! `softarm bench`: the latency of the pipeline's critical path beside a bare iceoryx2 chain and
+//! a Unix domain socket chain of the same shape ([`crate::bench_chain`]), the lockstep
+//! pipeline's throughput ([`crate::bench_pipeline`]), the cost of the per-tick spans, and
+//! medians (and p99) of the model's computations, all measured in one run.
 //!
 //! Each figure times batches of calls and reports the median and 99th percentile of the
 //! per-call time over the batches, so a shared, noisy machine shows in the p99 and not in the
@@ -13,6 +16,8 @@ use clap::Args;
 use nalgebra::{DVector, Vector3};
 use serde::Serialize;
 use softarm::config::Params;
+use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
+use tracing_subscriber::Layer as _;
 use softarm::model::arm::{ArmModel, Statics};
 use softarm::model::kinematics::{BackbonePoint, Kinematics};
 use softarm::model::statics::{InverseStatics, nearest_equilibrium};
@@ -170,13 +175,130 @@ fn scaling(params: &Params, n: usize, samples: usize) -> anyhow::Result<Scaling>
     })
 }
 
+/// Percentiles of a latency, us.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct Pct {
+    p50: f64,
+    p99: f64,
+    p999: f64,
+    max: f64,
+}
+
+impl From<Percentiles> for Pct {
+    fn from(p: Percentiles) -> Self {
+        let us = |ns: u64| ns as f64 * 1e-3;
+        Self {
+            p50: us(p.p50_ns),
+            p99: us(p.p99_ns),
+            p999: us(p.p999_ns),
+            max: us(p.max_ns),
+        }
+    }
+}
+
+/// Medians of the per-stage compute, us.
+#[derive(Debug, Serialize)]
+struct Compute {
+    estimator_tick: f64,
+    smc_tick: f64,
+    ff_warm: f64,
+    ff_contact: f64,
+    plant_step: f64,
+}
+
+/// Per hop and stage of the real pipeline, from pressure-io's summary, us.
+#[derive(Debug, Serialize)]
+struct Hops {
+    camera_to_estimator: Pct,
+    estimator_compute: Pct,
+    estimator_to_smc: Pct,
+    smc_compute: Pct,
+    smc_to_pressure_io: Pct,
+    end_to_end_from_capture: Pct,
+    period_jitter: Pct,
+    commands: u64,
+    missed_deadlines: u64,
+    lost_frames: u64,
+}
+
+impl From<&LatencySummary> for Hops {
+    fn from(s: &LatencySummary) -> Self {
+        Self {
+            camera_to_estimator: s.stage(LatencyStage::CameraToEstimator).into(),
+            estimator_compute: s.stage(LatencyStage::EstimatorCompute).into(),
+            estimator_to_smc: s.stage(LatencyStage::EstimatorToSmc).into(),
+            smc_compute: s.stage(LatencyStage::SmcCompute).into(),
+            smc_to_pressure_io: s.stage(LatencyStage::SmcToPressureIo).into(),
+            end_to_end_from_capture: s.stage(LatencyStage::EndToEnd).into(),
+            period_jitter: s.stage(LatencyStage::PeriodJitter).into(),
+            commands: s.count,
+            missed_deadlines: s.missed_deadlines,
+            lost_frames: s.lost_frames,
+        }
+    }
+}
+
+/// The cost of the per-tick spans.
+#[derive(Debug, Serialize)]
+struct TracingCost {
+    /// One span entered and closed with no span trace installed (the default), ns.
+    span_off_ns: f64,
+    /// The same with the span trace writing to a file, ns.
+    span_on_ns: f64,
+    /// The pipeline's critical path with every stage writing its span trace, us.
+    critical_path_trace_on_us: Pct,
+}
+
 #[derive(Debug, Serialize)]
 struct Report {
     machine: String,
+    critical_path_us: Pct,
+    bare_iceoryx2_us: Pct,
+    uds_us: Pct,
+    ratio_p50_vs_bare: f64,
+    ratio_p50_uds_vs_bare: f64,
+    hops_us: Hops,
+    samples: Samples,
+    compute_us: Compute,
+    lockstep_realtime_factor: f64,
+    lockstep_ticks_per_s: f64,
+    tracing: TracingCost,
     figures: Vec<Figure>,
     scaling: Vec<Scaling>,
     plant_realtime_factor: f64,
     plant_step_s: f64,
+}
+
+/// How many latency samples each figure is over.
+#[derive(Debug, Serialize)]
+struct Samples {
+    bare_iceoryx2: u64,
+    uds: u64,
+}
+
+/// Cost of one span, ns: entered and closed `batch` times per sample.
+fn span_cost(samples: usize) -> anyhow::Result<(f64, f64)> {
+    use tracing_subscriber::layer::SubscriberExt as _;
+    let mut k = 0u64;
+    let mut one = || {
+        k += 1;
+        let _s = softarm::tick_span!("bench", frame_seq = k).entered();
+        black_box(k);
+    };
+    // Off: the processes' default subscriber (log at info), no span trace.
+    let off_sub = tracing_subscriber::registry().with(
+        tracing_subscriber::fmt::layer()
+            .with_writer(std::io::sink)
+            .with_filter(tracing_subscriber::EnvFilter::new("info")),
+    );
+    let off = tracing::subscriber::with_default(off_sub, || measure("span off", samples, 1000, &mut one));
+    let dir = std::env::temp_dir().join(format!("softarm-bench-spans-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let (on_sub, handle) = softarm::telemetry::spans::span_trace_only(&dir.join("bench.jsonl"))?;
+    let on = tracing::subscriber::with_default(on_sub, || measure("span on", samples, 100, &mut one));
+    handle.flush();
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok((off.median_us * 1e3, on.median_us * 1e3))
 }
 
 fn machine() -> String {
@@ -197,6 +319,28 @@ fn machine() -> String {
 /// Runs `softarm bench`.
 pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     let samples = if args.quick { 30 } else { 300 };
+    // Latency first, on a quiet machine: the real pipeline in real time, then the bare chains
+    // of the same shape at the camera's rate, then the pipeline again with the span trace on.
+    let (run_s, chain_s, trace_s, lockstep_s) = if args.quick {
+        (2.0, 2.0, 2.0, 1.0)
+    } else {
+        (20.0, 20.0, 10.0, 10.0)
+    };
+    let camera_hz = params.camera.rate_hz;
+    eprintln!("softarm bench: the pipeline in real time ({run_s} s after the 3 s pre-roll)");
+    let pipeline_summary = crate::bench_pipeline::realtime(run_s, false)?;
+    let chain_count = (chain_s * camera_hz).round().max(10.0) as u64;
+    eprintln!("softarm bench: the bare iceoryx2 chain ({chain_count} samples at {camera_hz} Hz)");
+    let (bare, bare_n) =
+        crate::bench_chain::run_chain(crate::bench_chain::Transport::Iceoryx2, chain_count, camera_hz)?;
+    eprintln!("softarm bench: the Unix domain socket chain");
+    let (uds, uds_n) =
+        crate::bench_chain::run_chain(crate::bench_chain::Transport::Uds, chain_count, camera_hz)?;
+    eprintln!("softarm bench: the pipeline with the span trace on ({trace_s} s)");
+    let traced_summary = crate::bench_pipeline::realtime(trace_s, true)?;
+    eprintln!("softarm bench: the pipeline in lockstep ({lockstep_s} s after the pre-roll)");
+    let (simulated_s, lockstep_wall_s) = crate::bench_pipeline::lockstep(lockstep_s)?;
+    let (span_off_ns, span_on_ns) = span_cost(samples)?;
     let mut figures = Vec::new();
     let ctrl = ArmModel::controller(&params.arm);
 
@@ -334,14 +478,105 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     for n in [2, 4, 8, 16] {
         scale.push(scaling(params, n, samples.min(60))?);
     }
+    let median_of = |prefix: &str| {
+        figures
+            .iter()
+            .find(|f: &&Figure| f.name.starts_with(prefix))
+            .map_or(f64::NAN, |f| f.median_us)
+    };
+    let compute = Compute {
+        estimator_tick: median_of("estimator tick"),
+        smc_tick: median_of("SMC tick"),
+        ff_warm: median_of("f_xg warm solve"),
+        ff_contact: median_of("contact-aware feedforward"),
+        plant_step: median_of("plant step"),
+    };
+    let path = pipeline_summary.stage(LatencyStage::CriticalPath);
+    let ratio = |a: u64, b: u64| a as f64 / (b.max(1)) as f64;
+    let plan = softarm::pipeline::TickPlan::new(
+        softarm::control::ControlConfig::default_control().rate_hz,
+        lockstep_s,
+    );
     let report = Report {
         machine: machine(),
+        critical_path_us: path.into(),
+        bare_iceoryx2_us: bare.into(),
+        uds_us: uds.into(),
+        ratio_p50_vs_bare: ratio(path.p50_ns, bare.p50_ns),
+        ratio_p50_uds_vs_bare: ratio(uds.p50_ns, bare.p50_ns),
+        hops_us: Hops::from(&pipeline_summary),
+        samples: Samples {
+            bare_iceoryx2: bare_n,
+            uds: uds_n,
+        },
+        compute_us: compute,
+        lockstep_realtime_factor: simulated_s / lockstep_wall_s.max(1e-9),
+        lockstep_ticks_per_s: (plan.last_tick + 1) as f64 / lockstep_wall_s.max(1e-9),
+        tracing: TracingCost {
+            span_off_ns,
+            span_on_ns,
+            critical_path_trace_on_us: traced_summary.stage(LatencyStage::CriticalPath).into(),
+        },
         figures,
         scaling: scale,
         plant_realtime_factor: rtf,
         plant_step_s: dt,
     };
+    print_report(&report, dt, rtf);
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn pct_row(what: &str, p: &Pct) -> String {
+    format!(
+        "| {what} | {:.1} | {:.1} | {:.1} | {:.1} |",
+        p.p50, p.p99, p.p999, p.max
+    )
+}
+
+fn print_report(report: &Report, dt: f64, rtf: f64) {
     println!("machine: {}\n", report.machine);
+    println!("latency, us (camera publish -> pressures written; chains: the same 3 hops):\n");
+    println!("| path | p50 | p99 | p99.9 | max |");
+    println!("|---|---:|---:|---:|---:|");
+    let h = &report.hops_us;
+    for (what, p) in [
+        ("pipeline critical path (real time, sim backends)", &report.critical_path_us),
+        ("bare iceoryx2 chain (WaitSet, same payloads)", &report.bare_iceoryx2_us),
+        ("Unix domain socket chain (blocking reads)", &report.uds_us),
+        ("pipeline with the span trace on", &report.tracing.critical_path_trace_on_us),
+        ("- hop camera -> estimator", &h.camera_to_estimator),
+        ("- estimator compute", &h.estimator_compute),
+        ("- hop estimator -> smc", &h.estimator_to_smc),
+        ("- smc compute", &h.smc_compute),
+        ("- hop smc -> pressure-io", &h.smc_to_pressure_io),
+        ("frame capture -> written (with the camera's delay)", &h.end_to_end_from_capture),
+        ("control period jitter", &h.period_jitter),
+    ] {
+        println!("{}", pct_row(what, p));
+    }
+    println!(
+        "\nratio p50 pipeline / bare iceoryx2: {:.2}; UDS / bare iceoryx2: {:.2}; {} commands, \
+         {} missed deadlines, {} frames without a command; samples: bare {}, UDS {}",
+        report.ratio_p50_vs_bare,
+        report.ratio_p50_uds_vs_bare,
+        h.commands,
+        h.missed_deadlines,
+        h.lost_frames,
+        report.samples.bare_iceoryx2,
+        report.samples.uds
+    );
+    println!(
+        "span cost: {:.1} ns off, {:.1} ns with the span trace on",
+        report.tracing.span_off_ns, report.tracing.span_on_ns
+    );
+    println!(
+        "lockstep pipeline: {:.1} simulated s per wall s, {:.0} ticks/s\n",
+        report.lockstep_realtime_factor, report.lockstep_ticks_per_s
+    );
     println!("| operation | median (us) | p99 (us) | batches |");
     println!("|---|---:|---:|---:|");
     for f in &report.figures {
@@ -365,9 +600,4 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
             s.segments, s.smc_tick_us, s.ff_warm_us, plant
         );
     }
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(())
 }

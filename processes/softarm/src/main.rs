@@ -2,6 +2,8 @@
 //! reports and exports of run logs.
 
 mod bench;
+mod bench_chain;
+mod bench_pipeline;
 mod export;
 mod plant_cmd;
 mod report;
@@ -37,9 +39,13 @@ enum Command {
     /// Run a scenario closed-loop in one process (plant, actuator, camera, estimator,
     /// feedforward, controller) and print its error table beside the paper's.
     Simulate(simulate::SimulateArgs),
-    /// Measure the cost of the model's computations (medians over many runs) and the plant's
-    /// real-time factor.
+    /// Measure the pipeline's critical-path latency in real time beside a bare iceoryx2 chain
+    /// and a Unix domain socket chain of the same shape, the lockstep throughput, the cost of
+    /// tracing spans, and the cost of the model's computations (medians and p99).
     Bench(bench::BenchArgs),
+    /// One process of a benchmark chain (started by `softarm bench`).
+    #[command(hide = true)]
+    BenchHop(bench_chain::HopArgs),
     /// Plot a run log like the paper's figures (arm shape, curvature, tip, error; PNG) and
     /// write its metrics as a markdown table (report.md).
     Report(report::ReportArgs),
@@ -66,6 +72,7 @@ fn main() -> std::process::ExitCode {
     let result = load_params(cli.config.as_ref()).and_then(|params| match cli.command {
         Command::Plant(args) => plant_cmd::run(&params, &args),
         Command::Bench(args) => bench::run(&params, &args),
+        Command::BenchHop(args) => bench_chain::hop(&args),
         Command::Simulate(args) => simulate::run(&params, &args),
         Command::Report(args) => report::run(&params, &args),
         Command::Export(args) => export::run(&args),

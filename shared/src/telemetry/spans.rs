@@ -4,9 +4,9 @@
 //! all processes into one Chrome/Perfetto trace on the shared clock (`softarm-launch --trace`).
 //!
 //! The hot path only takes two clock readings and sends a small record over a channel; a writer
-//! thread formats and writes the lines (and flushes whenever it has nothing to do), so a span
-//! costs about a microsecond with the trace on and a few nanoseconds with it off (the callsite
-//! is disabled: `softarm bench` measures both).
+//! thread wakes every 50 ms to format, write and flush the lines, so a span costs well under a
+//! microsecond with the trace on and a few nanoseconds with it off (the callsite is disabled:
+//! `softarm bench` measures both).
 //!
 //! Line format (one object per span):
 //! `{"name":"smc","ts_ns":<start>,"dur_ns":<duration>,"tid":<thread>,"args":{<fields>}}`.
@@ -26,6 +26,9 @@ use tracing::{Level, Subscriber};
 use tracing_subscriber::filter::{Filtered, Targets};
 use tracing_subscriber::layer::{Context, Layer, SubscriberExt as _};
 use tracing_subscriber::registry::LookupSpan;
+
+/// How often the writer thread writes out the spans closed since its last turn.
+const WRITE_PERIOD: Duration = Duration::from_millis(50);
 
 /// The `tracing` target of the per-tick spans written to the trace.
 pub const TICK_TARGET: &str = "softarm::tick";
@@ -212,24 +215,29 @@ where
     std::thread::Builder::new()
         .name("span-trace".into())
         .spawn(move || {
+            // Wakes every WRITE_PERIOD, not per span: a wake-up per span would compete with
+            // the pipeline's own on a 2-core machine.
             let mut failed = false;
-            while let Ok(first) = rx.recv() {
-                let mut next = Some(first);
-                while let Some(msg) = next {
-                    match msg {
-                        Msg::Span(r) => {
-                            failed |= write_line(&mut out, &r).is_err();
-                        }
-                        Msg::Sync(ack) => {
-                            failed |= out.flush().is_err();
-                            if !failed {
-                                let _ = ack.send(());
-                            }
-                        }
+            loop {
+                std::thread::sleep(WRITE_PERIOD);
+                let mut acks = Vec::new();
+                let closed = loop {
+                    match rx.try_recv() {
+                        Ok(Msg::Span(r)) => failed |= write_line(&mut out, &r).is_err(),
+                        Ok(Msg::Sync(ack)) => acks.push(ack),
+                        Err(mpsc::TryRecvError::Empty) => break false,
+                        Err(mpsc::TryRecvError::Disconnected) => break true,
                     }
-                    next = rx.try_recv().ok();
-                }
+                };
                 failed |= out.flush().is_err();
+                if !failed {
+                    for ack in acks {
+                        let _ = ack.send(());
+                    }
+                }
+                if closed {
+                    return;
+                }
             }
         })?;
     let filter = Targets::new().with_target(TICK_TARGET, Level::TRACE);

@@ -1,0 +1,456 @@
+//! The baselines of `softarm bench`: a bare chain of four minimal forwarding processes of the
+//! critical path's shape (source -> hop -> hop -> sink, like camera -> estimator -> smc ->
+//! pressure-io), over iceoryx2 or over Unix domain sockets.
+//!
+//! Over iceoryx2 the chain uses the pipeline's own services (`softarm/marker`, `state`,
+//! `command`: the same payloads, sizes and QoS) in a prefix of its own, and every process waits
+//! on a WaitSet as the pipeline's do. Over Unix domain sockets each hop is a blocking
+//! `UnixStream` carrying the same payloads encoded with bincode (fixed-size integers, the same
+//! byte counts), which is what a user would write without shared memory. Each forwarder copies
+//! the hop stamps like the real stages; the sink takes "camera publish -> received by the last
+//! process" of every sample and prints its percentiles as one `RESULT` line.
+//!
+//! The processes are the hidden subcommand `softarm bench-hop`, started by [`run_chain`].
+
+use std::io::{BufRead, BufReader, Read as _, Write as _};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use serde::{Serialize, de::DeserializeOwned};
+use softarm::msg::{MarkerSample, Percentiles, PressureCommand, StateEstimate};
+use softarm::pipeline::{self, replay};
+use softarm::services::{
+    Bus, CommandService, MarkerService, PREFIX_ENV, RunConfig, StateService, cleanup_prefix,
+};
+
+/// The transport of a chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Transport {
+    /// iceoryx2 shared memory, WaitSet wake-ups.
+    Iceoryx2,
+    /// Unix domain stream sockets, blocking reads.
+    Uds,
+}
+
+/// A process of the chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Role {
+    /// Publishes markers at the camera's rate (like camera-sim).
+    Source,
+    /// Marker in, state out (like the estimator).
+    First,
+    /// State in, command out (like the smc).
+    Second,
+    /// Command in; measures (like pressure-io).
+    Sink,
+}
+
+/// Arguments of the hidden `softarm bench-hop` (one process of a baseline chain).
+#[derive(Debug, Args)]
+pub struct HopArgs {
+    /// The transport.
+    #[arg(long, value_enum)]
+    transport: Transport,
+    /// This process's place in the chain.
+    #[arg(long, value_enum)]
+    role: Role,
+    /// Samples the source sends (and the sink expects).
+    #[arg(long, default_value_t = 1000)]
+    count: u64,
+    /// Rate of the source, Hz.
+    #[arg(long, default_value_t = 120.0)]
+    rate_hz: f64,
+    /// Directory of the sockets (uds).
+    #[arg(long, value_name = "DIR")]
+    dir: Option<PathBuf>,
+}
+
+/// How long a sink waits after the last sample before it reports (the source is done).
+const IDLE_END: Duration = Duration::from_secs(2);
+
+const ROLES: [Role; 4] = [Role::Sink, Role::Second, Role::First, Role::Source];
+
+fn role_name(r: Role) -> &'static str {
+    match r {
+        Role::Source => "source",
+        Role::First => "first",
+        Role::Second => "second",
+        Role::Sink => "sink",
+    }
+}
+
+/// The estimator-like hop: a state carrying the marker's stamps.
+fn forward_marker(m: &MarkerSample, seq: u64, received_ns: u64) -> StateEstimate {
+    let now = pipeline::monotonic_ns();
+    StateEstimate {
+        seq,
+        t_ns: now,
+        frame_seq: m.frame_seq,
+        t_capture_ns: m.t_capture_ns,
+        t_camera_publish_ns: m.t_ns,
+        t_estimator_receive_ns: received_ns,
+        t_estimator_publish_ns: now,
+        tip_position_m: m.position_m,
+        ..StateEstimate::default()
+    }
+}
+
+/// The smc-like hop: a command carrying the state's stamps.
+fn forward_state(s: &StateEstimate, seq: u64, received_ns: u64) -> PressureCommand {
+    let now = pipeline::monotonic_ns();
+    let mut c = PressureCommand {
+        seq,
+        t_ns: now,
+        t_tick_ns: received_ns,
+        t_smc_publish_ns: now,
+        ..PressureCommand::default()
+    };
+    c.trace_from(s, received_ns);
+    c
+}
+
+fn marker(seq: u64) -> MarkerSample {
+    let now = pipeline::monotonic_ns();
+    MarkerSample::new(seq, now, seq, now, [0.0, 0.0, 0.56])
+}
+
+fn result_line(lat: &mut [u64]) -> String {
+    let p = replay::percentiles(lat);
+    format!(
+        "RESULT {} {} {} {} {}",
+        lat.len(),
+        p.p50_ns,
+        p.p99_ns,
+        p.p999_ns,
+        p.max_ns
+    )
+}
+
+/// Runs one process of a chain (`softarm bench-hop`).
+pub fn hop(args: &HopArgs) -> anyhow::Result<()> {
+    pipeline::install_signal_handler();
+    match args.transport {
+        Transport::Iceoryx2 => hop_iceoryx2(args),
+        Transport::Uds => hop_uds(args),
+    }
+}
+
+fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
+    let cfg = RunConfig::from_env()?;
+    let bus = Bus::new(role_name(args.role), &cfg)?;
+    let waitset = pipeline::waitset()?;
+    match args.role {
+        Role::Source => {
+            let out = bus.open_sender::<MarkerService>()?;
+            pipeline::ready("source");
+            let timer = waitset
+                .attach_interval(Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0)))
+                .map_err(pipeline::attach_error("the source timer"))?;
+            let mut seq = 0;
+            pipeline::run_waitset(&waitset, |id| {
+                if id.has_event_from(&timer) {
+                    out.send(marker(seq))?;
+                    seq += 1;
+                }
+                Ok(seq < args.count)
+            })?;
+        }
+        Role::First => {
+            let rx = bus.open_receiver::<MarkerService>()?;
+            let out = bus.open_sender::<StateService>()?;
+            pipeline::ready("first");
+            let guard = waitset
+                .attach_notification(rx.listener())
+                .map_err(pipeline::attach_error("softarm/marker"))?;
+            let mut seq = 0;
+            pipeline::run_waitset(&waitset, |id| {
+                if id.has_event_from(&guard) {
+                    rx.drain_notifications()?;
+                    while let Some(m) = rx.try_receive()? {
+                        let received = pipeline::monotonic_ns();
+                        out.send(forward_marker(&m, seq, received))?;
+                        seq += 1;
+                    }
+                }
+                Ok(true)
+            })?;
+        }
+        Role::Second => {
+            let rx = bus.open_receiver::<StateService>()?;
+            let out = bus.open_sender::<CommandService>()?;
+            pipeline::ready("second");
+            let guard = waitset
+                .attach_notification(rx.listener())
+                .map_err(pipeline::attach_error("softarm/state"))?;
+            let mut seq = 0;
+            pipeline::run_waitset(&waitset, |id| {
+                if id.has_event_from(&guard) {
+                    rx.drain_notifications()?;
+                    while let Some(s) = rx.try_receive()? {
+                        let received = pipeline::monotonic_ns();
+                        out.send(forward_state(&s, seq, received))?;
+                        seq += 1;
+                    }
+                }
+                Ok(true)
+            })?;
+        }
+        Role::Sink => {
+            let rx = bus.open_receiver::<CommandService>()?;
+            pipeline::ready("sink");
+            let guard = waitset
+                .attach_deadline(rx.listener(), IDLE_END)
+                .map_err(pipeline::attach_error("softarm/command"))?;
+            let mut lat = Vec::with_capacity(args.count as usize);
+            pipeline::run_waitset(&waitset, |id| {
+                if id.has_event_from(&guard) {
+                    rx.drain_notifications()?;
+                    while let Some(c) = rx.try_receive()? {
+                        let written = pipeline::monotonic_ns();
+                        lat.push(written.saturating_sub(c.t_camera_publish_ns));
+                    }
+                } else if id.has_missed_deadline(&guard) && !lat.is_empty() {
+                    return Ok(false);
+                }
+                Ok((lat.len() as u64) < args.count)
+            })?;
+            println!("{}", result_line(&mut lat));
+        }
+    }
+    Ok(())
+}
+
+fn bincode_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_fixed_int_encoding()
+}
+
+fn encoded_len<T: Serialize + Default>() -> anyhow::Result<usize> {
+    let mut buf = [0u8; 512];
+    Ok(bincode::serde::encode_into_slice(
+        T::default(),
+        &mut buf,
+        bincode_config(),
+    )?)
+}
+
+/// Reads one fixed-size record; `None` at the end of the stream.
+fn read_record<T: DeserializeOwned>(s: &mut UnixStream, buf: &mut [u8]) -> anyhow::Result<Option<T>> {
+    match s.read_exact(buf) {
+        Ok(()) => Ok(Some(
+            bincode::serde::decode_from_slice(buf, bincode_config())?.0,
+        )),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Ok(None),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn write_record<T: Serialize>(s: &mut UnixStream, v: &T, buf: &mut [u8]) -> anyhow::Result<()> {
+    let n = bincode::serde::encode_into_slice(v, buf, bincode_config())?;
+    s.write_all(&buf[..n])?;
+    Ok(())
+}
+
+fn socket(dir: &Path, r: Role) -> PathBuf {
+    dir.join(format!("{}.sock", role_name(r)))
+}
+
+/// Binds this role's socket, says READY and accepts its one upstream connection.
+fn accept(dir: &Path, r: Role) -> anyhow::Result<UnixStream> {
+    let path = socket(dir, r);
+    let _ = std::fs::remove_file(&path);
+    let l = UnixListener::bind(&path).with_context(|| format!("binding {}", path.display()))?;
+    pipeline::ready(role_name(r));
+    Ok(l.accept()?.0)
+}
+
+fn connect(dir: &Path, r: Role) -> anyhow::Result<UnixStream> {
+    let path = socket(dir, r);
+    UnixStream::connect(&path).with_context(|| format!("connecting to {}", path.display()))
+}
+
+fn hop_uds(args: &HopArgs) -> anyhow::Result<()> {
+    let dir = args.dir.as_deref().context("--dir is required with --transport uds")?;
+    let mut buf = [0u8; 512];
+    match args.role {
+        Role::Source => {
+            let mut out = connect(dir, Role::First)?;
+            pipeline::ready("source");
+            let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
+            let start = Instant::now();
+            for seq in 0..args.count {
+                let due = start + period * (seq as u32 + 1);
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                write_record(&mut out, &marker(seq), &mut buf)?;
+            }
+        }
+        Role::First => {
+            let mut out = connect(dir, Role::Second)?;
+            let mut rx = accept(dir, Role::First)?;
+            let len = encoded_len::<MarkerSample>()?;
+            let mut seq = 0;
+            while let Some(m) = read_record::<MarkerSample>(&mut rx, &mut buf[..len])? {
+                let received = pipeline::monotonic_ns();
+                let mut wbuf = [0u8; 512];
+                write_record(&mut out, &forward_marker(&m, seq, received), &mut wbuf)?;
+                seq += 1;
+            }
+        }
+        Role::Second => {
+            let mut out = connect(dir, Role::Sink)?;
+            let mut rx = accept(dir, Role::Second)?;
+            let len = encoded_len::<StateEstimate>()?;
+            let mut seq = 0;
+            while let Some(s) = read_record::<StateEstimate>(&mut rx, &mut buf[..len])? {
+                let received = pipeline::monotonic_ns();
+                let mut wbuf = [0u8; 512];
+                write_record(&mut out, &forward_state(&s, seq, received), &mut wbuf)?;
+                seq += 1;
+            }
+        }
+        Role::Sink => {
+            let mut rx = accept(dir, Role::Sink)?;
+            let len = encoded_len::<PressureCommand>()?;
+            let mut lat = Vec::with_capacity(args.count as usize);
+            while let Some(c) = read_record::<PressureCommand>(&mut rx, &mut buf[..len])? {
+                let written = pipeline::monotonic_ns();
+                lat.push(written.saturating_sub(c.t_camera_publish_ns));
+            }
+            println!("{}", result_line(&mut lat));
+        }
+    }
+    Ok(())
+}
+
+/// A started process of a chain with its stdout lines.
+struct Proc {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `program args` and waits up to `timeout` for a line starting with `READY`.
+pub fn start_ready(
+    program: &Path,
+    args: &[String],
+    env: &[(String, String)],
+    timeout: Duration,
+) -> anyhow::Result<(Child, mpsc::Receiver<String>)> {
+    let mut cmd = Command::new(program);
+    cmd.args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting {}", program.display()))?;
+    let stdout = child.stdout.take().context("stdout")?;
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        // Keep reading after the receiver is gone: a closed pipe would fail the child's writes.
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(l) if l.starts_with("READY") => return Ok((child, rx)),
+            Ok(_) => {}
+            Err(_) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                bail!("{} printed no READY line within {timeout:?}", program.display());
+            }
+        }
+    }
+}
+
+/// Runs a chain of `count` samples at `rate_hz`; returns "camera publish -> sink" percentiles
+/// and the number of samples the sink received.
+pub fn run_chain(transport: Transport, count: u64, rate_hz: f64) -> anyhow::Result<(Percentiles, u64)> {
+    let exe = std::env::current_exe().context("the softarm executable")?;
+    let cfg = RunConfig::unique("chain");
+    let dir = std::env::temp_dir().join(format!("softarm-chain-{}", cfg.prefix()));
+    std::fs::create_dir_all(&dir)?;
+    let env = vec![(PREFIX_ENV.to_string(), cfg.prefix().to_string())];
+    let result = (|| {
+        let mut procs: Vec<Proc> = Vec::new();
+        for role in ROLES {
+            let args: Vec<String> = [
+                "bench-hop",
+                "--transport",
+                match transport {
+                    Transport::Iceoryx2 => "iceoryx2",
+                    Transport::Uds => "uds",
+                },
+                "--role",
+                role_name(role),
+                "--count",
+                &count.to_string(),
+                "--rate-hz",
+                &rate_hz.to_string(),
+                "--dir",
+                &dir.display().to_string(),
+            ]
+            .iter()
+            .map(ToString::to_string)
+            .collect();
+            let (child, lines) = start_ready(&exe, &args, &env, Duration::from_secs(30))?;
+            procs.push(Proc { child, lines });
+        }
+        // The sink reports when it has every sample, or 2 s after the last one.
+        let hang_guard = Duration::from_secs_f64(count as f64 / rate_hz.max(1.0) + 30.0);
+        let line = procs[0]
+            .lines
+            .recv_timeout(hang_guard)
+            .context("the chain's sink reported nothing")?;
+        let v: Vec<u64> = line
+            .strip_prefix("RESULT ")
+            .context("the sink's report")?
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()?;
+        anyhow::ensure!(v.len() == 5, "the sink's report `{line}`");
+        // Stop the forwarders (SIGTERM; they end cleanly) and reap everything.
+        for p in &procs {
+            let _ = Command::new("kill")
+                .args(["-TERM", &p.child.id().to_string()])
+                .status();
+        }
+        let deadline = Instant::now() + Duration::from_secs(5);
+        for p in &mut procs {
+            while matches!(p.child.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        Ok((
+            Percentiles {
+                p50_ns: v[1],
+                p99_ns: v[2],
+                p999_ns: v[3],
+                max_ns: v[4],
+            },
+            v[0],
+        ))
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = cleanup_prefix(cfg.prefix());
+    result
+}

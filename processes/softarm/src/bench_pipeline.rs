@@ -1,0 +1,220 @@
+//! The real pipeline under `softarm bench`: the seven processes (sim backends) in a prefix of
+//! their own, in real time (the critical path's latency from pressure-io's final
+//! `LatencySummary`) or in lockstep (throughput).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use softarm::msg::LatencySummary;
+use softarm::pipeline::{self, EPOCH_ENV};
+use softarm::services::{Bus, LatencyService, PREFIX_ENV, RunConfig, cleanup_prefix};
+use softarm::telemetry::TRACE_DIR_ENV;
+
+use crate::bench_chain::start_ready;
+
+/// The stages, consumers before producers (the launcher's order), with their binary names.
+const STAGES: [&str; 7] = [
+    "recorder",
+    "rig-sim",
+    "pressure-io",
+    "feedforward",
+    "smc",
+    "estimator",
+    "camera-sim",
+];
+
+/// The directory of the pipeline's binaries: beside this executable.
+fn bin_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("the softarm executable")?;
+    Ok(exe.parent().context("its directory")?.to_path_buf())
+}
+
+struct Stages {
+    children: Vec<(&'static str, Child)>,
+}
+
+impl Stages {
+    fn start(
+        prefix: &str,
+        clock: &str,
+        duration_s: f64,
+        log: &Path,
+        extra_env: &[(String, String)],
+    ) -> anyhow::Result<Self> {
+        let dir = bin_dir()?;
+        let mut env = vec![
+            (PREFIX_ENV.to_string(), prefix.to_string()),
+            (EPOCH_ENV.to_string(), pipeline::monotonic_ns().to_string()),
+        ];
+        env.extend_from_slice(extra_env);
+        let mut s = Self {
+            children: Vec::new(),
+        };
+        for name in STAGES {
+            let program = dir.join(name);
+            if !program.exists() {
+                bail!(
+                    "{} is missing: build the pipeline first (cargo build --release --workspace)",
+                    program.display()
+                );
+            }
+            let mut args: Vec<String> = [
+                "--clock",
+                clock,
+                "--scenario",
+                "reach",
+                "--duration",
+                &duration_s.to_string(),
+                "--prefix",
+                prefix,
+            ]
+            .iter()
+            .map(ToString::to_string)
+            .collect();
+            if name == "recorder" {
+                args.extend(["--log".to_string(), log.display().to_string()]);
+            }
+            let (child, _lines) = start_ready(&program, &args, &env, Duration::from_secs(60))?;
+            s.children.push((name, child));
+        }
+        Ok(s)
+    }
+
+    /// Stops the stages in the launcher's order (the control chain first, pressure-io last).
+    fn stop(&mut self) {
+        for name in [
+            "camera-sim",
+            "estimator",
+            "smc",
+            "feedforward",
+            "rig-sim",
+            "recorder",
+            "pressure-io",
+        ] {
+            if let Some((_, c)) = self.children.iter_mut().find(|(n, _)| *n == name) {
+                if let Ok(None) = c.try_wait() {
+                    let _ = Command::new("kill")
+                        .args(["-TERM", &c.id().to_string()])
+                        .status();
+                }
+                let deadline = Instant::now() + Duration::from_secs(5);
+                while matches!(c.try_wait(), Ok(None)) && Instant::now() < deadline {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            }
+        }
+    }
+
+    /// Waits until every stage exited by itself (a lockstep run); false on timeout.
+    fn wait_all(&mut self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self
+                .children
+                .iter_mut()
+                .all(|(_, c)| !matches!(c.try_wait(), Ok(None)))
+            {
+                return true;
+            }
+            if Instant::now() > deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for Stages {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            if let Ok(None) = c.try_wait() {
+                let _ = c.kill();
+            }
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A scratch directory and prefix of one benchmark run, removed on drop.
+struct Scratch {
+    cfg: RunConfig,
+    dir: PathBuf,
+}
+
+impl Scratch {
+    fn new(tag: &str) -> anyhow::Result<Self> {
+        let cfg = RunConfig::unique(tag);
+        let dir = std::env::temp_dir().join(format!("softarm-bench-{}", cfg.prefix()));
+        std::fs::create_dir_all(&dir)?;
+        Ok(Self { cfg, dir })
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = cleanup_prefix(self.cfg.prefix());
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Runs the pipeline in real time for `duration_s` after the pre-roll and returns
+/// pressure-io's final latency summary. With `trace`, every stage writes its span trace.
+pub fn realtime(duration_s: f64, trace: bool) -> anyhow::Result<LatencySummary> {
+    let scratch = Scratch::new("benchrt")?;
+    let mut env = Vec::new();
+    if trace {
+        env.push((
+            TRACE_DIR_ENV.to_string(),
+            scratch.dir.join("spans").display().to_string(),
+        ));
+    }
+    let summary = {
+        let bus = Bus::new("bench", &scratch.cfg)?;
+        let rx = bus.open_receiver::<LatencyService>()?;
+        let mut stages = Stages::start(
+            scratch.cfg.prefix(),
+            "realtime",
+            duration_s,
+            &scratch.dir.join("run.log"),
+            &env,
+        )?;
+        let end = Instant::now() + Duration::from_secs_f64(softarm::sim::PREROLL_S + duration_s);
+        while Instant::now() < end && !pipeline::stop_requested() {
+            // Keep the subscriber's buffer short; the final summary is what counts.
+            let _ = rx.latest()?;
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        stages.stop();
+        rx.latest()?
+    };
+    summary.context("pressure-io published no latency summary")
+}
+
+/// Runs the pipeline in lockstep for `duration_s` after the pre-roll; returns the simulated
+/// seconds and the wall seconds from the last READY to the last exit.
+pub fn lockstep(duration_s: f64) -> anyhow::Result<(f64, f64)> {
+    let scratch = Scratch::new("benchls")?;
+    let mut stages = Stages::start(
+        scratch.cfg.prefix(),
+        "lockstep",
+        duration_s,
+        &scratch.dir.join("run.log"),
+        &[],
+    )?;
+    let t0 = Instant::now();
+    let simulated = softarm::sim::PREROLL_S + duration_s;
+    if !stages.wait_all(Duration::from_secs_f64(simulated * 10.0 + 60.0)) {
+        bail!("the lockstep pipeline did not finish");
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    for (name, c) in &mut stages.children {
+        if let Ok(Some(st)) = c.try_wait()
+            && !st.success()
+        {
+            bail!("lockstep stage {name} failed ({st})");
+        }
+    }
+    Ok((simulated, wall))
+}
