@@ -62,7 +62,10 @@ fn latency_summary_is_published_and_decodes() {
         (8_000_000..=10_000_000).contains(&e2e.p50_ns),
         "capture -> written p50 {e2e:?}"
     );
-    assert!(e2e.p50_ns <= e2e.p99_ns && e2e.p99_ns <= e2e.max_ns, "{e2e:?}");
+    assert!(
+        e2e.p50_ns <= e2e.p99_ns && e2e.p99_ns <= e2e.max_ns,
+        "{e2e:?}"
+    );
     // Within a tick every hop is instantaneous in simulated time.
     assert_eq!(last.stage(LatencyStage::CriticalPath).max_ns, 0);
     assert_eq!(last.lost_frames, 0);
@@ -162,7 +165,11 @@ fn launch_trace_has_a_track_per_process_and_spans_for_ticks() {
             .collect();
         // 3.5 s of 1 ms ticks: one span per tick (the camera's and the estimator's per
         // marker sample, also one per tick in lockstep).
-        assert!(spans.len() >= 3500, "{stage}: {} `{span}` spans", spans.len());
+        assert!(
+            spans.len() >= 3500,
+            "{stage}: {} `{span}` spans",
+            spans.len()
+        );
         for e in &spans[..10] {
             assert!(
                 e["ts"].as_f64().is_some() && e["dur"].as_f64().is_some_and(|d| d >= 0.0),
@@ -198,7 +205,10 @@ fn bench_quick_json_has_every_field() {
     assert!(v["machine"].as_str().is_some_and(|m| !m.is_empty()), "{v}");
     for key in ["critical_path_us", "bare_iceoryx2_us", "uds_us"] {
         for p in ["p50", "p99", "p999", "max"] {
-            assert!(v[key][p].as_f64().is_some_and(|x| x > 0.0), "{key}.{p}: {v}");
+            assert!(
+                v[key][p].as_f64().is_some_and(|x| x > 0.0),
+                "{key}.{p}: {v}"
+            );
         }
     }
     for key in [

@@ -108,9 +108,14 @@ mod tests {
             assert!(t.contains(stage.label()), "{t}");
         }
         assert!(
-            t.contains("| camera publish -> written (critical path) | 61.5 | 180.0 | 250.0 | 1000.0 |"),
+            t.contains(
+                "| camera publish -> written (critical path) | 61.5 | 180.0 | 250.0 | 1000.0 |"
+            ),
             "{t}"
         );
-        assert!(t.contains("42 commands") && t.contains("missed deadlines: 3"), "{t}");
+        assert!(
+            t.contains("42 commands") && t.contains("missed deadlines: 3"),
+            "{t}"
+        );
     }
 }

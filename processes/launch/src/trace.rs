@@ -22,6 +22,9 @@ pub fn span_dir(file: &Path) -> PathBuf {
 /// The spans of the critical path that carry a `frame_seq`, in the frame's order of travel.
 const FRAME_PATH: [&str; 4] = ["camera.publish", "estimator", "smc", "pressure-io"];
 
+/// Per stage of [`FRAME_PATH`]: (middle of the span in us, pid, tid) of a frame's first span.
+type FrameHops = [Option<(f64, u64, u64)>; FRAME_PATH.len()];
+
 /// What [`merge`] wrote.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Merged {
@@ -51,11 +54,15 @@ pub fn merge(dir: &Path, out: &Path, epoch_ns: u64, order: &[&str]) -> anyhow::R
             parse_file_name(&p).map(|(n, pid)| (n, pid, p))
         })
         .collect();
-    files.sort_by_key(|(n, pid, _)| (order.iter().position(|o| o == n).unwrap_or(order.len()), *pid));
+    files.sort_by_key(|(n, pid, _)| {
+        (
+            order.iter().position(|o| o == n).unwrap_or(order.len()),
+            *pid,
+        )
+    });
     let us = |ns: u64| (ns as i128 - epoch_ns as i128) as f64 * 1e-3;
     let mut events: Vec<Value> = Vec::new();
-    // frame_seq -> per stage of FRAME_PATH: (ts_us, pid, tid) of its first span.
-    let mut frames: BTreeMap<u64, [Option<(f64, u64, u64)>; FRAME_PATH.len()]> = BTreeMap::new();
+    let mut frames: BTreeMap<u64, FrameHops> = BTreeMap::new();
     let mut spans = 0;
     for (index, (name, pid, path)) in files.iter().enumerate() {
         events.push(json!({"name": "process_name", "ph": "M", "pid": pid, "args": {"name": name}}));
@@ -164,7 +171,14 @@ mod tests {
         .expect("write");
         let out = dir.join("trace.json");
         let m = merge(&dir, &out, 1000, &["camera-sim", "estimator"]).expect("merge");
-        assert_eq!(m, Merged { processes: 2, spans: 2, frames: 1 });
+        assert_eq!(
+            m,
+            Merged {
+                processes: 2,
+                spans: 2,
+                frames: 1
+            }
+        );
         let v: Value = serde_json::from_slice(&std::fs::read(&out).expect("read")).expect("json");
         let ev = v["traceEvents"].as_array().expect("events");
         let names: Vec<_> = ev
@@ -172,14 +186,23 @@ mod tests {
             .filter(|e| e["name"] == "process_name")
             .map(|e| (e["pid"].as_u64(), e["args"]["name"].as_str()))
             .collect();
-        assert_eq!(names, [(Some(11), Some("camera-sim")), (Some(12), Some("estimator"))]);
+        assert_eq!(
+            names,
+            [
+                (Some(11), Some("camera-sim")),
+                (Some(12), Some("estimator"))
+            ]
+        );
         let x: Vec<_> = ev.iter().filter(|e| e["ph"] == "X").collect();
         assert_eq!(x[0]["ts"].as_f64(), Some(0.0));
         assert_eq!(x[1]["ts"].as_f64(), Some(1.0));
         assert_eq!(x[1]["dur"].as_f64(), Some(0.5));
         let flow: Vec<_> = ev.iter().filter(|e| e["cat"] == "frame").collect();
         assert_eq!(flow.len(), 2);
-        assert_eq!((flow[0]["ph"].as_str(), flow[1]["ph"].as_str()), (Some("s"), Some("f")));
+        assert_eq!(
+            (flow[0]["ph"].as_str(), flow[1]["ph"].as_str()),
+            (Some("s"), Some("f"))
+        );
         let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -110,7 +110,11 @@ impl LatencyStats {
                 c.t_smc_receive_ns,
                 c.t_smc_publish_ns,
             ),
-            (LatencyStage::SmcToPressureIo, c.t_smc_publish_ns, written_ns),
+            (
+                LatencyStage::SmcToPressureIo,
+                c.t_smc_publish_ns,
+                written_ns,
+            ),
             (LatencyStage::EndToEnd, c.t_capture_ns, written_ns),
             (
                 LatencyStage::CriticalPath,
@@ -247,14 +251,20 @@ mod tests {
         assert!(near(p.p50_ns, 10_000) && near(p.max_ns, 10_000), "{p:?}");
         let hop = s.percentiles(LatencyStage::SmcToPressureIo);
         // 1 of 100 is slow: p50 and p99 are the fast value, the max is the slow one.
-        assert!(near(hop.p50_ns, 3_000) && near(hop.p99_ns, 3_000), "{hop:?}");
+        assert!(
+            near(hop.p50_ns, 3_000) && near(hop.p99_ns, 3_000),
+            "{hop:?}"
+        );
         assert!(near(hop.max_ns, 1_000_000), "{hop:?}");
         let path = s.percentiles(LatencyStage::CriticalPath);
         assert!(near(path.p50_ns, 40_000), "{path:?}");
         let e2e = s.percentiles(LatencyStage::EndToEnd);
         assert!(near(e2e.p50_ns, 8_040_000), "{e2e:?}");
         let sum = s.summary(5);
-        assert_eq!((sum.count, sum.lost_frames, sum.missed_deadlines), (100, 0, 0));
+        assert_eq!(
+            (sum.count, sum.lost_frames, sum.missed_deadlines),
+            (100, 0, 0)
+        );
         assert_eq!(sum.stage(LatencyStage::CameraToEstimator), p);
         assert_eq!(s.summary(6).seq, 1);
     }

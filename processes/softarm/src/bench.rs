@@ -16,12 +16,12 @@ use clap::Args;
 use nalgebra::{DVector, Vector3};
 use serde::Serialize;
 use softarm::config::Params;
-use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
-use tracing_subscriber::Layer as _;
 use softarm::model::arm::{ArmModel, Statics};
 use softarm::model::kinematics::{BackbonePoint, Kinematics};
 use softarm::model::statics::{InverseStatics, nearest_equilibrium};
+use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
 use softarm::plant::Plant;
+use tracing_subscriber::Layer as _;
 
 /// Arguments of `softarm bench`.
 #[derive(Debug, Args)]
@@ -291,11 +291,13 @@ fn span_cost(samples: usize) -> anyhow::Result<(f64, f64)> {
             .with_writer(std::io::sink)
             .with_filter(tracing_subscriber::EnvFilter::new("info")),
     );
-    let off = tracing::subscriber::with_default(off_sub, || measure("span off", samples, 1000, &mut one));
+    let off =
+        tracing::subscriber::with_default(off_sub, || measure("span off", samples, 1000, &mut one));
     let dir = std::env::temp_dir().join(format!("softarm-bench-spans-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let (on_sub, handle) = softarm::telemetry::spans::span_trace_only(&dir.join("bench.jsonl"))?;
-    let on = tracing::subscriber::with_default(on_sub, || measure("span on", samples, 100, &mut one));
+    let on =
+        tracing::subscriber::with_default(on_sub, || measure("span on", samples, 100, &mut one));
     handle.flush();
     let _ = std::fs::remove_dir_all(&dir);
     Ok((off.median_us * 1e3, on.median_us * 1e3))
@@ -331,8 +333,11 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     let pipeline_summary = crate::bench_pipeline::realtime(run_s, false)?;
     let chain_count = (chain_s * camera_hz).round().max(10.0) as u64;
     eprintln!("softarm bench: the bare iceoryx2 chain ({chain_count} samples at {camera_hz} Hz)");
-    let (bare, bare_n) =
-        crate::bench_chain::run_chain(crate::bench_chain::Transport::Iceoryx2, chain_count, camera_hz)?;
+    let (bare, bare_n) = crate::bench_chain::run_chain(
+        crate::bench_chain::Transport::Iceoryx2,
+        chain_count,
+        camera_hz,
+    )?;
     eprintln!("softarm bench: the Unix domain socket chain");
     let (uds, uds_n) =
         crate::bench_chain::run_chain(crate::bench_chain::Transport::Uds, chain_count, camera_hz)?;
@@ -544,16 +549,28 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
     println!("|---|---:|---:|---:|---:|");
     let h = &report.hops_us;
     for (what, p) in [
-        ("pipeline critical path (real time, sim backends)", &report.critical_path_us),
-        ("bare iceoryx2 chain (WaitSet, same payloads)", &report.bare_iceoryx2_us),
+        (
+            "pipeline critical path (real time, sim backends)",
+            &report.critical_path_us,
+        ),
+        (
+            "bare iceoryx2 chain (WaitSet, same payloads)",
+            &report.bare_iceoryx2_us,
+        ),
         ("Unix domain socket chain (blocking reads)", &report.uds_us),
-        ("pipeline with the span trace on", &report.tracing.critical_path_trace_on_us),
+        (
+            "pipeline with the span trace on",
+            &report.tracing.critical_path_trace_on_us,
+        ),
         ("- hop camera -> estimator", &h.camera_to_estimator),
         ("- estimator compute", &h.estimator_compute),
         ("- hop estimator -> smc", &h.estimator_to_smc),
         ("- smc compute", &h.smc_compute),
         ("- hop smc -> pressure-io", &h.smc_to_pressure_io),
-        ("frame capture -> written (with the camera's delay)", &h.end_to_end_from_capture),
+        (
+            "frame capture -> written (with the camera's delay)",
+            &h.end_to_end_from_capture,
+        ),
         ("control period jitter", &h.period_jitter),
     ] {
         println!("{}", pct_row(what, p));

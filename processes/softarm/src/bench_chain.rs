@@ -239,7 +239,10 @@ fn encoded_len<T: Serialize + Default>() -> anyhow::Result<usize> {
 }
 
 /// Reads one fixed-size record; `None` at the end of the stream.
-fn read_record<T: DeserializeOwned>(s: &mut UnixStream, buf: &mut [u8]) -> anyhow::Result<Option<T>> {
+fn read_record<T: DeserializeOwned>(
+    s: &mut UnixStream,
+    buf: &mut [u8],
+) -> anyhow::Result<Option<T>> {
     match s.read_exact(buf) {
         Ok(()) => Ok(Some(
             bincode::serde::decode_from_slice(buf, bincode_config())?.0,
@@ -274,7 +277,10 @@ fn connect(dir: &Path, r: Role) -> anyhow::Result<UnixStream> {
 }
 
 fn hop_uds(args: &HopArgs) -> anyhow::Result<()> {
-    let dir = args.dir.as_deref().context("--dir is required with --transport uds")?;
+    let dir = args
+        .dir
+        .as_deref()
+        .context("--dir is required with --transport uds")?;
     let mut buf = [0u8; 512];
     match args.role {
         Role::Source => {
@@ -376,7 +382,10 @@ pub fn start_ready(
             Err(_) => {
                 let _ = child.kill();
                 let _ = child.wait();
-                bail!("{} printed no READY line within {timeout:?}", program.display());
+                bail!(
+                    "{} printed no READY line within {timeout:?}",
+                    program.display()
+                );
             }
         }
     }
@@ -384,7 +393,11 @@ pub fn start_ready(
 
 /// Runs a chain of `count` samples at `rate_hz`; returns "camera publish -> sink" percentiles
 /// and the number of samples the sink received.
-pub fn run_chain(transport: Transport, count: u64, rate_hz: f64) -> anyhow::Result<(Percentiles, u64)> {
+pub fn run_chain(
+    transport: Transport,
+    count: u64,
+    rate_hz: f64,
+) -> anyhow::Result<(Percentiles, u64)> {
     let exe = std::env::current_exe().context("the softarm executable")?;
     let cfg = RunConfig::unique("chain");
     let dir = std::env::temp_dir().join(format!("softarm-chain-{}", cfg.prefix()));

@@ -140,7 +140,8 @@ impl TraceHandle {
     /// Returns false if the writer did not confirm (it failed, or is gone).
     pub fn flush(&self) -> bool {
         let (ack_tx, ack_rx) = mpsc::sync_channel(1);
-        self.tx.send(Msg::Sync(ack_tx)).is_ok() && ack_rx.recv_timeout(Duration::from_secs(2)).is_ok()
+        self.tx.send(Msg::Sync(ack_tx)).is_ok()
+            && ack_rx.recv_timeout(Duration::from_secs(2)).is_ok()
     }
 }
 
@@ -291,7 +292,11 @@ mod tests {
         let text = std::fs::read_to_string(&path).expect("read");
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3, "{text}");
-        assert!(lines[1].starts_with("{\"name\":\"smc\",\"ts_ns\":"), "{}", lines[1]);
+        assert!(
+            lines[1].starts_with("{\"name\":\"smc\",\"ts_ns\":"),
+            "{}",
+            lines[1]
+        );
         assert!(
             lines[1].ends_with("\"args\":{\"frame_seq\":1,\"timer\":true,\"note\":\"a\\\"b\"}}"),
             "{}",
