@@ -6,6 +6,7 @@
 mod cli;
 mod faults;
 mod harness;
+mod latency;
 mod launch;
 mod pipeline;
 mod python;

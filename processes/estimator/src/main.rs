@@ -86,6 +86,8 @@ fn run() -> anyhow::Result<()> {
     let mut seq = 0u64;
     // `None`: the frame deadline passed (real time).
     let mut on_marker = |input: Option<MarkerSample>| -> pipeline::Result<bool> {
+        let frame_seq = input.map_or(0, |m| m.frame_seq);
+        let _span = softarm::tick_span!("estimator", frame_seq = frame_seq).entered();
         let received_ns = match input {
             Some(m) if lockstep => m.t_ns,
             _ => pipeline::monotonic_ns(),

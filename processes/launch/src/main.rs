@@ -3,6 +3,9 @@
 //! last), removes the run's shared-memory files and prints the run's error table and latency summary. The script
 //! `launch/softarm-launch` builds and runs it; `launch/README.md` is its manual.
 
+mod latency;
+mod trace;
+
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
@@ -52,7 +55,9 @@ struct Cli {
     /// Simulated time (deterministic, as fast as the processes compute) instead of real time.
     #[arg(long)]
     lockstep: bool,
-    /// Trace file of per-hop stamps (issue 5; accepted and ignored for now).
+    /// Write a Chrome/Perfetto JSON trace of the run: every stage's per-tick spans on one
+    /// timeline (a track per process, CLOCK_MONOTONIC), with a flow arrow per camera frame.
+    /// Open it in ui.perfetto.dev.
     #[arg(long, value_name = "FILE")]
     trace: Option<PathBuf>,
     /// iceoryx2 prefix of the run (default: a unique one).
@@ -191,9 +196,6 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<bool> {
     let cli = Cli::parse();
-    if cli.trace.is_some() {
-        eprintln!("softarm-launch: --trace is accepted but not written yet (issue 5)");
-    }
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
         None => std::env::current_exe()?
@@ -242,10 +244,18 @@ fn run() -> anyhow::Result<bool> {
     };
     let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
     let run_s = PREROLL_S + setup.scenario.duration_s;
-    let env = vec![
+    let epoch_ns = pipeline::monotonic_ns();
+    let mut env = vec![
         (PREFIX_ENV.to_string(), prefix.clone()),
-        (EPOCH_ENV.to_string(), pipeline::monotonic_ns().to_string()),
+        (EPOCH_ENV.to_string(), epoch_ns.to_string()),
     ];
+    let span_dir = cli.trace.as_deref().map(trace::span_dir);
+    if let Some(dir) = &span_dir {
+        env.push((
+            softarm::telemetry::TRACE_DIR_ENV.to_string(),
+            dir.display().to_string(),
+        ));
+    }
     let order = profile::stages(
         cli.profile,
         cli.camera.as_deref(),
@@ -259,6 +269,11 @@ fn run() -> anyhow::Result<bool> {
         print!("{}", profile::dry_run(&order, &env));
         return Ok(true);
     }
+    if let Some(dir) = &span_dir {
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the span directory {}", dir.display()))?;
+    }
     println!(
         "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}",
         if cli.lockstep {
@@ -270,6 +285,8 @@ fn run() -> anyhow::Result<bool> {
         log.display()
     );
     let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
+    let mut monitor = latency::LatencyMonitor::open(&run_cfg)
+        .context("opening softarm/latency for the latency table")?;
     let mut stages: Vec<Stage> = Vec::new();
     let mut failed = false;
     let started = Instant::now();
@@ -347,6 +364,7 @@ fn run() -> anyhow::Result<bool> {
         if (cli.lockstep && all_done) || (!cli.lockstep && Instant::now() >= end) {
             break;
         }
+        monitor.poll()?;
         std::thread::sleep(Duration::from_millis(50));
     }
     let wall = started.elapsed();
@@ -378,6 +396,10 @@ fn run() -> anyhow::Result<bool> {
             None => failed = true,
         }
     }
+    // pressure-io published its final summary when it stopped.
+    monitor.poll()?;
+    let summary = monitor.last().copied();
+    drop(monitor);
     let restarted: Vec<String> = stages
         .iter()
         .filter(|s| s.restarts > 0)
@@ -420,6 +442,38 @@ fn run() -> anyhow::Result<bool> {
     } else {
         eprintln!("softarm-launch: no log at {}", log.display());
         failed = true;
+    }
+    match summary {
+        Some(s) => println!("\n{}", latency::table(&s, cli.lockstep)),
+        None => eprintln!("softarm-launch: pressure-io published no latency summary"),
+    }
+    if let (Some(file), Some(dir)) = (&cli.trace, &span_dir) {
+        let order = [
+            "camera-sim",
+            "estimator",
+            "smc",
+            "pressure-io",
+            "rig-sim",
+            "feedforward",
+            "recorder",
+        ];
+        match trace::merge(dir, file, epoch_ns, &order) {
+            Ok(m) => {
+                println!(
+                    "trace: {} ({} processes, {} spans, {} frames with a flow); open it in \
+                     ui.perfetto.dev",
+                    file.display(),
+                    m.processes,
+                    m.spans,
+                    m.frames
+                );
+                let _ = std::fs::remove_dir_all(dir);
+            }
+            Err(e) => {
+                eprintln!("softarm-launch: writing the trace: {e:#}");
+                failed = true;
+            }
+        }
     }
     Ok(!failed)
 }
