@@ -214,11 +214,11 @@ impl FakeDevice {
                     });
                     let mut out = Vec::new();
                     if mode == NOISY {
-                        if n_reply % 3 == 0 {
+                        if n_reply.is_multiple_of(3) {
                             continue; // lost
                         }
                         out.extend([0x00, 0xA5, 0x13, 0x5A, 0xFF]);
-                        if n_reply % 4 == 0 {
+                        if n_reply.is_multiple_of(4) {
                             reply[8] ^= 0x20; // corrupted
                         }
                     }
@@ -328,11 +328,11 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
                 "device",
                 format!("device = \"{}\"", dev.path.display()),
             ),
-            // Generous: a loaded CI machine must not see a fault where there is none.
+            // Generous (2 s): a loaded CI machine must not see a fault where there is none.
             (
                 "serial",
                 "reply_timeout_ms",
-                "reply_timeout_ms = 300.0".into(),
+                "reply_timeout_ms = 2000.0".into(),
             ),
         ],
     );

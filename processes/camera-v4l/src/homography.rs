@@ -7,6 +7,9 @@
 
 use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector2, Vector3};
 
+/// One calibration pair: the marker's pixel `(u, v)` and its plane point `(x, z)`, m.
+pub type Pair = (Vector2<f64>, Vector2<f64>);
+
 /// Why a homography could not be estimated or applied.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CalibError {
@@ -49,7 +52,7 @@ fn apply_raw(h: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector2<f64>> {
 
 /// Estimates `H` from pairs `(image (u, v) px, plane (x, z) m)`; returns it scaled so that
 /// `h33 = 1` (when possible) and the RMS reprojection error in the plane, m.
-pub fn estimate(pairs: &[(Vector2<f64>, Vector2<f64>)]) -> Result<(Matrix3<f64>, f64), CalibError> {
+pub fn estimate(pairs: &[Pair]) -> Result<(Matrix3<f64>, f64), CalibError> {
     if pairs.len() < 4 {
         return Err(CalibError::TooFewPoints(pairs.len()));
     }
@@ -131,7 +134,7 @@ pub fn to_plane(h: &Matrix3<f64>, u: f64, v: f64) -> Option<(f64, f64)> {
 
 /// Reads calibration pairs from text: one `u,v,x,z` per line (px, px, m, m); `#` comments and a
 /// header line allowed.
-pub fn parse_pairs(text: &str) -> Result<Vec<(Vector2<f64>, Vector2<f64>)>, String> {
+pub fn parse_pairs(text: &str) -> Result<Vec<Pair>, String> {
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
