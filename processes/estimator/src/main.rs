@@ -61,7 +61,10 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("estimator", &cli.common).context("loading the run's settings")?;
     let start = setup.start_estimate().context("computing the start pose")?;
-    let mut estimator = Estimator::with_configuration(setup.control.tip_filter.clone(), &setup.params);
+    // q^ is projected after the tip estimate is published (off the critical path), so the
+    // q and qd of an estimate are those of the frame before.
+    let mut estimator = Estimator::with_configuration(setup.control.tip_filter.clone(), &setup.params)
+        .deferring_configuration();
     // Frozen-camera detection in real time only: a noise-free simulated camera repeats values.
     let mut guard = MarkerGuard::for_arm(
         setup.params.arm.sections,
@@ -162,6 +165,7 @@ fn run() -> anyhow::Result<()> {
             ..StateEstimate::default()
         })?;
         seq += 1;
+        estimator.update_configuration();
         Ok(lockstep
             && input.is_some_and(|m| setup.plan.tick_of_ns(m.t_ns) >= setup.plan.last_tick))
     };

@@ -20,6 +20,10 @@ pub struct Estimator {
     accepted: u64,
     rejected: u64,
     configuration: Option<ConfigurationEstimate>,
+    /// Whether q^ follows an accepted frame only on [`Estimator::update_configuration`].
+    defer_configuration: bool,
+    /// Whether an accepted frame is waiting for its q^ update (deferred mode).
+    configuration_due: bool,
     innovation_m: f64,
 }
 
@@ -32,6 +36,8 @@ impl Estimator {
             accepted: 0,
             rejected: 0,
             configuration: None,
+            defer_configuration: false,
+            configuration_due: false,
             innovation_m: 0.0,
         }
     }
@@ -68,14 +74,36 @@ impl Estimator {
                     position_m: e.position,
                     velocity_m_s: e.velocity,
                 });
-                if let Some(c) = &mut self.configuration {
-                    c.update(&e.position, &e.velocity);
+                self.configuration_due = true;
+                if !self.defer_configuration {
+                    self.update_configuration();
                 }
             }
         } else {
             self.rejected += 1;
         }
         outcome
+    }
+
+    /// The same estimator, with q^ and q'^ updated only when [`Estimator::update_configuration`]
+    /// is called: the `estimator` process publishes the tip estimate first and projects q^
+    /// after, off the critical path (the f_xg projection costs tens of microseconds, the tip
+    /// filter well under one).
+    pub fn deferring_configuration(mut self) -> Self {
+        self.defer_configuration = true;
+        self
+    }
+
+    /// Brings q^ and q'^ to the latest accepted frame (nothing if they are there already, or
+    /// without a configuration estimate).
+    pub fn update_configuration(&mut self) {
+        if !self.configuration_due {
+            return;
+        }
+        self.configuration_due = false;
+        if let (Some(c), Some(e)) = (&mut self.configuration, self.latest) {
+            c.update(&e.position_m, &e.velocity_m_s);
+        }
     }
 
     /// The latest estimate (valid at its own time), if any frame was accepted.
@@ -138,5 +166,26 @@ mod tests {
         let t = 30.0 / 120.0;
         e.on_frame(t + 0.008, t, Vector3::new(0.1 * t + 0.003, 0.0, 0.56), None);
         assert!((e.innovation_m() - 0.003).abs() < 5e-4, "{}", e.innovation_m());
+    }
+
+    /// Deferred q^ (the estimator process): q^ stays that of the frame before until
+    /// updated, then equals the immediate estimator's bit for bit.
+    #[test]
+    fn deferred_configuration_equals_the_immediate_one_once_updated() {
+        let params = Params::default_arm();
+        let mut now = Estimator::with_configuration(TipFilterParams::default(), &params);
+        let mut later = Estimator::with_configuration(TipFilterParams::default(), &params)
+            .deferring_configuration();
+        let q_of = |e: &Estimator| e.configuration().map(|(q, qd)| (q.clone(), qd.clone()));
+        for k in 0..10 {
+            let t = k as f64 / 120.0;
+            let x = Vector3::new(0.05 * t, 0.0, 0.56);
+            let before = q_of(&later);
+            now.on_frame(t + 0.008, t, x, None);
+            later.on_frame(t + 0.008, t, x, None);
+            assert_eq!(q_of(&later), before, "frame {k}: q^ moved before the update");
+            later.update_configuration();
+            assert_eq!(q_of(&later), q_of(&now), "frame {k}");
+        }
     }
 }
