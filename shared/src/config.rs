@@ -453,30 +453,33 @@ mod tests {
 
     #[test]
     fn unknown_key_is_refused_with_its_name() {
-        let e = with_replaced("[arm]\n", "[arm]\nstiffnes = 3\n").unwrap_err();
+        let e = with_replaced("[arm]\n", "[arm]\nstiffnes = 3\n")
+            .expect_err("the file must be refused");
         let msg = e.to_string();
         assert!(msg.contains("t.toml") && msg.contains("stiffnes"), "{msg}");
     }
 
     #[test]
     fn wrong_type_is_refused() {
-        let e = with_replaced("mass_kg = 2.5", "mass_kg = \"heavy\"").unwrap_err();
+        let e = with_replaced("mass_kg = 2.5", "mass_kg = \"heavy\"")
+            .expect_err("the file must be refused");
         assert!(matches!(e, ConfigError::Parse { .. }), "{e}");
         assert!(e.to_string().contains("mass_kg"), "{e}");
     }
 
     #[test]
     fn out_of_range_names_key_and_range() {
-        let e = with_replaced("p_max_pa = 1.2e6", "p_max_pa = -1.0").unwrap_err();
+        let e = with_replaced("p_max_pa = 1.2e6", "p_max_pa = -1.0")
+            .expect_err("the file must be refused");
         let msg = e.to_string();
         assert!(
             msg.contains("arm.p_max_pa") && msg.contains("> p_min_pa"),
             "{msg}"
         );
-        let e =
-            with_replaced("elastic_modulus_pa = 0.6e6", "elastic_modulus_pa = 0.0").unwrap_err();
+        let e = with_replaced("elastic_modulus_pa = 0.6e6", "elastic_modulus_pa = 0.0")
+            .expect_err("the file must be refused");
         assert!(e.to_string().contains("arm.elastic_modulus_pa"), "{e}");
-        let e = with_replaced("dt_s = ", "dt_s = 1.0 #").unwrap_err();
+        let e = with_replaced("dt_s = ", "dt_s = 1.0 #").expect_err("the file must be refused");
         assert!(e.to_string().contains("plant.dt_s"), "{e}");
     }
 
@@ -486,7 +489,7 @@ mod tests {
             "chamber_angles_deg = [90.0, 210.0, 330.0]",
             "chamber_angles_deg = [90.0, 90.0, 330.0]",
         )
-        .unwrap_err();
+        .expect_err("the file must be refused");
         assert!(e.to_string().contains("arm.chamber_angles_deg"), "{e}");
     }
 
@@ -505,28 +508,42 @@ mod tests {
     }
 
     fn control(from: &str, to: &str) -> String {
-        ControlConfig::from_toml_str(&replaced(DEFAULT_CONTROL_TOML, from, to), Path::new("c.toml"))
-            .map(|_| ())
-            .unwrap_err()
-            .to_string()
+        ControlConfig::from_toml_str(
+            &replaced(DEFAULT_CONTROL_TOML, from, to),
+            Path::new("c.toml"),
+        )
+        .map(|_| ())
+        .expect_err("the file must be refused")
+        .to_string()
     }
 
     fn scenario(from: &str, to: &str) -> String {
         Scenario::from_toml_str(&replaced(REACH_TOML, from, to), Path::new("s.toml"))
             .map(|_| ())
-            .unwrap_err()
+            .expect_err("the file must be refused")
             .to_string()
     }
 
     #[test]
     fn arm_file_errors_name_the_file_key_and_range() {
-        let e = with_replaced("mass_kg = 2.5", "mass_kg = \"heavy\"").unwrap_err().to_string();
+        let e = with_replaced("mass_kg = 2.5", "mass_kg = \"heavy\"")
+            .expect_err("the file must be refused")
+            .to_string();
         assert!(e.contains("t.toml") && e.contains("mass_kg"), "{e}");
-        let e = with_replaced("lag_s = 0.03", "lag_s = -0.03").unwrap_err().to_string();
-        assert!(e.contains("t.toml") && e.contains("actuator.lag_s") && e.contains("must be"), "{e}");
-        let e = with_replaced("[camera]\n", "[camera]\nframe_rate = 1\n").unwrap_err().to_string();
+        let e = with_replaced("lag_s = 0.03", "lag_s = -0.03")
+            .expect_err("the file must be refused")
+            .to_string();
+        assert!(
+            e.contains("t.toml") && e.contains("actuator.lag_s") && e.contains("must be"),
+            "{e}"
+        );
+        let e = with_replaced("[camera]\n", "[camera]\nframe_rate = 1\n")
+            .expect_err("the file must be refused")
+            .to_string();
         assert!(e.contains("t.toml") && e.contains("frame_rate"), "{e}");
-        let e = with_replaced("rate_hz = 120.0", "rate_hz = nan").unwrap_err().to_string();
+        let e = with_replaced("rate_hz = 120.0", "rate_hz = nan")
+            .expect_err("the file must be refused")
+            .to_string();
         assert!(e.contains("t.toml") && e.contains("camera.rate_hz"), "{e}");
     }
 
@@ -537,9 +554,15 @@ mod tests {
         let e = control("rate_hz = 1000.0", "rate_hz = \"fast\"");
         assert!(e.contains("c.toml") && e.contains("rate_hz"), "{e}");
         let e = control("rate_hz = 1000.0", "rate_hz = 1e9");
-        assert!(e.contains("c.toml") && e.contains("control.rate_hz") && e.contains("20000"), "{e}");
+        assert!(
+            e.contains("c.toml") && e.contains("control.rate_hz") && e.contains("20000"),
+            "{e}"
+        );
         let e = control("stale_after_s = 0.1", "stale_after_s = 100.0");
-        assert!(e.contains("c.toml") && e.contains("stale_after_s") && e.contains("must be"), "{e}");
+        assert!(
+            e.contains("c.toml") && e.contains("stale_after_s") && e.contains("must be"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -549,7 +572,10 @@ mod tests {
         let e = scenario("seed = 7", "seed = \"seven\"");
         assert!(e.contains("s.toml") && e.contains("seed"), "{e}");
         let e = scenario("duration_s = 2.0", "duration_s = -2.0");
-        assert!(e.contains("s.toml") && e.contains("duration_s") && e.contains("must be"), "{e}");
+        assert!(
+            e.contains("s.toml") && e.contains("duration_s") && e.contains("must be"),
+            "{e}"
+        );
     }
 
     /// `PROPTEST_CASES` if set, else `default`.
@@ -574,14 +600,27 @@ mod tests {
     }
 
     const ODD_VALUES: [&str; 14] = [
-        "nan", "inf", "-inf", "1e308", "-1e308", "0", "-1", "1e-320", "\"text\"", "[1, 2]",
-        "true", "{ a = 1 }", "18446744073709551616", "",
+        "nan",
+        "inf",
+        "-inf",
+        "1e308",
+        "-1e308",
+        "0",
+        "-1",
+        "1e-320",
+        "\"text\"",
+        "[1, 2]",
+        "true",
+        "{ a = 1 }",
+        "18446744073709551616",
+        "",
     ];
 
     fn mutation() -> impl proptest::strategy::Strategy<Value = Mutation> {
         use proptest::prelude::*;
         prop_oneof![
-            (any::<usize>(), proptest::sample::select(&ODD_VALUES[..])).prop_map(|(n, v)| Mutation::Number(n, v)),
+            (any::<usize>(), proptest::sample::select(&ODD_VALUES[..]))
+                .prop_map(|(n, v)| Mutation::Number(n, v)),
             (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Mutation::Byte(i, b)),
             (any::<usize>(), 1usize..40).prop_map(|(i, n)| Mutation::Delete(i, n)),
             any::<usize>().prop_map(Mutation::UnknownKey),
@@ -601,10 +640,14 @@ mod tests {
                     let b = text.as_bytes();
                     let mut i = 0;
                     while i < b.len() {
-                        if b[i].is_ascii_digit() && (i == 0 || !b[i - 1].is_ascii_alphanumeric() && b[i - 1] != b'_') {
+                        if b[i].is_ascii_digit()
+                            && (i == 0 || !b[i - 1].is_ascii_alphanumeric() && b[i - 1] != b'_')
+                        {
                             let start = if i > 0 && b[i - 1] == b'-' { i - 1 } else { i };
                             let mut j = i;
-                            while j < b.len() && (b[j].is_ascii_digit() || b"._eE+-".contains(&b[j])) {
+                            while j < b.len()
+                                && (b[j].is_ascii_digit() || b"._eE+-".contains(&b[j]))
+                            {
                                 j += 1;
                             }
                             spans.push((start, j));
@@ -629,7 +672,12 @@ mod tests {
                 bytes.drain(i..j);
             }
             Mutation::UnknownKey(n) => {
-                let lines: Vec<usize> = bytes.iter().enumerate().filter(|(_, c)| **c == b'\n').map(|(i, _)| i).collect();
+                let lines: Vec<usize> = bytes
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| **c == b'\n')
+                    .map(|(i, _)| i)
+                    .collect();
                 if let Some(&at) = lines.get(n % lines.len().max(1)) {
                     bytes.splice(at + 1..at + 1, b"surely_unknown_key = 1\n".iter().copied());
                 }

@@ -489,7 +489,7 @@ mod tests {
         bytes[8] = 99;
         assert!(
             parse_log(&bytes)
-                .unwrap_err()
+                .expect_err("must be refused")
                 .to_string()
                 .contains("version 99")
         );
@@ -534,7 +534,8 @@ mod tests {
         let mut out = vec![];
         let mut pos = 12;
         while pos + 8 <= bytes.len() {
-            let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
+            let len =
+                u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
             pos += 8 + len as usize;
             out.push(pos);
         }
@@ -550,7 +551,10 @@ mod tests {
         std::fs::write(&path, b"old").expect("old file");
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).expect("chmod");
         let (bytes, recs) = mixed_log();
-        create_log_file(&path).expect("create").write_all(&bytes[..bytes.len() - 5]).expect("write");
+        create_log_file(&path)
+            .expect("create")
+            .write_all(&bytes[..bytes.len() - 5])
+            .expect("write");
         let mode = std::fs::metadata(&path).expect("meta").permissions().mode() & 0o777;
         assert_eq!(mode, 0o600);
         // Cut by a crash inside the last record: appending drops it and continues.

@@ -319,8 +319,8 @@ pub fn metrics(ticks: &[TickRecord], settled: (f64, f64)) -> Metrics {
     let settled = window(ticks, settled.0, settled.1);
     let mut largest = [0.0f64; 3];
     for t in ticks {
-        for a in 0..3 {
-            largest[a] = largest[a].max(t.desired_m[a].abs());
+        for (l, d) in largest.iter_mut().zip(&t.desired_m) {
+            *l = l.max(d.abs());
         }
     }
     let axes = [whole.x, whole.y, whole.z];
@@ -463,7 +463,10 @@ mod tests {
         let r = run_named("collide", Sensing::Camera, "default");
         let m = &r.metrics;
         assert!(m.chatter_rms_pa <= 5e3, "{m:?}");
-        assert!(m.whole.x.peak_abs < 0.045 && m.whole.z.peak_abs < 0.02, "{m:?}");
+        assert!(
+            m.whole.x.peak_abs < 0.045 && m.whole.z.peak_abs < 0.02,
+            "{m:?}"
+        );
         assert!(m.max_pressure_pa <= 1.2e6);
     }
 
@@ -474,8 +477,14 @@ mod tests {
     fn swing_with_camera_meets_one_third_of_the_rig_figures() {
         let r = run_named("swing", Sensing::Camera, "default");
         let m = &r.metrics;
-        assert!(m.whole.x.mean_abs <= 0.021 / 3.0 && m.whole.x.peak_abs <= 0.0404 / 3.0, "{m:?}");
-        assert!(m.whole.z.mean_abs <= 0.0098 / 3.0 && m.whole.z.peak_abs <= 0.020 / 3.0, "{m:?}");
+        assert!(
+            m.whole.x.mean_abs <= 0.021 / 3.0 && m.whole.x.peak_abs <= 0.0404 / 3.0,
+            "{m:?}"
+        );
+        assert!(
+            m.whole.z.mean_abs <= 0.0098 / 3.0 && m.whole.z.peak_abs <= 0.020 / 3.0,
+            "{m:?}"
+        );
         assert!(m.chatter_rms_pa <= 5e3, "{m:?}");
     }
 
@@ -491,7 +500,7 @@ mod tests {
     #[test]
     fn unknown_preset_is_an_error() {
         let sc = Scenario::load_named("reach").expect("scenario");
-        let e = run(&default_spec(sc, Sensing::Ideal, "fast")).unwrap_err();
+        let e = run(&default_spec(sc, Sensing::Ideal, "fast")).expect_err("must be refused");
         assert!(e.to_string().contains("unknown preset `fast`"), "{e}");
     }
 }

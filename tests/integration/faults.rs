@@ -28,7 +28,13 @@ fn signal(pid: u32, signal: &str) {
 
 /// Waits up to `timeout` for a stdout line of `name` containing `needle`; returns it. Lines
 /// read on the way are appended to `seen`.
-fn wait_line(run: &Run, name: &str, needle: &str, seen: &mut Vec<String>, timeout: Duration) -> String {
+fn wait_line(
+    run: &Run,
+    name: &str,
+    needle: &str,
+    seen: &mut Vec<String>,
+    timeout: Duration,
+) -> String {
     let deadline = Instant::now() + timeout;
     loop {
         seen.extend(run.stdout(name));
@@ -137,11 +143,23 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
     run.spawn("launch", &bin_dir().join("softarm-launch"), &args, &[]);
     let mut seen = Vec::new();
     let up = Duration::from_secs(90);
-    let target = wait_line(&run, "launch", &format!("started {stage} (pid"), &mut seen, up);
+    let target = wait_line(
+        &run,
+        "launch",
+        &format!("started {stage} (pid"),
+        &mut seen,
+        up,
+    );
     wait_line(&run, "launch", "started camera (pid", &mut seen, up);
     std::thread::sleep(Duration::from_millis(1500));
     signal(pid_of(&target), "-KILL");
-    let restarted = wait_line(&run, "launch", &format!("restarted {stage} (pid"), &mut seen, up);
+    let restarted = wait_line(
+        &run,
+        "launch",
+        &format!("restarted {stage} (pid"),
+        &mut seen,
+        up,
+    );
     assert_ne!(pid_of(&restarted), pid_of(&target));
     let statuses = run.wait_all(Duration::from_secs(120));
     seen.extend(run.stdout("launch"));
@@ -152,18 +170,34 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
         statuses.iter().all(|(_, s)| s.success()),
         "launcher failed after killing {stage}: {statuses:?}\n{out}\n{err}"
     );
-    assert!(out.contains(&format!("stages restarted after a crash: {stage} 1")), "{out}");
-    assert!(out.contains("| reach | camera | default |"), "no error table:\n{out}");
+    assert!(
+        out.contains(&format!("stages restarted after a crash: {stage} 1")),
+        "{out}"
+    );
+    assert!(
+        out.contains("| reach | camera | default |"),
+        "no error table:\n{out}"
+    );
     // No iceoryx2 file of the run is left.
     assert_eq!(run.leftovers(), Vec::<std::path::PathBuf>::new(), "{out}");
     // The log: owner-only, complete, and readable.
-    let mode = std::fs::metadata(&log_path).expect("log").permissions().mode() & 0o777;
+    let mode = std::fs::metadata(&log_path)
+        .expect("log")
+        .permissions()
+        .mode()
+        & 0o777;
     assert_eq!(mode, 0o600, "log mode");
     let log = record::read_log(&log_path).expect("the run's log");
-    assert!(!log.tail_cut, "the log ends in a cut record after killing {stage}");
+    assert!(
+        !log.tail_cut,
+        "the log ends in a cut record after killing {stage}"
+    );
     let s = samples(&log);
     // Each watchdog event is logged once: the lines equal the counts printed at exit.
-    let trips = err.lines().filter(|l| l.contains("watchdog: safe state")).count();
+    let trips = err
+        .lines()
+        .filter(|l| l.contains("watchdog: safe state"))
+        .count();
     let counted: u64 = err
         .lines()
         .filter(|l| l.contains(" stopped") && l.contains("watchdog_events="))
@@ -189,7 +223,10 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
             // Safe before the process came back. The delay itself is a wall-clock figure
             // (tests must not depend on the machine's speed): printed, and compared with the
             // 20 ms of issue 7 only under SOFTARM_STRICT_TIMING=1 (an unloaded machine).
-            assert!(delay < back - last, "not safe before {stage} came back\n{err}");
+            assert!(
+                delay < back - last,
+                "not safe before {stage} came back\n{err}"
+            );
             if std::env::var_os("SOFTARM_STRICT_TIMING").is_some() {
                 assert!(
                     delay <= SAFE_WITHIN_NS,
@@ -197,10 +234,16 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
                     delay as f64 * 1e-6
                 );
             }
-            assert!(resumed(back), "the loop did not resume after {stage} restarted");
+            assert!(
+                resumed(back),
+                "the loop did not resume after {stage} restarted"
+            );
             // The watchdogs that saw it: at least one event, each logged once and counted (the
             // killed process logs events too but never prints its count).
-            assert!(counted >= 1 && trips as u64 >= counted, "{trips} lines, {counted} counted\n{err}");
+            assert!(
+                counted >= 1 && trips as u64 >= counted,
+                "{trips} lines, {counted} counted\n{err}"
+            );
             if stage == "camera" {
                 // Nothing logs events but the processes that print their counts.
                 assert_eq!(trips as u64, counted, "{err}");
@@ -210,7 +253,10 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
         "pressure-io" => {
             let stamps: Vec<u64> = s.applied.iter().map(|a| a.t_written_ns).collect();
             let (last, back) = largest_gap(&stamps);
-            assert!(back - last > 50_000_000, "no outage of pressure-io in the log");
+            assert!(
+                back - last > 50_000_000,
+                "no outage of pressure-io in the log"
+            );
             let held = s
                 .applied
                 .iter()
@@ -234,14 +280,20 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
             assert!(err.contains("continuing the log after a restart"), "{err}");
             let stamps: Vec<u64> = s.rig.iter().map(|r| r.t_ns).collect();
             let (last, back) = largest_gap(&stamps);
-            assert!(back - last > 20_000_000, "no gap while the recorder was dead");
+            assert!(
+                back - last > 20_000_000,
+                "no gap while the recorder was dead"
+            );
             assert!(stamps.iter().filter(|t| **t > back).count() > 100);
             None
         }
         _ => {
             // feedforward, rig-sim: the loop goes on.
             let t_kill = s.applied.first().map_or(0, |a| a.t_written_ns) + 1_500_000_000;
-            assert!(resumed(t_kill + 500_000_000), "no command written after {stage} restarted");
+            assert!(
+                resumed(t_kill + 500_000_000),
+                "no command written after {stage} restarted"
+            );
             None
         }
     };
@@ -271,7 +323,13 @@ fn sigkill_of_each_process_is_survived_and_cleaned_up() {
             delays.push((stage, d));
         }
     }
-    eprintln!("safe-state delays (ms): {:?}", delays.iter().map(|(s, d)| (s, *d as f64 * 1e-6)).collect::<Vec<_>>());
+    eprintln!(
+        "safe-state delays (ms): {:?}",
+        delays
+            .iter()
+            .map(|(s, d)| (s, *d as f64 * 1e-6))
+            .collect::<Vec<_>>()
+    );
 }
 
 /// The recorder started on its own in real time, with its log in the run's directory.
@@ -339,7 +397,10 @@ fn feed(bus: &Bus, log: &Path, n: u64, ahead: u64) -> u64 {
                 stalled = Instant::now();
             }
             // A hang guard only: the recorder flushes at least every 100 ms.
-            assert!(stalled.elapsed() < Duration::from_secs(30), "the recorder stopped writing at {written}");
+            assert!(
+                stalled.elapsed() < Duration::from_secs(30),
+                "the recorder stopped writing at {written}"
+            );
             std::thread::sleep(Duration::from_micros(200));
         }
         tx.send(applied(seq)).expect("send");
@@ -377,8 +438,12 @@ fn recorder_keeps_600000_samples_without_a_gap() {
     signal(pid, "-TERM");
     let statuses = run.wait_all(Duration::from_secs(60));
     let wall = t0.elapsed().as_secs_f64();
-    assert!(statuses.iter().all(|(_, s)| s.success()), "{statuses:?}
-{}", run.stderr("recorder"));
+    assert!(
+        statuses.iter().all(|(_, s)| s.success()),
+        "{statuses:?}
+{}",
+        run.stderr("recorder")
+    );
     let log = record::read_log(&log_path).expect("log");
     assert!(!log.tail_cut);
     assert_eq!(contiguous_applied(&log), N);
@@ -412,7 +477,10 @@ fn recorder_killed_leaves_a_log_readable_to_its_last_record() {
     run.wait_all(Duration::from_secs(30));
     let log = record::read_log(&log_path).expect("a killed recorder's log must stay readable");
     let n = contiguous_applied(&log);
-    assert!(n >= shown && n <= 30_000, "{n} records read, {shown} were in the file");
+    assert!(
+        n >= shown && n <= 30_000,
+        "{n} records read, {shown} were in the file"
+    );
     assert!(log.records.iter().all(|r| !matches!(r, Record::Losses(_))));
     let out = Command::new(bin_dir().join("softarm"))
         .arg("report")
@@ -423,7 +491,11 @@ fn recorder_killed_leaves_a_log_readable_to_its_last_record() {
         .expect("softarm report");
     let text = String::from_utf8_lossy(&out.stdout);
     let records = log.records.len() + 1;
-    let expected = if log.tail_cut { "the tail was cut" } else { "the log is complete" };
+    let expected = if log.tail_cut {
+        "the tail was cut"
+    } else {
+        "the log is complete"
+    };
     assert!(
         text.contains(&format!("read {records} records")) && text.contains(expected),
         "{text}

@@ -368,7 +368,11 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         .iter()
         .position(|f| f.flags & CMD_FLAG_SAFE == 0)
         .expect("command frames");
-    assert!(first_command >= 1, "no safe frame at start: {:?}", frames.first());
+    assert!(
+        first_command >= 1,
+        "no safe frame at start: {:?}",
+        frames.first()
+    );
     for f in &frames[..first_command] {
         assert_eq!(f.pressures_hpa, [1000; 6], "{f:?}");
     }
@@ -379,7 +383,10 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         assert_eq!(f.extra, 100, "the device deadline travels in every frame");
     }
     let last = got.last().expect("applied samples");
-    assert_eq!(last.pressures_pa, [1.2e6, 0.0, 1.2e6, 150_000.0, 1.2e6, 0.0]);
+    assert_eq!(
+        last.pressures_pa,
+        [1.2e6, 0.0, 1.2e6, 150_000.0, 1.2e6, 0.0]
+    );
     assert_eq!(last.clamp_count, 3);
     assert!(last.flags & AppliedPressure::FLAG_CLAMPED != 0);
     // Measured pressures read back: 1 kPa below the set-points, as the device reports.
@@ -388,14 +395,20 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         [1.199e6, 0.0, 1.199e6, 149_000.0, 1.199e6, 0.0]
     );
     // A NaN set-point is not written: the safe pressures are, flagged.
-    let got_nan = drive(&cmd, &applied, &mut seq, 5, |_| [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let got_nan = drive(&cmd, &applied, &mut seq, 5, |_| {
+        [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]
+    });
     assert!(
-        got_nan.iter().all(|a| a.pressures_pa.iter().all(|p| p.is_finite())),
+        got_nan
+            .iter()
+            .all(|a| a.pressures_pa.iter().all(|p| p.is_finite())),
         "{got_nan:?}"
     );
     assert!(
-        got_nan.iter().any(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0
-            && a.pressures_pa == [100_000.0; 6]),
+        got_nan
+            .iter()
+            .any(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0
+                && a.pressures_pa == [100_000.0; 6]),
         "{got_nan:?}"
     );
     assert!(

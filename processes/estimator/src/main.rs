@@ -63,8 +63,9 @@ fn run() -> anyhow::Result<()> {
     let start = setup.start_estimate().context("computing the start pose")?;
     // q^ is projected after the tip estimate is published (off the critical path), so the
     // q and qd of an estimate are those of the frame before.
-    let mut estimator = Estimator::with_configuration(setup.control.tip_filter.clone(), &setup.params)
-        .deferring_configuration();
+    let mut estimator =
+        Estimator::with_configuration(setup.control.tip_filter.clone(), &setup.params)
+            .deferring_configuration();
     // Frozen-camera detection in real time only: a noise-free simulated camera repeats values.
     let mut guard = MarkerGuard::for_arm(
         setup.params.arm.sections,
@@ -88,87 +89,91 @@ fn run() -> anyhow::Result<()> {
     let mut rejected = false;
     let mut seq = 0u64;
     // `None`: the frame deadline passed (real time).
-    let mut on_marker = |input: Option<MarkerSample>| -> pipeline::Result<bool> {
-        let frame_seq = input.map_or(0, |m| m.frame_seq);
-        let _span = softarm::tick_span!("estimator", frame_seq = frame_seq).entered();
-        let received_ns = match input {
-            Some(m) if lockstep => m.t_ns,
-            _ => pipeline::monotonic_ns(),
-        };
-        if let Some(m) = input {
-            let checked = m.is_valid().then(|| guard.check(&m, received_ns));
-            if let Some(Err(fault)) = checked
-                && guard.count(fault) == 1
-            {
-                tracing::warn!(fault = fault.name(), "marker refused (further ones are counted)");
-            }
-            if let Some(Ok(())) = checked {
-                let outcome = estimator.on_frame(
-                    clock.secs(received_ns),
-                    clock.secs(m.t_capture_ns),
-                    m.position(),
-                    m.velocity(),
-                );
-                rejected = !outcome.is_accepted();
-                if outcome.is_accepted() {
-                    fused = Some((m, received_ns));
-                    dog.feed(received_ns);
+    let mut on_marker =
+        |input: Option<MarkerSample>| -> pipeline::Result<bool> {
+            let frame_seq = input.map_or(0, |m| m.frame_seq);
+            let _span = softarm::tick_span!("estimator", frame_seq = frame_seq).entered();
+            let received_ns = match input {
+                Some(m) if lockstep => m.t_ns,
+                _ => pipeline::monotonic_ns(),
+            };
+            if let Some(m) = input {
+                let checked = m.is_valid().then(|| guard.check(&m, received_ns));
+                if let Some(Err(fault)) = checked
+                    && guard.count(fault) == 1
+                {
+                    tracing::warn!(
+                        fault = fault.name(),
+                        "marker refused (further ones are counted)"
+                    );
+                }
+                if let Some(Ok(())) = checked {
+                    let outcome = estimator.on_frame(
+                        clock.secs(received_ns),
+                        clock.secs(m.t_capture_ns),
+                        m.position(),
+                        m.velocity(),
+                    );
+                    rejected = !outcome.is_accepted();
+                    if outcome.is_accepted() {
+                        fused = Some((m, received_ns));
+                        dog.feed(received_ns);
+                    }
+                }
+                if lockstep && !m.completes_tick() {
+                    return Ok(false);
                 }
             }
-            if lockstep && !m.completes_tick() {
+            let silent = !lockstep
+                && if input.is_some() {
+                    dog.check(received_ns)
+                } else {
+                    dog.deadline_missed(received_ns)
+                };
+            if input.is_none() && !silent {
                 return Ok(false);
             }
-        }
-        let silent = !lockstep
-            && if input.is_some() {
-                dog.check(received_ns)
+            let t_now = clock.secs(received_ns);
+            let tip = estimator.latest().unwrap_or(start);
+            let published_ns = if lockstep {
+                received_ns
             } else {
-                dog.deadline_missed(received_ns)
+                pipeline::monotonic_ns()
             };
-        if input.is_none() && !silent {
-            return Ok(false);
-        }
-        let t_now = clock.secs(received_ns);
-        let tip = estimator.latest().unwrap_or(start);
-        let published_ns = if lockstep {
-            received_ns
-        } else {
-            pipeline::monotonic_ns()
+            let mut flags = 0;
+            if silent || estimator.latest().is_none() || estimator.is_stale(t_now) {
+                flags |= StateEstimate::FLAG_STALE;
+            }
+            if rejected {
+                flags |= StateEstimate::FLAG_REJECTED;
+            }
+            if !estimator.configuration_projected() {
+                flags |= StateEstimate::FLAG_FXG;
+            }
+            let (q, qd) = configuration_arrays(&estimator);
+            let (frame, frame_received_ns) = fused.unwrap_or_default();
+            state.send(StateEstimate {
+                seq,
+                t_ns: published_ns,
+                frame_seq: frame.frame_seq,
+                t_capture_ns: frame.t_capture_ns,
+                t_camera_publish_ns: frame.t_ns,
+                t_estimator_receive_ns: frame_received_ns,
+                t_estimator_publish_ns: published_ns,
+                t_state_ns: clock.ns(tip.t_s),
+                tip_position_m: [tip.position_m.x, tip.position_m.y, tip.position_m.z],
+                tip_velocity_m_s: [tip.velocity_m_s.x, tip.velocity_m_s.y, tip.velocity_m_s.z],
+                q,
+                qd,
+                innovation_m: estimator.innovation_m(),
+                flags,
+                ..StateEstimate::default()
+            })?;
+            seq += 1;
+            estimator.update_configuration();
+            Ok(lockstep
+                && input.is_some_and(|m| setup.plan.tick_of_ns(m.t_ns) >= setup.plan.last_tick))
         };
-        let mut flags = 0;
-        if silent || estimator.latest().is_none() || estimator.is_stale(t_now) {
-            flags |= StateEstimate::FLAG_STALE;
-        }
-        if rejected {
-            flags |= StateEstimate::FLAG_REJECTED;
-        }
-        if !estimator.configuration_projected() {
-            flags |= StateEstimate::FLAG_FXG;
-        }
-        let (q, qd) = configuration_arrays(&estimator);
-        let (frame, frame_received_ns) = fused.unwrap_or_default();
-        state.send(StateEstimate {
-            seq,
-            t_ns: published_ns,
-            frame_seq: frame.frame_seq,
-            t_capture_ns: frame.t_capture_ns,
-            t_camera_publish_ns: frame.t_ns,
-            t_estimator_receive_ns: frame_received_ns,
-            t_estimator_publish_ns: published_ns,
-            t_state_ns: clock.ns(tip.t_s),
-            tip_position_m: [tip.position_m.x, tip.position_m.y, tip.position_m.z],
-            tip_velocity_m_s: [tip.velocity_m_s.x, tip.velocity_m_s.y, tip.velocity_m_s.z],
-            q,
-            qd,
-            innovation_m: estimator.innovation_m(),
-            flags,
-            ..StateEstimate::default()
-        })?;
-        seq += 1;
-        estimator.update_configuration();
-        Ok(lockstep
-            && input.is_some_and(|m| setup.plan.tick_of_ns(m.t_ns) >= setup.plan.last_tick))
-    };
     if lockstep {
         pipeline::wait_for(&markers, &|| "the next marker".into(), |m| {
             on_marker(Some(m))

@@ -344,11 +344,7 @@ fn run() -> anyhow::Result<bool> {
                 s.args = restart::restart_args(s.name, &s.args);
                 match spawn(&s.program, &s.args, &env, s.name, timeout) {
                     Ok(child) => {
-                        println!(
-                            "softarm-launch: restarted {} (pid {})",
-                            s.name,
-                            child.id()
-                        );
+                        println!("softarm-launch: restarted {} (pid {})", s.name, child.id());
                         s.child = child;
                         s.status = None;
                         all_done = false;

@@ -118,10 +118,7 @@ pub fn stages(
     match profile {
         Profile::Sim => {
             out.push(stage("rig-sim", bin_dir.join("rig-sim"), with(&[])));
-            out.push(stage(
-                "pressure-io",
-                bin_dir.join("pressure-io"),
-                with(&[])));
+            out.push(stage("pressure-io", bin_dir.join("pressure-io"), with(&[])));
         }
         Profile::Rig => {
             let mut extra = vec!["--backend".to_string(), "serial".into()];
@@ -129,22 +126,18 @@ pub fn stages(
             out.push(stage(
                 "pressure-io",
                 bin_dir.join("pressure-io"),
-                with(&extra)));
+                with(&extra),
+            ));
         }
     }
-    out.push(stage(
-        "feedforward",
-        bin_dir.join("feedforward"),
-        with(&[])));
+    out.push(stage("feedforward", bin_dir.join("feedforward"), with(&[])));
     out.push(stage("smc", bin_dir.join("smc"), with(&[])));
-    out.push(stage(
-        "estimator",
-        bin_dir.join("estimator"),
-        with(&[])));
+    out.push(stage("estimator", bin_dir.join("estimator"), with(&[])));
     out.push(stage(
         "camera",
         camera_program(&camera, bin_dir),
-        camera_args));
+        camera_args,
+    ));
     Ok(out)
 }
 

@@ -40,8 +40,14 @@ mod tests {
     #[test]
     fn the_recorder_appends_after_a_restart() {
         let args = vec!["--log".to_string(), "x.log".to_string()];
-        assert_eq!(restart_args("recorder", &args).last().map(String::as_str), Some("--append"));
-        assert_eq!(restart_args("recorder", &restart_args("recorder", &args)).len(), 3);
+        assert_eq!(
+            restart_args("recorder", &args).last().map(String::as_str),
+            Some("--append")
+        );
+        assert_eq!(
+            restart_args("recorder", &restart_args("recorder", &args)).len(),
+            3
+        );
         assert_eq!(restart_args("smc", &args), args);
     }
 

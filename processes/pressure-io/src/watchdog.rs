@@ -113,7 +113,10 @@ mod tests {
     fn fresh_finite_commands_are_written() {
         let mut w = CommandWatch::new(Duration::from_millis(10));
         for k in 0..100 {
-            assert_eq!(w.judge(&command(k * MS, 2e5), k * MS + 300_000), Verdict::Write);
+            assert_eq!(
+                w.judge(&command(k * MS, 2e5), k * MS + 300_000),
+                Verdict::Write
+            );
         }
         assert_eq!(w.events(), 0);
     }
@@ -123,8 +126,14 @@ mod tests {
         let mut w = CommandWatch::new(Duration::from_millis(10));
         let now = 1_000 * MS;
         let cases = [
-            (command(now, f64::NAN), Cause::Invalid("non-finite pressure command")),
-            (command(now, f64::INFINITY), Cause::Invalid("non-finite pressure command")),
+            (
+                command(now, f64::NAN),
+                Cause::Invalid("non-finite pressure command"),
+            ),
+            (
+                command(now, f64::INFINITY),
+                Cause::Invalid("non-finite pressure command"),
+            ),
             (command(now - 11 * MS, 2e5), Cause::Stale),
             (command(now + 11 * MS, 2e5), Cause::Stale),
             (command(0, 2e5), Cause::Stale),
@@ -147,7 +156,10 @@ mod tests {
     #[test]
     fn silence_trips_once_after_the_timeout() {
         let mut w = CommandWatch::new(Duration::from_millis(10));
-        assert!(!w.on_deadline(50 * MS), "not armed before the first command");
+        assert!(
+            !w.on_deadline(50 * MS),
+            "not armed before the first command"
+        );
         w.judge(&command(100 * MS, 2e5), 100 * MS);
         assert!(w.on_deadline(110 * MS));
         assert!(w.on_deadline(111 * MS));

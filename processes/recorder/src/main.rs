@@ -93,7 +93,11 @@ fn run() -> anyhow::Result<()> {
         let (file, records) = record::append_log_file(&cli.log)
             .with_context(|| format!("reopening {} to append", cli.log.display()))?;
         tracing::warn!(records, log = %cli.log.display(), "continuing the log after a restart");
-        run_log(&setup, &cli, LogWriter::resume(BufWriter::new(file), records))
+        run_log(
+            &setup,
+            &cli,
+            LogWriter::resume(BufWriter::new(file), records),
+        )
     } else {
         let file = record::create_log_file(&cli.log)
             .with_context(|| format!("creating {}", cli.log.display()))?;

@@ -126,7 +126,10 @@ mod tests {
     fn the_stale_start_pose_is_used_until_the_first_fresh_estimate() {
         let mut w = StateWatch::new(Duration::from_millis(15));
         assert!(w.judge(&state(StateEstimate::FLAG_STALE), 0));
-        assert!(!w.on_deadline(100 * MS), "no event before the first fresh estimate");
+        assert!(
+            !w.on_deadline(100 * MS),
+            "no event before the first fresh estimate"
+        );
         assert!(w.judge(&state(0), 100 * MS));
         assert!(!w.judge(&state(StateEstimate::FLAG_STALE), 105 * MS));
         assert!(w.is_tripped());
@@ -147,7 +150,10 @@ mod tests {
         assert!(!w.judge(&s, 21 * MS));
         assert_eq!(w.events(), 2);
         let c = safe_command(7, 22 * MS, None);
-        assert_eq!(c.flags & PressureCommand::FLAG_SAFE, PressureCommand::FLAG_SAFE);
+        assert_eq!(
+            c.flags & PressureCommand::FLAG_SAFE,
+            PressureCommand::FLAG_SAFE
+        );
         assert!(c.pressures_pa.iter().all(|p| p.is_finite()));
     }
 

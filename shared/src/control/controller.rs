@@ -14,10 +14,10 @@
 
 use nalgebra::{DVector, Vector3};
 
+use super::ControlConfig;
 use super::feedforward::Setpoint;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
-use super::ControlConfig;
 use crate::config::Params;
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
@@ -190,9 +190,15 @@ impl Controller {
                 projected: true,
             };
         }
-        let blocked = self.authority.as_ref().is_some_and(AuthoritySchedule::blocked);
+        let blocked = self
+            .authority
+            .as_ref()
+            .is_some_and(AuthoritySchedule::blocked);
         // Which gains: 0 the run's, 1 the contact preset, 2 the lost-authority preset.
-        let which = match (sp.contact.is_some() && self.contact_gains.is_some(), blocked) {
+        let which = match (
+            sp.contact.is_some() && self.contact_gains.is_some(),
+            blocked,
+        ) {
             (true, _) => 1,
             (false, true) if self.blocked_gains.is_some() => 2,
             _ => 0,

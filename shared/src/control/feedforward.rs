@@ -134,8 +134,7 @@ impl Feedforward {
         let touch = match self.touch {
             Some(t) => t,
             None => {
-                let Some(t) =
-                    first_contact_along(&q_before, &sol.q, self.radius, &self.obstacles)
+                let Some(t) = first_contact_along(&q_before, &sol.q, self.radius, &self.obstacles)
                 else {
                     return sp;
                 };

@@ -117,14 +117,18 @@ mod tests {
             (3.0, 10.0, 0.01, 5.0)
         );
         assert_eq!((p.boundary_layer_m_s, p.integral_per_s2), (0.0, 0.0));
-        assert!(c.preset("nope").unwrap_err().contains("default, paper"));
+        assert!(
+            c.preset("nope")
+                .expect_err("must be refused")
+                .contains("default, paper")
+        );
     }
 
     #[test]
     fn bad_gain_names_key_and_range() {
         let text = DEFAULT_CONTROL_TOML.replacen("c_per_s = 3.0", "c_per_s = -3.0", 1);
         let e = ControlConfig::from_toml_str(&text, Path::new("c.toml"))
-            .unwrap_err()
+            .expect_err("must be refused")
             .to_string();
         assert!(
             e.contains("c.toml") && e.contains("presets.paper.c_per_s"),

@@ -239,9 +239,15 @@ mod tests {
     fn positions_outside_the_reachable_sphere_are_refused() {
         let mut g = guard();
         let m = frame(1, [0.0, 0.0, 0.93]);
-        assert_eq!(g.check(&m, received(&m)), Err(MarkerFault::OutsideWorkspace));
+        assert_eq!(
+            g.check(&m, received(&m)),
+            Err(MarkerFault::OutsideWorkspace)
+        );
         let m = frame(1, [0.7, -0.7, 0.3]);
-        assert_eq!(g.check(&m, received(&m)), Err(MarkerFault::OutsideWorkspace));
+        assert_eq!(
+            g.check(&m, received(&m)),
+            Err(MarkerFault::OutsideWorkspace)
+        );
         let m = frame(1, [0.0, 0.0, 0.91]);
         assert_eq!(g.check(&m, received(&m)), Ok(()));
     }
@@ -330,7 +336,13 @@ mod tests {
     /// Mixes random bit patterns with plausible frames near the tip (so that the filter also
     /// sees sequences it accepts).
     fn marker_stream() -> impl Strategy<Value = Vec<MarkerSample>> {
-        let plausible = (0u64..4_000, -0.1f64..0.1, -0.1f64..0.1, 0.3f64..0.6, any::<u32>())
+        let plausible = (
+            0u64..4_000,
+            -0.1f64..0.1,
+            -0.1f64..0.1,
+            0.3f64..0.6,
+            any::<u32>(),
+        )
             .prop_map(|(k, x, y, z, flags)| {
                 let mut m = frame(k, [x, y, z]);
                 m.flags = flags | MarkerSample::FLAG_VALID;

@@ -60,10 +60,10 @@ impl Estimator {
         position: Vector3<f64>,
         velocity: Option<Vector3<f64>>,
     ) -> UpdateOutcome {
-        if let Some(prior) = self.filter.predict_at(t_capture) {
-            if position.iter().all(|v| v.is_finite()) {
-                self.innovation_m = (position - prior.position).norm();
-            }
+        if let Some(prior) = self.filter.predict_at(t_capture)
+            && position.iter().all(|v| v.is_finite())
+        {
+            self.innovation_m = (position - prior.position).norm();
         }
         let outcome = self.filter.update_at(t_now, t_capture, position, velocity);
         if outcome.is_accepted() {
@@ -165,7 +165,11 @@ mod tests {
         // A frame 3 mm off the track: the innovation reports it.
         let t = 30.0 / 120.0;
         e.on_frame(t + 0.008, t, Vector3::new(0.1 * t + 0.003, 0.0, 0.56), None);
-        assert!((e.innovation_m() - 0.003).abs() < 5e-4, "{}", e.innovation_m());
+        assert!(
+            (e.innovation_m() - 0.003).abs() < 5e-4,
+            "{}",
+            e.innovation_m()
+        );
     }
 
     /// Deferred q^ (the estimator process): q^ stays that of the frame before until
@@ -183,7 +187,11 @@ mod tests {
             let before = q_of(&later);
             now.on_frame(t + 0.008, t, x, None);
             later.on_frame(t + 0.008, t, x, None);
-            assert_eq!(q_of(&later), before, "frame {k}: q^ moved before the update");
+            assert_eq!(
+                q_of(&later),
+                before,
+                "frame {k}: q^ moved before the update"
+            );
             later.update_configuration();
             assert_eq!(q_of(&later), q_of(&now), "frame {k}");
         }

@@ -56,17 +56,17 @@ pub fn detect_contact(
             let fraction = k as f64 / DETECTION_SAMPLES_PER_SEGMENT as f64;
             let x = backbone_position(q, BackbonePoint { segment, fraction });
             for (i, ob) in obstacles.iter().enumerate() {
-                if let Some(pen) = ob.sphere_penetration(&x, radius) {
-                    if best.is_none_or(|b| pen.depth > b.depth_m) {
-                        best = Some(ContactPoint {
-                            obstacle: i,
-                            segment,
-                            fraction,
-                            surface_point_m: pen.surface_point,
-                            normal: pen.normal,
-                            depth_m: pen.depth,
-                        });
-                    }
+                if let Some(pen) = ob.sphere_penetration(&x, radius)
+                    && best.is_none_or(|b| pen.depth > b.depth_m)
+                {
+                    best = Some(ContactPoint {
+                        obstacle: i,
+                        segment,
+                        fraction,
+                        surface_point_m: pen.surface_point,
+                        normal: pen.normal,
+                        depth_m: pen.depth,
+                    });
                 }
             }
         }

@@ -181,7 +181,9 @@ pub fn check_state(s: &StateEstimate) -> Result<(), &'static str> {
         return Err("non-finite tip state");
     }
     if s.tip_position_m.iter().any(|x| x.abs() > MAX_TIP_COORD_M)
-        || s.tip_velocity_m_s.iter().any(|x| x.abs() > MAX_TIP_SPEED_M_S)
+        || s.tip_velocity_m_s
+            .iter()
+            .any(|x| x.abs() > MAX_TIP_SPEED_M_S)
     {
         return Err("tip state out of range");
     }
