@@ -179,3 +179,50 @@ impl Feedforward {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A setpoint outside the workspace (beyond the arm's length, or behind the mount) is
+    /// reported unreachable and clamped to the nearest reachable equilibrium: finite q_ff, and
+    /// p_ff within the pressure limits (to rounding: the solve lands on a limit to 1e-10 Pa;
+    /// the controller's allocation and pressure-io clamp exactly), never NaN.
+    #[test]
+    fn unreachable_setpoints_are_flagged_and_clamped_to_the_workspace() {
+        let params = Params::default_arm();
+        let mut ff = Feedforward::new(&params, Vec::new(), FeedforwardModel::Static);
+        for target in [
+            Vector3::new(0.0, 0.0, 1.5),
+            Vector3::new(0.9, 0.0, 0.1),
+            Vector3::new(0.0, 0.0, -0.3),
+        ] {
+            let sp = ff.setpoint(
+                0.0,
+                &TrajectorySample {
+                    position: target,
+                    velocity: Vector3::zeros(),
+                    acceleration: Vector3::zeros(),
+                },
+            );
+            assert!(sp.unreachable, "{target:?} reported reachable");
+            assert!(
+                sp.q_ff.iter().all(|v| v.is_finite()),
+                "{target:?}: {:?}",
+                sp.q_ff
+            );
+            assert!(
+                sp.p_ff_pa
+                    .iter()
+                    .all(|p| *p >= params.arm.p_min_pa - 1e-3 && *p <= params.arm.p_max_pa + 1e-3),
+                "{target:?}: {:?}",
+                sp.p_ff_pa
+            );
+            assert!(
+                sp.residual_m.is_finite() && sp.residual_m > 0.05,
+                "{target:?}: {}",
+                sp.residual_m
+            );
+        }
+    }
+}
