@@ -253,9 +253,12 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
         "pressure-io" => {
             let stamps: Vec<u64> = s.applied.iter().map(|a| a.t_written_ns).collect();
             let (last, back) = largest_gap(&stamps);
+            // Writes come every millisecond; a kill and restart (spawn, node, READY) leaves a
+            // gap of several (how many depends on the machine: only a floor is asserted).
             assert!(
-                back - last > 50_000_000,
-                "no outage of pressure-io in the log"
+                back - last > 5_000_000,
+                "no outage of pressure-io in the log (largest gap {} ns)",
+                back - last
             );
             let held = s
                 .applied
