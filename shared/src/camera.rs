@@ -275,6 +275,18 @@ impl Camera {
         }
     }
 
+    /// The delivery time of the oldest frame in transport (s), if any: when a consumer woken
+    /// by a clock should look next.
+    pub fn next_delivery_time(&self) -> Option<f64> {
+        self.in_flight.front().map(|f| f.t_delivered)
+    }
+
+    /// The next capture instant not yet taken, s: the first [`Camera::observe`] at or after it
+    /// captures a frame.
+    pub fn next_capture_time(&self) -> f64 {
+        self.next_instant as f64 / self.rate_hz
+    }
+
     /// Every frame whose delivery time is `<= t` (s), oldest first.
     pub fn deliver_all(&mut self, t: f64) -> impl Iterator<Item = Frame> + '_ {
         std::iter::from_fn(move || self.deliver(t))
@@ -391,6 +403,28 @@ mod tests {
         camera.observe(0.0, tip_at(0.0), VELOCITY);
         assert_eq!(camera.deliver(0.008 - 1e-6), None);
         assert!(camera.deliver(0.008).is_some());
+    }
+
+    /// What a clock-driven consumer needs: the next capture instant after each capture, and
+    /// the delivery time of the oldest frame in transport, which `deliver` honours exactly.
+    #[test]
+    fn next_times_tell_when_to_look() {
+        let close = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-12);
+        let mut camera = Camera::new(&params(0.0, 0.0), 4);
+        assert_eq!(camera.next_capture_time(), 0.0);
+        assert_eq!(camera.next_delivery_time(), None);
+        camera.observe(0.0004, tip_at(0.0), VELOCITY);
+        assert_eq!(camera.next_capture_time(), 1.0 / 120.0);
+        assert!(close(camera.next_delivery_time(), 0.0084));
+        // Observed again before the next instant: nothing changes.
+        camera.observe(0.005, tip_at(0.005), VELOCITY);
+        assert!(close(camera.next_delivery_time(), 0.0084));
+        camera.observe(1.0 / 120.0 + 0.0002, tip_at(0.01), VELOCITY);
+        assert_eq!(camera.next_capture_time(), 2.0 / 120.0);
+        let t = camera.next_delivery_time().expect("in transport");
+        assert!(camera.deliver(t - 1e-6).is_none());
+        assert_eq!(camera.deliver(t).map(|f| f.seq), Some(0));
+        assert!(close(camera.next_delivery_time(), 1.0 / 120.0 + 0.0082));
     }
 
     #[test]

@@ -511,14 +511,22 @@ pub struct Sender<S: ServiceSpec> {
     notifier: Notifier<Ipc>,
 }
 
+/// A subscriber with a loss counter over the sequence numbers it receives, without a listener:
+/// for a reader that polls on its own timer (the recorder), so that publishers do not wake it
+/// at every sample.
+#[derive(Debug)]
+pub struct Subscription<S: ServiceSpec> {
+    subscriber: SubscriberOf<S>,
+    // A `Cell`, so that samples can be taken through `&self` while a listener is borrowed by
+    // a WaitSet attachment.
+    loss: Cell<LossCounter>,
+}
+
 /// A subscriber with its listener and a loss counter over the sequence numbers it receives.
 #[derive(Debug)]
 pub struct Receiver<S: ServiceSpec> {
-    subscriber: SubscriberOf<S>,
+    subscription: Subscription<S>,
     listener: Listener<Ipc>,
-    // A `Cell`, so that samples can be taken through `&self` while the listener is borrowed by
-    // a WaitSet attachment.
-    loss: Cell<LossCounter>,
 }
 
 impl Bus {
@@ -720,8 +728,15 @@ impl Bus {
     /// A subscriber and a listener of `S`.
     pub fn open_receiver<S: ServiceSpec>(&self) -> Result<Receiver<S>> {
         Ok(Receiver {
-            subscriber: self.open_subscriber::<S>()?,
+            subscription: self.open_subscription::<S>()?,
             listener: self.open_listener::<S>()?,
+        })
+    }
+
+    /// A subscriber of `S` without a listener (nobody notifies it: poll it).
+    pub fn open_subscription<S: ServiceSpec>(&self) -> Result<Subscription<S>> {
+        Ok(Subscription {
+            subscriber: self.open_subscriber::<S>()?,
             loss: Cell::new(LossCounter::default()),
         })
     }
@@ -788,7 +803,7 @@ impl<S: ServiceSpec> Sender<S> {
     }
 }
 
-impl<S: ServiceSpec> Receiver<S> {
+impl<S: ServiceSpec> Subscription<S> {
     /// Takes the oldest buffered sample, if any, and counts sequence gaps before it.
     pub fn try_receive(&self) -> Result<Option<S::Payload>> {
         match self
@@ -816,6 +831,28 @@ impl<S: ServiceSpec> Receiver<S> {
         Ok(last)
     }
 
+    /// The subscriber.
+    pub fn subscriber(&self) -> &SubscriberOf<S> {
+        &self.subscriber
+    }
+
+    /// Samples lost, received and publisher restarts seen so far.
+    pub fn loss(&self) -> LossCounter {
+        self.loss.get()
+    }
+}
+
+impl<S: ServiceSpec> Receiver<S> {
+    /// Takes the oldest buffered sample, if any, and counts sequence gaps before it.
+    pub fn try_receive(&self) -> Result<Option<S::Payload>> {
+        self.subscription.try_receive()
+    }
+
+    /// Takes every buffered sample and returns the newest (the others are counted, not lost).
+    pub fn latest(&self) -> Result<Option<S::Payload>> {
+        self.subscription.latest()
+    }
+
     /// Waits up to `timeout` for a notification and consumes all pending ones; returns whether
     /// there was one. Samples are then taken with [`Self::try_receive`].
     pub fn wait(&self, timeout: Duration) -> Result<bool> {
@@ -836,7 +873,12 @@ impl<S: ServiceSpec> Receiver<S> {
 
     /// The subscriber.
     pub fn subscriber(&self) -> &SubscriberOf<S> {
-        &self.subscriber
+        self.subscription.subscriber()
+    }
+
+    /// The subscription (subscriber and loss counter) alone.
+    pub fn subscription(&self) -> &Subscription<S> {
+        &self.subscription
     }
 
     /// The listener (to attach to a WaitSet).
@@ -846,7 +888,7 @@ impl<S: ServiceSpec> Receiver<S> {
 
     /// Samples lost, received and publisher restarts seen so far.
     pub fn loss(&self) -> LossCounter {
-        self.loss.get()
+        self.subscription.loss()
     }
 }
 

@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use softarm::pipeline::affinity::{CpuList, CpuPlan};
 use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
@@ -81,6 +82,14 @@ struct Cli {
     /// How long each stage may take to print READY, s.
     #[arg(long, default_value_t = 60.0, value_name = "S")]
     ready_timeout: f64,
+    /// Where the stages run: `auto` puts the critical path (camera, estimator, smc,
+    /// pressure-io) of a real-time run on the last CPU and rig-sim, feedforward and the
+    /// recorder on the others (one core for the whole frame -> command chain cuts its latency
+    /// on a small host: see launch/README.md), and leaves a lockstep run (or a 1-CPU host) to
+    /// the scheduler; `off` leaves every stage to the scheduler; CRITICAL:REST gives the two
+    /// CPU lists (e.g. `3:0-2`, kernel list syntax), in real time and lockstep.
+    #[arg(long, default_value = "auto", value_name = "auto|off|CRITICAL:REST")]
+    cpus: CpuPlan,
 }
 
 /// A supervised stage.
@@ -97,12 +106,15 @@ struct Stage {
 /// Time a stage gets to exit after SIGTERM before SIGKILL.
 const STOP_GRACE: Duration = Duration::from_secs(5);
 
-/// Starts `program` and waits for its READY line; forwards its later stdout to ours.
+/// Starts `program`, places it on `cpus` (if given: before it opens anything, all its
+/// threads, so the ones it starts later inherit the placement) and waits for its READY line;
+/// forwards its later stdout to ours.
 fn spawn(
     program: &Path,
     args: &[String],
     env: &[(String, String)],
     name: &str,
+    cpus: Option<&CpuList>,
     timeout: Duration,
 ) -> anyhow::Result<Child> {
     let mut cmd = Command::new(program);
@@ -119,6 +131,13 @@ fn spawn(
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {name} ({})", program.display()))?;
+    if let Some(cpus) = cpus
+        && let Err(e) = cpus.apply_to_process(child.id())
+    {
+        let _ = child.kill();
+        let _ = child.wait();
+        bail!("placing {name} on CPUs {cpus} (--cpus): {e}");
+    }
     let stdout = child.stdout.take().context("the stage's stdout")?;
     let (tx, rx) = mpsc::channel();
     let tag = name.to_string();
@@ -195,7 +214,8 @@ fn main() -> ExitCode {
 }
 
 fn run() -> anyhow::Result<bool> {
-    let cli = Cli::parse();
+    let mut cli = Cli::parse();
+    cli.cpus = cli.cpus.resolve(!cli.lockstep);
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
         None => std::env::current_exe()?
@@ -241,6 +261,7 @@ fn run() -> anyhow::Result<bool> {
         clock: pipeline::ClockMode::Realtime,
         seed: cli.seed,
         preset: "default".into(),
+        cpus: None,
     };
     let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
     let run_s = PREROLL_S + setup.scenario.duration_s;
@@ -266,7 +287,7 @@ fn run() -> anyhow::Result<bool> {
         cli.lockstep,
     )?;
     if cli.rig.dry_run {
-        print!("{}", profile::dry_run(&order, &env));
+        print!("{}", profile::dry_run(&order, &env, &cli.cpus));
         return Ok(true);
     }
     if let Some(dir) = &span_dir {
@@ -275,14 +296,19 @@ fn run() -> anyhow::Result<bool> {
             .with_context(|| format!("creating the span directory {}", dir.display()))?;
     }
     println!(
-        "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}",
+        "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}, CPUs {}",
         if cli.lockstep {
             "lockstep"
         } else {
             "real-time"
         },
         cli.scenario,
-        log.display()
+        log.display(),
+        match &cli.cpus {
+            CpuPlan::Auto | CpuPlan::Off => "left to the scheduler".to_string(),
+            CpuPlan::Split { critical, rest } =>
+                format!("{critical} (camera, estimator, smc, pressure-io) and {rest} (the rest)"),
+        }
     );
     let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
     let mut monitor = latency::LatencyMonitor::open(&run_cfg)
@@ -297,7 +323,7 @@ fn run() -> anyhow::Result<bool> {
         restartable,
     } in order
     {
-        match spawn(&program, &args, &env, name, timeout) {
+        match spawn(&program, &args, &env, name, cli.cpus.for_stage(name), timeout) {
             Ok(child) => {
                 println!("softarm-launch: started {name} (pid {})", child.id());
                 stages.push(Stage {
@@ -342,7 +368,14 @@ fn run() -> anyhow::Result<bool> {
                     s.name, s.restarts
                 );
                 s.args = restart::restart_args(s.name, &s.args);
-                match spawn(&s.program, &s.args, &env, s.name, timeout) {
+                match spawn(
+                    &s.program,
+                    &s.args,
+                    &env,
+                    s.name,
+                    cli.cpus.for_stage(s.name),
+                    timeout,
+                ) {
                     Ok(child) => {
                         println!("softarm-launch: restarted {} (pid {})", s.name, child.id());
                         s.child = child;

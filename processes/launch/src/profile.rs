@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use softarm::pipeline::affinity::CpuPlan;
 use softarm::rig::config::RigSettings;
 
 /// What runs simulated.
@@ -155,7 +156,7 @@ fn quote(s: &str) -> String {
 
 /// The `--dry-run` listing: the environment, then one line per stage in start order, each a
 /// command line that can be pasted into a shell (a missing executable is marked).
-pub fn dry_run(stages: &[StagePlan], env: &[(String, String)]) -> String {
+pub fn dry_run(stages: &[StagePlan], env: &[(String, String)], cpus: &CpuPlan) -> String {
     let mut out = String::from("softarm-launch: dry run; would start, in this order:\n");
     let env_line: Vec<String> = env
         .iter()
@@ -164,8 +165,11 @@ pub fn dry_run(stages: &[StagePlan], env: &[(String, String)]) -> String {
     out.push_str(&format!("  environment: {}\n", env_line.join(" ")));
     for (i, s) in stages.iter().enumerate() {
         let args: Vec<String> = s.args.iter().map(|a| quote(a)).collect();
+        let place = cpus
+            .for_stage(s.name)
+            .map_or(String::new(), |l| format!("taskset -c {l} "));
         out.push_str(&format!(
-            "  {}. {}: {} {}{}{}\n",
+            "  {}. {}: {place}{} {}{}{}\n",
             i + 1,
             s.name,
             quote(&s.program.display().to_string()),
@@ -290,8 +294,13 @@ mod tests {
     #[test]
     fn dry_run_lists_every_stage_as_a_command_line() {
         let s = plan(Profile::Sim, None, no_rig(), false).expect("plan");
-        let text = dry_run(&s, &[("SOFTARM_IOX2_PREFIX".into(), "p_".into())]);
+        let env = [("SOFTARM_IOX2_PREFIX".into(), "p_".into())];
+        let text = dry_run(&s, &env, &CpuPlan::Off);
         assert!(text.contains("SOFTARM_IOX2_PREFIX=p_"));
         assert!(text.contains("7. camera: /bin-dir/camera-sim --prefix p_  (restarted on a crash)  [executable not found]"), "{text}");
+        // A placement shows as the taskset(1) line that does the same.
+        let placed = dry_run(&s, &env, &"3:0-2".parse().expect("plan"));
+        assert!(placed.contains("7. camera: taskset -c 3 /bin-dir/camera-sim"), "{placed}");
+        assert!(placed.contains("2. rig-sim: taskset -c 0-2 /bin-dir/rig-sim"), "{placed}");
     }
 }

@@ -13,8 +13,8 @@ use softarm::msg::Stamped;
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
 use softarm::record::{self, LogWriter, PipelineHeader, Record, ServiceLoss};
 use softarm::services::{
-    AppliedService, CommandService, LatencyService, MarkerService, Receiver, RigService,
-    ServiceSpec, SetpointService, StateService,
+    AppliedService, CommandService, LatencyService, MarkerService, RigService, ServiceSpec,
+    SetpointService, StateService, Subscription,
 };
 use softarm::sim::Sensing;
 
@@ -23,9 +23,11 @@ use softarm::sim::Sensing;
 /// at the end the samples received and lost per service (sequence gaps), also printed on
 /// stderr. Read the log with `softarm report-table LOG`.
 ///
-/// Lockstep: exits once the rig state and the applied pressure of the last tick are recorded.
-/// Real time: until SIGINT/SIGTERM. Start it first: samples published before it connects are
-/// not recorded. The log is created with mode 0600 and flushed every 100 ms, so a recorder
+/// Lockstep: woken by every sample; exits once the rig state and the applied pressure of the
+/// last tick are recorded. Real time: until SIGINT/SIGTERM, reading every buffered sample
+/// every 10 ms (the services buffer 1 s at 1 kHz) without being woken by each one, so the
+/// control loop's publishers notify only their stage. Start it first: samples published
+/// before it connects are not recorded. The log is created with mode 0600 and flushed every 100 ms, so a recorder
 /// killed with SIGKILL leaves a log readable up to its last complete record; --append (the
 /// launcher's restart) continues such a log after that record.
 #[derive(Debug, Parser)]
@@ -45,16 +47,19 @@ struct Cli {
 /// How often the log is flushed to the file (what a SIGKILL can lose at most).
 const FLUSH_PERIOD: Duration = Duration::from_millis(100);
 
+/// How often a real-time recorder reads what the services buffered (their smallest buffer
+/// holds 1024 samples of a 1 kHz stream, 256 of the 120 Hz markers: 1 s and more).
+const DRAIN_PERIOD: Duration = Duration::from_millis(10);
+
 type Writer = LogWriter<BufWriter<File>>;
 
 /// Writes every buffered sample of `rx`; returns the tick of the newest (lockstep) or its
 /// time stamp.
 fn drain<S: ServiceSpec>(
-    rx: &Receiver<S>,
+    rx: &Subscription<S>,
     log: &mut Writer,
     wrap: fn(S::Payload) -> Record,
 ) -> anyhow::Result<Option<u64>> {
-    rx.drain_notifications()?;
     let mut newest = None;
     while let Some(s) = rx.try_receive()? {
         newest = Some(s.t_ns());
@@ -64,7 +69,7 @@ fn drain<S: ServiceSpec>(
     Ok(newest)
 }
 
-fn loss<S: ServiceSpec>(rx: &Receiver<S>) -> ServiceLoss {
+fn loss<S: ServiceSpec>(rx: &Subscription<S>) -> ServiceLoss {
     let l = rx.loss();
     ServiceLoss {
         service: S::NAME.to_string(),
@@ -122,30 +127,47 @@ fn run() -> anyhow::Result<()> {
 /// Records until the end of the run into `log`.
 fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     let bus = setup.bus()?;
-    let marker = bus.open_receiver::<MarkerService>()?;
-    let state = bus.open_receiver::<StateService>()?;
-    let setpoint = bus.open_receiver::<SetpointService>()?;
-    let command = bus.open_receiver::<CommandService>()?;
-    let applied = bus.open_receiver::<AppliedService>()?;
-    let rig = bus.open_receiver::<RigService>()?;
-    let latency = bus.open_receiver::<LatencyService>()?;
+    let marker = bus.open_subscription::<MarkerService>()?;
+    let state = bus.open_subscription::<StateService>()?;
+    let setpoint = bus.open_subscription::<SetpointService>()?;
+    let command = bus.open_subscription::<CommandService>()?;
+    let applied = bus.open_subscription::<AppliedService>()?;
+    let rig = bus.open_subscription::<RigService>()?;
+    let latency = bus.open_subscription::<LatencyService>()?;
     let waitset = pipeline::waitset()?;
+    // Lockstep: woken by every sample (the run ends on the last tick's samples, as fast as the
+    // stages go). Real time: no listeners, so no publisher wakes the recorder; it reads on its
+    // drain timer.
+    let listeners = if setup.clock.is_lockstep() {
+        vec![
+            bus.open_listener::<MarkerService>()?,
+            bus.open_listener::<StateService>()?,
+            bus.open_listener::<SetpointService>()?,
+            bus.open_listener::<CommandService>()?,
+            bus.open_listener::<AppliedService>()?,
+            bus.open_listener::<RigService>()?,
+            bus.open_listener::<LatencyService>()?,
+        ]
+    } else {
+        Vec::new()
+    };
     let mut guards = Vec::new();
-    for listener in [
-        marker.listener(),
-        state.listener(),
-        setpoint.listener(),
-        command.listener(),
-        applied.listener(),
-        rig.listener(),
-        latency.listener(),
-    ] {
+    for listener in &listeners {
         guards.push(
             waitset
                 .attach_notification(listener)
                 .map_err(pipeline::attach_error("a listener"))?,
         );
     }
+    let _drain = if setup.clock.is_lockstep() {
+        None
+    } else {
+        Some(
+            waitset
+                .attach_interval(DRAIN_PERIOD)
+                .map_err(pipeline::attach_error("the drain timer"))?,
+        )
+    };
     let flush = waitset
         .attach_interval(FLUSH_PERIOD)
         .map_err(pipeline::attach_error("the flush timer"))?;
@@ -156,6 +178,10 @@ fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     };
     let (mut rig_done, mut applied_done) = (false, false);
     let mut drain_all = |log: &mut Writer| -> anyhow::Result<bool> {
+        for l in &listeners {
+            l.try_wait(|_| {})
+                .map_err(|e| anyhow::anyhow!("consuming notifications: {e:?}"))?;
+        }
         drain(&marker, log, Record::Marker)?;
         drain(&state, log, Record::State)?;
         drain(&setpoint, log, Record::Setpoint)?;

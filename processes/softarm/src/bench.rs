@@ -20,6 +20,7 @@ use softarm::model::arm::{ArmModel, Statics};
 use softarm::model::kinematics::{BackbonePoint, Kinematics};
 use softarm::model::statics::{InverseStatics, nearest_equilibrium};
 use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
+use softarm::pipeline::affinity::CpuPlan;
 use softarm::plant::Plant;
 use tracing_subscriber::Layer as _;
 
@@ -32,6 +33,13 @@ pub struct BenchArgs {
     /// Fewer samples (a smoke run: the figures are noisier).
     #[arg(long)]
     quick: bool,
+    /// Where the processes run, as `softarm-launch --cpus`: `auto` (in real time the critical
+    /// path's processes, and every process of the bare chains, on the last CPU, the rest on
+    /// the others; lockstep left to the scheduler), `off` (the scheduler decides), or
+    /// CRITICAL:REST (e.g. `1:0`, also in lockstep). With a placement, the real-time pipeline
+    /// is also measured once unplaced, for comparison.
+    #[arg(long, default_value = "auto", value_name = "auto|off|CRITICAL:REST")]
+    cpus: CpuPlan,
 }
 
 /// Median and tail of one measured operation, microseconds per call.
@@ -252,7 +260,12 @@ struct TracingCost {
 #[derive(Debug, Serialize)]
 struct Report {
     machine: String,
+    /// The placement of the processes (`--cpus`).
+    cpus: String,
     critical_path_us: Pct,
+    /// The critical path with every process left to the scheduler (`--cpus off`); absent when
+    /// that is the placement measured above.
+    critical_path_unplaced_us: Option<Pct>,
     bare_iceoryx2_us: Pct,
     uds_us: Pct,
     ratio_p50_vs_bare: f64,
@@ -330,21 +343,35 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     };
     let camera_hz = params.camera.rate_hz;
     eprintln!("softarm bench: the pipeline in real time ({run_s} s after the 3 s pre-roll)");
-    let pipeline_summary = crate::bench_pipeline::realtime(run_s, false)?;
+    let plan = &args.cpus.resolve(true);
+    eprintln!("softarm bench: placement of the processes in real time: --cpus {plan}");
+    let pipeline_summary = crate::bench_pipeline::realtime(run_s, false, plan)?;
     let chain_count = (chain_s * camera_hz).round().max(10.0) as u64;
     eprintln!("softarm bench: the bare iceoryx2 chain ({chain_count} samples at {camera_hz} Hz)");
     let (bare, bare_n) = crate::bench_chain::run_chain(
         crate::bench_chain::Transport::Iceoryx2,
         chain_count,
         camera_hz,
+        plan,
     )?;
     eprintln!("softarm bench: the Unix domain socket chain");
-    let (uds, uds_n) =
-        crate::bench_chain::run_chain(crate::bench_chain::Transport::Uds, chain_count, camera_hz)?;
+    let (uds, uds_n) = crate::bench_chain::run_chain(
+        crate::bench_chain::Transport::Uds,
+        chain_count,
+        camera_hz,
+        plan,
+    )?;
     eprintln!("softarm bench: the pipeline with the span trace on ({trace_s} s)");
-    let traced_summary = crate::bench_pipeline::realtime(trace_s, true)?;
+    let traced_summary = crate::bench_pipeline::realtime(trace_s, true, plan)?;
+    let unplaced = if *plan == CpuPlan::Off {
+        None
+    } else {
+        eprintln!("softarm bench: the pipeline left to the scheduler, --cpus off ({trace_s} s)");
+        Some(crate::bench_pipeline::realtime(trace_s, false, &CpuPlan::Off)?)
+    };
     eprintln!("softarm bench: the pipeline in lockstep ({lockstep_s} s after the pre-roll)");
-    let (simulated_s, lockstep_wall_s) = crate::bench_pipeline::lockstep(lockstep_s)?;
+    let (simulated_s, lockstep_wall_s) =
+        crate::bench_pipeline::lockstep(lockstep_s, &args.cpus.resolve(false))?;
     let (span_off_ns, span_on_ns) = span_cost(samples)?;
     let mut figures = Vec::new();
     let ctrl = ArmModel::controller(&params.arm);
@@ -504,7 +531,16 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     );
     let report = Report {
         machine: machine(),
+        cpus: format!(
+            "{} (real time {}, lockstep {})",
+            args.cpus,
+            args.cpus.resolve(true),
+            args.cpus.resolve(false)
+        ),
         critical_path_us: path.into(),
+        critical_path_unplaced_us: unplaced
+            .as_ref()
+            .map(|s| s.stage(LatencyStage::CriticalPath).into()),
         bare_iceoryx2_us: bare.into(),
         uds_us: uds.into(),
         ratio_p50_vs_bare: ratio(path.p50_ns, bare.p50_ns),
@@ -543,7 +579,7 @@ fn pct_row(what: &str, p: &Pct) -> String {
 }
 
 fn print_report(report: &Report, dt: f64, rtf: f64) {
-    println!("machine: {}\n", report.machine);
+    println!("machine: {}; processes placed: --cpus {}\n", report.machine, report.cpus);
     println!("latency, us (camera publish -> pressures written; chains: the same 3 hops):\n");
     println!("| path | p50 | p99 | p99.9 | max |");
     println!("|---|---:|---:|---:|---:|");
@@ -562,6 +598,16 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
             "pipeline with the span trace on",
             &report.tracing.critical_path_trace_on_us,
         ),
+    ] {
+        println!("{}", pct_row(what, p));
+    }
+    if let Some(p) = &report.critical_path_unplaced_us {
+        println!(
+            "{}",
+            pct_row("pipeline left to the scheduler (--cpus off)", p)
+        );
+    }
+    for (what, p) in [
         ("- hop camera -> estimator", &h.camera_to_estimator),
         ("- estimator compute", &h.estimator_compute),
         ("- hop estimator -> smc", &h.estimator_to_smc),

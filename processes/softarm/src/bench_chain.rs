@@ -23,6 +23,7 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use serde::{Serialize, de::DeserializeOwned};
 use softarm::msg::{MarkerSample, Percentiles, PressureCommand, StateEstimate};
+use softarm::pipeline::affinity::{CRITICAL_STAGES, CpuList, CpuPlan};
 use softarm::pipeline::{self, replay};
 use softarm::services::{
     Bus, CommandService, MarkerService, PREFIX_ENV, RunConfig, StateService, cleanup_prefix,
@@ -347,11 +348,13 @@ impl Drop for Proc {
     }
 }
 
-/// Starts `program args` and waits up to `timeout` for a line starting with `READY`.
+/// Starts `program args`, places it on `cpus` (if given) and waits up to `timeout` for a line
+/// starting with `READY`.
 pub fn start_ready(
     program: &Path,
     args: &[String],
     env: &[(String, String)],
+    cpus: Option<&CpuList>,
     timeout: Duration,
 ) -> anyhow::Result<(Child, mpsc::Receiver<String>)> {
     let mut cmd = Command::new(program);
@@ -365,6 +368,13 @@ pub fn start_ready(
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {}", program.display()))?;
+    if let Some(cpus) = cpus
+        && let Err(e) = cpus.apply_to_process(child.id())
+    {
+        let _ = child.kill();
+        let _ = child.wait();
+        bail!("placing {} on CPUs {cpus}: {e}", program.display());
+    }
     let stdout = child.stdout.take().context("stdout")?;
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
@@ -391,12 +401,14 @@ pub fn start_ready(
     }
 }
 
-/// Runs a chain of `count` samples at `rate_hz`; returns "camera publish -> sink" percentiles
-/// and the number of samples the sink received.
+/// Runs a chain of `count` samples at `rate_hz`, every process placed on the critical path's
+/// CPUs of `plan` (as the pipeline's camera, estimator, smc and pressure-io are); returns
+/// "camera publish -> sink" percentiles and the number of samples the sink received.
 pub fn run_chain(
     transport: Transport,
     count: u64,
     rate_hz: f64,
+    plan: &CpuPlan,
 ) -> anyhow::Result<(Percentiles, u64)> {
     let exe = std::env::current_exe().context("the softarm executable")?;
     let cfg = RunConfig::unique("chain");
@@ -425,7 +437,8 @@ pub fn run_chain(
             .iter()
             .map(ToString::to_string)
             .collect();
-            let (child, lines) = start_ready(&exe, &args, &env, Duration::from_secs(30))?;
+            let cpus = plan.for_stage(CRITICAL_STAGES[0]);
+            let (child, lines) = start_ready(&exe, &args, &env, cpus, Duration::from_secs(30))?;
             procs.push(Proc { child, lines });
         }
         // The sink reports when it has every sample, or 2 s after the last one.

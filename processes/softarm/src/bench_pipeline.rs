@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use softarm::msg::LatencySummary;
+use softarm::pipeline::affinity::CpuPlan;
 use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{Bus, LatencyService, PREFIX_ENV, RunConfig, cleanup_prefix};
 use softarm::telemetry::TRACE_DIR_ENV;
@@ -42,6 +43,7 @@ impl Stages {
         duration_s: f64,
         log: &Path,
         extra_env: &[(String, String)],
+        plan: &CpuPlan,
     ) -> anyhow::Result<Self> {
         let dir = bin_dir()?;
         let mut env = vec![
@@ -76,7 +78,13 @@ impl Stages {
             if name == "recorder" {
                 args.extend(["--log".to_string(), log.display().to_string()]);
             }
-            let (child, _lines) = start_ready(&program, &args, &env, Duration::from_secs(60))?;
+            let (child, _lines) = start_ready(
+                &program,
+                &args,
+                &env,
+                plan.for_stage(name),
+                Duration::from_secs(60),
+            )?;
             s.children.push((name, child));
         }
         Ok(s)
@@ -159,9 +167,10 @@ impl Drop for Scratch {
     }
 }
 
-/// Runs the pipeline in real time for `duration_s` after the pre-roll and returns
-/// pressure-io's final latency summary. With `trace`, every stage writes its span trace.
-pub fn realtime(duration_s: f64, trace: bool) -> anyhow::Result<LatencySummary> {
+/// Runs the pipeline in real time for `duration_s` after the pre-roll, its stages placed by
+/// `plan` (as the launcher does), and returns pressure-io's final latency summary. With
+/// `trace`, every stage writes its span trace.
+pub fn realtime(duration_s: f64, trace: bool, plan: &CpuPlan) -> anyhow::Result<LatencySummary> {
     let scratch = Scratch::new("benchrt")?;
     let mut env = Vec::new();
     if trace {
@@ -179,6 +188,7 @@ pub fn realtime(duration_s: f64, trace: bool) -> anyhow::Result<LatencySummary> 
             duration_s,
             &scratch.dir.join("run.log"),
             &env,
+            plan,
         )?;
         let end = Instant::now() + Duration::from_secs_f64(softarm::sim::PREROLL_S + duration_s);
         while Instant::now() < end && !pipeline::stop_requested() {
@@ -192,9 +202,9 @@ pub fn realtime(duration_s: f64, trace: bool) -> anyhow::Result<LatencySummary> 
     summary.context("pressure-io published no latency summary")
 }
 
-/// Runs the pipeline in lockstep for `duration_s` after the pre-roll; returns the simulated
-/// seconds and the wall seconds from the last READY to the last exit.
-pub fn lockstep(duration_s: f64) -> anyhow::Result<(f64, f64)> {
+/// Runs the pipeline in lockstep for `duration_s` after the pre-roll, placed by `plan`; returns
+/// the simulated seconds and the wall seconds from the last READY to the last exit.
+pub fn lockstep(duration_s: f64, plan: &CpuPlan) -> anyhow::Result<(f64, f64)> {
     let scratch = Scratch::new("benchls")?;
     let mut stages = Stages::start(
         scratch.cfg.prefix(),
@@ -202,6 +212,7 @@ pub fn lockstep(duration_s: f64) -> anyhow::Result<(f64, f64)> {
         duration_s,
         &scratch.dir.join("run.log"),
         &[],
+        plan,
     )?;
     let t0 = Instant::now();
     let simulated = softarm::sim::PREROLL_S + duration_s;

@@ -21,6 +21,7 @@
 //!   counted from the run's epoch ([`EPOCH_ENV`], set by the launcher; 0 without it). The
 //!   processes run until SIGINT or SIGTERM.
 
+pub mod affinity;
 pub mod convert;
 pub mod replay;
 pub mod watchdog;
@@ -129,6 +130,10 @@ pub struct CommonArgs {
     /// Gain preset of the controller settings ("default" or "paper").
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// Run only on these CPUs (kernel list syntax: `1`, `0,2`, `0-3`); default: wherever the
+    /// scheduler puts it. The launcher's `--cpus` sets it per process.
+    #[arg(long, value_name = "LIST")]
+    pub cpus: Option<affinity::CpuList>,
 }
 
 /// The ticks of a run: the control period, the pre-roll and the last tick.
@@ -318,6 +323,10 @@ pub struct RunSetup {
 impl RunSetup {
     /// Loads the files named by `args` and validates them.
     pub fn load(name: &'static str, args: &CommonArgs) -> Result<Self> {
+        if let Some(cpus) = &args.cpus {
+            cpus.apply_to_this_process()
+                .map_err(|e| PipelineError::Invalid(format!("--cpus: {e}")))?;
+        }
         let base = match &args.config {
             Some(p) => Params::load(p)?,
             None => Params::default_arm(),
