@@ -36,15 +36,7 @@ pub const PACKAGES: [&str; 12] = [
 
 /// The pipeline's stages in the order a launcher starts them (consumers before producers on
 /// the critical path).
-pub const STAGES: [&str; 7] = [
-    "recorder",
-    "rig-sim",
-    "pressure-io",
-    "feedforward",
-    "smc",
-    "estimator",
-    "camera-sim",
-];
+pub use softarm::pipeline::STAGES;
 
 /// The repository root.
 pub fn workspace_root() -> PathBuf {
@@ -60,13 +52,8 @@ pub fn bin_dir() -> &'static Path {
         if let Ok(d) = std::env::var("SOFTARM_BIN_DIR") {
             return PathBuf::from(d);
         }
-        let exe = std::env::current_exe().expect("test executable path");
         // target/<profile>/deps/integration-<hash> -> target/<profile>
-        let dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("target/<profile>/deps")
-            .to_path_buf();
+        let dir = softarm::pipeline::bin_dir().unwrap_or_else(|e| panic!("{e}"));
         let profile = dir
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())

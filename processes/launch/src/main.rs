@@ -198,10 +198,7 @@ fn run() -> anyhow::Result<bool> {
     let cli = Cli::parse();
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
-        None => std::env::current_exe()?
-            .parent()
-            .context("the launcher's directory")?
-            .to_path_buf(),
+        None => pipeline::bin_dir()?,
     };
     let run_cfg = match &cli.prefix {
         Some(p) => RunConfig::with_prefix(p)?,

@@ -14,23 +14,6 @@ use softarm::telemetry::TRACE_DIR_ENV;
 
 use crate::bench_chain::start_ready;
 
-/// The stages, consumers before producers (the launcher's order), with their binary names.
-const STAGES: [&str; 7] = [
-    "recorder",
-    "rig-sim",
-    "pressure-io",
-    "feedforward",
-    "smc",
-    "estimator",
-    "camera-sim",
-];
-
-/// The directory of the pipeline's binaries: beside this executable.
-fn bin_dir() -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("the softarm executable")?;
-    Ok(exe.parent().context("its directory")?.to_path_buf())
-}
-
 struct Stages {
     children: Vec<(&'static str, Child)>,
 }
@@ -43,7 +26,7 @@ impl Stages {
         log: &Path,
         extra_env: &[(String, String)],
     ) -> anyhow::Result<Self> {
-        let dir = bin_dir()?;
+        let dir = pipeline::bin_dir()?;
         let mut env = vec![
             (PREFIX_ENV.to_string(), prefix.to_string()),
             (EPOCH_ENV.to_string(), pipeline::monotonic_ns().to_string()),
@@ -52,7 +35,7 @@ impl Stages {
         let mut s = Self {
             children: Vec::new(),
         };
-        for name in STAGES {
+        for name in pipeline::STAGES {
             let program = dir.join(name);
             if !program.exists() {
                 bail!(

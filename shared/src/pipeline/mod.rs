@@ -21,6 +21,7 @@
 //!   counted from the run's epoch ([`EPOCH_ENV`], set by the launcher; 0 without it). The
 //!   processes run until SIGINT or SIGTERM.
 
+pub mod bins;
 pub mod convert;
 pub mod replay;
 pub mod watchdog;
@@ -34,6 +35,8 @@ use clap::{Args, ValueEnum};
 use iceoryx2_bb_posix::clock::{ClockType, Time};
 use iceoryx2_bb_posix::signal::SignalHandler;
 use nalgebra::Vector3;
+
+pub use bins::{BinDirError, STAGES, bin_dir, bin_dir_of};
 
 use crate::config::{ConfigError, Params};
 use crate::control::ControlConfig;
