@@ -10,7 +10,7 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 
 use super::{Clock, PipelineError, Result, TickPlan, convert};
 use crate::msg::{
-    AppliedPressure, Percentiles, PressureCommand, RigState, Setpoint, StateEstimate,
+    AppliedPressure, MarkerSample, Percentiles, PressureCommand, RigState, Setpoint, StateEstimate,
 };
 use crate::record::{LogContents, PipelineHeader, Record, ServiceLoss};
 use crate::sim::{PREROLL_S, TickRecord};
@@ -28,8 +28,8 @@ pub struct Samples {
     pub commands: Vec<PressureCommand>,
     /// `softarm/applied`.
     pub applied: Vec<AppliedPressure>,
-    /// Markers received (count).
-    pub markers: usize,
+    /// `softarm/marker`.
+    pub markers: Vec<MarkerSample>,
     /// The recorder's loss report, if it wrote one.
     pub losses: Vec<ServiceLoss>,
 }
@@ -45,7 +45,7 @@ impl Samples {
                 Record::State(x) => s.states.push(*x),
                 Record::Command(x) => s.commands.push(*x),
                 Record::Applied(x) => s.applied.push(*x),
-                Record::Marker(_) => s.markers += 1,
+                Record::Marker(x) => s.markers.push(*x),
                 Record::Losses(l) => s.losses.clone_from(l),
                 _ => {}
             }
