@@ -1,16 +1,8 @@
 //! The `softarm` command as a user runs it: plant, simulate, report, export, and its errors.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
-use crate::harness;
-
-fn softarm(args: &[&str]) -> Output {
-    Command::new(harness::bin_dir().join("softarm"))
-        .args(args)
-        .output()
-        .expect("running softarm")
-}
+use crate::harness::{softarm, softarm_ok};
 
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("softarm-cli-{tag}-{}", std::process::id()));
@@ -22,7 +14,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 /// `softarm plant --json` settles the straight holding pressures near the start pose.
 #[test]
 fn plant_command_settles_and_prints_json() {
-    let out = softarm(&[
+    let out = softarm_ok(&[
         "plant",
         "--pressures",
         "150000,150000,150000,150000,150000,150000",
@@ -30,11 +22,6 @@ fn plant_command_settles_and_prints_json() {
         "8",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let tip = v["tip"].as_array().expect("tip");
     let z = tip[2].as_f64().expect("z");
@@ -97,12 +84,7 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         if with_log {
             args.extend(["--log", log.to_str().unwrap_or_default()]);
         }
-        let out = softarm(&args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let out = softarm_ok(&args);
         assert!(String::from_utf8_lossy(&out.stdout).contains("| reach | camera | default |"));
     }
     let ja = std::fs::read_to_string(&a).expect("json a");
@@ -136,17 +118,12 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         }
     }
     let out_dir = dir.join("report");
-    let out = softarm(&[
+    softarm_ok(&[
         "report",
         log.to_str().unwrap_or_default(),
         "--out",
         out_dir.to_str().unwrap_or_default(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     for f in [
         "shape.png",
         "curvature.png",
@@ -157,17 +134,12 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         assert!(out_dir.join(f).exists(), "{f}");
     }
     let csv = dir.join("run.csv");
-    let out = softarm(&[
+    softarm_ok(&[
         "export",
         log.to_str().unwrap_or_default(),
         "--csv",
         csv.to_str().unwrap_or_default(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let text = std::fs::read_to_string(&csv).expect("csv");
     // Header + one row per tick of the 4 s run at 1 kHz.
     assert_eq!(text.lines().count(), 1 + 4001);

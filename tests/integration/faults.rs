@@ -3,16 +3,19 @@
 //! the modes of the files a run creates. What each test asserts is what the README's Safety
 //! section promises.
 
+use std::ffi::OsStr;
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use softarm::msg::{AppliedPressure, MarkerSample, PressureCommand, RigState, StateEstimate};
+use softarm::msg::AppliedPressure;
+use softarm::pipeline::replay::Samples;
 use softarm::record::{self, LogContents, LogWriter, Record};
 use softarm::services::{AppliedService, Bus, files_of_prefix};
 
-use crate::harness::{Run, bin_dir};
+use crate::harness::{self, Run, strip_ansi};
+use crate::launcher::{launcher_args, spawn_launcher};
 
 /// The deadline of the safe state after a critical-path process dies, ns (issue 7).
 const SAFE_WITHIN_NS: u64 = 20_000_000;
@@ -51,24 +54,6 @@ fn wait_line(
     }
 }
 
-/// `text` without the ANSI colour sequences of the log lines.
-fn strip_ansi(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let mut chars = text.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for d in chars.by_ref() {
-                if d.is_ascii_alphabetic() {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
-
 /// The pid in a launcher line `... <stage> (pid N)`.
 fn pid_of(line: &str) -> u32 {
     line.rsplit("(pid ")
@@ -86,31 +71,6 @@ fn largest_gap(stamps: &[u64]) -> (u64, u64) {
         .expect("at least two samples")
 }
 
-/// The samples of a recorder's log by type.
-#[derive(Default)]
-struct Samples {
-    markers: Vec<MarkerSample>,
-    states: Vec<StateEstimate>,
-    commands: Vec<PressureCommand>,
-    applied: Vec<AppliedPressure>,
-    rig: Vec<RigState>,
-}
-
-fn samples(log: &LogContents) -> Samples {
-    let mut s = Samples::default();
-    for r in &log.records {
-        match r {
-            Record::Marker(x) => s.markers.push(*x),
-            Record::State(x) => s.states.push(*x),
-            Record::Command(x) => s.commands.push(*x),
-            Record::Applied(x) => s.applied.push(*x),
-            Record::Rig(x) => s.rig.push(*x),
-            _ => {}
-        }
-    }
-    s
-}
-
 /// The first safe-state write after `t_ns` and its delay from `t_ns`.
 fn first_safe_after(applied: &[AppliedPressure], t_ns: u64) -> Option<u64> {
     applied
@@ -125,22 +85,12 @@ fn first_safe_after(applied: &[AppliedPressure], t_ns: u64) -> Option<u64> {
 fn kill_during_reach(stage: &str) -> Option<u64> {
     let mut run = Run::new(&format!("k{}", &stage[..3]));
     let log_path = run.dir.join("run.log");
-    let args: Vec<String> = [
-        "--scenario",
-        "reach",
-        "--duration",
-        "1.5",
-        "--prefix",
-        run.prefix(),
-        "--bin-dir",
-        &bin_dir().display().to_string(),
-        "--log",
-        &log_path.display().to_string(),
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect();
-    run.spawn("launch", &bin_dir().join("softarm-launch"), &args, &[]);
+    let args = launcher_args(
+        &run,
+        &log_path,
+        &["--scenario", "reach", "--duration", "1.5"],
+    );
+    spawn_launcher(&mut run, &args);
     let mut seen = Vec::new();
     let up = Duration::from_secs(90);
     let target = wait_line(
@@ -162,7 +112,7 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
     );
     assert_ne!(pid_of(&restarted), pid_of(&target));
     let statuses = run.wait_all(Duration::from_secs(120));
-    seen.extend(run.stdout("launch"));
+    seen.extend(run.stdout_to_end("launch", Duration::from_secs(10)));
     let err = strip_ansi(&run.stderr("launch"));
     let out = seen.join("\n");
     // The run completes: every other stage ran to the end, the report was printed.
@@ -192,7 +142,7 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
         !log.tail_cut,
         "the log ends in a cut record after killing {stage}"
     );
-    let s = samples(&log);
+    let s = Samples::of(&log);
     // Each watchdog event is logged once: the lines equal the counts printed at exit.
     let trips = err
         .lines()
@@ -337,17 +287,14 @@ fn sigkill_of_each_process_is_survived_and_cleaned_up() {
 
 /// The recorder started on its own in real time, with its log in the run's directory.
 fn start_recorder(run: &mut Run, log: &Path) {
-    let args: Vec<String> = [
+    let args = harness::args(&[
         "--clock",
         "realtime",
         "--prefix",
         run.prefix(),
         "--log",
         &log.display().to_string(),
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect();
+    ]);
     run.start("recorder", &args, Duration::from_secs(60));
 }
 
@@ -439,14 +386,8 @@ fn recorder_keeps_600000_samples_without_a_gap() {
     feed(&bus, &log_path, N, 512);
     let pid = run.pid("recorder");
     signal(pid, "-TERM");
-    let statuses = run.wait_all(Duration::from_secs(60));
+    run.wait_all_ok(Duration::from_secs(60));
     let wall = t0.elapsed().as_secs_f64();
-    assert!(
-        statuses.iter().all(|(_, s)| s.success()),
-        "{statuses:?}
-{}",
-        run.stderr("recorder")
-    );
     let log = record::read_log(&log_path).expect("log");
     assert!(!log.tail_cut);
     assert_eq!(contiguous_applied(&log), N);
@@ -485,13 +426,12 @@ fn recorder_killed_leaves_a_log_readable_to_its_last_record() {
         "{n} records read, {shown} were in the file"
     );
     assert!(log.records.iter().all(|r| !matches!(r, Record::Losses(_))));
-    let out = Command::new(bin_dir().join("softarm"))
-        .arg("report")
-        .arg(&log_path)
-        .arg("--out")
-        .arg(run.dir.join("report"))
-        .output()
-        .expect("softarm report");
+    let out = harness::softarm([
+        OsStr::new("report"),
+        log_path.as_os_str(),
+        OsStr::new("--out"),
+        run.dir.join("report").as_os_str(),
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
     let records = log.records.len() + 1;
     let expected = if log.tail_cut {

@@ -9,13 +9,16 @@
 //! above the test executable (`target/<profile>/`). `SOFTARM_BIN_DIR` names another directory
 //! and skips the build.
 
+use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::OnceLock;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
 use softarm::services::{RunConfig, cleanup_prefix, files_of_prefix};
 
 /// The packages whose binaries the tests run.
@@ -37,6 +40,9 @@ pub const PACKAGES: [&str; 12] = [
 /// The pipeline's stages in the order a launcher starts them (consumers before producers on
 /// the critical path).
 pub use softarm::pipeline::STAGES;
+
+/// Time for a process to open its ports and print READY (a loaded 2-core machine).
+pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// The repository root.
 pub fn workspace_root() -> PathBuf {
@@ -173,6 +179,29 @@ impl Run {
         }
     }
 
+    /// Starts the stages `names` in turn with `args` (the recorder also with `--log log`),
+    /// each once the one before printed READY ([`READY_TIMEOUT`]).
+    pub fn start_stages(&mut self, names: &[&str], args: &[String], log: &Path) {
+        for name in names {
+            let mut a = args.to_vec();
+            if *name == "recorder" {
+                a.extend(["--log".to_string(), log.display().to_string()]);
+            }
+            self.start(name, &a, READY_TIMEOUT);
+        }
+    }
+
+    /// [`Run::wait_all`], and every child must have succeeded: panics with their exit
+    /// statuses and every stderr if one failed.
+    pub fn wait_all_ok(&mut self, timeout: Duration) {
+        let statuses = self.wait_all(timeout);
+        assert!(
+            statuses.iter().all(|(_, s)| s.success()),
+            "a process failed: {statuses:?}\n{}",
+            self.all_stderr()
+        );
+    }
+
     /// Waits up to `timeout` for every child to exit; returns their exit statuses by name.
     pub fn wait_all(&mut self, timeout: Duration) -> Vec<(String, ExitStatus)> {
         let deadline = Instant::now() + timeout;
@@ -203,6 +232,72 @@ impl Run {
             }
             std::thread::sleep(Duration::from_millis(50));
         }
+    }
+
+    /// Hang guard of [`Run::terminate`].
+    const TERMINATE_TIMEOUT: Duration = Duration::from_secs(60);
+
+    /// Sends SIGTERM to the (last started) child `name` and waits (hang guard 60 s) for its
+    /// exit; its exit status.
+    pub fn terminate(&mut self, name: &str) -> ExitStatus {
+        let i = self.index(name);
+        let s = &mut self.stages[i];
+        if s.status.is_none() {
+            s.status = s.child.try_wait().expect("try_wait");
+        }
+        // Not yet reaped (the pid is still the child's): signal it.
+        if s.status.is_none() {
+            let pid = Pid::from_raw(i32::try_from(s.child.id()).expect("pid"));
+            let _ = kill(pid, Signal::SIGTERM);
+        }
+        self.wait(name, Self::TERMINATE_TIMEOUT)
+    }
+
+    /// The index of the last started child `name`.
+    fn index(&self, name: &str) -> usize {
+        self.stages
+            .iter()
+            .rposition(|s| s.name == name)
+            .unwrap_or_else(|| panic!("no stage {name}"))
+    }
+
+    /// Waits up to `timeout` for the (last started) child `name` to exit; its exit status.
+    /// Panics with its stderr if it is still running then.
+    pub fn wait(&mut self, name: &str, timeout: Duration) -> ExitStatus {
+        let i = self.index(name);
+        let deadline = Instant::now() + timeout;
+        loop {
+            let s = &mut self.stages[i];
+            if s.status.is_none() {
+                s.status = s.child.try_wait().expect("try_wait");
+            }
+            if let Some(status) = s.status {
+                return status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{name} still running after {timeout:?}; stderr:\n{}",
+                self.stderr(name)
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Every stdout line of the exited child `name` not yet taken, up to the end of its output
+    /// (the reader thread may still be passing on the last lines when the child has exited);
+    /// `timeout` is a hang guard, after which the lines received so far are returned.
+    pub fn stdout_to_end(&self, name: &str, timeout: Duration) -> Vec<String> {
+        let deadline = Instant::now() + timeout;
+        let mut lines = Vec::new();
+        for s in self.stages.iter().filter(|s| s.name == name) {
+            while let Ok(line) = s
+                .lines
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            {
+                lines.push(line);
+            }
+        }
+        lines
     }
 
     /// Every stdout line of `name` received so far (after its READY line).
@@ -261,15 +356,85 @@ impl Drop for Run {
 
 /// The common flags of a lockstep run of `scenario` with the run's prefix.
 pub fn lockstep_args(run: &Run, scenario: &str) -> Vec<String> {
-    [
+    args(&[
         "--clock",
         "lockstep",
         "--scenario",
         scenario,
         "--prefix",
         run.prefix(),
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect()
+    ])
+}
+
+/// Command-line arguments as owned strings.
+pub fn args(list: &[&str]) -> Vec<String> {
+    list.iter().map(ToString::to_string).collect()
+}
+
+/// Runs the `softarm` command of [`bin_dir`] with `args` to its end; its output.
+pub fn softarm<I, S>(args: I) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
+    Command::new(bin_dir().join("softarm"))
+        .args(args)
+        .output()
+        .expect("running softarm")
+}
+
+/// [`softarm`], which must succeed: panics with its stderr if it fails.
+pub fn softarm_ok<I, S>(args: I) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
+    let out = softarm(args);
+    assert!(
+        out.status.success(),
+        "softarm failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Asserts that `text` contains every one of `parts`, naming the first missing one.
+pub fn assert_contains_all(text: &str, parts: &[&str]) {
+    for part in parts {
+        assert!(text.contains(part), "`{part}` missing in:\n{text}");
+    }
+}
+
+/// `text` without ANSI colour sequences (the processes' log lines are coloured).
+pub fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Whether a test needing the iceoryx2 Python package must be skipped: true, with the reason
+/// printed, when `python3 -c "import iceoryx2"` fails.
+pub fn skip_without_python_iceoryx2() -> bool {
+    let missing = match Command::new("python3")
+        .args(["-c", "import iceoryx2"])
+        .output()
+    {
+        Ok(o) if o.status.success() => return false,
+        Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
+        Err(e) => format!("python3 not runnable: {e}"),
+    };
+    println!("skipped: python3 cannot import iceoryx2 ({missing})");
+    true
 }

@@ -2,15 +2,13 @@
 //! subscribes to), the launcher's `--trace` file (what a user opens in ui.perfetto.dev) and its
 //! latency table, and `softarm bench --quick --json` (every field the issue names).
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use softarm::msg::{LatencyStage, LatencySummary};
 use softarm::services::{Bus, LatencyService};
 
-use crate::harness::{Run, STAGES, bin_dir, lockstep_args, workspace_root};
-
-const READY_TIMEOUT: Duration = Duration::from_secs(60);
+use crate::harness::{Run, STAGES, assert_contains_all, lockstep_args, softarm_ok};
+use crate::launcher::{launcher_args, launcher_output, spawn_launch_script};
 
 /// A lockstep run publishes summaries every 2 simulated seconds and a final one: they decode,
 /// count every command of the run, and show the camera's transport delay end to end (the
@@ -21,14 +19,9 @@ fn latency_summary_is_published_and_decodes() {
     let bus = Bus::new("latency-test", &run.cfg).expect("node");
     let rx = bus.open_receiver::<LatencyService>().expect("subscriber");
     let log = run.dir.join("run.log");
-    for name in STAGES {
-        let mut args = lockstep_args(&run, "reach");
-        args.extend(["--duration".to_string(), "1".to_string()]);
-        if name == "recorder" {
-            args.extend(["--log".to_string(), log.display().to_string()]);
-        }
-        run.start(name, &args, READY_TIMEOUT);
-    }
+    let mut args = lockstep_args(&run, "reach");
+    args.extend(["--duration".to_string(), "1".to_string()]);
+    run.start_stages(&STAGES, &args, &log);
     // Receive while the run goes on: a subscriber maps a publisher's samples when it first
     // receives from it, so a monitor that only looks after pressure-io exited sees nothing.
     let mut got: Vec<LatencySummary> = Vec::new();
@@ -39,10 +32,7 @@ fn latency_summary_is_published_and_decodes() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let statuses = run.wait_all(Duration::from_secs(300));
-    for (name, status) in &statuses {
-        assert!(status.success(), "{name}: {status}\n{}", run.all_stderr());
-    }
+    run.wait_all_ok(Duration::from_secs(300));
     while let Some(s) = rx.try_receive().expect("receive") {
         got.push(s);
     }
@@ -81,47 +71,34 @@ fn launch_trace_has_a_track_per_process_and_spans_for_ticks() {
     let mut run = Run::new("trc");
     let trace = run.dir.join("run.trace.json");
     let log = run.dir.join("run.log");
-    let args: Vec<String> = [
-        "--profile",
-        "sim",
-        "--scenario",
-        "reach",
-        "--duration",
-        "0.5",
-        "--lockstep",
-        "--prefix",
-        run.prefix(),
-        "--log",
-        &log.display().to_string(),
-        "--trace",
-        &trace.display().to_string(),
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect();
-    let bins = bin_dir().display().to_string();
-    run.spawn(
-        "launch",
-        &workspace_root().join("launch/softarm-launch"),
-        &args,
-        &[("SOFTARM_NO_BUILD", "1"), ("SOFTARM_BIN_DIR", &bins)],
+    let trace_arg = trace.display().to_string();
+    let args = launcher_args(
+        &run,
+        &log,
+        &[
+            "--profile",
+            "sim",
+            "--scenario",
+            "reach",
+            "--duration",
+            "0.5",
+            "--lockstep",
+            "--trace",
+            &trace_arg,
+        ],
     );
-    let statuses = run.wait_all(Duration::from_secs(240));
-    let out = run.stdout("launch").join("\n");
-    assert!(
-        statuses.iter().all(|(_, s)| s.success()),
-        "{statuses:?}\n{out}\n{}",
-        run.stderr("launch")
+    spawn_launch_script(&mut run, &args);
+    let out = launcher_output(&mut run, Duration::from_secs(240));
+    assert_contains_all(
+        &out,
+        &[
+            "latency of the critical path",
+            "| camera publish -> written (critical path) |",
+            "| smc compute |",
+            "missed deadlines:",
+            "trace: ",
+        ],
     );
-    for part in [
-        "latency of the critical path",
-        "| camera publish -> written (critical path) |",
-        "| smc compute |",
-        "missed deadlines:",
-        "trace: ",
-    ] {
-        assert!(out.contains(part), "`{part}` missing in:\n{out}");
-    }
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&trace).expect("the trace file")).expect("JSON");
     let events = v["traceEvents"].as_array().expect("traceEvents");
@@ -190,16 +167,8 @@ fn bench_quick_json_has_every_field() {
     let dir = std::env::temp_dir().join(format!("softarm-bench-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let json = dir.join("bench.json");
-    let out = Command::new(bin_dir().join("softarm"))
-        .args(["bench", "--quick", "--json"])
-        .arg(&json)
-        .output()
-        .expect("running softarm bench");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let json_arg = json.display().to_string();
+    let out = softarm_ok(["bench", "--quick", "--json", &json_arg]);
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&json).expect("bench.json")).expect("JSON");
     assert!(v["machine"].as_str().is_some_and(|m| !m.is_empty()), "{v}");
@@ -244,13 +213,14 @@ fn bench_quick_json_has_every_field() {
         );
     }
     let table = String::from_utf8_lossy(&out.stdout);
-    for part in [
-        "| pipeline critical path (real time, sim backends) |",
-        "| bare iceoryx2 chain",
-        "| Unix domain socket chain",
-        "ratio p50 pipeline / bare iceoryx2",
-    ] {
-        assert!(table.contains(part), "`{part}` missing in:\n{table}");
-    }
+    assert_contains_all(
+        &table,
+        &[
+            "| pipeline critical path (real time, sim backends) |",
+            "| bare iceoryx2 chain",
+            "| Unix domain socket chain",
+            "ratio p50 pipeline / bare iceoryx2",
+        ],
+    );
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -4,52 +4,35 @@
 
 use std::time::Duration;
 
-use crate::harness::{Run, bin_dir, workspace_root};
+use crate::harness::{Run, assert_contains_all};
+use crate::launcher::{launcher_args, launcher_output, spawn_launch_script};
 
 fn launch(lockstep: bool) {
     let mut run = Run::new(if lockstep { "lls" } else { "lrt" });
-    let script = workspace_root().join("launch/softarm-launch");
     let log = run.dir.join("run.log");
-    let mut args: Vec<String> = [
+    let mut extra = vec![
         "--profile",
         "sim",
         "--scenario",
         "reach",
         "--duration",
         "10",
-        "--prefix",
-        run.prefix(),
-        "--log",
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect();
-    args.push(log.display().to_string());
+    ];
     if lockstep {
-        args.push("--lockstep".into());
+        extra.push("--lockstep");
     }
-    let bins = bin_dir().display().to_string();
-    run.spawn(
-        "launch",
-        &script,
-        &args,
-        &[("SOFTARM_NO_BUILD", "1"), ("SOFTARM_BIN_DIR", &bins)],
+    let args = launcher_args(&run, &log, &extra);
+    spawn_launch_script(&mut run, &args);
+    let out = launcher_output(&mut run, Duration::from_secs(240));
+    assert_contains_all(
+        &out,
+        &[
+            "| scenario | sensing |",
+            "| reach | camera | default |",
+            "p50",
+            "p99",
+        ],
     );
-    let statuses = run.wait_all(Duration::from_secs(240));
-    let out = run.stdout("launch").join("\n");
-    assert!(
-        statuses.iter().all(|(_, s)| s.success()),
-        "launcher failed: {statuses:?}\nstdout:\n{out}\nstderr:\n{}",
-        run.stderr("launch")
-    );
-    for part in [
-        "| scenario | sensing |",
-        "| reach | camera | default |",
-        "p50",
-        "p99",
-    ] {
-        assert!(out.contains(part), "`{part}` missing in the output:\n{out}");
-    }
     let shm: Vec<_> = std::fs::read_dir("/dev/shm")
         .expect("/dev/shm")
         .flatten()

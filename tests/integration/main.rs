@@ -8,6 +8,7 @@ mod faults;
 mod harness;
 mod latency;
 mod launch;
+mod launcher;
 mod pipeline;
 mod python;
 mod rig;

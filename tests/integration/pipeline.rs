@@ -11,27 +11,12 @@ use softarm::sim::{self, Sensing, TickRecord};
 
 use crate::harness::{Run, STAGES, lockstep_args};
 
-/// Time for a stage to open its ports and print READY (a loaded 2-core machine).
-const READY_TIMEOUT: Duration = Duration::from_secs(60);
-
 /// Runs `scenario` in lockstep through the processes; returns the recorder's rebuilt ticks.
 pub fn lockstep_ticks(run: &mut Run, scenario: &str) -> Vec<TickRecord> {
     let log = run.dir.join("run.log");
-    for name in STAGES {
-        let mut args = lockstep_args(run, scenario);
-        if name == "recorder" {
-            args.extend(["--log".to_string(), log.display().to_string()]);
-        }
-        run.start(name, &args, READY_TIMEOUT);
-    }
-    let statuses = run.wait_all(Duration::from_secs(300));
-    for (name, status) in &statuses {
-        assert!(
-            status.success(),
-            "{name} exited with {status}\n{}",
-            run.all_stderr()
-        );
-    }
+    let args = lockstep_args(run, scenario);
+    run.start_stages(&STAGES, &args, &log);
+    run.wait_all_ok(Duration::from_secs(300));
     let contents = read_log(&log).expect("the recorder's log");
     assert!(!contents.tail_cut, "the log ends in an incomplete record");
     let rebuilt = replay::rebuild(&contents).expect("rebuild the ticks");

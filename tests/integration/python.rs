@@ -5,23 +5,13 @@
 
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::process::Command;
 use std::time::Duration;
 
 use softarm::record::{Record, read_log};
 
-use crate::harness::{Run, STAGES, lockstep_args, workspace_root};
-
-fn python_has_iceoryx2() -> Result<(), String> {
-    match Command::new("python3")
-        .args(["-c", "import iceoryx2"])
-        .output()
-    {
-        Ok(o) if o.status.success() => Ok(()),
-        Ok(o) => Err(String::from_utf8_lossy(&o.stderr).trim().to_string()),
-        Err(e) => Err(format!("python3 not runnable: {e}")),
-    }
-}
+use crate::harness::{
+    READY_TIMEOUT, Run, STAGES, lockstep_args, skip_without_python_iceoryx2, workspace_root,
+};
 
 fn bits(v: &serde_json::Value) -> Vec<u64> {
     v.as_array()
@@ -31,23 +21,16 @@ fn bits(v: &serde_json::Value) -> Vec<u64> {
 
 #[test]
 fn python_client_reads_markers_and_commands_as_the_recorder_does() {
-    if let Err(reason) = python_has_iceoryx2() {
-        println!("skipped: python3 cannot import iceoryx2 ({reason})");
+    if skip_without_python_iceoryx2() {
         return;
     }
     let mut run = Run::new("py");
     let log = run.dir.join("run.log");
     let mut args = lockstep_args(&run, "reach");
     args.extend(["--duration".into(), "0.5".into()]);
-    let ready = Duration::from_secs(60);
     // Every stage in launch order but the camera, which starts after the reader.
-    for name in STAGES.iter().copied().filter(|s| *s != "camera-sim") {
-        let mut a = args.clone();
-        if name == "recorder" {
-            a.extend(["--log".into(), log.display().to_string()]);
-        }
-        run.start(name, &a, ready);
-    }
+    let first: Vec<&str> = STAGES.into_iter().filter(|s| *s != "camera-sim").collect();
+    run.start_stages(&first, &args, &log);
     // The reader subscribes before the camera starts, so before tick 0.
     let script = workspace_root().join("tests/integration/python/read_services.py");
     run.spawn(
@@ -56,7 +39,7 @@ fn python_client_reads_markers_and_commands_as_the_recorder_does() {
         &[script.display().to_string()],
         &[],
     );
-    let deadline = std::time::Instant::now() + ready;
+    let deadline = std::time::Instant::now() + READY_TIMEOUT;
     let mut lines = Vec::new();
     while !lines.iter().any(|l: &String| l == "READY python") {
         assert!(
@@ -67,11 +50,8 @@ fn python_client_reads_markers_and_commands_as_the_recorder_does() {
         std::thread::sleep(Duration::from_millis(50));
         lines.extend(run.stdout("python"));
     }
-    run.start("camera-sim", &args, ready);
-    let statuses = run.wait_all(Duration::from_secs(180));
-    for (name, s) in &statuses {
-        assert!(s.success(), "{name}: {s}\n{}", run.all_stderr());
-    }
+    run.start("camera-sim", &args, READY_TIMEOUT);
+    run.wait_all_ok(Duration::from_secs(180));
     lines.extend(run.stdout("python"));
 
     let contents = read_log(&log).expect("log");

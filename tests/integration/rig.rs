@@ -4,111 +4,24 @@
 //! rig profile as a dry run.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::os::fd::AsFd;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
-use std::sync::{Arc, Mutex, mpsc};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
-use nix::sys::signal::{Signal, kill};
 use nix::sys::termios;
-use nix::unistd::Pid;
 use softarm::msg::{AppliedPressure, MarkerSample, PressureCommand};
 use softarm::rig::serial::{self as proto, CMD_FLAG_SAFE, Frame, FrameDecoder, KIND_REPLY};
 use softarm::rig::udp::{self, Datagram};
 use softarm::services::{AppliedService, Bus, CommandService, MarkerService};
 
-use crate::harness::{Run, bin_dir, workspace_root};
-
-/// A process of a test, with its stdout lines; killed on drop (the [`Run`] removes the
-/// prefix's files).
-pub struct Proc {
-    name: String,
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    err: PathBuf,
-}
-
-impl Proc {
-    /// Starts `program` with `args` under the run's prefix and waits for a line starting with
-    /// `READY`.
-    pub fn start(run: &Run, name: &str, program: &Path, args: &[String]) -> Proc {
-        let err = run.dir.join(format!("{name}.err"));
-        let mut child = Command::new(program)
-            .args(args)
-            .env(softarm::services::PREFIX_ENV, run.prefix())
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(File::create(&err).expect("stderr file"))
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
-        let stdout = child.stdout.take().expect("piped");
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(l).is_err() {
-                    break;
-                }
-            }
-        });
-        let p = Proc {
-            name: name.into(),
-            child,
-            lines,
-            err,
-        };
-        let deadline = Instant::now() + Duration::from_secs(60);
-        loop {
-            match p
-                .lines
-                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            {
-                Ok(l) if l.starts_with("READY") => return p,
-                Ok(_) => {}
-                Err(_) => panic!("{name} printed no READY line; stderr:\n{}", p.stderr()),
-            }
-        }
-    }
-
-    /// Its stderr so far.
-    pub fn stderr(&self) -> String {
-        std::fs::read_to_string(&self.err).unwrap_or_default()
-    }
-
-    /// SIGTERM, then waits (60 s hang guard) for its exit.
-    pub fn terminate(&mut self) -> ExitStatus {
-        let pid = Pid::from_raw(i32::try_from(self.child.id()).expect("pid"));
-        let _ = kill(pid, Signal::SIGTERM);
-        self.wait(Duration::from_secs(60))
-    }
-
-    /// Waits up to `timeout` for its exit.
-    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(s) = self.child.try_wait().expect("try_wait") {
-                return s;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{} still running; stderr:\n{}",
-                self.name,
-                self.stderr()
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use crate::harness::{
+    self, READY_TIMEOUT, Run, skip_without_python_iceoryx2, strip_ansi, workspace_root,
+};
+use crate::launcher::{launch_to_end, launcher_args};
 
 /// The compiled-in rig file with the line of `key` in `[table]` replaced by `line`, for each
 /// edit, written into the run's directory.
@@ -129,24 +42,6 @@ fn rig_file(run: &Run, edits: &[(&str, &str, String)]) -> PathBuf {
     let p = run.dir.join("rig.toml");
     std::fs::write(&p, text).expect("rig file");
     p
-}
-
-/// `text` without ANSI colour sequences (the processes' logs are coloured).
-fn plain(text: &str) -> String {
-    let mut out = String::new();
-    let mut chars = text.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for d in chars.by_ref() {
-                if d.is_ascii_alphabetic() {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -245,6 +140,23 @@ impl FakeDevice {
     fn take(&self) -> Vec<Frame> {
         std::mem::take(&mut *self.received.lock().expect("lock"))
     }
+
+    /// The frames received from now on until `done` holds for them (the device thread may
+    /// still be reading); panics, saying `what` was awaited, after 30 s (a hang guard).
+    fn take_until(&self, what: &str, done: impl Fn(&[Frame]) -> bool) -> Vec<Frame> {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut frames = self.take();
+        while !done(&frames) {
+            assert!(
+                Instant::now() < deadline,
+                "{what}: not within 30 s; last frame {:?}",
+                frames.last()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+            frames.extend(self.take());
+        }
+        frames
+    }
 }
 
 impl Drop for FakeDevice {
@@ -311,6 +223,26 @@ fn until(
     }
 }
 
+/// Sends 500 kPa commands about 1 ms apart until `done` holds for an applied sample (hang
+/// guard 30 s); the applied samples received meanwhile.
+fn command_until(
+    cmd: &softarm::services::Sender<CommandService>,
+    applied: &softarm::services::Receiver<AppliedService>,
+    seq: &mut u64,
+    done: impl Fn(&AppliedPressure) -> bool,
+) -> Vec<AppliedPressure> {
+    until(
+        applied,
+        Duration::from_secs(30),
+        || {
+            cmd.send(command(*seq, [500_000.0; 6])).expect("send");
+            *seq += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        },
+        done,
+    )
+}
+
 /// pressure-io --backend serial against a fake valve controller on a pseudo-terminal:
 /// limits enforced before the wire, measured pressures read back and published, garbage
 /// bytes, corrupted and lost replies survived, safe pressures when the controller goes
@@ -318,7 +250,7 @@ fn until(
 /// and recovery when it answers again.
 #[test]
 fn serial_backend_survives_a_bad_device_and_goes_safe() {
-    let run = Run::new("ser");
+    let mut run = Run::new("ser");
     let dev = FakeDevice::open();
     let rig = rig_file(
         &run,
@@ -336,7 +268,7 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
             ),
         ],
     );
-    let args: Vec<String> = [
+    let args = harness::args(&[
         "--backend",
         "serial",
         "--rig-config",
@@ -347,11 +279,8 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         "300",
         "--prefix",
         run.prefix(),
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect();
-    let mut io = Proc::start(&run, "pressure-io", &bin_dir().join("pressure-io"), &args);
+    ]);
+    run.start("pressure-io", &args, READY_TIMEOUT);
     let bus = Bus::new("serial-test", &run.cfg).expect("bus");
     let cmd = bus.open_sender::<CommandService>().expect("command sender");
     let applied = bus
@@ -444,17 +373,9 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         .expect("safe");
     assert_eq!(safe.pressures_pa, [100_000.0; 6]);
     // The device thread may still be reading: wait (hang guard) for the safe frame.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut frames = dev.take();
-    while !frames.iter().any(|f| f.flags & CMD_FLAG_SAFE != 0) {
-        assert!(
-            Instant::now() < deadline,
-            "no safe frame: {:?}",
-            frames.last()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-        frames.extend(dev.take());
-    }
+    let frames = dev.take_until("a safe frame", |fs| {
+        fs.iter().any(|f| f.flags & CMD_FLAG_SAFE != 0)
+    });
     let f = frames.last().expect("a safe frame");
     assert_eq!(
         (f.flags & CMD_FLAG_SAFE, f.pressures_hpa),
@@ -463,16 +384,9 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
 
     // The device stops answering: device fault, only safe pressures written, logged once.
     dev.set(SILENT);
-    let got = until(
-        &applied,
-        Duration::from_secs(30),
-        || {
-            cmd.send(command(seq, [500_000.0; 6])).expect("send");
-            seq += 1;
-            std::thread::sleep(Duration::from_millis(1));
-        },
-        |a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0,
-    );
+    let got = command_until(&cmd, &applied, &mut seq, |a| {
+        a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0
+    });
     let fault = got
         .iter()
         .position(|a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0)
@@ -489,44 +403,26 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
     // applied `seq` counts publications (one frame per applied sample), so the frames from
     // the first faulted sample on are known; wait (hang guard) for 20 of them.
     let from = u16::try_from(got[fault].seq).expect("fewer than 65536 frames");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut frames = dev.take();
-    loop {
-        let faulted: Vec<_> = frames.iter().filter(|f| f.seq >= from).collect();
-        if faulted.len() >= 20 {
-            assert!(
-                faulted
-                    .iter()
-                    .all(|f| f.flags & CMD_FLAG_SAFE != 0 && f.pressures_hpa == [1000; 6]),
-                "a non-safe frame in fault"
-            );
-            break;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{} frames after the fault",
-            faulted.len()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-        frames.extend(dev.take());
-    }
+    let frames = dev.take_until("20 frames after the fault", |fs| {
+        fs.iter().filter(|f| f.seq >= from).count() >= 20
+    });
+    assert!(
+        frames
+            .iter()
+            .filter(|f| f.seq >= from)
+            .all(|f| f.flags & CMD_FLAG_SAFE != 0 && f.pressures_hpa == [1000; 6]),
+        "a non-safe frame in fault"
+    );
 
     // It answers again: the fault clears and commands pass.
     dev.set(ANSWER);
-    let got = until(
-        &applied,
-        Duration::from_secs(30),
-        || {
-            cmd.send(command(seq, [500_000.0; 6])).expect("send");
-            seq += 1;
-            std::thread::sleep(Duration::from_millis(1));
-        },
-        |a| a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0 && a.pressures_pa == [500_000.0; 6],
-    );
+    let got = command_until(&cmd, &applied, &mut seq, |a| {
+        a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0 && a.pressures_pa == [500_000.0; 6]
+    });
     assert!(!got.is_empty());
 
-    let status = io.terminate();
-    let err = plain(&io.stderr());
+    let status = run.terminate("pressure-io");
+    let err = strip_ansi(&run.stderr("pressure-io"));
     assert!(status.success(), "{status}\n{err}");
     assert_eq!(
         err.matches("not answering").count(),
@@ -569,7 +465,7 @@ fn datagram(seq: u64, t: u64, p: [f64; 3]) -> [u8; udp::DATAGRAM_LEN] {
 /// counting each reason.
 #[test]
 fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
-    let run = Run::new("udp");
+    let mut run = Run::new("udp");
     let port = free_port();
     let rig = rig_file(
         &run,
@@ -583,16 +479,13 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
             ),
         ],
     );
-    let args: Vec<String> = [
+    let args = harness::args(&[
         "--rig-config",
         &rig.display().to_string(),
         "--prefix",
         run.prefix(),
-    ]
-    .iter()
-    .map(ToString::to_string)
-    .collect();
-    let mut cam = Proc::start(&run, "camera-udp", &bin_dir().join("camera-udp"), &args);
+    ]);
+    run.start("camera-udp", &args, READY_TIMEOUT);
     let bus = Bus::new("udp-test", &run.cfg).expect("bus");
     let markers = bus
         .open_receiver::<MarkerService>()
@@ -635,7 +528,7 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
         assert!(
             Instant::now() < deadline,
             "markers: {got:?}\n{}",
-            cam.stderr()
+            run.stderr("camera-udp")
         );
         let _ = markers.wait(Duration::from_millis(50));
         while let Some(m) = markers.try_receive().expect("receive") {
@@ -651,8 +544,8 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
         got[1]
     );
     assert!(got.iter().all(MarkerSample::is_valid));
-    let status = cam.terminate();
-    let err = plain(&cam.stderr());
+    let status = run.terminate("camera-udp");
+    let err = strip_ansi(&run.stderr("camera-udp"));
     assert!(status.success(), "{status}\n{err}");
     let summary = err
         .lines()
@@ -669,46 +562,6 @@ fn camera_udp_publishes_good_markers_and_counts_every_rejection() {
 
 // ---------------------------------------------------------------------------------------------
 // Whole runs through the launcher.
-
-fn launcher_args(run: &Run, log: &Path, extra: &[&str]) -> Vec<String> {
-    let mut a: Vec<String> = ["--prefix", run.prefix(), "--bin-dir"]
-        .iter()
-        .map(ToString::to_string)
-        .collect();
-    a.push(bin_dir().display().to_string());
-    a.push("--log".into());
-    a.push(log.display().to_string());
-    a.extend(extra.iter().map(ToString::to_string));
-    a
-}
-
-/// Runs the launcher (and whatever `run` already started) to the end; panics with the output
-/// if anything failed.
-fn launch_to_end(run: &mut Run, args: &[String]) -> String {
-    run.spawn("launch", &bin_dir().join("softarm-launch"), args, &[]);
-    let statuses = run.wait_all(Duration::from_secs(300));
-    // The reader thread may not have passed on the last lines yet: wait for the line every
-    // run ends with (the dry run's last stage, or the launcher's summary), hang guard 10 s.
-    let deadline = Instant::now() + Duration::from_secs(10);
-    let mut lines = run.stdout("launch");
-    while !lines.iter().any(|l| {
-        l.contains("6. camera")
-            || l.contains("7. camera")
-            || l.starts_with("| ")
-            || l.contains("ticks:")
-    }) && Instant::now() < deadline
-    {
-        std::thread::sleep(Duration::from_millis(20));
-        lines.extend(run.stdout("launch"));
-    }
-    let out = lines.join("\n");
-    assert!(
-        statuses.iter().all(|(_, s)| s.success()),
-        "{statuses:?}\nstdout:\n{out}\n{}",
-        run.all_stderr()
-    );
-    out
-}
 
 /// The recorded run's errors, as `softarm report-table` computes them.
 fn metrics_of(log: &Path) -> softarm::sim::Metrics {
@@ -791,25 +644,13 @@ fn launcher_dry_run_of_the_rig_profile_starts_nothing() {
     assert!(run.leftovers().is_empty(), "{:?}", run.leftovers());
 }
 
-fn python_has_iceoryx2() -> Result<(), String> {
-    match Command::new("python3")
-        .args(["-c", "import iceoryx2"])
-        .output()
-    {
-        Ok(o) if o.status.success() => Ok(()),
-        Ok(o) => Err(String::from_utf8_lossy(&o.stderr).trim().to_string()),
-        Err(e) => Err(format!("python3 not runnable: {e}")),
-    }
-}
-
 /// The "done when": a real-time `reach` with camera-udp fed by the reference Python
 /// sender, which reads the simulated rig's true tip (softarm/rig) and sends it as a 120 Hz
 /// camera would (0.5 mm noise, 8 ms delay), has the error table of the same run with
 /// camera-sim, within noise. Skipped, with the reason, without the iceoryx2 Python package.
 #[test]
 fn reach_with_camera_udp_fed_by_the_python_sender_matches_camera_sim() {
-    if let Err(reason) = python_has_iceoryx2() {
-        println!("skipped: python3 cannot import iceoryx2 ({reason})");
+    if skip_without_python_iceoryx2() {
         return;
     }
     let duration = "4";
