@@ -53,7 +53,7 @@ pub fn bin_dir() -> Result<PathBuf, BinDirError> {
 /// ```
 /// # use std::path::Path;
 /// # use softarm::pipeline::bin_dir_of;
-/// let dir = bin_dir_of(Path::new("/w/target/release/softarm-launch")).unwrap();
+/// let dir = bin_dir_of(Path::new("/w/target/release/softarm-launch")).expect("a directory");
 /// assert_eq!(dir, Path::new("/w/target/release"));
 /// ```
 ///
