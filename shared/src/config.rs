@@ -52,6 +52,15 @@ pub fn read_file(path: &Path) -> Result<String> {
     })
 }
 
+/// Parses a settings file's TOML `text` into `T`; a failure (unknown key, wrong type, missing
+/// key) is [`ConfigError::Parse`] naming the file `path`.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T> {
+    toml::from_str(text).map_err(|e| ConfigError::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
 /// Collects range violations while a structure is validated.
 pub struct Validator<'a> {
     path: &'a Path,
@@ -387,10 +396,7 @@ pub const DEFAULT_ARM_TOML: &str = include_str!("../../launch/arm.toml");
 impl Params {
     /// Parses and validates parameters from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
-        let params: Params = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let params: Params = parse_toml(text, path)?;
         params.validate(path)?;
         Ok(params)
     }

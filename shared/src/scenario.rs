@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ActuatorParams, CameraParams, ConfigError, Params, Validator};
+use crate::config::{ActuatorParams, CameraParams, ConfigError, Params, Validator, parse_toml};
 use crate::model::obstacle::{Obstacle, ObstacleError};
 use crate::trajectory::{Trajectory, TrajectoryError, TrajectorySpec};
 
@@ -262,10 +262,7 @@ fn finite_vec(v: &Validator, key: &str, x: &Vector3<f64>) -> std::result::Result
 impl Scenario {
     /// Parses and validates a scenario from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let file: ScenarioFile = parse_toml(text, path)?;
         Ok(Self::resolve(file, path)?)
     }
 

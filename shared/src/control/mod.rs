@@ -11,7 +11,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, Validator};
+use crate::config::{ConfigError, Validator, parse_toml};
 use crate::estimate::TipFilterParams;
 use schedule::AuthorityScheduleParams;
 use smc::SmcGains;
@@ -42,10 +42,7 @@ pub const DEFAULT_CONTROL_TOML: &str = include_str!("../../../launch/control.tom
 impl ControlConfig {
     /// Parses and validates controller settings; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let c: ControlConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let c: ControlConfig = parse_toml(text, path)?;
         let v = Validator::new(path, "control");
         v.within("rate_hz", c.rate_hz, 10.0, 20_000.0)?;
         for (name, gains) in &c.presets {

@@ -11,7 +11,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::udp::{FilterSettings, RigTransform, TimeBase};
-use crate::config::{ConfigError, Result, Validator, read_file};
+use crate::config::{Result, Validator, parse_toml, read_file};
 
 /// The project's default rig file, compiled in.
 pub const DEFAULT_RIG_TOML: &str = include_str!("../../../launch/rig.toml");
@@ -131,10 +131,7 @@ fn matrix(rows: &[[f64; 3]; 3]) -> Matrix3<f64> {
 impl RigSettings {
     /// Parses and validates rig settings from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
-        let s: RigSettings = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let s: RigSettings = parse_toml(text, path)?;
         s.validate(path)?;
         Ok(s)
     }
