@@ -554,6 +554,19 @@ impl Kinematics {
     }
 }
 
+/// Global frame (rotation, origin) at the base of segment `segment` of configuration `q`: the
+/// product `0H_1 ... H_segment` of the poses of the whole segments before it (paper eq. 2).
+fn frame_at_base(q: &DVector<f64>, segment: usize) -> (Matrix3<f64>, Vector3<f64>) {
+    let mut r = Matrix3::identity();
+    let mut o = Vector3::zeros();
+    for j in 0..segment {
+        let pose = arc_pose(q[3 * j], q[3 * j + 1], q[3 * j + 2]);
+        o += r * vec3(&pose.p, |x| x);
+        r *= mat3(&pose.r, |x| x);
+    }
+    (r, o)
+}
+
 /// Position of backbone point `point` at configuration `q` (3n entries), m.
 pub fn backbone_position(q: &DVector<f64>, point: BackbonePoint) -> Vector3<f64> {
     let n = q.len() / COORDS_PER_SEGMENT;
@@ -562,13 +575,7 @@ pub fn backbone_position(q: &DVector<f64>, point: BackbonePoint) -> Vector3<f64>
         "segment {} beyond a {n}-segment chain",
         point.segment
     );
-    let mut r = Matrix3::identity();
-    let mut o = Vector3::zeros();
-    for j in 0..point.segment {
-        let pose = arc_pose(q[3 * j], q[3 * j + 1], q[3 * j + 2]);
-        o += r * vec3(&pose.p, |x| x);
-        r *= mat3(&pose.r, |x| x);
-    }
+    let (r, o) = frame_at_base(q, point.segment);
     let i = point.segment;
     let s = point.fraction;
     let p = arc_point(s * q[3 * i], s * q[3 * i + 1], s * q[3 * i + 2]);
@@ -584,13 +591,7 @@ pub fn tip_position(q: &DVector<f64>) -> Vector3<f64> {
 /// Global frame (rotation, origin) at backbone point `point`: the frame of the paper's
 /// `0H_i` products, evaluated part-way along a segment.
 pub fn backbone_frame(q: &DVector<f64>, point: BackbonePoint) -> (Matrix3<f64>, Vector3<f64>) {
-    let mut r = Matrix3::identity();
-    let mut o = Vector3::zeros();
-    for j in 0..point.segment {
-        let pose = arc_pose(q[3 * j], q[3 * j + 1], q[3 * j + 2]);
-        o += r * vec3(&pose.p, |x| x);
-        r *= mat3(&pose.r, |x| x);
-    }
+    let (r, o) = frame_at_base(q, point.segment);
     let i = point.segment;
     let s = point.fraction;
     let pose = arc_pose(s * q[3 * i], s * q[3 * i + 1], s * q[3 * i + 2]);
