@@ -521,9 +521,10 @@ mod tests {
         Vector3::new(x, y, z)
     }
 
-    /// Start, move, hold, move to a circle, one turn, move back, hold: every kind and join.
-    fn mixed() -> Trajectory {
-        let circle = Circle {
+    /// One turn in 8 s of the 12 cm circle about (0, 0, 0.53) m, facing down, starting at
+    /// (0.12, 0, 0.53) m.
+    fn turn_about_axis() -> Circle {
+        Circle {
             centre_m: v(0.0, 0.0, 0.53),
             radius_m: 0.12,
             normal: v(0.0, 0.0, -1.0),
@@ -531,7 +532,12 @@ mod tests {
             start_angle_deg: 0.0,
             turns: 1.0,
             duration_s: 8.0,
-        };
+        }
+    }
+
+    /// Start, move, hold, move to a circle, one turn, move back, hold: every kind and join.
+    fn mixed() -> Trajectory {
+        let circle = turn_about_axis();
         Trajectory::from_spec(
             v(0.0, 0.0, 0.56),
             &[
@@ -759,15 +765,7 @@ mod tests {
 
     #[test]
     fn circle_that_does_not_start_here_is_refused() {
-        let circle = Circle {
-            centre_m: v(0.0, 0.0, 0.53),
-            radius_m: 0.12,
-            normal: v(0.0, 0.0, -1.0),
-            zero_direction: None,
-            start_angle_deg: 0.0,
-            turns: 1.0,
-            duration_s: 8.0,
-        };
+        let circle = turn_about_axis();
         let e = Trajectory::from_spec(v(0.0, 0.0, 0.56), &[Segment::Circle(circle)])
             .expect_err("gap of 0.12 m");
         let msg = e.to_string();
