@@ -214,22 +214,20 @@ mod tests {
         }
     }
 
+    /// The sim profile starts the binaries of `softarm::pipeline::STAGES` (which `softarm bench`
+    /// and the integration tests start as the launcher does) in that order.
     #[test]
     fn sim_profile_starts_the_seven_stages_with_camera_sim() {
         let s = plan(Profile::Sim, None, no_rig(), false).expect("plan");
+        let programs: Vec<_> = s.iter().map(|s| s.program.clone()).collect();
+        let binaries: Vec<_> = softarm::pipeline::STAGES
+            .iter()
+            .map(|b| Path::new("/bin-dir").join(b))
+            .collect();
+        assert_eq!(programs, binaries);
         let names: Vec<_> = s.iter().map(|s| s.name).collect();
-        assert_eq!(
-            names,
-            [
-                "recorder",
-                "rig-sim",
-                "pressure-io",
-                "feedforward",
-                "smc",
-                "estimator",
-                "camera"
-            ]
-        );
+        assert_eq!(names[..6], softarm::pipeline::STAGES[..6]);
+        assert_eq!(names[6], "camera");
         assert_eq!(s[6].program, Path::new("/bin-dir/camera-sim"));
         assert_eq!(s[0].args, ["--prefix", "p_", "--log", "run.log"]);
     }
