@@ -14,7 +14,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 /// `softarm plant --json` settles the straight holding pressures near the start pose.
 #[test]
 fn plant_command_settles_and_prints_json() {
-    let out = softarm_ok(&[
+    let out = softarm_ok([
         "plant",
         "--pressures",
         "150000,150000,150000,150000,150000,150000",
@@ -36,10 +36,10 @@ fn plant_command_settles_and_prints_json() {
 /// Bad input is refused with a message naming what is wrong, never a panic.
 #[test]
 fn plant_command_refuses_bad_input() {
-    let out = softarm(&["plant", "--pressures", "1,2,3", "--duration", "1"]);
+    let out = softarm(["plant", "--pressures", "1,2,3", "--duration", "1"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("6 comma-separated values"));
-    let out = softarm(&["plant", "--pressures", "0,0,0,0,0,2e6", "--duration", "1"]);
+    let out = softarm(["plant", "--pressures", "0,0,0,0,0,2e6", "--duration", "1"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("chamber 6"));
     let dir = temp_dir("badcfg");
@@ -49,7 +49,7 @@ fn plant_command_refuses_bad_input() {
         softarm::config::DEFAULT_ARM_TOML.replace("p_max_pa = 1.2e6", "p_max_pa = -1.0"),
     )
     .expect("write");
-    let out = softarm(&[
+    let out = softarm([
         "--config",
         cfg.to_str().unwrap_or_default(),
         "plant",
@@ -118,7 +118,7 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         }
     }
     let out_dir = dir.join("report");
-    softarm_ok(&[
+    softarm_ok([
         "report",
         log.to_str().unwrap_or_default(),
         "--out",
@@ -134,7 +134,7 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         assert!(out_dir.join(f).exists(), "{f}");
     }
     let csv = dir.join("run.csv");
-    softarm_ok(&[
+    softarm_ok([
         "export",
         log.to_str().unwrap_or_default(),
         "--csv",
@@ -148,10 +148,10 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
 
 #[test]
 fn simulate_refuses_unknown_scenarios_and_presets() {
-    let out = softarm(&["simulate", "--scenario", "nowhere"]);
+    let out = softarm(["simulate", "--scenario", "nowhere"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scenario `nowhere`"));
-    let out = softarm(&["simulate", "--scenario", "reach", "--preset", "fast"]);
+    let out = softarm(["simulate", "--scenario", "reach", "--preset", "fast"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown preset `fast`"));
 }
