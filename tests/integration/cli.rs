@@ -1,16 +1,8 @@
 //! The `softarm` command as a user runs it: plant, simulate, report, export, and its errors.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
-use crate::harness;
-
-fn softarm(args: &[&str]) -> Output {
-    Command::new(harness::bin_dir().join("softarm"))
-        .args(args)
-        .output()
-        .expect("running softarm")
-}
+use crate::harness::{softarm, softarm_ok};
 
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("softarm-cli-{tag}-{}", std::process::id()));
@@ -22,7 +14,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 /// `softarm plant --json` settles the straight holding pressures near the start pose.
 #[test]
 fn plant_command_settles_and_prints_json() {
-    let out = softarm(&[
+    let out = softarm_ok([
         "plant",
         "--pressures",
         "150000,150000,150000,150000,150000,150000",
@@ -30,11 +22,6 @@ fn plant_command_settles_and_prints_json() {
         "8",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let tip = v["tip"].as_array().expect("tip");
     let z = tip[2].as_f64().expect("z");
@@ -49,10 +36,10 @@ fn plant_command_settles_and_prints_json() {
 /// Bad input is refused with a message naming what is wrong, never a panic.
 #[test]
 fn plant_command_refuses_bad_input() {
-    let out = softarm(&["plant", "--pressures", "1,2,3", "--duration", "1"]);
+    let out = softarm(["plant", "--pressures", "1,2,3", "--duration", "1"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("6 comma-separated values"));
-    let out = softarm(&["plant", "--pressures", "0,0,0,0,0,2e6", "--duration", "1"]);
+    let out = softarm(["plant", "--pressures", "0,0,0,0,0,2e6", "--duration", "1"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("chamber 6"));
     let dir = temp_dir("badcfg");
@@ -62,7 +49,7 @@ fn plant_command_refuses_bad_input() {
         softarm::config::DEFAULT_ARM_TOML.replace("p_max_pa = 1.2e6", "p_max_pa = -1.0"),
     )
     .expect("write");
-    let out = softarm(&[
+    let out = softarm([
         "--config",
         cfg.to_str().unwrap_or_default(),
         "plant",
@@ -97,12 +84,7 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         if with_log {
             args.extend(["--log", log.to_str().unwrap_or_default()]);
         }
-        let out = softarm(&args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let out = softarm_ok(&args);
         assert!(String::from_utf8_lossy(&out.stdout).contains("| reach | camera | default |"));
     }
     let ja = std::fs::read_to_string(&a).expect("json a");
@@ -136,17 +118,12 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         }
     }
     let out_dir = dir.join("report");
-    let out = softarm(&[
+    softarm_ok([
         "report",
         log.to_str().unwrap_or_default(),
         "--out",
         out_dir.to_str().unwrap_or_default(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     for f in [
         "shape.png",
         "curvature.png",
@@ -157,17 +134,12 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
         assert!(out_dir.join(f).exists(), "{f}");
     }
     let csv = dir.join("run.csv");
-    let out = softarm(&[
+    softarm_ok([
         "export",
         log.to_str().unwrap_or_default(),
         "--csv",
         csv.to_str().unwrap_or_default(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let text = std::fs::read_to_string(&csv).expect("csv");
     // Header + one row per tick of the 4 s run at 1 kHz.
     assert_eq!(text.lines().count(), 1 + 4001);
@@ -176,10 +148,10 @@ fn simulate_is_deterministic_and_its_log_reports_and_exports() {
 
 #[test]
 fn simulate_refuses_unknown_scenarios_and_presets() {
-    let out = softarm(&["simulate", "--scenario", "nowhere"]);
+    let out = softarm(["simulate", "--scenario", "nowhere"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scenario `nowhere`"));
-    let out = softarm(&["simulate", "--scenario", "reach", "--preset", "fast"]);
+    let out = softarm(["simulate", "--scenario", "reach", "--preset", "fast"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown preset `fast`"));
 }

@@ -22,6 +22,7 @@
 //!   processes run until SIGINT or SIGTERM.
 
 pub mod affinity;
+pub mod bins;
 pub mod convert;
 pub mod replay;
 pub mod watchdog;
@@ -35,6 +36,8 @@ use clap::{Args, ValueEnum};
 use iceoryx2_bb_posix::clock::{ClockType, Time};
 use iceoryx2_bb_posix::signal::SignalHandler;
 use nalgebra::Vector3;
+
+pub use bins::{BinDirError, STAGES, bin_dir, bin_dir_of};
 
 use crate::config::{ConfigError, Params};
 use crate::control::ControlConfig;
