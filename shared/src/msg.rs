@@ -359,8 +359,9 @@ impl PressureCommand {
     pub const FLAG_SATURATED: u32 = 1 << 0;
     /// Flag bit 1: a safe command (the controller has no valid input).
     pub const FLAG_SAFE: u32 = 1 << 1;
-    /// Flag bit 2 (real time): the tick was started by the control timer, not by a new
-    /// estimate (its `t_tick_ns` measures the period jitter).
+    /// Flag bit 2 (real time): the tick was started by the control timer (it may also have
+    /// taken a new estimate that arrived with it); its `t_tick_ns` measures the period
+    /// jitter. A tick started by a new estimate alone does not have it.
     pub const FLAG_TIMER_TICK: u32 = 1 << 2;
 
     /// Copies the hop stamps of the state estimate `s` this command is computed from.

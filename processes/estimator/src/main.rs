@@ -14,6 +14,7 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 use softarm::services::{MarkerService, StateService};
 
 mod watchdog;
+use watchdog::Input;
 
 /// The tip estimator: fuses the marker frames of softarm/marker and publishes the tip state on
 /// softarm/state, valid at the capture time of the last accepted frame (the smc extrapolates it
@@ -61,8 +62,9 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("estimator", &cli.common).context("loading the run's settings")?;
     let start = setup.start_estimate().context("computing the start pose")?;
-    // q^ is projected after the tip estimate is published (off the critical path), so the
-    // q and qd of an estimate are those of the frame before.
+    // q^ is projected after the tip estimate is published (off the critical path): in
+    // lockstep right after, in real time once the smc and pressure-io are done with the frame
+    // (watchdog::QUIET). The q and qd of an estimate are those of the frame before.
     let mut estimator =
         Estimator::with_configuration(setup.control.tip_filter.clone(), &setup.params)
             .deferring_configuration();
@@ -88,9 +90,17 @@ fn run() -> anyhow::Result<()> {
     let mut fused: Option<(MarkerSample, u64)> = None;
     let mut rejected = false;
     let mut seq = 0u64;
-    // `None`: the frame deadline passed (real time).
     let mut on_marker =
-        |input: Option<MarkerSample>| -> pipeline::Result<bool> {
+        |input: Input| -> pipeline::Result<bool> {
+            let input = match input {
+                Input::Quiet => {
+                    estimator.update_configuration();
+                    return Ok(false);
+                }
+                Input::Frame(m) => Some(m),
+                // The frame deadline passed (real time).
+                Input::Silence => None,
+            };
             let frame_seq = input.map_or(0, |m| m.frame_seq);
             let _span = softarm::tick_span!("estimator", frame_seq = frame_seq).entered();
             let received_ns = match input {
@@ -170,13 +180,15 @@ fn run() -> anyhow::Result<()> {
                 ..StateEstimate::default()
             })?;
             seq += 1;
-            estimator.update_configuration();
+            if lockstep {
+                estimator.update_configuration();
+            }
             Ok(lockstep
                 && input.is_some_and(|m| setup.plan.tick_of_ns(m.t_ns) >= setup.plan.last_tick))
         };
     if lockstep {
         pipeline::wait_for(&markers, &|| "the next marker".into(), |m| {
-            on_marker(Some(m))
+            on_marker(Input::Frame(m))
         })?;
     } else {
         watchdog::run_realtime(&markers, timeout, &mut on_marker)?;

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
+use softarm::pipeline::timer::PeriodicTimer;
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup, convert};
 use softarm::services::{AppliedService, RigService};
 
@@ -16,8 +17,8 @@ use softarm::services::{AppliedService, RigService};
 ///
 /// Lockstep: waits until every stage is connected, then for k = 0..=last publishes the state at
 /// t_k and waits for the applied pressure of tick k before stepping 1/rate; exits after the
-/// last tick. Real time: steps 1/rate on a timer with the latest applied pressure (the start
-/// pressure before the first), publishing each state, until SIGINT/SIGTERM.
+/// last tick. Real time: steps 1/rate on a timer with the latest applied pressure read at the
+/// step (the start pressure before the first), publishing each state, until SIGINT/SIGTERM.
 #[derive(Debug, Parser)]
 #[command(name = "rig-sim", version, about, long_about)]
 struct Cli {
@@ -34,12 +35,12 @@ fn run() -> anyhow::Result<()> {
     let setup = RunSetup::load("rig-sim", &cli.common).context("loading the run's settings")?;
     let mut plant = setup.start_plant().context("starting the plant")?;
     let bus = setup.bus()?;
-    let applied = bus.open_receiver::<AppliedService>()?;
-    let rig = bus.open_sender::<RigService>()?;
-    pipeline::ready(setup.name);
     let plan = setup.plan;
     let mut state = plant.state();
     if let Clock::Lockstep(_) = setup.clock {
+        let applied = bus.open_receiver::<AppliedService>()?;
+        let rig = bus.open_sender::<RigService>()?;
+        pipeline::ready(setup.name);
         if !pipeline::wait_for_pipeline(&bus)? {
             return Ok(());
         }
@@ -73,24 +74,23 @@ fn run() -> anyhow::Result<()> {
         tracing::info!("lockstep run complete");
         return Ok(());
     }
-    // Real time: a periodic step with the latest applied pressures.
+    // Real time: a periodic step (a timerfd: pipeline::timer) with the latest applied
+    // pressures, read at the step: nothing wakes rig-sim but its timer.
+    let applied = bus.open_subscription::<AppliedService>()?;
+    let rig = bus.open_sender::<RigService>()?;
+    pipeline::ready(setup.name);
     let mut pressures = plant.commanded_pa().to_vec();
+    let step_timer = PeriodicTimer::new(Duration::from_nanos(plan.dt_ns))?;
     let waitset = pipeline::waitset()?;
     let timer = waitset
-        .attach_interval(Duration::from_secs_f64(plan.dt_s))
+        .attach_notification(&step_timer)
         .map_err(pipeline::attach_error("the step timer"))?;
-    let input = waitset
-        .attach_notification(applied.listener())
-        .map_err(pipeline::attach_error("softarm/applied"))?;
     let mut seq = 0u64;
     pipeline::run_waitset(&waitset, |id| {
-        if id.has_event_from(&input) {
-            applied.drain_notifications()?;
+        if id.has_event_from(&timer) && step_timer.acknowledge()? {
             if let Some(a) = applied.latest()? {
                 pressures.copy_from_slice(&a.pressures_pa);
             }
-        }
-        if id.has_event_from(&timer) {
             let _span = softarm::tick_span!("rig-sim", seq).entered();
             state = plant
                 .step(&pressures, plan.dt_s)

@@ -9,6 +9,7 @@ use anyhow::Context;
 use clap::Parser;
 use softarm::control::controller::{ControlMode, Controller};
 use softarm::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate};
+use softarm::pipeline::timer::PeriodicTimer;
 use softarm::pipeline::{self, Clock, CommonArgs, PipelineError, RunSetup, convert};
 use softarm::scenario::ControllerMode;
 use softarm::services::{CommandService, Sender, SetpointService, StateService};
@@ -152,8 +153,10 @@ fn run() -> anyhow::Result<()> {
     }
     // Real time: on the timer and on every new estimate.
     let waitset = pipeline::waitset()?;
+    // A timerfd, not the WaitSet's millisecond-resolution interval (pipeline::timer).
+    let control_timer = PeriodicTimer::new(Duration::from_nanos(plan.dt_ns))?;
     let timer = waitset
-        .attach_interval(Duration::from_nanos(plan.dt_ns))
+        .attach_notification(&control_timer)
         .map_err(pipeline::attach_error("the control timer"))?;
     let mut watch = StateWatch::new(Duration::from_millis(cli.state_timeout_ms.max(1)));
     let state_guard = waitset
@@ -165,8 +168,15 @@ fn run() -> anyhow::Result<()> {
     let mut latest: Option<(StateEstimate, u64)> = None;
     let mut last_tick_ns: Option<u64> = None;
     pipeline::run_waitset(&waitset, |id| {
-        let mut fire = id.has_event_from(&timer);
-        let mut flags = PressureCommand::FLAG_TIMER_TICK;
+        let timer_fired = id.has_event_from(&timer) && control_timer.acknowledge()?;
+        let mut fire = timer_fired;
+        // A timer tick keeps its flag when it also takes a new estimate (pressure-io measures
+        // the period on the timer's ticks; a frame tick alone is not one of them).
+        let flags = if timer_fired {
+            PressureCommand::FLAG_TIMER_TICK
+        } else {
+            0
+        };
         if id.has_event_from(&sp_guard) {
             setpoints.drain_notifications()?;
             while let Some(sp) = setpoints.try_receive()? {
@@ -189,7 +199,6 @@ fn run() -> anyhow::Result<()> {
                 latest = Some((s, now));
             }
             fire = true;
-            flags = 0;
         }
         if !fire {
             return Ok(true);

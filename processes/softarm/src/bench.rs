@@ -18,7 +18,7 @@ use serde::Serialize;
 use softarm::config::Params;
 use softarm::model::arm::{ArmModel, Statics};
 use softarm::model::kinematics::{BackbonePoint, Kinematics};
-use softarm::model::statics::{InverseStatics, nearest_equilibrium};
+use softarm::model::statics::nearest_equilibrium;
 use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
 use softarm::pipeline::affinity::CpuPlan;
 use softarm::plant::Plant;
@@ -117,22 +117,41 @@ fn arm_with_sections(params: &Params, n: usize) -> Params {
     p
 }
 
+/// The reach move of the figures: from the straight arm's tip 0.16 m out and 0.03 m up.
+const REACH: (Vector3<f64>, Vector3<f64>) = (
+    Vector3::new(0.0, 0.0, 0.56),
+    Vector3::new(0.16, 0.0, 0.53),
+);
+
+/// The feedforward stage (static model) solving the 2 s reach move 0.16 m out, one setpoint
+/// every 1 ms, each warm-started as the stage does: `samples` batches cover the whole move
+/// once (2000 solves; the first ones, at rest, are the warm-up).
+fn ff_warm_along_reach(params: &Params, name: &str, samples: usize) -> Figure {
+    const STEPS: usize = 2000;
+    let (start, goal) = REACH;
+    let mut ff = softarm::control::feedforward::Feedforward::new(
+        params,
+        Vec::new(),
+        softarm::control::feedforward::FeedforwardModel::Static,
+    );
+    let batch = STEPS.div_ceil(samples.max(1));
+    let mut k = 0usize;
+    measure(name, samples, batch, || {
+        let s = (k % STEPS) as f64 / STEPS as f64;
+        let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+        let x = start + (goal - start) * blend;
+        black_box(ff.setpoint(
+            k as f64 * 1e-3,
+            &softarm::trajectory::TrajectorySample::at_rest(x),
+        ));
+        k += 1;
+    })
+}
+
 fn scaling(params: &Params, n: usize, samples: usize) -> anyhow::Result<Scaling> {
     let pn = arm_with_sections(params, n);
-    let model = ArmModel::controller(&pn.arm);
-    let start = Vector3::new(0.0, 0.0, 0.56);
-    let goal = Vector3::new(0.16, 0.0, 0.53);
-    // Warm f_xg along the reach move.
-    let mut inv = InverseStatics::new(model.clone(), pn.feedforward.clone());
-    let mut q_prev = inv.solve(&start, &model.straight(0.56)).q;
-    let mut k = 0usize;
-    let ff = measure("ff", samples, 5, || {
-        let s = (k % 2000) as f64 / 2000.0;
-        let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
-        let sol = inv.solve(&(start + (goal - start) * blend), &q_prev);
-        q_prev = sol.q;
-        k += 1;
-    });
+    let (start, goal) = REACH;
+    let ff = ff_warm_along_reach(&pn, "ff", samples);
     // SMC tick at the goal.
     let mut ctrl = default_controller(&pn)?;
     let mut ffs = softarm::control::feedforward::Feedforward::new(
@@ -391,25 +410,12 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         black_box(st.model.holding_pressures(st.static_load()));
     }));
 
-    // f_xg warm solve: along the reach trajectory, each solve warm-started at the previous
-    // solution 1 ms earlier on a 2 s move.
-    let mut inv = InverseStatics::new(ctrl.clone(), params.feedforward.clone());
-    let start = Vector3::new(0.0, 0.0, 0.56);
-    let goal = Vector3::new(0.16, 0.0, 0.53);
-    let mut q_prev = inv.solve(&start, &ctrl.straight(0.56)).q;
-    let mut k = 0usize;
-    figures.push(measure(
-        "f_xg warm solve (n = 2, 1 ms apart on reach)",
+    // f_xg warm solve: the feedforward stage along the reach move, 1 ms apart.
+    let (start, goal) = REACH;
+    figures.push(ff_warm_along_reach(
+        params,
+        "f_xg warm solve (n = 2, feedforward stage, 1 ms apart along reach)",
         samples,
-        5,
-        || {
-            let s = (k % 2000) as f64 / 2000.0;
-            let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
-            let x = start + (goal - start) * blend;
-            let sol = inv.solve(&x, &q_prev);
-            q_prev = sol.q;
-            k += 1;
-        },
     ));
 
     // Estimator tick: one camera frame through the tip filter (120 Hz track).

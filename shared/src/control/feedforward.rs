@@ -2,7 +2,9 @@
 //! contact-aware form (paper section 2.2; MODEL.md section 5), as a stage: a desired trajectory
 //! sample and its time in, a setpoint out.
 //!
-//! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution, and
+//! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution carried
+//! forward along the motion ([`Feedforward::warm_start`]: a smooth path predicts the next
+//! configuration from the last two, which halves the solver's iterations), and
 //! `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shapes along the path are swept against
 //! the obstacles (spheres of radius r_s along the backbone); where they overlap, the first
 //! touch along the path ([`first_contact_along`]) fixes segment a, s_c and X_j1, and the
@@ -66,6 +68,15 @@ pub struct Setpoint {
     pub unreachable: bool,
 }
 
+/// The last two solved targets and the solution before the last, for the predicted warm start.
+#[derive(Debug, Clone)]
+struct WarmHistory {
+    /// Target of `q_prev`.
+    x_prev: Vector3<f64>,
+    /// The target and solution before it, if that solve succeeded too.
+    before: Option<(Vector3<f64>, DVector<f64>)>,
+}
+
 /// The feedforward stage.
 #[derive(Debug, Clone)]
 pub struct Feedforward {
@@ -74,6 +85,9 @@ pub struct Feedforward {
     obstacles: Vec<Obstacle>,
     model_kind: FeedforwardModel,
     q_prev: DVector<f64>,
+    /// The solution and target before `q_prev` and the target of `q_prev`, while the solves
+    /// succeed (for the predicted warm start).
+    history: Option<WarmHistory>,
     radius: f64,
     /// The first touch along the path while the shapes keep overlapping (MODEL.md 5.1).
     touch: Option<ContactPoint>,
@@ -91,6 +105,7 @@ impl Feedforward {
             obstacles,
             model_kind,
             q_prev,
+            history: None,
             touch: None,
         }
     }
@@ -100,12 +115,48 @@ impl Feedforward {
         self.inverse.model()
     }
 
+    /// The warm start of the solve for `target`: the previous solution moved on along the
+    /// motion, `q_k + a (q_k - q_(k-1))` with `a` the new target step's length over the last
+    /// one's when the two steps point the same way (cosine above 0.9) and `a <= 2` (a smooth
+    /// path); the previous solution itself otherwise (a start, a stop, a turn or a jump).
+    fn warm_start(&self, target: &Vector3<f64>) -> Option<DVector<f64>> {
+        let h = self.history.as_ref()?;
+        let (x_before, q_before) = h.before.as_ref()?;
+        let d_last = h.x_prev - x_before;
+        let d_new = target - h.x_prev;
+        let (n_last, n_new) = (d_last.norm(), d_new.norm());
+        if n_last <= 1e-12 || n_new <= 1e-12 || d_last.dot(&d_new) < 0.9 * n_last * n_new {
+            return None;
+        }
+        let a = n_new / n_last;
+        (a <= 2.0).then(|| &self.q_prev + (&self.q_prev - q_before) * a)
+    }
+
     /// The setpoint for time `t_s` and desired motion `desired`.
     pub fn setpoint(&mut self, t_s: f64, desired: &TrajectorySample) -> Setpoint {
         let q_before = self.q_prev.clone();
-        let sol = self.inverse.solve(&desired.position, &self.q_prev);
+        let target = desired.position;
+        let predicted = self
+            .warm_start(&target)
+            .map(|q0| self.inverse.solve(&target, &q0))
+            .filter(|sol| sol.reachable);
+        // An unreachable target (or a failed predicted start) is solved from the previous
+        // solution, as without the prediction.
+        let sol = match predicted {
+            Some(sol) => sol,
+            None => self.inverse.solve(&target, &self.q_prev),
+        };
         if sol.q.iter().all(|v| v.is_finite()) {
+            self.history = Some(WarmHistory {
+                x_prev: target,
+                before: match &self.history {
+                    Some(h) if sol.reachable => Some((h.x_prev, self.q_prev.clone())),
+                    _ => None,
+                },
+            });
             self.q_prev = sol.q.clone();
+        } else {
+            self.history = None;
         }
         let mut sp = Setpoint {
             t_s,

@@ -25,6 +25,7 @@ pub mod affinity;
 pub mod bins;
 pub mod convert;
 pub mod replay;
+pub mod timer;
 pub mod watchdog;
 
 use std::io::Write as _;
@@ -564,30 +565,68 @@ pub fn run_waitset(
         iceoryx2::prelude::WaitSetAttachmentId<crate::services::Ipc>,
     ) -> Result<bool>,
 ) -> Result<()> {
+    run_waitset_quiet(waitset, None, |id| match id {
+        Some(id) => on_event(id),
+        None => Ok(true),
+    })
+}
+
+/// How long a WaitSet sleeps at most between checks of [`stop_requested`].
+const WAITSET_POLL: Duration = Duration::from_millis(200);
+
+/// [`run_waitset`] with deferred work: after a wake-up that called `on_event`, once `quiet`
+/// passes without another, `on_event(None)` is called (once). A stage does there the work that
+/// must not delay the next stage (which its publication has just woken, on the same core):
+/// the estimator projects q^ there, after the smc and pressure-io are done with the frame.
+/// `quiet = None` never calls it.
+pub fn run_waitset_quiet(
+    waitset: &iceoryx2::prelude::WaitSet<crate::services::Ipc>,
+    quiet: Option<Duration>,
+    mut on_event: impl FnMut(
+        Option<iceoryx2::prelude::WaitSetAttachmentId<crate::services::Ipc>>,
+    ) -> Result<bool>,
+) -> Result<()> {
     use iceoryx2::prelude::CallbackProgression;
     use iceoryx2::waitset::WaitSetRunResult;
+    let mut armed = false;
     loop {
         let mut failure = None;
         let mut done = false;
+        let mut called = false;
+        let timeout = match quiet {
+            Some(q) if armed => q.min(WAITSET_POLL),
+            _ => WAITSET_POLL,
+        };
         let result = waitset.wait_and_process_once_with_timeout(
-            |id| match on_event(id) {
-                Ok(true) => CallbackProgression::Continue,
-                Ok(false) => {
-                    done = true;
-                    CallbackProgression::Stop
-                }
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
+            |id| {
+                called = true;
+                match on_event(Some(id)) {
+                    Ok(true) => CallbackProgression::Continue,
+                    Ok(false) => {
+                        done = true;
+                        CallbackProgression::Stop
+                    }
+                    Err(e) => {
+                        failure = Some(e);
+                        CallbackProgression::Stop
+                    }
                 }
             },
-            Duration::from_millis(200),
+            timeout,
         );
         if let Some(e) = failure {
             return Err(e);
         }
         if done {
             return Ok(());
+        }
+        if called {
+            armed = quiet.is_some();
+        } else if armed && matches!(result, Ok(WaitSetRunResult::AllEventsHandled)) {
+            armed = false;
+            if !on_event(None)? {
+                return Ok(());
+            }
         }
         match result {
             Ok(WaitSetRunResult::TerminationRequest) => {
