@@ -373,7 +373,8 @@ fn contiguous_applied(log: &LogContents) -> u64 {
 /// Issue 7, item 4: a 10-minute run at 1 kHz is 600,000 samples of each 1 kHz stream; the
 /// recorder keeps every one of 600,000 samples published as fast as its buffer allows (the
 /// publisher stays at most 512 samples ahead of what the file shows written), with 0 gaps in
-/// its sequence accounting. Wall time: a few seconds (the figure is printed). The real
+/// its sequence accounting. Wall time: about 11 s (the figure is printed; the real-time recorder
+/// reads every 10 ms, so at most 512 samples per 10 ms). The real
 /// 10-minute run: see the README's Safety section.
 #[test]
 fn recorder_keeps_600000_samples_without_a_gap() {

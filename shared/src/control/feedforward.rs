@@ -235,6 +235,57 @@ impl Feedforward {
 mod tests {
     use super::*;
 
+    /// The predicted warm start changes the cost, not the answer: along the reach move (and
+    /// through a jump of the target, where the prediction is not used), every setpoint equals
+    /// an f_xg solve warm-started at the previous solution, to the solver's tolerance (the
+    /// tip on the target; the same pressures to 0.1 % of their range), with fewer iterations.
+    #[test]
+    fn predicted_warm_start_gives_the_plain_solution_with_fewer_iterations() {
+        let params = Params::default_arm();
+        let mut ff = Feedforward::new(&params, Vec::new(), FeedforwardModel::Static);
+        let mut plain = InverseStatics::new(
+            ArmModel::controller(&params.arm),
+            params.feedforward.clone(),
+        );
+        let mut q_plain = ff.model().straight(params.arm.work_length_m);
+        let (start, goal) = (Vector3::new(0.0, 0.0, 0.56), Vector3::new(0.16, 0.0, 0.53));
+        let (mut iter_plain, mut iter_predicted) = (0, 0);
+        let mut max_dp = 0.0f64;
+        for k in 0..=600 {
+            let s = (k as f64 / 500.0).min(1.0);
+            let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+            // A 2 cm jump of the target at k = 300: no prediction across it.
+            let jump = if k >= 300 { Vector3::new(0.0, 0.0, -0.02) } else { Vector3::zeros() };
+            let x = start + (goal - start) * blend + jump;
+            let predicted = ff.warm_start(&x);
+            if let Some(q0) = &predicted {
+                iter_predicted += ff.inverse.clone().solve(&x, q0).iterations;
+            }
+            let sp = ff.setpoint(k as f64 * 1e-3, &TrajectorySample::at_rest(x));
+            let reference = plain.solve(&x, &q_plain);
+            q_plain = reference.q.clone();
+            if predicted.is_some() {
+                iter_plain += reference.iterations;
+            } else {
+                // Unused: while the target starts from rest faster than 2x per step, across
+                // the jump and the turn after it, and at rest after the move.
+                assert!(k <= 4 || k == 300 || k == 301 || k > 500, "prediction unused at {k}");
+            }
+            assert!(!sp.unreachable && reference.reachable, "k {k}");
+            assert!(sp.residual_m <= 1e-9, "k {k}: tip residual {}", sp.residual_m);
+            max_dp = max_dp.max((&sp.p_ff_pa - &reference.pressures_pa).amax());
+        }
+        // The redundancy's optimum is converged to the solver's tolerance, not to the pascal:
+        // 0.1 % of the pressures' range, far below the controller's corrections.
+        let range = params.arm.p_max_pa - params.arm.p_min_pa;
+        assert!(max_dp < 1e-3 * range, "pressures differ by up to {max_dp} Pa");
+        eprintln!("largest pressure difference {max_dp:.1} Pa; iterations {iter_predicted} vs {iter_plain}");
+        assert!(
+            2 * iter_predicted < iter_plain + iter_plain / 2,
+            "iterations: predicted {iter_predicted}, plain {iter_plain}"
+        );
+    }
+
     /// A setpoint outside the workspace (beyond the arm's length, or behind the mount) is
     /// reported unreachable and clamped to the nearest reachable equilibrium: finite q_ff, and
     /// p_ff within the pressure limits (to rounding: the solve lands on a limit to 1e-10 Pa;
