@@ -69,7 +69,11 @@ fn lockstep(
         let _span = softarm::tick_span!("camera", rig_seq = r.seq).entered();
         let k = plan.tick_of_ns(r.t_ns);
         let t = plan.t_s(k);
-        camera.observe(t, Vector3::from(r.tip_position_m), Vector3::from(r.tip_velocity_m_s));
+        camera.observe(
+            t,
+            Vector3::from(r.tip_position_m),
+            Vector3::from(r.tip_velocity_m_s),
+        );
         let frames: Vec<_> = camera.deliver_all(t).collect();
         if frames.is_empty() {
             marker.send(MarkerSample::no_frame(seq, r.t_ns))?;

@@ -320,7 +320,14 @@ fn run() -> anyhow::Result<bool> {
         restartable,
     } in order
     {
-        match spawn(&program, &args, &env, name, cli.cpus.for_stage(name), timeout) {
+        match spawn(
+            &program,
+            &args,
+            &env,
+            name,
+            cli.cpus.for_stage(name),
+            timeout,
+        ) {
             Ok(child) => {
                 println!("softarm-launch: started {name} (pid {})", child.id());
                 stages.push(Stage {

@@ -298,7 +298,13 @@ mod tests {
         assert!(text.contains("7. camera: /bin-dir/camera-sim --prefix p_  (restarted on a crash)  [executable not found]"), "{text}");
         // A placement shows as the taskset(1) line that does the same.
         let placed = dry_run(&s, &env, &"3:0-2".parse().expect("plan"));
-        assert!(placed.contains("7. camera: taskset -c 3 /bin-dir/camera-sim"), "{placed}");
-        assert!(placed.contains("2. rig-sim: taskset -c 0-2 /bin-dir/rig-sim"), "{placed}");
+        assert!(
+            placed.contains("7. camera: taskset -c 3 /bin-dir/camera-sim"),
+            "{placed}"
+        );
+        assert!(
+            placed.contains("2. rig-sim: taskset -c 0-2 /bin-dir/rig-sim"),
+            "{placed}"
+        );
     }
 }

@@ -118,10 +118,8 @@ fn arm_with_sections(params: &Params, n: usize) -> Params {
 }
 
 /// The reach move of the figures: from the straight arm's tip 0.16 m out and 0.03 m up.
-const REACH: (Vector3<f64>, Vector3<f64>) = (
-    Vector3::new(0.0, 0.0, 0.56),
-    Vector3::new(0.16, 0.0, 0.53),
-);
+const REACH: (Vector3<f64>, Vector3<f64>) =
+    (Vector3::new(0.0, 0.0, 0.56), Vector3::new(0.16, 0.0, 0.53));
 
 /// The feedforward stage (static model) solving the 2 s reach move 0.16 m out, one setpoint
 /// every 1 ms, each warm-started as the stage does: `samples` batches cover the whole move
@@ -386,7 +384,11 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         None
     } else {
         eprintln!("softarm bench: the pipeline left to the scheduler, --cpus off ({trace_s} s)");
-        Some(crate::bench_pipeline::realtime(trace_s, false, &CpuPlan::Off)?)
+        Some(crate::bench_pipeline::realtime(
+            trace_s,
+            false,
+            &CpuPlan::Off,
+        )?)
     };
     eprintln!("softarm bench: the pipeline in lockstep ({lockstep_s} s after the pre-roll)");
     let (simulated_s, lockstep_wall_s) =
@@ -585,7 +587,10 @@ fn pct_row(what: &str, p: &Pct) -> String {
 }
 
 fn print_report(report: &Report, dt: f64, rtf: f64) {
-    println!("machine: {}; processes placed: --cpus {}\n", report.machine, report.cpus);
+    println!(
+        "machine: {}; processes placed: --cpus {}\n",
+        report.machine, report.cpus
+    );
     println!("latency, us (camera publish -> pressures written; chains: the same 3 hops):\n");
     println!("| path | p50 | p99 | p99.9 | max |");
     println!("|---|---:|---:|---:|---:|");

@@ -255,7 +255,11 @@ mod tests {
             let s = (k as f64 / 500.0).min(1.0);
             let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
             // A 2 cm jump of the target at k = 300: no prediction across it.
-            let jump = if k >= 300 { Vector3::new(0.0, 0.0, -0.02) } else { Vector3::zeros() };
+            let jump = if k >= 300 {
+                Vector3::new(0.0, 0.0, -0.02)
+            } else {
+                Vector3::zeros()
+            };
             let x = start + (goal - start) * blend + jump;
             let predicted = ff.warm_start(&x);
             if let Some(q0) = &predicted {
@@ -269,17 +273,29 @@ mod tests {
             } else {
                 // Unused: while the target starts from rest faster than 2x per step, across
                 // the jump and the turn after it, and at rest after the move.
-                assert!(k <= 4 || k == 300 || k == 301 || k > 500, "prediction unused at {k}");
+                assert!(
+                    k <= 4 || k == 300 || k == 301 || k > 500,
+                    "prediction unused at {k}"
+                );
             }
             assert!(!sp.unreachable && reference.reachable, "k {k}");
-            assert!(sp.residual_m <= 1e-9, "k {k}: tip residual {}", sp.residual_m);
+            assert!(
+                sp.residual_m <= 1e-9,
+                "k {k}: tip residual {}",
+                sp.residual_m
+            );
             max_dp = max_dp.max((&sp.p_ff_pa - &reference.pressures_pa).amax());
         }
         // The redundancy's optimum is converged to the solver's tolerance, not to the pascal:
         // 0.1 % of the pressures' range, far below the controller's corrections.
         let range = params.arm.p_max_pa - params.arm.p_min_pa;
-        assert!(max_dp < 1e-3 * range, "pressures differ by up to {max_dp} Pa");
-        eprintln!("largest pressure difference {max_dp:.1} Pa; iterations {iter_predicted} vs {iter_plain}");
+        assert!(
+            max_dp < 1e-3 * range,
+            "pressures differ by up to {max_dp} Pa"
+        );
+        eprintln!(
+            "largest pressure difference {max_dp:.1} Pa; iterations {iter_predicted} vs {iter_plain}"
+        );
         assert!(
             2 * iter_predicted < iter_plain + iter_plain / 2,
             "iterations: predicted {iter_predicted}, plain {iter_plain}"

@@ -30,7 +30,9 @@ pub struct CpuList {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum AffinityError {
     /// The text is not a CPU list.
-    #[error("`{text}` is not a CPU list ({why}); write CPU numbers and ranges like `1`, `0,2` or `0-3`")]
+    #[error(
+        "`{text}` is not a CPU list ({why}); write CPU numbers and ranges like `1`, `0,2` or `0-3`"
+    )]
     Syntax {
         /// The text given.
         text: String,
@@ -250,11 +252,9 @@ impl CpuPlan {
     pub fn for_stage(&self, name: &str) -> Option<&CpuList> {
         match self {
             CpuPlan::Auto | CpuPlan::Off => None,
-            CpuPlan::Split { critical, rest } => Some(if is_critical(name) {
-                critical
-            } else {
-                rest
-            }),
+            CpuPlan::Split { critical, rest } => {
+                Some(if is_critical(name) { critical } else { rest })
+            }
         }
     }
 }
@@ -362,14 +362,32 @@ mod tests {
     #[test]
     fn plans_place_the_critical_path_together() {
         let p: CpuPlan = "3:0-2".parse().expect("plan");
-        for name in ["camera", "camera-sim", "camera-udp", "estimator", "smc", "pressure-io"] {
-            assert_eq!(p.for_stage(name).map(ToString::to_string).as_deref(), Some("3"), "{name}");
+        for name in [
+            "camera",
+            "camera-sim",
+            "camera-udp",
+            "estimator",
+            "smc",
+            "pressure-io",
+        ] {
+            assert_eq!(
+                p.for_stage(name).map(ToString::to_string).as_deref(),
+                Some("3"),
+                "{name}"
+            );
         }
         for name in ["rig-sim", "feedforward", "recorder"] {
-            assert_eq!(p.for_stage(name).map(ToString::to_string).as_deref(), Some("0-2"), "{name}");
+            assert_eq!(
+                p.for_stage(name).map(ToString::to_string).as_deref(),
+                Some("0-2"),
+                "{name}"
+            );
         }
         assert_eq!(p.to_string(), "3:0-2");
-        assert_eq!("off".parse::<CpuPlan>().expect("off").for_stage("smc"), None);
+        assert_eq!(
+            "off".parse::<CpuPlan>().expect("off").for_stage("smc"),
+            None
+        );
         for bad in ["1", "1:", ":0", "x:0", "on"] {
             assert!(bad.parse::<CpuPlan>().is_err(), "{bad}");
         }
@@ -377,13 +395,24 @@ mod tests {
         // critical path, disjoint from the rest.
         let auto: CpuPlan = "auto".parse().expect("auto");
         assert_eq!(auto.resolve(false), CpuPlan::Off);
-        assert_eq!(p.resolve(false), p, "an explicit plan holds in lockstep too");
+        assert_eq!(
+            p.resolve(false),
+            p,
+            "an explicit plan holds in lockstep too"
+        );
         let allowed = allowed_cpus().expect("/proc/self/status");
         match auto.resolve(true) {
             CpuPlan::Split { critical, rest } => {
                 assert_eq!(critical.cpus(), [*allowed.cpus().last().expect("a CPU")]);
-                assert!(rest.cpus().iter().all(|c| allowed.contains(*c) && !critical.contains(*c)));
-                assert_eq!(critical.cpus().len() + rest.cpus().len(), allowed.cpus().len());
+                assert!(
+                    rest.cpus()
+                        .iter()
+                        .all(|c| allowed.contains(*c) && !critical.contains(*c))
+                );
+                assert_eq!(
+                    critical.cpus().len() + rest.cpus().len(),
+                    allowed.cpus().len()
+                );
             }
             CpuPlan::Off => assert_eq!(allowed.cpus().len(), 1),
             CpuPlan::Auto => panic!("auto resolves to a placement"),

@@ -124,7 +124,11 @@ mod tests {
         .expect("run");
         assert_eq!(ticks, 20);
         assert_eq!(empty, 0, "woken without an expiry");
-        assert!(t0.elapsed() >= Duration::from_millis(40), "{:?}", t0.elapsed());
+        assert!(
+            t0.elapsed() >= Duration::from_millis(40),
+            "{:?}",
+            t0.elapsed()
+        );
     }
 
     #[test]
