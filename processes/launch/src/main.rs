@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use softarm::pipeline::affinity::{CpuList, CpuPlan};
+use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
 use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
@@ -131,13 +131,7 @@ fn spawn(
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {name} ({})", program.display()))?;
-    if let Some(cpus) = cpus
-        && let Err(e) = cpus.apply_to_process(child.id())
-    {
-        let _ = child.kill();
-        let _ = child.wait();
-        bail!("placing {name} on CPUs {cpus} (--cpus): {e}");
-    }
+    affinity::place_child(&mut child, cpus).with_context(|| format!("placing {name} (--cpus)"))?;
     let stdout = child.stdout.take().context("the stage's stdout")?;
     let (tx, rx) = mpsc::channel();
     let tag = name.to_string();

@@ -23,7 +23,7 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use serde::{Serialize, de::DeserializeOwned};
 use softarm::msg::{MarkerSample, Percentiles, PressureCommand, StateEstimate};
-use softarm::pipeline::affinity::{CRITICAL_STAGES, CpuList, CpuPlan};
+use softarm::pipeline::affinity::{self, CRITICAL_STAGES, CpuList, CpuPlan};
 use softarm::pipeline::{self, replay};
 use softarm::services::{
     Bus, CommandService, MarkerService, PREFIX_ENV, RunConfig, StateService, cleanup_prefix,
@@ -368,13 +368,8 @@ pub fn start_ready(
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {}", program.display()))?;
-    if let Some(cpus) = cpus
-        && let Err(e) = cpus.apply_to_process(child.id())
-    {
-        let _ = child.kill();
-        let _ = child.wait();
-        bail!("placing {} on CPUs {cpus}: {e}", program.display());
-    }
+    affinity::place_child(&mut child, cpus)
+        .with_context(|| format!("placing {}", program.display()))?;
     let stdout = child.stdout.take().context("stdout")?;
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {

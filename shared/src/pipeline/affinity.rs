@@ -113,6 +113,21 @@ impl CpuList {
     }
 }
 
+/// Places the just-started `child` on `cpus` (nothing for `None`); if that fails, kills and
+/// reaps it, so a caller never keeps a stage running where it was not meant to run.
+pub fn place_child(
+    child: &mut std::process::Child,
+    cpus: Option<&CpuList>,
+) -> Result<(), AffinityError> {
+    let Some(cpus) = cpus else {
+        return Ok(());
+    };
+    cpus.apply_to_process(child.id()).inspect_err(|_| {
+        let _ = child.kill();
+        let _ = child.wait();
+    })
+}
+
 /// The CPUs this process may run on now (`Cpus_allowed_list` of `/proc/self/status`).
 pub fn allowed_cpus() -> Option<CpuList> {
     cpus_allowed_of("self")
@@ -342,7 +357,7 @@ mod tests {
             .expect("sleep");
         let allowed = allowed_cpus().expect("/proc/self/status");
         let one = CpuList::of([allowed.cpus()[allowed.cpus().len() - 1]]).expect("a CPU");
-        let placed = one.apply_to_process(child.id());
+        let placed = place_child(&mut child, Some(&one));
         let seen = cpus_allowed_of(&child.id().to_string());
         let _ = child.kill();
         let _ = child.wait();
