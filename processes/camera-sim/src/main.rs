@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use softarm::camera::Camera;
 use softarm::msg::{MarkerSample, RigState};
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup, TickPlan, convert};
-use softarm::services::{Bus, MarkerService, RigService, Sender};
+use softarm::services::{Bus, MarkerService, RigService};
 
 /// The simulated camera: observes the rig's true tip on softarm/rig and publishes the marker
 /// frames on softarm/marker.
@@ -38,11 +38,10 @@ fn run() -> anyhow::Result<()> {
     let setup = RunSetup::load("camera-sim", &cli.common).context("loading the run's settings")?;
     let mut camera = Camera::new(&setup.params.camera, setup.seed);
     let bus = setup.bus()?;
-    let marker = bus.open_sender::<MarkerService>()?;
     let clock = setup.clock;
     let seq = match clock {
-        Clock::Lockstep(plan) => lockstep(&bus, &marker, &mut camera, plan, setup.name)?,
-        Clock::Realtime { .. } => realtime(&bus, &marker, &mut camera, &clock, setup.name)?,
+        Clock::Lockstep(plan) => lockstep(&bus, &mut camera, plan, setup.name)?,
+        Clock::Realtime { .. } => realtime(&bus, &mut camera, &clock, setup.name)?,
     };
     let stats = camera.stats();
     tracing::info!(
@@ -55,14 +54,11 @@ fn run() -> anyhow::Result<()> {
 }
 
 /// Lockstep: one marker sample per rig state (tick); returns the samples published.
-fn lockstep(
-    bus: &Bus,
-    marker: &Sender<MarkerService>,
-    camera: &mut Camera,
-    plan: TickPlan,
-    name: &str,
-) -> anyhow::Result<u64> {
+fn lockstep(bus: &Bus, camera: &mut Camera, plan: TickPlan, name: &str) -> anyhow::Result<u64> {
+    // The input before the output: rig-sim starts the run once softarm/marker has a publisher,
+    // which must mean that this process already subscribes to softarm/rig.
     let rig = bus.open_receiver::<RigService>()?;
+    let marker = bus.open_sender::<MarkerService>()?;
     pipeline::ready(name);
     let mut seq = 0u64;
     let mut on_state = |r: RigState| -> pipeline::Result<bool> {
@@ -100,15 +96,10 @@ fn lockstep(
 const MIN_SLEEP: Duration = Duration::from_millis(1);
 
 /// Real time: wakes when the next frame is due; returns the frames published.
-fn realtime(
-    bus: &Bus,
-    marker: &Sender<MarkerService>,
-    camera: &mut Camera,
-    clock: &Clock,
-    name: &str,
-) -> anyhow::Result<u64> {
+fn realtime(bus: &Bus, camera: &mut Camera, clock: &Clock, name: &str) -> anyhow::Result<u64> {
     // A subscription without a listener: the rig's states are read when a frame is due.
     let rig = bus.open_subscription::<RigService>()?;
+    let marker = bus.open_sender::<MarkerService>()?;
     pipeline::ready(name);
     let mut seq = 0u64;
     loop {
