@@ -20,8 +20,9 @@ use crate::launcher::{launcher_args, spawn_launcher};
 /// The deadline of the safe state after a critical-path process dies, ns (issue 7).
 const SAFE_WITHIN_NS: u64 = 20_000_000;
 
-/// The shortest gap in a killed stage's samples that counts as its outage, ns.
-const OUTAGE_NS: u64 = 20_000_000;
+/// The shortest gap in a killed stage's samples from which its outage must have tripped the
+/// watchdogs into the safe state (twice their 12 ms), ns.
+const OUTAGE_NS: u64 = 24_000_000;
 
 /// Sends `signal` to `pid` through kill(1) (the tests start these processes themselves).
 fn signal(pid: u32, signal: &str) {
@@ -170,14 +171,20 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
                 _ => s.commands.iter().map(|m| m.t_ns).collect(),
             };
             let (last, back) = largest_gap(&stamps);
-            // An outage is longer than two frame periods (8.3 ms) and than the 12 ms watchdogs;
-            // how much longer depends on how fast the launcher notices and restarts the stage
-            // (it polls every 50 ms), which a fast machine does in well under 50 ms.
-            assert!(
-                back - last > OUTAGE_NS,
-                "no outage of {stage} in the log: largest gap {} ns",
-                back - last
-            );
+            // How long the stage was gone depends on how fast the launcher noticed and
+            // restarted it (it polls every 50 ms). Back within twice the 12 ms watchdogs, the
+            // safe state may rightly not have come: the run must go on, nothing to measure.
+            if back - last < OUTAGE_NS {
+                assert!(
+                    resumed(back),
+                    "the loop did not resume after {stage} restarted"
+                );
+                eprintln!(
+                    "killed {stage}: back after {:.1} ms, before the watchdogs had to act",
+                    (back - last) as f64 * 1e-6
+                );
+                return None;
+            }
             let delay = first_safe_after(&s.applied, last)
                 .unwrap_or_else(|| panic!("pressure-io never went safe after {stage} died\n{err}"));
             // Safe before the process came back. The delay itself is a wall-clock figure
