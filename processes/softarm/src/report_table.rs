@@ -8,7 +8,8 @@ use anyhow::{Context, bail};
 use clap::Args;
 use softarm::msg::Percentiles;
 use softarm::pipeline::{self, replay};
-use softarm::sim::{self, Sensing};
+use softarm::record::{LogContents, PipelineHeader};
+use softarm::sim::{self, Metrics, Sensing, TickRecord};
 
 use crate::simulate;
 
@@ -27,11 +28,13 @@ pub struct CleanupArgs {
     prefix: String,
 }
 
-fn ms(ns: u64) -> String {
+/// Nanoseconds as milliseconds with 3 decimals.
+pub fn ms(ns: u64) -> String {
     format!("{:.3}", ns as f64 * 1e-6)
 }
 
-fn latency_line(what: &str, p: &Percentiles) -> String {
+/// One row of a latency table, ms.
+pub fn latency_line(what: &str, p: &Percentiles) -> String {
     format!(
         "| {what} | {} | {} | {} | {} |",
         ms(p.p50_ns),
@@ -39,6 +42,71 @@ fn latency_line(what: &str, p: &Percentiles) -> String {
         ms(p.p999_ns),
         ms(p.max_ns)
     )
+}
+
+/// What a log is scored on: its ticks (rebuilt from the samples of a recorder's log), the
+/// settled window and the metrics. `softarm report-table` prints these and `softarm report`
+/// writes them into report.md, so the two agree on every log.
+#[derive(Debug, Clone)]
+pub struct Scored {
+    /// The ticks scored.
+    pub ticks: Vec<TickRecord>,
+    /// Lockstep ticks of a recorder's log with a sample missing (not scored).
+    pub incomplete: u64,
+    /// The settled window, s: the log header's, the window of the run as it was recorded (a
+    /// pipeline run shortened by `--duration` has it shortened too).
+    pub settled_window_s: (f64, f64),
+    /// The metrics of the ticks over that window.
+    pub metrics: Metrics,
+}
+
+/// Scores `log`: rebuilds a recorder's ticks, takes the header's settled window, computes the
+/// metrics. Fails on a log without a complete tick.
+pub fn score(log: &LogContents) -> anyhow::Result<Scored> {
+    let (ticks, incomplete) = if log.pipeline().is_some() {
+        let r = replay::rebuild(log).context("rebuilding the ticks from the samples")?;
+        (r.ticks, r.incomplete)
+    } else {
+        (log.ticks().cloned().collect(), 0)
+    };
+    if ticks.is_empty() {
+        bail!("the log holds no complete tick");
+    }
+    let settled_window_s = log.header.settled_window_s;
+    let metrics = sim::metrics(&ticks, settled_window_s);
+    Ok(Scored {
+        ticks,
+        incomplete,
+        settled_window_s,
+        metrics,
+    })
+}
+
+/// The latency table of a recorder's log with settings `p` (markdown, one line each).
+pub fn latency_table(log: &LogContents, p: &PipelineHeader) -> Vec<String> {
+    let lat = replay::latency(log);
+    let clock = if p.clock == "lockstep" {
+        "simulated time"
+    } else {
+        "CLOCK_MONOTONIC"
+    };
+    vec![
+        format!(
+            "latency of each camera frame's first written command, ms ({clock}, {} frames):",
+            lat.frames
+        ),
+        String::new(),
+        "| hop | p50 | p99 | p99.9 | max |".into(),
+        "|---|---:|---:|---:|---:|".into(),
+        latency_line(
+            "frame capture -> pressures written (includes the camera's delay)",
+            &lat.capture_to_written,
+        ),
+        latency_line(
+            "camera publish -> pressures written (the pipeline)",
+            &lat.camera_to_written,
+        ),
+    ]
 }
 
 /// Runs `softarm report-table`.
@@ -52,57 +120,34 @@ pub fn run(args: &ReportTableArgs) -> anyhow::Result<()> {
         "ideal" => Sensing::Ideal,
         _ => Sensing::Camera,
     };
-    let pipeline_run = log.pipeline().cloned();
-    let (ticks, incomplete) = if pipeline_run.is_some() {
-        let r = replay::rebuild(&log)?;
-        (r.ticks, r.incomplete)
-    } else {
-        (log.ticks().cloned().collect(), 0)
-    };
-    if ticks.is_empty() {
-        bail!("{} holds no complete tick", args.log.display());
-    }
-    let metrics = sim::metrics(&ticks, sc.settled_window_s());
-    let row = simulate::to_json(&sc, sensing, &log.header.preset, log.header.seed, &metrics);
+    let scored = score(&log).with_context(|| args.log.display().to_string())?;
+    let row = simulate::to_json(
+        &sc,
+        sensing,
+        &log.header.preset,
+        log.header.seed,
+        &scored.metrics,
+    );
     simulate::print_header();
     simulate::print_row(&row);
     println!(
-        "ticks: {} scored{}",
-        ticks.len(),
-        if incomplete > 0 {
-            format!(", {incomplete} incomplete (a sample missing)")
+        "ticks: {} scored{}; settled window {} .. {} s",
+        scored.ticks.len(),
+        if scored.incomplete > 0 {
+            format!(", {} incomplete (a sample missing)", scored.incomplete)
         } else {
             String::new()
-        }
+        },
+        scored.settled_window_s.0,
+        scored.settled_window_s.1
     );
-    if let Some(p) = pipeline_run {
-        let lat = replay::latency(&log);
-        let clock = if p.clock == "lockstep" {
-            "simulated time"
-        } else {
-            "CLOCK_MONOTONIC"
-        };
+    if let Some(p) = log.pipeline() {
         println!();
-        println!(
-            "latency of each camera frame's first written command, ms ({clock}, {} frames):",
-            lat.frames
-        );
-        println!("| hop | p50 | p99 | p99.9 | max |");
-        println!("|---|---:|---:|---:|---:|");
-        println!(
-            "{}",
-            latency_line(
-                "frame capture -> pressures written (includes the camera's delay)",
-                &lat.capture_to_written
-            )
-        );
-        println!(
-            "{}",
-            latency_line(
-                "camera publish -> pressures written (the pipeline)",
-                &lat.camera_to_written
-            )
-        );
+        for line in latency_table(&log, p) {
+            if !line.is_empty() {
+                println!("{line}");
+            }
+        }
         for l in replay::Samples::of(&log).losses {
             if l.lost > 0 || l.restarts > 0 {
                 println!(
