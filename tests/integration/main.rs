@@ -11,4 +11,5 @@ mod launch;
 mod launcher;
 mod pipeline;
 mod python;
+mod report;
 mod rig;
