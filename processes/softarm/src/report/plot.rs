@@ -377,13 +377,10 @@ pub fn legend_mark<DB: DrawingBackend>(
         Stroke::Solid(w) => {
             PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(w)).into_dyn()
         }
-        Stroke::Dashed(w) => DashedPathElement::new(
-            vec![(x, y), (x + 24, y)].into_iter(),
-            6,
-            3,
-            color.stroke_width(w),
-        )
-        .into_dyn(),
+        Stroke::Dashed(w) => {
+            DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, color.stroke_width(w))
+                .into_dyn()
+        }
         Stroke::Dots(r) => Circle::new((x + 12, y), r + 1, color.filled()).into_dyn(),
     }
 }

@@ -37,6 +37,26 @@ pub struct View {
     pub z: (f64, f64),
 }
 
+/// Consecutive shapes whose tips lie close on the plot.
+struct TipGroup {
+    /// The first tip, chart coordinates.
+    at: (f64, f64),
+    /// The first tip, pixels.
+    px: (i32, i32),
+    /// Times of the first and the last shape, s.
+    from_s: f64,
+    to_s: f64,
+}
+
+/// A time label of the shape plot.
+struct TimeLabel {
+    /// The tip labelled, chart coordinates.
+    at: (f64, f64),
+    /// The text's top left from the tip, pixels.
+    offset: (i32, i32),
+    text: String,
+}
+
 /// The shape figure of a run.
 pub struct ShapeFigure<'a> {
     /// Arm shapes: time, s, and backbone points (x, z), m.
@@ -451,11 +471,8 @@ impl<'a> ShapeFigure<'a> {
     /// within [`LABEL_GAP_PX`] of the group's first ("1.5-4 s"), below and right of the first
     /// tip, moved down a line at a time (up to four) off the labels placed before it. Each is
     /// the tip (chart coordinates), the offset from it (pixels) and the text.
-    fn time_labels<'c, DB: DrawingBackend + 'c>(
-        &self,
-        chart: &Chart<'c, DB>,
-    ) -> Vec<((f64, f64), (i32, i32), String)> {
-        let mut groups: Vec<((f64, f64), (i32, i32), f64, f64)> = Vec::new();
+    fn time_labels<'c, DB: DrawingBackend + 'c>(&self, chart: &Chart<'c, DB>) -> Vec<TimeLabel> {
+        let mut groups: Vec<TipGroup> = Vec::new();
         for (t, pts) in &self.shapes {
             let Some(tip) = pts.last().filter(|p| finite2(p)).map(flip) else {
                 continue;
@@ -463,19 +480,30 @@ impl<'a> ShapeFigure<'a> {
             let px = chart.backend_coord(&tip);
             match groups.last_mut() {
                 Some(g)
-                    if (g.1.0 - px.0).abs() < LABEL_GAP_PX
-                        && (g.1.1 - px.1).abs() < LABEL_GAP_PX =>
+                    if (g.px.0 - px.0).abs() < LABEL_GAP_PX
+                        && (g.px.1 - px.1).abs() < LABEL_GAP_PX =>
                 {
-                    g.3 = *t;
+                    g.to_s = *t;
                 }
-                _ => groups.push((tip, px, *t, *t)),
+                _ => groups.push(TipGroup {
+                    at: tip,
+                    px,
+                    from_s: *t,
+                    to_s: *t,
+                }),
             }
         }
         // Label boxes placed so far (x0, y0, x1, y1), pixels; text about 7 px a character.
         let mut boxes: Vec<(i32, i32, i32, i32)> = Vec::new();
         let line = LEGEND_PX as i32 + 2;
         let mut out = Vec::new();
-        for (at, px, a, b) in groups {
+        for TipGroup {
+            at,
+            px,
+            from_s: a,
+            to_s: b,
+        } in groups
+        {
             let text = if a == b {
                 format!("{} s", secs(a))
             } else {
@@ -493,7 +521,11 @@ impl<'a> ShapeFigure<'a> {
                 .find(|dy| !overlaps(&place(*dy)))
                 .unwrap_or(14);
             boxes.push(place(dy));
-            out.push((at, (8, dy), text));
+            out.push(TimeLabel {
+                at,
+                offset: (8, dy),
+                text,
+            });
         }
         out
     }
@@ -520,7 +552,7 @@ impl<'a> ShapeFigure<'a> {
             .label("tip path")
             .legend(legend_mark(ORANGE, Stroke::Solid(2)));
         let font = (SANS, LEGEND_PX).into_font().color(&BLUE_.mix(1.0));
-        for (at, offset, text) in self.time_labels(chart) {
+        for TimeLabel { at, offset, text } in self.time_labels(chart) {
             chart.draw_series(std::iter::once(
                 EmptyElement::at(at) + Text::new(text, offset, font.clone()),
             ))?;
