@@ -46,8 +46,8 @@ enum Command {
     /// One process of a benchmark chain (started by `softarm bench`).
     #[command(hide = true)]
     BenchHop(bench_chain::HopArgs),
-    /// Plot a run log like the paper's figures (arm shape, curvature, tip, error; PNG) and
-    /// write its metrics as a markdown table (report.md).
+    /// Plot a run log like the paper's figures (arm shape, curvature, tip, error, pressures;
+    /// PNG and SVG) and write its metrics as markdown (report.md).
     Report(report::ReportArgs),
     /// Write every tick of a run log as CSV, one header row naming each column with its unit.
     Export(export::ExportArgs),

@@ -45,7 +45,7 @@ pub fn markdown(r: &Inputs) -> String {
     if let Some(f) = r.facts {
         pipeline_section(&mut out, r.log, f);
     }
-    oscillation_section(&mut out, r.y_oscillation);
+    oscillation_section(&mut out, r.y_oscillation, &r.log.header.sensing);
     figure_section(&mut out, &r.log.header.paper.1);
     out
 }
@@ -276,13 +276,13 @@ fn pipeline_section(out: &mut String, log: &LogContents, f: &PipelineFacts) {
     }
 }
 
-fn oscillation_section(out: &mut String, y: Option<Oscillation>) {
+fn oscillation_section(out: &mut String, y: Option<Oscillation>, sensing: &str) {
     let _ = writeln!(out, "\n## The y oscillation\n");
     match y {
         Some(o) => {
             let _ = writeln!(
                 out,
-                "Strongest component of the y error in the settled window ({:.1} s): {:.2} Hz, amplitude {} mm; peak-to-peak of the detrended y error {} mm.\n",
+                "Strongest component of the y error in the settled window ({:.1} s): {:.2} Hz, amplitude {} mm; peak-to-peak of the y error less its trend {} mm.\n",
                 o.window_s,
                 o.frequency_hz,
                 mm(o.amplitude_m),
@@ -296,11 +296,20 @@ fn oscillation_section(out: &mut String, y: Option<Oscillation>) {
             );
         }
     }
-    let _ = writeln!(out, "{Y_OSCILLATION_NOTE}");
+    let note = if sensing == "ideal" {
+        Y_NOTE_IDEAL
+    } else {
+        Y_NOTE_CAMERA
+    };
+    let _ = writeln!(out, "{note}");
 }
 
-/// What the y oscillation seen in every run is, as measured (see the README's report section).
-pub const Y_OSCILLATION_NOTE: &str = "The y axis is not commanded in the planar scenarios (desired y = 0): a slow oscillation of y is the arm's lateral mode, which the controller's y gain damps only weakly. See the softarm README's report section for how it was measured.";
+/// What the about 5 Hz oscillation is, as measured with `softarm simulate` (the numbers are in
+/// the softarm README's report section): a run with the camera.
+const Y_NOTE_CAMERA: &str = "With the camera in the loop every run shows a lightly damped closed-loop mode at 4.5-5.5 Hz, in x and z as well; y shows it plainly because its desired value is constant. It is the loop's phase lag: the camera's 8 ms delay, the tip filter's smoothing (the mode grows as the filter's acceleration noise is lowered and leaves 5 Hz when it is raised tenfold) and the actuator's lag; it grows with the camera delay, and in y it disappears without the camera's noise, which is what keeps exciting it there. The estimate swings more than the true tip (the filter's extrapolation overshoots at each turn), so the controller sees a larger, later y than there is. Ideal sensing has no such mode.";
+
+/// The same note for a run with ideal sensing.
+const Y_NOTE_IDEAL: &str = "This run has ideal sensing: the 4.5-5.5 Hz mode that the camera loop shows (its delay, the tip filter's lag and the actuator's lag, excited by the camera's noise) is absent; what remains in y is the arm's slow lateral motion.";
 
 fn figure_section(out: &mut String, paper_figure: &str) {
     let _ = writeln!(out, "\n## Figures\n");
