@@ -152,9 +152,12 @@ impl Figure for TipFigure<'_> {
                 ),
             ];
             if !self.markers.is_empty() {
+                // The markers of the run's time (not of the pre-roll).
+                let (t0, t1) = time_range(self.ticks);
+                let inside = self.markers.iter().filter(|m| m.t_s >= t0 && m.t_s <= t1);
                 series.push(
                     Series::new(format!("marker {ax}"), GREEN_, Stroke::Dots(1))
-                        .with(self.markers.iter().map(|m| (m.t_s, m.position_m[a]))),
+                        .with(inside.map(|m| (m.t_s, m.position_m[a]))),
                 );
             }
             let y_desc = format!("{ax}, m");

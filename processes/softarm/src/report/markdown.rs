@@ -259,6 +259,12 @@ fn pipeline_section(out: &mut String, log: &LogContents, f: &PipelineFacts) {
         }
     }
     let _ = writeln!(out, "\n### Latency\n");
+    if f.header.clock == "lockstep" {
+        let _ = writeln!(
+            out,
+            "A lockstep run's stamps are simulated time: the hops take no time and the camera's delay is all the latency; a real-time run measures them.\n"
+        );
+    }
     for line in latency_table(log, &f.header) {
         let _ = writeln!(out, "{line}");
     }
