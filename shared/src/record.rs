@@ -1,11 +1,26 @@
-//! Run logs: framed, checksummed bincode records, readable up to the last complete record.
+//! Run logs: framed, checksummed bincode records, readable past damage.
 //!
 //! File layout: the 8-byte magic `SOFTARM` + format byte, a little-endian `u32` format
 //! version, then records. Each record is a little-endian `u32` payload length, a `u32` CRC-32
 //! of the payload, and the payload: one [`Record`] in bincode's standard configuration. The first
-//! record is a [`Record::Header`]. A reader stops at the first incomplete or corrupt record and
-//! says so ([`LogContents::tail_cut`]), so a log cut by a crash loses at most the record being
-//! written (and what the writer had not flushed yet).
+//! record is a [`Record::Header`].
+//!
+//! Damage: a record whose length runs past the end of the file, whose CRC does not match, or
+//! whose payload does not decode to exactly one record is unreadable. The reader then looks for
+//! the next record at every following byte offset (a length that fits, a matching CRC-32 and a
+//! payload that decodes whole: a chance match of all three is below 2^-32 per offset), reads on
+//! from there, and reports each skipped stretch of bytes as a [`DamagedSpan`] (offset and
+//! length) in [`LogContents::damaged`]. So flipped bytes cost the records they hit, not the rest
+//! of the log; a log cut by a crash loses at most the record being written (and what the writer
+//! had not flushed yet), reported as a last span that runs to the end of the file
+//! ([`LogContents::tail_cut`]). The framing has carried length and CRC since version 1, so
+//! version 1 logs of any age are read this way; the format is unchanged.
+//!
+//! Size: a recorder's log of a pipeline run grows about 0.9 MB per second of run (the 1 kHz
+//! streams: state, setpoint, command, applied pressure, rig state; about 180 bytes per sample),
+//! an in-process `softarm simulate --log` about 0.35 MB per simulated second. The recorder's
+//! `--decimate N` keeps every Nth tick of the 1 kHz streams and every camera-rate sample
+//! (marked by a [`Record::Decimation`] after the pipeline header).
 //!
 //! Log files are created readable and writable by their owner only (mode 0600,
 //! [`create_log_file`]); [`append_log_file`] reopens a log cut by a crash for a writer that
@@ -156,6 +171,10 @@ pub enum Record {
     Latency(LatencySummary),
     /// Per service: samples received and lost (last record of a recorder's log).
     Losses(Vec<ServiceLoss>),
+    /// The recorder kept every Nth tick of the 1 kHz streams (`--decimate N`, N >= 2) and every
+    /// camera-rate sample; written after [`Record::Pipeline`], absent from a full log. (A new
+    /// variant at the end: logs without it decode as before.)
+    Decimation(u32),
 }
 
 /// Writes records to a log.
@@ -213,6 +232,72 @@ impl<W: Write> LogWriter<W> {
     }
 }
 
+/// Which samples a recorder with `--decimate N` keeps: of the 1 kHz streams (rig state,
+/// setpoint, command, applied pressure) those of every Nth control tick, by the tick their time
+/// stamp falls on (`softarm/rig` `t_ns`, `softarm/setpoint` `t_setpoint_ns`, `softarm/command`
+/// `t_tick_ns`, `softarm/applied` `t_written_ns`, counted from the run's epoch: 0 in
+/// lockstep); every other record (markers, state estimates at the camera's rate, latency
+/// summaries, headers, losses). In lockstep the kept ticks are exactly those with
+/// `k % N == 0`, and the ticks rebuilt from the log are those of the full log at these k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Decimation {
+    /// N: one tick of the 1 kHz streams kept in N (1 keeps everything).
+    pub every: u64,
+    /// Time 0 of the tick count, ns (0 in lockstep, the run's start in real time).
+    pub epoch_ns: u64,
+    /// The control period, ns.
+    pub dt_ns: u64,
+}
+
+impl Decimation {
+    /// The tick a time stamp falls on (the nearest, 0 before the epoch).
+    fn tick(&self, t_ns: u64) -> u64 {
+        let dt = self.dt_ns.max(1);
+        (t_ns.saturating_sub(self.epoch_ns) + dt / 2) / dt
+    }
+
+    /// Whether the recorder writes `r`.
+    pub fn keeps(&self, r: &Record) -> bool {
+        let t = match r {
+            Record::Rig(x) => x.t_ns,
+            Record::Setpoint(x) => x.t_setpoint_ns,
+            Record::Command(x) => x.t_tick_ns,
+            Record::Applied(x) => x.t_written_ns,
+            _ => return true,
+        };
+        self.every <= 1 || self.tick(t) % self.every == 0
+    }
+}
+
+/// Parses the recorder's `--decimate N`: a whole number >= 1.
+pub fn parse_decimate(text: &str) -> Result<u64, String> {
+    match text.trim().parse::<u64>() {
+        Ok(n) if (1..=u64::from(u32::MAX)).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "`{text}` is not a whole number >= 1 (1 keeps every tick, 10 one tick in 10)"
+        )),
+    }
+}
+
+/// Whether an output path means standard output (`-`).
+pub fn is_stdout(path: &Path) -> bool {
+    path.as_os_str() == "-"
+}
+
+/// A buffered writer on `path`, or on standard output for `-`. A file is created (or
+/// truncated) with mode [`LOG_MODE`] if `owner_only`, else with the default mode.
+pub fn create_output(path: &Path, owner_only: bool) -> std::io::Result<Box<dyn Write>> {
+    if is_stdout(path) {
+        return Ok(Box::new(BufWriter::new(std::io::stdout())));
+    }
+    let f = if owner_only {
+        create_log_file(path)?
+    } else {
+        File::create(path)?
+    };
+    Ok(Box::new(BufWriter::new(f)))
+}
+
 /// The mode of every log file: read and write for the owner only.
 pub const LOG_MODE: u32 = 0o600;
 
@@ -237,7 +322,8 @@ pub fn append_log_file(path: &Path) -> Result<(File, u64), RecordError> {
     f.set_permissions(std::fs::Permissions::from_mode(LOG_MODE))?;
     let mut bytes = Vec::new();
     f.read_to_end(&mut bytes)?;
-    let (records, end) = scan(&bytes)?;
+    let scanned = scan(&bytes)?;
+    let (records, end) = (scanned.records, scanned.end);
     if records.is_empty() {
         return Err(RecordError::Format("the log holds no header".into()));
     }
@@ -246,16 +332,34 @@ pub fn append_log_file(path: &Path) -> Result<(File, u64), RecordError> {
     Ok((f, records.len() as u64))
 }
 
+/// A stretch of a log that holds no readable record, skipped by the reader.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DamagedSpan {
+    /// Offset of its first byte in the file.
+    pub offset: u64,
+    /// Its length, bytes.
+    pub len: u64,
+}
+
+impl std::fmt::Display for DamagedSpan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} bytes at offset {}", self.len, self.offset)
+    }
+}
+
 /// Everything read from a log.
 #[derive(Debug, Clone)]
 pub struct LogContents {
     /// The header.
     pub header: LogHeader,
-    /// The records after the header.
+    /// The records after the header, in file order (those of damaged stretches left out).
     pub records: Vec<Record>,
-    /// True if the file ended inside a record or a record failed its checksum: what follows
-    /// was dropped.
+    /// True if the file ends in an incomplete or unreadable record (the last of
+    /// [`Self::damaged`] runs to the end of the file): a crash cut it, or its end is damaged.
     pub tail_cut: bool,
+    /// Every stretch of bytes that held no readable record, in file order; the reader resumed
+    /// at the next readable record after each.
+    pub damaged: Vec<DamagedSpan>,
 }
 
 impl LogContents {
@@ -267,6 +371,18 @@ impl LogContents {
         })
     }
 
+    /// The recorder's decimation N (every Nth tick of the 1 kHz streams kept), 1 for a full
+    /// log.
+    pub fn decimation(&self) -> u32 {
+        self.records
+            .iter()
+            .find_map(|r| match r {
+                Record::Decimation(n) => Some((*n).max(1)),
+                _ => None,
+            })
+            .unwrap_or(1)
+    }
+
     /// The tick records.
     pub fn ticks(&self) -> impl Iterator<Item = &TickRecord> {
         self.records.iter().filter_map(|r| match r {
@@ -274,9 +390,15 @@ impl LogContents {
             _ => None,
         })
     }
+
+    /// The damaged stretches before the end of the file (each followed by readable records).
+    pub fn damaged_inside(&self) -> &[DamagedSpan] {
+        let n = self.damaged.len() - usize::from(self.tail_cut && !self.damaged.is_empty());
+        &self.damaged[..n]
+    }
 }
 
-/// Reads a log up to its last complete record.
+/// Reads a log, resuming after each damaged stretch.
 pub fn read_log(path: &Path) -> Result<LogContents, RecordError> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)?.read_to_end(&mut bytes)?;
@@ -285,26 +407,68 @@ pub fn read_log(path: &Path) -> Result<LogContents, RecordError> {
 
 /// Parses a log held in memory.
 pub fn parse_log(bytes: &[u8]) -> Result<LogContents, RecordError> {
-    let (records, end) = scan(bytes)?;
-    let tail_cut = end < bytes.len();
+    let Scanned {
+        records, damaged, ..
+    } = scan(bytes)?;
+    let tail_cut = damaged
+        .last()
+        .is_some_and(|d| d.offset + d.len == bytes.len() as u64);
     let mut it = records.into_iter();
     let header = match it.next() {
         Some(Record::Header(h)) => h,
         _ => {
-            return Err(RecordError::Format(
-                "the first record is not a header".into(),
-            ));
+            return Err(RecordError::Format(match damaged.first() {
+                Some(d) if d.offset == 12 => format!("the header record is damaged ({d})"),
+                _ => "the first record is not a header".into(),
+            }));
         }
     };
     Ok(LogContents {
         header,
         records: it.collect(),
         tail_cut,
+        damaged,
     })
 }
 
-/// The complete records of `bytes` and the offset where the last one ends.
-fn scan(bytes: &[u8]) -> Result<(Vec<Record>, usize), RecordError> {
+/// What [`scan`] read.
+struct Scanned {
+    /// The readable records, in file order.
+    records: Vec<Record>,
+    /// The unreadable stretches.
+    damaged: Vec<DamagedSpan>,
+    /// The offset where the last readable record ends (12 if none).
+    end: usize,
+}
+
+/// The record framed at `pos`, and the offset after it, if it is whole and intact: its length
+/// fits the file, its CRC-32 matches, and its payload decodes to exactly one record.
+fn frame_at(bytes: &[u8], pos: usize) -> Option<(Record, usize)> {
+    let head = bytes.get(pos..pos.checked_add(8)?)?;
+    let len = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
+    let crc = u32::from_le_bytes([head[4], head[5], head[6], head[7]]);
+    if len > MAX_RECORD_BYTES {
+        return None;
+    }
+    let start = pos + 8;
+    let payload = bytes.get(start..start.checked_add(len as usize)?)?;
+    if crc32fast::hash(payload) != crc {
+        return None;
+    }
+    // The limit bounds what a corrupt length prefix inside a record can make the decoder
+    // allocate.
+    let config = bincode::config::standard().with_limit::<{ MAX_RECORD_BYTES as usize }>();
+    match bincode::serde::decode_from_slice::<Record, _>(payload, config) {
+        // A record must use its whole frame: trailing bytes are corruption too.
+        Ok((r, used)) if used == payload.len() => Some((r, start + len as usize)),
+        _ => None,
+    }
+}
+
+/// The readable records of `bytes`, the stretches between them that hold none, and where the
+/// last readable one ends. After an unreadable record the next one is looked for at every
+/// following offset.
+fn scan(bytes: &[u8]) -> Result<Scanned, RecordError> {
     if bytes.len() < 12 || bytes[..8] != MAGIC {
         return Err(RecordError::Format("missing the SOFTARM magic".into()));
     }
@@ -313,37 +477,40 @@ fn scan(bytes: &[u8]) -> Result<(Vec<Record>, usize), RecordError> {
         return Err(RecordError::Format(format!("file has version {version}")));
     }
     let mut pos = 12;
+    let mut end = 12;
     let mut records = Vec::new();
+    let mut damaged = Vec::new();
+    let mut bad_from: Option<usize> = None;
     while pos < bytes.len() {
-        if bytes.len() - pos < 8 {
-            break;
+        match frame_at(bytes, pos) {
+            Some((r, next)) => {
+                if let Some(from) = bad_from.take() {
+                    damaged.push(DamagedSpan {
+                        offset: from as u64,
+                        len: (pos - from) as u64,
+                    });
+                }
+                records.push(r);
+                pos = next;
+                end = next;
+            }
+            None => {
+                bad_from.get_or_insert(pos);
+                pos += 1;
+            }
         }
-        let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]);
-        let crc = u32::from_le_bytes([
-            bytes[pos + 4],
-            bytes[pos + 5],
-            bytes[pos + 6],
-            bytes[pos + 7],
-        ]);
-        let start = pos + 8;
-        if len > MAX_RECORD_BYTES || bytes.len() - start < len as usize {
-            break;
-        }
-        let payload = &bytes[start..start + len as usize];
-        if crc32fast::hash(payload) != crc {
-            break;
-        }
-        // The limit bounds what a corrupt length prefix inside a record can make the decoder
-        // allocate.
-        let config = bincode::config::standard().with_limit::<{ MAX_RECORD_BYTES as usize }>();
-        match bincode::serde::decode_from_slice::<Record, _>(payload, config) {
-            // A record must use its whole frame: trailing bytes are corruption too.
-            Ok((r, used)) if used == payload.len() => records.push(r),
-            _ => break,
-        }
-        pos = start + len as usize;
     }
-    Ok((records, pos))
+    if let Some(from) = bad_from {
+        damaged.push(DamagedSpan {
+            offset: from as u64,
+            len: (bytes.len() - from) as u64,
+        });
+    }
+    Ok(Scanned {
+        records,
+        damaged,
+        end,
+    })
 }
 
 /// The header of a log of scenario `sc`, written by `writer`.
@@ -376,7 +543,7 @@ pub fn scenario_header(
     }
 }
 
-/// Writes the log of an in-process run.
+/// Writes the log of an in-process run to `path` (mode 0600), or to standard output for `-`.
 pub fn write_run_log(
     path: &Path,
     sc: &Scenario,
@@ -385,7 +552,7 @@ pub fn write_run_log(
     seed: u64,
     ticks: &[TickRecord],
 ) -> Result<(), RecordError> {
-    let f = create_log_file(path)?;
+    let out = create_output(path, true)?;
     let header = scenario_header(
         &format!("softarm simulate {}", env!("CARGO_PKG_VERSION")),
         sc,
@@ -394,7 +561,7 @@ pub fn write_run_log(
         seed,
         ticks.first().map_or(0, |t| t.q_plant.len() / 3),
     );
-    let mut w = LogWriter::new(BufWriter::new(f), header)?;
+    let mut w = LogWriter::new(out, header)?;
     for t in ticks {
         w.write(&Record::Tick(t.clone()))?;
     }
@@ -472,14 +639,56 @@ mod tests {
         }
     }
 
+    /// Flipped bytes in one record lose that record only: the reader resumes at the next one
+    /// and reports the damaged stretch, exactly the bytes of the hit record.
     #[test]
-    fn corrupt_record_stops_the_read() {
-        let mut bytes = log_bytes(10);
+    fn corrupt_record_is_skipped_and_reported() {
+        let clean = log_bytes(10);
+        let bounds = boundaries(&clean);
+        // Hit the payload of record 4 (tick 3), its length field, and its CRC field in turn.
+        for at in [bounds[3] + 20, bounds[3], bounds[3] + 5] {
+            let mut bytes = clean.clone();
+            bytes[at] ^= 0xff;
+            let log = parse_log(&bytes).expect("parse");
+            assert!(!log.tail_cut, "flip at {at}");
+            assert_eq!(log.records.len(), 9, "flip at {at}");
+            let times: Vec<f64> = log.ticks().map(|t| t.t_s).collect();
+            assert_eq!(times, [0.0, 1.0, 2.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+            assert_eq!(
+                log.damaged,
+                [DamagedSpan {
+                    offset: bounds[3] as u64,
+                    len: (bounds[4] - bounds[3]) as u64,
+                }],
+                "flip at {at}"
+            );
+            assert_eq!(log.damaged_inside(), &log.damaged[..]);
+        }
+        // The last record hit: the tail is cut, and reported as a span to the end.
+        let mut bytes = clean.clone();
         let n = bytes.len();
         bytes[n - 20] ^= 0xff;
         let log = parse_log(&bytes).expect("parse");
         assert!(log.tail_cut);
         assert_eq!(log.records.len(), 9);
+        assert_eq!(log.damaged.len(), 1);
+        assert_eq!(log.damaged[0].offset + log.damaged[0].len, n as u64);
+        assert!(log.damaged_inside().is_empty());
+        // A damaged header is refused, naming the damage.
+        let mut bytes = clean;
+        bytes[30] ^= 0xff;
+        let e = parse_log(&bytes).expect_err("damaged header");
+        assert!(e.to_string().contains("header record is damaged"), "{e}");
+    }
+
+    /// A log of a recorder with `--decimate` says so; a full one reads as decimation 1.
+    #[test]
+    fn decimation_record_is_read() {
+        let mut w = LogWriter::new(Vec::new(), header()).expect("header");
+        w.write(&Record::Decimation(10)).expect("write");
+        let log = parse_log(&w.out).expect("parse");
+        assert_eq!(log.decimation(), 10);
+        assert_eq!(parse_log(&log_bytes(2)).expect("parse").decimation(), 1);
     }
 
     #[test]
@@ -579,10 +788,12 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(cases(100_000)))]
         /// Random bytes, and a valid log with random bytes flipped, cut, or both (also with
         /// the frame's checksum recomputed, so that the decoder itself sees corrupt payloads):
-        /// the reader never panics, and reads exactly the complete intact records before the
-        /// first damage, saying whether the tail was cut.
+        /// the reader never panics; it reads exactly the records whose frames are intact, in
+        /// order, and reports as damaged exactly the stretches of the other frames (the last
+        /// one, cut or not, making `tail_cut`); with recomputed checksums, at least the intact
+        /// records before the first damage.
         #[test]
-        fn random_and_mutated_logs_read_up_to_the_last_complete_record(
+        fn random_and_mutated_logs_read_every_intact_record(
             random in proptest::collection::vec(any::<u8>(), 0..64),
             flips in proptest::collection::vec((any::<usize>(), 1u8..=255), 0..4),
             cut in any::<usize>(),
@@ -597,12 +808,13 @@ mod tests {
             let (full, recs) = mixed_log();
             let bounds = boundaries(&full);
             let mut bytes = full.clone();
-            let mut first_damage = usize::MAX;
+            let mut flipped = Vec::new();
             for (at, x) in &flips {
                 let i = 12 + at % (bytes.len() - 12);
                 bytes[i] ^= x;
-                first_damage = first_damage.min(i);
+                flipped.push(i);
             }
+            let first_damage = flipped.iter().copied().min().unwrap_or(usize::MAX);
             let cut = 12 + cut % (bytes.len() - 11);
             bytes.truncate(cut);
             if fix_crc {
@@ -616,21 +828,50 @@ mod tests {
                     pos += 8 + len;
                 }
             }
+            // Frame k spans [start_k, bounds[k]); intact: inside the cut, no byte changed.
+            let starts: Vec<usize> = std::iter::once(12).chain(bounds.iter().copied()).collect();
+            let intact: Vec<bool> = (0..bounds.len())
+                .map(|k| bounds[k] <= cut && !flipped.iter().any(|i| (starts[k]..bounds[k]).contains(i)
+                    && full[*i] != bytes.get(*i).copied().unwrap_or(full[*i])))
+                .collect();
             match parse_log(&bytes) {
                 Ok(log) => {
-                    // Records intact before the first damage and the cut must all be read, in order.
-                    let intact = bounds.iter().filter(|b| **b <= cut.min(first_damage)).count();
-                    let read = log.records.len() + 1;
-                    if !fix_crc {
-                        prop_assert!(read >= intact.min(bounds.len()), "read {read}, intact {intact}");
-                    }
-                    for (a, b) in log.records.iter().zip(&recs).take(intact.saturating_sub(1)) {
-                        prop_assert_eq!(a, b);
-                    }
-                    let undamaged = flips.is_empty() || flips.iter().all(|(_, x)| *x == 0);
-                    if undamaged {
-                        prop_assert_eq!(log.tail_cut, !bounds.contains(&cut));
-                        prop_assert_eq!(read, intact);
+                    let head = Record::Header(header());
+                    let read: Vec<&Record> = std::iter::once(&head)
+                        .chain(&log.records)
+                        .collect();
+                    if fix_crc {
+                        let before = bounds.iter().filter(|b| **b <= cut.min(first_damage)).count();
+                        for (a, b) in log.records.iter().zip(&recs).take(before.saturating_sub(1)) {
+                            prop_assert_eq!(a, b);
+                        }
+                    } else {
+                        // Exactly the intact records, and as damage the runs of the others.
+                        let want: Vec<&Record> = std::iter::once(&head)
+                            .chain(&recs)
+                            .zip(&intact)
+                            .filter(|(_, ok)| **ok)
+                            .map(|(r, _)| r)
+                            .collect();
+                        prop_assert_eq!(&read, &want);
+                        let mut spans = Vec::new();
+                        let mut from = None;
+                        for k in 0..bounds.len() {
+                            if bounds[k] > cut { break; }
+                            if intact[k] {
+                                if let Some(f) = from.take() {
+                                    spans.push(DamagedSpan { offset: f as u64, len: (starts[k] - f) as u64 });
+                                }
+                            } else {
+                                from.get_or_insert(starts[k]);
+                            }
+                        }
+                        let last_end = bounds.iter().copied().filter(|b| *b <= cut).max().unwrap_or(12);
+                        if let Some(f) = from.or((last_end < cut).then_some(last_end)) {
+                            spans.push(DamagedSpan { offset: f as u64, len: (cut - f) as u64 });
+                        }
+                        prop_assert_eq!(&log.damaged, &spans);
+                        prop_assert_eq!(log.tail_cut, spans.last().is_some_and(|d| d.offset + d.len == cut as u64));
                     }
                 }
                 // Only a damaged header (or magic/version) may refuse the file.

@@ -4,6 +4,9 @@
 //! shared `CLOCK_MONOTONIC` clock counted from the run's epoch, and a flow arrow per camera
 //! frame from the camera's publish through the estimator and the smc to pressure-io's write.
 //! Open the file in ui.perfetto.dev (or chrome://tracing).
+//!
+//! Like run logs, the trace and the span files are readable and writable by their owner only
+//! (mode 0600), and the span directory is the owner's only (0700).
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, BufWriter, Write as _};
@@ -17,6 +20,21 @@ pub fn span_dir(file: &Path) -> PathBuf {
     let mut name = file.file_name().unwrap_or_default().to_os_string();
     name.push(".spans");
     file.with_file_name(name)
+}
+
+/// The mode of the span directory: the owner's only.
+pub const SPAN_DIR_MODE: u32 = 0o700;
+
+/// Creates the span directory `dir` afresh (what a previous run left is removed), mode
+/// [`SPAN_DIR_MODE`].
+pub fn create_span_dir(dir: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::{DirBuilderExt as _, PermissionsExt as _};
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(SPAN_DIR_MODE)
+        .create(dir)?;
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(SPAN_DIR_MODE))
 }
 
 /// The spans of the critical path that carry a `frame_seq`, in the frame's order of travel.
@@ -139,7 +157,8 @@ pub fn merge(dir: &Path, out: &Path, epoch_ns: u64, order: &[&str]) -> anyhow::R
         },
     });
     let mut w = BufWriter::new(
-        std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?,
+        softarm::record::create_log_file(out)
+            .with_context(|| format!("creating {}", out.display()))?,
     );
     serde_json::to_writer(&mut w, &trace)?;
     w.flush()?;
@@ -203,6 +222,28 @@ mod tests {
             (flow[0]["ph"].as_str(), flow[1]["ph"].as_str()),
             (Some("s"), Some("f"))
         );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// The trace and the span directory are the owner's only, also where a file or directory
+    /// of that name existed with a looser mode.
+    #[test]
+    fn trace_and_span_dir_are_created_owner_only() {
+        use std::os::unix::fs::PermissionsExt as _;
+        let dir = std::env::temp_dir().join(format!("softarm-trace-mode-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("dir");
+        let spans = dir.join("t.json.spans");
+        std::fs::create_dir_all(&spans).expect("old span dir");
+        std::fs::set_permissions(&spans, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+        create_span_dir(&spans).expect("span dir");
+        let mode = |p: &Path| std::fs::metadata(p).expect("meta").permissions().mode() & 0o777;
+        assert_eq!(mode(&spans), 0o700);
+        let out = dir.join("t.json");
+        std::fs::write(&out, "old").expect("old trace");
+        std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o644)).expect("chmod");
+        merge(&spans, &out, 0, &[]).expect("merge");
+        assert_eq!(mode(&out), 0o600);
         let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -42,6 +42,12 @@ struct Cli {
     /// incomplete tail and append; a missing file is started new.
     #[arg(long)]
     append: bool,
+    /// Keep one control tick in N of the 1 kHz streams (rig, setpoint, command, applied) and
+    /// every camera-rate sample (markers, state estimates, latency): a full log grows about
+    /// 0.9 MB/s, `--decimate 10` about a tenth of the 1 kHz part. `softarm report` and
+    /// `export` read the kept ticks. 1 (the default) keeps everything.
+    #[arg(long, value_name = "N", default_value = "1", value_parser = record::parse_decimate)]
+    decimate: u64,
 }
 
 /// How often the log is flushed to the file (what a SIGKILL can lose at most).
@@ -58,13 +64,17 @@ type Writer = LogWriter<BufWriter<File>>;
 fn drain<S: ServiceSpec>(
     rx: &Subscription<S>,
     log: &mut Writer,
+    keep: &record::Decimation,
     wrap: fn(S::Payload) -> Record,
 ) -> anyhow::Result<Option<u64>> {
     let mut newest = None;
     while let Some(s) = rx.try_receive()? {
         newest = Some(s.t_ns());
-        log.write(&wrap(s))
-            .with_context(|| format!("writing a {} sample", S::NAME))?;
+        let r = wrap(s);
+        if keep.keeps(&r) {
+            log.write(&r)
+                .with_context(|| format!("writing a {} sample", S::NAME))?;
+        }
     }
     Ok(newest)
 }
@@ -85,6 +95,11 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    if record::is_stdout(&cli.log) {
+        anyhow::bail!(
+            "--log -: the recorder's standard output carries its READY line; give a file (read it with `softarm export LOG --csv -`)"
+        );
+    }
     let setup = RunSetup::load("recorder", &cli.common).context("loading the run's settings")?;
     let header = record::scenario_header(
         &format!("softarm recorder {}", env!("CARGO_PKG_VERSION")),
@@ -120,12 +135,24 @@ fn run() -> anyhow::Result<()> {
             },
             prefix: setup.run.prefix().to_string(),
         }))?;
+        if cli.decimate > 1 {
+            log.write(&Record::Decimation(u32::try_from(cli.decimate)?))?;
+        }
         run_log(&setup, &cli, log)
     }
 }
 
 /// Records until the end of the run into `log`.
 fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
+    let keep = record::Decimation {
+        every: cli.decimate,
+        epoch_ns: if setup.clock.is_lockstep() {
+            0
+        } else {
+            setup.run_start_ns
+        },
+        dt_ns: setup.plan.dt_ns,
+    };
     let bus = setup.bus()?;
     let marker = bus.open_subscription::<MarkerService>()?;
     let state = bus.open_subscription::<StateService>()?;
@@ -182,13 +209,13 @@ fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
             l.try_wait(|_| {})
                 .map_err(|e| anyhow::anyhow!("consuming notifications: {e:?}"))?;
         }
-        drain(&marker, log, Record::Marker)?;
-        drain(&state, log, Record::State)?;
-        drain(&setpoint, log, Record::Setpoint)?;
-        drain(&command, log, Record::Command)?;
-        let a = drain(&applied, log, Record::Applied)?;
-        let r = drain(&rig, log, Record::Rig)?;
-        drain(&latency, log, Record::Latency)?;
+        drain(&marker, log, &keep, Record::Marker)?;
+        drain(&state, log, &keep, Record::State)?;
+        drain(&setpoint, log, &keep, Record::Setpoint)?;
+        drain(&command, log, &keep, Record::Command)?;
+        let a = drain(&applied, log, &keep, Record::Applied)?;
+        let r = drain(&rig, log, &keep, Record::Rig)?;
+        drain(&latency, log, &keep, Record::Latency)?;
         if let Some((_, t_last)) = last {
             applied_done |= a.is_some_and(|t| t >= t_last);
             rig_done |= r.is_some_and(|t| t >= t_last);

@@ -1,7 +1,10 @@
 //! `softarm export`: every tick of a run log as CSV, for MATLAB, Python or a spreadsheet.
 //!
 //! One row per tick, in the order of the log, after one header row that names each column with
-//! its unit. Numbers are printed in Rust's shortest round-trip form (`{:?}` of an `f64`:
+//! its unit. A log of `softarm simulate --log` holds its ticks; of a recorder's log (a pipeline
+//! run, `softarm-launch` or the stages by hand) the ticks are rebuilt from the samples of every
+//! service, as `softarm report` does (`softarm::pipeline::replay`): one row per scored lockstep
+//! tick whose rig state, setpoint and command were all recorded, or per real-time command. Numbers are printed in Rust's shortest round-trip form (`{:?}` of an `f64`:
 //! `0.56`, `1.0`, `4.5e-5`, `NaN`, `inf`): parsing a field back (Python's `float`, MATLAB's
 //! `readmatrix`, C's `strtod`) gives the recorded `f64` bit for bit. Flags are `0` or `1`. Columns, in order
 //! (`n` = the log's plant segments, 4 for the simulated plant):
@@ -19,6 +22,15 @@
 //! | `saturated` | 1 if the command saturated | - |
 //! | `contact` | 1 if the feedforward detected contact | - |
 //! | `contact_force_x_n`, `contact_force_y_n`, `contact_force_z_n` | total contact force on the plant | N |
+//! | `safe_state` | 1 if pressure-io wrote its safe pressures for this tick (`softarm/applied` safe-state flag) | - |
+//! | `command_safe` | 1 if the smc sent its safe command (no valid input) | - |
+//! | `estimate_stale`, `estimate_rejected` | 1 if the estimate the command used was a prediction without a fresh frame, or its frame was rejected by the innovation gate | - |
+//! | `unreachable` | 1 if the feedforward found the setpoint unreachable | - |
+//! | `clamped`, `stale_command` | 1 if pressure-io clamped a chamber to a limit, or found the command too old | - |
+//! | `device_fault`, `device_fallback` | 1 if the valve controller did not answer, or reported its own fallback | - |
+//!
+//! The flag columns come from the pipeline's samples; a log of the in-process simulation (no
+//! watchdog, no device) has them all 0.
 //!
 //! Positions are in the base frame: origin at the mount, z down along gravity.
 
@@ -27,8 +39,72 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::Args;
+use softarm::msg::{AppliedPressure, PressureCommand, Setpoint, StateEstimate};
+use softarm::pipeline::replay::{self, TickFlags};
 use softarm::record::{LogContents, read_log};
 use softarm::sim::TickRecord;
+
+/// The flag columns after the contact force: name, and the bit of [`TickFlags`] it shows.
+const FLAG_COLUMNS: [(&str, fn(&TickFlags) -> bool); 9] = [
+    ("safe_state", |f| {
+        f.applied & AppliedPressure::FLAG_SAFE_STATE != 0
+    }),
+    ("command_safe", |f| {
+        f.command & PressureCommand::FLAG_SAFE != 0
+    }),
+    ("estimate_stale", |f| {
+        f.state & StateEstimate::FLAG_STALE != 0
+    }),
+    ("estimate_rejected", |f| {
+        f.state & StateEstimate::FLAG_REJECTED != 0
+    }),
+    ("unreachable", |f| {
+        f.setpoint & Setpoint::FLAG_UNREACHABLE != 0
+    }),
+    ("clamped", |f| {
+        f.applied & AppliedPressure::FLAG_CLAMPED != 0
+    }),
+    ("stale_command", |f| {
+        f.applied & AppliedPressure::FLAG_STALE_COMMAND != 0
+    }),
+    ("device_fault", |f| {
+        f.applied & AppliedPressure::FLAG_DEVICE_FAULT != 0
+    }),
+    ("device_fallback", |f| {
+        f.applied & AppliedPressure::FLAG_DEVICE_FALLBACK != 0
+    }),
+];
+
+/// The rows of a log: its ticks (rebuilt from the samples for a recorder's log) with the flags
+/// of the samples behind each.
+#[derive(Debug, Clone)]
+pub struct Rows {
+    /// The ticks.
+    pub ticks: Vec<TickRecord>,
+    /// Their flags (all 0 for an in-process simulation's log).
+    pub flags: Vec<TickFlags>,
+    /// For a recorder's log, the scored ticks left out because a sample was missing.
+    pub incomplete: Option<u64>,
+}
+
+/// The rows of `log`.
+pub fn rows(log: &LogContents) -> anyhow::Result<Rows> {
+    if log.pipeline().is_some() {
+        let r = replay::rebuild(log).context("rebuilding the ticks from the recorder's samples")?;
+        Ok(Rows {
+            ticks: r.ticks,
+            flags: r.flags,
+            incomplete: Some(r.incomplete),
+        })
+    } else {
+        let ticks: Vec<TickRecord> = log.ticks().cloned().collect();
+        Ok(Rows {
+            flags: vec![TickFlags::default(); ticks.len()],
+            ticks,
+            incomplete: None,
+        })
+    }
+}
 
 /// Arguments of `softarm export`.
 #[derive(Debug, Args)]
@@ -37,11 +113,14 @@ use softarm::sim::TickRecord;
   t_s; desired_{x,y,z}_m; tip_{x,y,z}_m; estimate_{x,y,z}_m;
   command_p1_pa..command_p6_pa; feedforward_p1_pa..feedforward_p6_pa; chamber_p1_pa..chamber_p6_pa;
   seg1_l_m, seg1_ux_rad, seg1_uy_rad, .., segn_uy_rad (base first);
-  saturated (0/1); contact (0/1); contact_force_{x,y,z}_n.
+  saturated (0/1); contact (0/1); contact_force_{x,y,z}_n;
+  safe_state, command_safe, estimate_stale, estimate_rejected, unreachable, clamped,
+  stale_command, device_fault, device_fallback (0/1; 0 in an in-process simulation's log).
+A recorder's log (a pipeline run) gives the ticks rebuilt from its samples, as `softarm report`.
 Numbers are printed so that they parse back to the recorded values exactly."
 )]
 pub struct ExportArgs {
-    /// The run log (written by `softarm simulate --log`).
+    /// The run log (written by `softarm simulate --log` or by the pipeline's recorder).
     #[arg(value_name = "LOG")]
     log: PathBuf,
     /// Output CSV file, or `-` for standard output.
@@ -72,14 +151,24 @@ pub fn columns(segments: usize) -> Vec<String> {
     for axis in ["x", "y", "z"] {
         c.push(format!("contact_force_{axis}_n"));
     }
+    c.extend(FLAG_COLUMNS.iter().map(|(name, _)| (*name).to_string()));
     c
 }
 
-/// Checks that every tick holds `3 * segments` configuration values (a log from another plant,
-/// or a damaged one, is an error, not a ragged table).
+/// Checks that every tick of `log` holds `3 * segments` configuration values (a log from
+/// another plant, or a damaged one, is an error, not a ragged table); the log's segments.
 pub fn check_ticks(log: &LogContents) -> anyhow::Result<usize> {
     let segments = log.header.plant_segments;
-    for (k, t) in log.ticks().enumerate() {
+    check_segments(segments, log.ticks())?;
+    Ok(segments)
+}
+
+/// Checks that every one of `ticks` holds `3 * segments` configuration values.
+pub fn check_segments<'a>(
+    segments: usize,
+    ticks: impl IntoIterator<Item = &'a TickRecord>,
+) -> anyhow::Result<()> {
+    for (k, t) in ticks.into_iter().enumerate() {
         if t.q_plant.len() != 3 * segments {
             bail!(
                 "tick {k} (t = {} s) holds {} configuration values, but the log's header says {segments} plant segments (3 values each)",
@@ -88,10 +177,10 @@ pub fn check_ticks(log: &LogContents) -> anyhow::Result<usize> {
             );
         }
     }
-    Ok(segments)
+    Ok(())
 }
 
-fn write_row(w: &mut impl Write, t: &TickRecord) -> std::io::Result<()> {
+fn write_row(w: &mut impl Write, t: &TickRecord, flags: &TickFlags) -> std::io::Result<()> {
     write!(w, "{:?}", t.t_s)?;
     let floats = t
         .desired_m
@@ -109,37 +198,70 @@ fn write_row(w: &mut impl Write, t: &TickRecord) -> std::io::Result<()> {
     for v in &t.contact_force_n {
         write!(w, ",{v:?}")?;
     }
+    for (_, bit) in &FLAG_COLUMNS {
+        write!(w, ",{}", u8::from(bit(flags)))?;
+    }
     writeln!(w)
 }
 
-/// Writes the log's ticks as CSV (header row first) to `w`; returns the rows written.
+/// Writes the log's rows as CSV (header row first) to `w`; returns the rows written.
+#[cfg(test)]
 pub fn write_csv(w: &mut impl Write, log: &LogContents) -> anyhow::Result<usize> {
-    let segments = check_ticks(log)?;
-    writeln!(w, "{}", columns(segments).join(","))?;
-    let mut rows = 0;
-    for t in log.ticks() {
-        write_row(w, t)?;
-        rows += 1;
-    }
-    w.flush()?;
-    Ok(rows)
+    let rows = rows(log)?;
+    write_rows(w, log.header.plant_segments, &rows)
 }
 
-/// The line that says what was read from a log.
+/// Writes `rows` of a log of `segments` plant segments as CSV (header row first).
+pub fn write_rows(w: &mut impl Write, segments: usize, rows: &Rows) -> anyhow::Result<usize> {
+    check_segments(segments, &rows.ticks)?;
+    writeln!(w, "{}", columns(segments).join(","))?;
+    for (t, f) in rows.ticks.iter().zip(&rows.flags) {
+        write_row(w, t, f)?;
+    }
+    w.flush()?;
+    Ok(rows.ticks.len())
+}
+
+/// The line that says what was read from a log: its records, the damaged stretches skipped
+/// (offset and length of each), and whether the tail was cut.
 pub fn read_summary(path: &Path, log: &LogContents) -> String {
     let ticks = log.ticks().count();
     let records = log.records.len() + 1;
-    if log.tail_cut {
+    let what = if log.pipeline().is_some() {
+        let n = log.decimation();
         format!(
-            "read {records} records (header + {ticks} ticks) from {}; the tail was cut: the file ends in an incomplete or corrupt record, dropped with anything after it",
-            path.display()
+            "header + {} samples of a pipeline run{}",
+            records - 1,
+            if n > 1 {
+                format!(", one tick in {n} of the 1 kHz streams")
+            } else {
+                String::new()
+            }
         )
     } else {
-        format!(
-            "read {records} records (header + {ticks} ticks) from {}; the log is complete",
-            path.display()
-        )
+        format!("header + {ticks} ticks")
+    };
+    let mut s = format!("read {records} records ({what}) from {}", path.display());
+    let inside = log.damaged_inside();
+    if !inside.is_empty() {
+        let bytes: u64 = inside.iter().map(|d| d.len).sum();
+        let list: Vec<String> = inside.iter().map(ToString::to_string).collect();
+        s.push_str(&format!(
+            "; skipped {} damaged stretch{} ({bytes} bytes; the records in them are lost, the reader resumed after each): {}",
+            inside.len(),
+            if inside.len() == 1 { "" } else { "es" },
+            list.join(", ")
+        ));
     }
+    if log.tail_cut {
+        let at = log.damaged.last().map_or(0, |d| d.offset);
+        s.push_str(&format!(
+            "; the tail was cut: the file ends in an incomplete or corrupt record at offset {at}, dropped"
+        ));
+    } else if inside.is_empty() {
+        s.push_str("; the log is complete");
+    }
+    s
 }
 
 /// Reads a log, with the path in the error.
@@ -152,17 +274,20 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let log = load(&args.log)?;
     // Standard output may be the CSV: the summary goes to standard error.
     eprintln!("{}", read_summary(&args.log, &log));
-    if args.csv.as_os_str() == "-" {
-        let stdout = std::io::stdout();
-        let mut w = std::io::BufWriter::new(stdout.lock());
-        write_csv(&mut w, &log).context("writing CSV to standard output")?;
-    } else {
-        let f = std::fs::File::create(&args.csv)
-            .with_context(|| format!("creating {}", args.csv.display()))?;
-        let mut w = std::io::BufWriter::new(f);
-        let rows =
-            write_csv(&mut w, &log).with_context(|| format!("writing {}", args.csv.display()))?;
-        eprintln!("wrote {rows} rows to {}", args.csv.display());
+    let rows = rows(&log)?;
+    if let Some(n) = rows.incomplete {
+        eprintln!(
+            "rebuilt {} ticks from the recorder's samples ({n} incomplete: a sample missing)",
+            rows.ticks.len()
+        );
+    }
+    let mut w = softarm::record::create_output(&args.csv, false)
+        .with_context(|| format!("creating {}", args.csv.display()))?;
+    let segments = log.header.plant_segments;
+    let written = write_rows(&mut w, segments, &rows)
+        .with_context(|| format!("writing {}", args.csv.display()))?;
+    if !softarm::record::is_stdout(&args.csv) {
+        eprintln!("wrote {written} rows to {}", args.csv.display());
     }
     Ok(())
 }
@@ -254,7 +379,7 @@ z = { mean_abs = 0.0054, peak_abs = 0.0081 }
         assert_eq!(rows, ticks.len());
         assert_eq!(table.len(), ticks.len());
         assert_eq!(header, columns(4));
-        assert_eq!(header.len(), 1 + 9 + 18 + 12 + 2 + 3);
+        assert_eq!(header.len(), 1 + 9 + 18 + 12 + 2 + 3 + 9);
         let col = |name: &str| header.iter().position(|h| h == name).expect(name);
         for (row, t) in table.iter().zip(&ticks) {
             assert_eq!(row.len(), header.len());
@@ -299,6 +424,8 @@ z = { mean_abs = 0.0054, peak_abs = 0.0081 }
             expected.push(f64::from(u8::from(t.saturated)));
             expected.push(f64::from(u8::from(t.contact)));
             expected.extend(t.contact_force_n);
+            // An in-process run has no safe state, watchdog or device: every flag 0.
+            expected.extend([0.0; 9]);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(row), bits(&expected));
         }
@@ -352,6 +479,141 @@ z = { mean_abs = 0.0054, peak_abs = 0.0081 }
         }
         let err = write_csv(&mut Vec::new(), &log).expect_err("ragged");
         assert!(err.to_string().contains("tick 3"), "{err}");
+    }
+
+    /// A lockstep recorder's log of ticks 3000 ..= 3004 (trajectory time 0 to 4 ms) with the
+    /// flags of tick 3001 (unreachable setpoint, stale estimate) and 3002 (safe command, safe
+    /// state, device fault, clamped), recorded with `every` as its decimation.
+    fn recorder_log(every: u32) -> LogContents {
+        use softarm::msg::RigState;
+        use softarm::record::{LogWriter, PipelineHeader, Record};
+        let sc = softarm::scenario::Scenario::from_toml_str(TINY_SCENARIO, Path::new("tiny.toml"))
+            .expect("tiny scenario");
+        let header = softarm::record::scenario_header(
+            "test",
+            &sc,
+            softarm::sim::Sensing::Camera,
+            "default",
+            7,
+            softarm::msg::PLANT_COORDS / 3,
+        );
+        let mut w = LogWriter::new(Vec::new(), header).expect("header");
+        let plan = softarm::pipeline::TickPlan::new(1000.0, 0.004);
+        w.write(&Record::Pipeline(PipelineHeader {
+            clock: "lockstep".into(),
+            rate_hz: 1000.0,
+            preroll_ticks: plan.preroll,
+            last_tick: plan.last_tick,
+            duration_s: 0.004,
+            run_start_ns: 0,
+            prefix: "test_".into(),
+        }))
+        .expect("pipeline");
+        if every > 1 {
+            w.write(&Record::Decimation(every)).expect("decimation");
+        }
+        let keep = softarm::record::Decimation {
+            every: u64::from(every),
+            epoch_ns: 0,
+            dt_ns: plan.dt_ns,
+        };
+        for k in plan.preroll..=plan.last_tick {
+            let t = plan.t_ns(k);
+            let flagged = |at: u64, f: u32| if k == at { f } else { 0 };
+            let records = [
+                Record::Rig(RigState {
+                    seq: k,
+                    t_ns: t,
+                    tip_position_m: [0.0, 0.0, 0.56],
+                    ..RigState::default()
+                }),
+                Record::Setpoint(Setpoint {
+                    seq: k,
+                    t_ns: t,
+                    t_setpoint_ns: t,
+                    flags: flagged(3001, Setpoint::FLAG_UNREACHABLE),
+                    ..Setpoint::default()
+                }),
+                Record::State(StateEstimate {
+                    seq: k,
+                    t_ns: t,
+                    t_state_ns: t,
+                    flags: flagged(3001, StateEstimate::FLAG_STALE),
+                    ..StateEstimate::default()
+                }),
+                Record::Command(PressureCommand {
+                    seq: k,
+                    t_ns: t,
+                    t_tick_ns: t,
+                    setpoint_seq: k,
+                    flags: flagged(3002, PressureCommand::FLAG_SAFE),
+                    ..PressureCommand::default()
+                }),
+                Record::Applied(AppliedPressure {
+                    seq: k,
+                    t_ns: t,
+                    t_written_ns: t,
+                    command_seq: k,
+                    flags: flagged(
+                        3002,
+                        AppliedPressure::FLAG_SAFE_STATE
+                            | AppliedPressure::FLAG_DEVICE_FAULT
+                            | AppliedPressure::FLAG_CLAMPED,
+                    ),
+                    ..AppliedPressure::default()
+                }),
+            ];
+            for r in records.iter().filter(|r| keep.keeps(r)) {
+                w.write(r).expect("sample");
+            }
+        }
+        parse_log(w.get_ref()).expect("log")
+    }
+
+    /// Issue 15, item 6: a recorder's log (no tick records) exports one row per tick, with the
+    /// flags of the samples behind it.
+    #[test]
+    fn recorder_log_exports_its_ticks_with_their_flags() {
+        let log = recorder_log(1);
+        assert_eq!(log.ticks().count(), 0);
+        let mut out = Vec::new();
+        assert_eq!(write_csv(&mut out, &log).expect("csv"), 5);
+        let text = String::from_utf8(out).expect("utf-8");
+        let (header, table) = parse_csv(&text);
+        let col = |name: &str| header.iter().position(|h| h == name).expect(name);
+        let set = |row: usize, names: &[&str]| {
+            for (name, _) in &FLAG_COLUMNS {
+                let want = f64::from(u8::from(names.contains(name)));
+                assert_eq!(table[row][col(name)], want, "row {row}: {name}");
+            }
+        };
+        set(0, &[]);
+        set(1, &["unreachable", "estimate_stale"]);
+        set(
+            2,
+            &["safe_state", "command_safe", "device_fault", "clamped"],
+        );
+        set(3, &[]);
+        assert_eq!(table[2][col("t_s")], 0.002);
+        assert_eq!(table[4][col("tip_z_m")], 0.56);
+    }
+
+    /// A log recorded with `--decimate 2` rebuilds the kept ticks only (3000, 3002, 3004),
+    /// none of them counted incomplete, and says so.
+    #[test]
+    fn decimated_recorder_log_rebuilds_the_kept_ticks() {
+        let log = recorder_log(2);
+        let r = rows(&log).expect("rows");
+        let times: Vec<f64> = r.ticks.iter().map(|t| t.t_s).collect();
+        assert_eq!(times, [0.0, 0.002, 0.004]);
+        assert_eq!(r.incomplete, Some(0));
+        assert!(
+            r.flags[1].applied & AppliedPressure::FLAG_SAFE_STATE != 0,
+            "{:?}",
+            r.flags
+        );
+        let s = read_summary(Path::new("d.log"), &log);
+        assert!(s.contains("one tick in 2"), "{s}");
     }
 
     #[test]

@@ -1142,8 +1142,13 @@ fn shape_plot(
     save(&root)
 }
 
+/// mm with 3 decimals; `-` for an absent figure (NaN: a window without ticks).
 fn mm(v: f64) -> String {
-    format!("{:.3}", v * 1e3)
+    if v.is_nan() {
+        "-".into()
+    } else {
+        format!("{:.3}", v * 1e3)
+    }
 }
 
 fn axis_row(
@@ -1380,6 +1385,7 @@ fn with_pipeline_ticks(log: LogContents) -> anyhow::Result<LogContents> {
             .map(softarm::record::Record::Tick)
             .collect(),
         tail_cut: log.tail_cut,
+        damaged: log.damaged,
     })
 }
 

@@ -59,8 +59,56 @@ impl Samples {
 pub struct Rebuilt {
     /// One record per complete tick (lockstep) or command (real time).
     pub ticks: Vec<TickRecord>,
-    /// Lockstep ticks of the scored part for which a sample was missing.
+    /// The flags of the samples behind each of `ticks` (same length, same order).
+    pub flags: Vec<TickFlags>,
+    /// Lockstep ticks of the scored part for which a sample was missing (of a decimated log:
+    /// of the ticks it kept).
     pub incomplete: u64,
+}
+
+/// The flag words of the samples behind one rebuilt tick (each 0 where the sample is absent).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TickFlags {
+    /// [`PressureCommand::flags`] of the tick's command (saturated, safe command).
+    pub command: u32,
+    /// [`AppliedPressure::flags`] of the write of that command, or else of the first write
+    /// after it (safe state, clamped, stale command, device fault, device fallback).
+    pub applied: u32,
+    /// [`StateEstimate::flags`] of the estimate the command used (stale, rejected, f_xg).
+    pub state: u32,
+    /// [`Setpoint::flags`] of its setpoint (bound active, unreachable).
+    pub setpoint: u32,
+}
+
+/// The applied pressures sorted by write time, to find the write of a command.
+struct Writes<'a> {
+    by_time: Vec<&'a AppliedPressure>,
+    by_command: HashMap<u64, &'a AppliedPressure>,
+}
+
+impl<'a> Writes<'a> {
+    fn new(applied: &'a [AppliedPressure]) -> Self {
+        let mut by_time: Vec<&AppliedPressure> = applied.iter().collect();
+        by_time.sort_by_key(|a| a.t_written_ns);
+        let mut by_command = HashMap::new();
+        for a in &by_time {
+            by_command.entry(a.command_seq).or_insert(*a);
+        }
+        Self {
+            by_time,
+            by_command,
+        }
+    }
+
+    /// The flags of the first write of `c`, or else of the first write at or after its
+    /// publication (0 if none).
+    fn flags_of(&self, c: &PressureCommand) -> u32 {
+        if let Some(a) = self.by_command.get(&c.seq) {
+            return a.flags;
+        }
+        let i = self.by_time.partition_point(|a| a.t_written_ns < c.t_ns);
+        self.by_time.get(i).map_or(0, |a| a.flags)
+    }
 }
 
 fn plan_of(h: &PipelineHeader) -> Result<TickPlan> {
@@ -103,13 +151,15 @@ pub fn rebuild(log: &LogContents) -> Result<Rebuilt> {
         .ok_or_else(|| PipelineError::Invalid("not a recorder's log: no pipeline record".into()))?;
     let s = Samples::of(log);
     if h.clock == "lockstep" {
-        rebuild_lockstep(h, &s)
+        rebuild_lockstep(h, &s, u64::from(log.decimation()))
     } else {
         Ok(rebuild_realtime(h, &s))
     }
 }
 
-fn rebuild_lockstep(h: &PipelineHeader, s: &Samples) -> Result<Rebuilt> {
+/// The ticks of a lockstep log; of a decimated one (every `every`th tick kept), only the kept
+/// ticks count.
+fn rebuild_lockstep(h: &PipelineHeader, s: &Samples, every: u64) -> Result<Rebuilt> {
     let plan = plan_of(h)?;
     let clock = Clock::Lockstep(plan);
     let by_tick = |t: u64| plan.tick_of_ns(t);
@@ -126,9 +176,11 @@ fn rebuild_lockstep(h: &PipelineHeader, s: &Samples) -> Result<Rebuilt> {
         .collect();
     let state: HashMap<u64, &StateEstimate> =
         s.states.iter().map(|x| (by_tick(x.t_ns), x)).collect();
+    let writes = Writes::new(&s.applied);
     let mut ticks = Vec::new();
+    let mut flags = Vec::new();
     let mut incomplete = 0;
-    for k in plan.preroll..=plan.last_tick {
+    for k in (plan.preroll..=plan.last_tick).filter(|k| k % every.max(1) == 0) {
         match (rig.get(&k), sp.get(&k), cmd.get(&k)) {
             (Some(r), Some(p), Some(c)) => {
                 let estimate = state.get(&k).map_or([0.0; 3], |e| {
@@ -136,11 +188,21 @@ fn rebuild_lockstep(h: &PipelineHeader, s: &Samples) -> Result<Rebuilt> {
                     [tip.x, tip.y, tip.z]
                 });
                 ticks.push(record(plan.t_run_s(k), r, p, c, estimate));
+                flags.push(TickFlags {
+                    command: c.flags,
+                    applied: writes.flags_of(c),
+                    state: state.get(&k).map_or(0, |e| e.flags),
+                    setpoint: p.flags,
+                });
             }
             _ => incomplete += 1,
         }
     }
-    Ok(Rebuilt { ticks, incomplete })
+    Ok(Rebuilt {
+        ticks,
+        flags,
+        incomplete,
+    })
 }
 
 fn rebuild_realtime(h: &PipelineHeader, s: &Samples) -> Rebuilt {
@@ -152,7 +214,9 @@ fn rebuild_realtime(h: &PipelineHeader, s: &Samples) -> Rebuilt {
     let mut states = s.states.clone();
     states.sort_by_key(|r| r.t_ns);
     let sp: HashMap<u64, &Setpoint> = s.setpoints.iter().map(|x| (x.seq, x)).collect();
+    let writes = Writes::new(&s.applied);
     let mut ticks = Vec::new();
+    let mut flags = Vec::new();
     for c in &s.commands {
         let t_run = clock.secs(c.t_tick_ns) - PREROLL_S;
         if t_run < 0.0 || t_run > h.duration_s {
@@ -163,15 +227,22 @@ fn rebuild_realtime(h: &PipelineHeader, s: &Samples) -> Rebuilt {
         else {
             continue;
         };
-        let e = states.partition_point(|x| x.t_ns <= c.t_ns);
-        let estimate = e.checked_sub(1).map_or([0.0; 3], |i| {
+        let e = states.partition_point(|x| x.t_ns <= c.t_ns).checked_sub(1);
+        let estimate = e.map_or([0.0; 3], |i| {
             let tip = convert::tip_state(&states[i], &clock).at(clock.secs(c.t_tick_ns));
             [tip.x, tip.y, tip.z]
         });
         ticks.push(record(t_run, r, p, c, estimate));
+        flags.push(TickFlags {
+            command: c.flags,
+            applied: writes.flags_of(c),
+            state: e.map_or(0, |i| states[i].flags),
+            setpoint: p.flags,
+        });
     }
     Rebuilt {
         ticks,
+        flags,
         incomplete: 0,
     }
 }

@@ -13,7 +13,6 @@
 
 use std::cell::Cell;
 use std::fmt::Write as _;
-use std::fs::File;
 use std::io::{BufWriter, Write as _};
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -205,13 +204,14 @@ fn write_line(out: &mut impl std::io::Write, r: &SpanRecord) -> std::io::Result<
     )
 }
 
-/// The layer writing the spans of [`TICK_TARGET`] to `path` (created or truncated), filtered
+/// The layer writing the spans of [`TICK_TARGET`] to `path` (created or truncated, mode 0600), filtered
 /// to that target, with the handle that flushes it. The writer is a thread of its own.
 pub fn span_trace<S>(path: &Path) -> std::io::Result<(Filtered<SpanTrace, Targets, S>, TraceHandle)>
 where
     S: Subscriber + for<'a> LookupSpan<'a>,
 {
-    let mut out = BufWriter::new(File::create(path)?);
+    // Owner-only, like the run logs (`crate::record::LOG_MODE`).
+    let mut out = BufWriter::new(crate::record::create_log_file(path)?);
     let (tx, rx) = mpsc::channel::<Msg>();
     std::thread::Builder::new()
         .name("span-trace".into())
