@@ -14,8 +14,10 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ActuatorParams, CameraParams, ConfigError, Params, Validator, parse_toml};
+use crate::model::arm::ArmModel;
 use crate::model::obstacle::{Obstacle, ObstacleError};
-use crate::trajectory::{Trajectory, TrajectoryError, TrajectorySpec};
+use crate::model::statics::InverseStatics;
+use crate::trajectory::{Segment, Trajectory, TrajectoryError, TrajectorySpec};
 
 /// Errors of loading a scenario.
 #[derive(Debug, thiserror::Error)]
@@ -23,6 +25,19 @@ pub enum ScenarioError {
     /// The file cannot be read or parsed, or a value is out of range.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// A waypoint of the trajectory is not a reachable equilibrium of the arm
+    /// ([`Scenario::check_reachable`]).
+    #[error("{path}: `{key}` = [{}, {}, {}] m is unreachable: {why}", target[0], target[1], target[2])]
+    Unreachable {
+        /// The scenario file.
+        path: PathBuf,
+        /// The waypoint's key, e.g. `trajectory.segments[1].to_m`.
+        key: String,
+        /// The waypoint, base frame, m.
+        target: [f64; 3],
+        /// Why, in words, with what the feedforward found nearest.
+        why: String,
+    },
     /// [`Scenario::load_named`] was given a name that is not compiled in.
     #[error("no scenario named `{name}`; the compiled-in scenarios are: {known}")]
     UnknownName {
@@ -75,6 +90,17 @@ pub const SCENARIO_NAMES: [&str; 8] = [
     "collide",
     "collide-aware",
 ];
+
+/// Parses a `--duration` flag: a finite number of seconds > 0 (a run of no length has nothing
+/// to control or score).
+pub fn parse_duration_s(text: &str) -> std::result::Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
+        _ => Err(format!(
+            "`{text}` is not a duration: give a finite number of seconds > 0 (e.g. 2.5)"
+        )),
+    }
+}
 
 /// Length of the default settled window when the run does not end in a hold, s.
 pub const DEFAULT_SETTLED_WINDOW_S: f64 = 1.0;
@@ -329,6 +355,95 @@ impl Scenario {
             .map_or(Vector3::zeros(), |d| d.force_at(t))
     }
 
+    /// The waypoints of the trajectory with their keys: the start, the end of every move, and
+    /// for a circle its points every eighth of a turn (and its end).
+    pub fn waypoints(&self) -> Vec<(String, Vector3<f64>)> {
+        let mut out = vec![(
+            "trajectory.start_m".to_string(),
+            self.trajectory.start_position(),
+        )];
+        for (i, seg) in self.trajectory.segments().iter().enumerate() {
+            match seg {
+                Segment::Move { to_m, .. } => {
+                    out.push((format!("trajectory.segments[{i}].to_m"), *to_m));
+                }
+                Segment::Hold { .. } => {}
+                Segment::Circle(c) => {
+                    let phi0 = c.start_angle_deg.to_radians();
+                    let steps = (c.turns.abs() * 8.0).ceil().max(1.0) as usize;
+                    for k in 1..=steps {
+                        let frac = k as f64 / steps as f64;
+                        let phi = phi0 + std::f64::consts::TAU * c.turns * frac;
+                        if let Some(x) = c.point_at(phi) {
+                            out.push((
+                                format!(
+                                    "trajectory.segments[{i}] (circle, at {:.0} deg)",
+                                    phi.to_degrees()
+                                ),
+                                x,
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Refuses a trajectory the arm cannot follow: every waypoint ([`Self::waypoints`]) must
+    /// be a reachable equilibrium of the feedforward's own model (`f_xg` of the controller's
+    /// model of `params`, inside the hard pressure limits; MODEL.md section 4), the test the
+    /// feedforward flags unreachable setpoints with. The first waypoint that is not is the
+    /// error, named by its key, with the reason: above the mount, beyond the arm's reach, or
+    /// outside what the pressure limits can hold. Solved in the order of the path, each warm
+    /// started at the last solution (from the straight arm if that fails), as the feedforward
+    /// walks it.
+    pub fn check_reachable(&self, params: &Params) -> Result<()> {
+        let model = ArmModel::controller(&params.arm);
+        let straight = model.straight(params.arm.work_length_m);
+        let mut solver = InverseStatics::new(model, params.feedforward.clone());
+        let mut q = straight.clone();
+        for (key, x) in self.waypoints() {
+            let mut sol = solver.solve(&x, &q);
+            if !sol.reachable {
+                sol = solver.solve(&x, &straight);
+            }
+            if sol.reachable {
+                q = sol.q;
+                continue;
+            }
+            let reach = sol.tip_m.norm();
+            let why = if !x.iter().all(|c| c.is_finite()) {
+                "not a finite position".to_string()
+            } else if x.z <= 0.0 {
+                format!(
+                    "at or above the mount (z = {} m; z points down from the mount, and the arm hangs below it)",
+                    x.z
+                )
+            } else if x.norm() > reach + 1e-3 {
+                format!(
+                    "farther than the arm can reach ({:.3} m from the mount; in that direction the tip reaches {reach:.3} m)",
+                    x.norm()
+                )
+            } else {
+                format!(
+                    "no chamber pressures inside [{}, {}] Pa hold the tip there",
+                    params.arm.p_min_pa, params.arm.p_max_pa
+                )
+            };
+            return Err(ScenarioError::Unreachable {
+                path: self.source.clone(),
+                key,
+                target: [x.x, x.y, x.z],
+                why: format!(
+                    "{why}; the nearest equilibrium the feedforward finds puts the tip at [{:.3}, {:.3}, {:.3}] m, {:.3} m away",
+                    sol.tip_m.x, sol.tip_m.y, sol.tip_m.z, sol.residual_m
+                ),
+            });
+        }
+        Ok(())
+    }
+
     fn resolve(f: ScenarioFile, path: &Path) -> std::result::Result<Self, ConfigError> {
         let name_ok = !f.name.is_empty()
             && f.name
@@ -464,7 +579,6 @@ impl Scenario {
 mod tests {
     use super::*;
     use crate::model::kinematics::{BackbonePoint, backbone_position, tip_position};
-    use crate::trajectory::Segment;
     use nalgebra::DVector;
 
     fn v(x: f64, y: f64, z: f64) -> Vector3<f64> {
@@ -734,6 +848,57 @@ mod tests {
         match r {
             Ok(s) => panic!("accepted an invalid scenario: {s:?}"),
             Err(e) => e.to_string(),
+        }
+    }
+
+    /// Every compiled-in scenario passes the load-time reachability check.
+    #[test]
+    fn compiled_in_scenarios_are_reachable() {
+        let p = Params::default_arm();
+        for name in SCENARIO_NAMES {
+            let s = load(name);
+            if let Err(e) = s.check_reachable(&s.params(&p)) {
+                panic!("{name}: {e}");
+            }
+        }
+    }
+
+    /// A waypoint far below the arm (z = 5.7 m), one above the mount and one beside it are
+    /// refused, naming the waypoint's key, its value and why.
+    #[test]
+    fn unreachable_waypoints_are_refused_naming_the_waypoint_and_why() {
+        let p = Params::default_arm();
+        for (to, why) in [
+            ("[0.16, 0.0, 5.7]", "farther than the arm can reach"),
+            ("[0.0, 0.0, -0.2]", "above the mount"),
+            ("[0.9, 0.0, 0.1]", "farther than the arm can reach"),
+        ] {
+            let s = with_replaced("to_m = [0.16, 0.0, 0.53]", &format!("to_m = {to}"))
+                .expect("a valid file");
+            let e = s.check_reachable(&p).expect_err("unreachable").to_string();
+            assert!(
+                e.contains("s.toml")
+                    && e.contains("`trajectory.segments[0].to_m`")
+                    && e.contains("unreachable")
+                    && e.contains(why)
+                    && e.contains("nearest equilibrium"),
+                "{to}: {e}"
+            );
+        }
+        // The start point too.
+        let s = with_replaced("start_m = [0.0, 0.0, 0.56]", "start_m = [0.0, 0.0, 5.7]")
+            .expect("a valid file");
+        let e = s.check_reachable(&p).expect_err("unreachable").to_string();
+        assert!(e.contains("`trajectory.start_m` = [0, 0, 5.7]"), "{e}");
+    }
+
+    /// `--duration` takes a finite number of seconds > 0, with an error naming the value.
+    #[test]
+    fn durations_must_be_positive() {
+        assert_eq!(parse_duration_s("2.5"), Ok(2.5));
+        for bad in ["0", "-1", "-0.5", "nan", "inf", "abc", ""] {
+            let e = parse_duration_s(bad).expect_err(bad);
+            assert!(e.contains("> 0") && e.contains(&format!("`{bad}`")), "{e}");
         }
     }
 

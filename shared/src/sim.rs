@@ -76,13 +76,22 @@ pub struct TickRecord {
     pub contact_force_n: [f64; 3],
 }
 
-/// Mean and peak absolute error of one axis, m.
+/// Mean and peak absolute error of one axis, m. Both are NaN over a window that holds no tick
+/// (a run shorter than the start of its settled window): there is no error to report, and
+/// printers show it as absent (`-`; serde_json writes NaN as `null`), never as 0.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AxisStats {
-    /// Mean of |measured - desired|, m.
+    /// Mean of |measured - desired|, m (NaN: no tick in the window).
     pub mean_abs: f64,
-    /// Peak of |measured - desired|, m.
+    /// Peak of |measured - desired|, m (NaN: no tick in the window).
     pub peak_abs: f64,
+}
+
+impl AxisStats {
+    /// Whether the window held no tick (the figures are absent).
+    pub fn is_absent(&self) -> bool {
+        self.mean_abs.is_nan() && self.peak_abs.is_nan()
+    }
 }
 
 /// Errors per axis over a window.
@@ -301,9 +310,18 @@ fn window(ticks: &[TickRecord], from: f64, to: f64) -> WindowErrors {
         }
         n += 1;
     }
-    let stats = |a: usize| AxisStats {
-        mean_abs: if n > 0 { sum[a] / n as f64 } else { 0.0 },
-        peak_abs: peak[a],
+    let stats = |a: usize| {
+        if n > 0 {
+            AxisStats {
+                mean_abs: sum[a] / n as f64,
+                peak_abs: peak[a],
+            }
+        } else {
+            AxisStats {
+                mean_abs: f64::NAN,
+                peak_abs: f64::NAN,
+            }
+        }
     };
     WindowErrors {
         x: stats(0),

@@ -155,3 +155,202 @@ fn simulate_refuses_unknown_scenarios_and_presets() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown preset `fast`"));
 }
+
+/// `softarm` run in `dir` with `args`; its output.
+fn softarm_in(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(crate::harness::bin_dir().join("softarm"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("running softarm")
+}
+
+/// A copy of the compiled-in `reach` scenario with its target moved to `to`.
+fn reach_with_target(dir: &std::path::Path, to: &str) -> PathBuf {
+    let text = softarm::scenario::Scenario::load_named("reach")
+        .map(|s| std::fs::read_to_string(crate::harness::workspace_root().join(&s.source)))
+        .expect("reach")
+        .expect("reach.toml");
+    let path = dir.join("far.toml");
+    std::fs::write(
+        &path,
+        text.replace("to_m = [0.16, 0.0, 0.53]", &format!("to_m = {to}")),
+    )
+    .expect("write scenario");
+    path
+}
+
+/// Issue 15, item 7: a scenario with an unreachable waypoint (z = 5.7 m, far below what the
+/// arm reaches; or above the mount) is refused at load by `simulate`, by a pipeline stage and
+/// by the launcher, naming the waypoint and why, before anything runs.
+#[test]
+fn unreachable_scenario_is_refused_at_load_naming_the_waypoint() {
+    let dir = temp_dir("far");
+    for (to, why) in [
+        ("[0.16, 0.0, 5.7]", "farther than the arm can reach"),
+        ("[0.0, 0.0, -0.1]", "above the mount"),
+    ] {
+        let file = reach_with_target(&dir, to);
+        let f = file.to_str().unwrap_or_default();
+        let named = |err: &str| {
+            assert!(
+                err.contains("far.toml")
+                    && err.contains("`trajectory.segments[0].to_m`")
+                    && err.contains("unreachable")
+                    && err.contains(why),
+                "{to}: {err}"
+            );
+        };
+        let out = softarm(["simulate", "--scenario", f]);
+        assert!(!out.status.success());
+        named(&String::from_utf8_lossy(&out.stderr));
+        let prefix = format!("softarm_far_{}_", std::process::id());
+        for (program, extra) in [
+            ("feedforward", vec!["--clock", "lockstep"]),
+            ("softarm-launch", vec!["--lockstep"]),
+        ] {
+            let mut args = vec!["--scenario", f, "--prefix", &prefix];
+            args.extend(extra);
+            let out = std::process::Command::new(crate::harness::bin_dir().join(program))
+                .args(&args)
+                .output()
+                .expect("running the program");
+            assert!(!out.status.success(), "{program} accepted {to}");
+            named(&String::from_utf8_lossy(&out.stderr));
+        }
+        let _ = softarm::services::cleanup_prefix(&prefix);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Issue 15, item 7: `--duration` must be a number of seconds > 0, wherever it exists (the
+/// launcher, the pipeline's stages, `softarm plant`), with an error naming the value: a
+/// negative one no longer reads as an unknown flag.
+#[test]
+fn duration_must_be_positive_everywhere() {
+    for d in ["-1", "0", "nan"] {
+        for program in ["softarm-launch", "smc"] {
+            let out = std::process::Command::new(crate::harness::bin_dir().join(program))
+                .args(["--duration", d])
+                .output()
+                .expect("running the program");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success(), "{program} --duration {d}");
+            assert!(
+                err.contains("--duration") && err.contains("> 0") && err.contains(d),
+                "{program} --duration {d}: {err}"
+            );
+        }
+        let out = softarm(["plant", "--pressures", "0,0,0,0,0,0", "--duration", d]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(
+            err.contains("--duration must be in (0, 3600]"),
+            "{d}: {err}"
+        );
+    }
+}
+
+/// Issue 15, item 7: `-` is standard output for every output flag (`plant --csv`,
+/// `simulate --json` and `--log`, `export --csv`); no file named `-` is created, and what
+/// would have gone to standard output beside it goes to standard error.
+#[test]
+fn dash_means_standard_output_for_every_output_flag() {
+    let dir = temp_dir("dash");
+    let out = softarm_in(
+        &dir,
+        &[
+            "plant",
+            "--pressures",
+            "150000,150000,150000,150000,150000,150000",
+            "--duration",
+            "0.01",
+            "--csv",
+            "-",
+        ],
+    );
+    assert!(out.status.success());
+    let csv = String::from_utf8_lossy(&out.stdout);
+    assert!(csv.starts_with("t_s,tip_x_m"), "{csv}");
+    assert_eq!(csv.lines().count(), 1 + 10);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("after 0.010 s"));
+
+    let out = softarm_in(&dir, &["simulate", "--scenario", "reach", "--json", "-"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(v["scenario"], "reach");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("| reach | ideal | default |"));
+
+    let out = softarm_in(&dir, &["simulate", "--scenario", "reach", "--log", "-"]);
+    assert!(out.status.success());
+    let log = softarm::record::parse_log(&out.stdout).expect("a log on stdout");
+    assert_eq!(log.ticks().count(), 4001);
+    let path = dir.join("run.log");
+    std::fs::write(&path, &out.stdout).expect("write");
+    let out = softarm_in(
+        &dir,
+        &["export", path.to_str().unwrap_or_default(), "--csv", "-"],
+    );
+    assert!(out.status.success());
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).lines().count(),
+        1 + 4001
+    );
+
+    let out = softarm_in(
+        &dir,
+        &[
+            "simulate",
+            "--scenario",
+            "reach",
+            "--json",
+            "-",
+            "--log",
+            "-",
+        ],
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("both name standard output"));
+    assert!(!dir.join("-").exists(), "a file named `-` was created");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Issue 15, item 6: 4 bytes flipped at 100 kB of the 2.1 MB log of `simulate --scenario
+/// reach-disturbed` (6001 ticks) lose one tick, not the 5721 after it (the reader stopped
+/// there before): the reader resumes at the next record, and `export` says where the damage
+/// was.
+#[test]
+fn damaged_simulate_log_loses_one_tick_and_says_where() {
+    let dir = temp_dir("damage");
+    let path = dir.join("run.log");
+    softarm_ok([
+        "simulate",
+        "--scenario",
+        "reach-disturbed",
+        "--log",
+        path.to_str().unwrap_or_default(),
+    ]);
+    let mut bytes = std::fs::read(&path).expect("log");
+    assert!(bytes.len() > 2_000_000, "{} bytes", bytes.len());
+    for b in &mut bytes[100_000..100_004] {
+        *b ^= 0xff;
+    }
+    std::fs::write(&path, &bytes).expect("write");
+    let out = softarm_ok(["export", path.to_str().unwrap_or_default(), "--csv", "-"]);
+    let rows = String::from_utf8_lossy(&out.stdout).lines().count() - 1;
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!((5999..=6000).contains(&rows), "{rows} rows; {err}");
+    let log = softarm::record::read_log(&path).expect("damaged log");
+    let [span] = log.damaged[..] else {
+        panic!("not one damaged span: {:?}", log.damaged);
+    };
+    assert!(
+        span.offset <= 100_000 && span.offset + span.len >= 100_004 && span.len < 1_000,
+        "{span:?}"
+    );
+    assert!(
+        err.contains("skipped 1 damaged stretch") && err.contains(&span.to_string()),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

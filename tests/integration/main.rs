@@ -9,6 +9,7 @@ mod harness;
 mod latency;
 mod launch;
 mod launcher;
+mod logs;
 mod pipeline;
 mod python;
 mod rig;

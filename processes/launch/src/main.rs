@@ -50,8 +50,8 @@ struct Cli {
     /// Scenario name or file.
     #[arg(long, default_value = "reach")]
     scenario: String,
-    /// Duration after the 3 s pre-roll, s (default: the scenario's).
-    #[arg(long, value_name = "S")]
+    /// Duration after the 3 s pre-roll, s, > 0 (default: the scenario's).
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = softarm::scenario::parse_duration_s)]
     duration: Option<f64>,
     /// Simulated time (deterministic, as fast as the processes compute) instead of real time.
     #[arg(long)]
@@ -282,8 +282,7 @@ fn run() -> anyhow::Result<bool> {
         return Ok(true);
     }
     if let Some(dir) = &span_dir {
-        let _ = std::fs::remove_dir_all(dir);
-        std::fs::create_dir_all(dir)
+        trace::create_span_dir(dir)
             .with_context(|| format!("creating the span directory {}", dir.display()))?;
     }
     println!(

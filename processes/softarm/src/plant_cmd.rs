@@ -28,11 +28,11 @@ pub struct PlantArgs {
         value_name = "P1,..,P6"
     )]
     pressures: Vec<f64>,
-    /// Simulated duration, s.
-    #[arg(long, default_value_t = 5.0)]
+    /// Simulated duration, s, in (0, 3600].
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     duration: f64,
     /// Write the trajectory (every 1 ms: t_s, tip x/y/z in m, the six chamber pressures in Pa)
-    /// as CSV.
+    /// as CSV, `-` for standard output (the summary then goes to standard error).
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
     /// Print the result as JSON: {"tip": [x, y, z], "pressures_pa": [...], "settled": bool}.
@@ -90,11 +90,14 @@ pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
         );
     }
     let mut plant = Plant::new(params, rest.q, &zero);
+    let csv_to_stdout = args.csv.as_deref().is_some_and(softarm::record::is_stdout);
+    if csv_to_stdout && args.json {
+        bail!("--csv - and --json both write to standard output: give --csv a file");
+    }
     let mut csv = match &args.csv {
         Some(path) => {
-            let f = std::fs::File::create(path)
+            let mut w = softarm::record::create_output(path, false)
                 .with_context(|| format!("creating {}", path.display()))?;
-            let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
                 "t_s,tip_x_m,tip_y_m,tip_z_m,p1_pa,p2_pa,p3_pa,p4_pa,p5_pa,p6_pa"
@@ -133,22 +136,27 @@ pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
     } else {
-        println!("after {:.3} s:", s.t_s);
-        println!(
-            "  tip (m):            x = {:+.6}  y = {:+.6}  z = {:+.6}",
-            result.tip[0], result.tip[1], result.tip[2]
-        );
         let p: Vec<String> = result
             .pressures_pa
             .iter()
             .map(|p| format!("{:.0}", p))
             .collect();
-        println!("  chamber pressures (Pa): {}", p.join(", "));
-        println!(
-            "  settled: {} (tip speed {:.2e} m/s)",
+        let summary = format!(
+            "after {:.3} s:\n  tip (m):            x = {:+.6}  y = {:+.6}  z = {:+.6}\n  chamber pressures (Pa): {}\n  settled: {} (tip speed {:.2e} m/s)",
+            s.t_s,
+            result.tip[0],
+            result.tip[1],
+            result.tip[2],
+            p.join(", "),
             if result.settled { "yes" } else { "no" },
             s.tip_velocity_m_s.norm()
         );
+        // Standard output carries the CSV with `--csv -`.
+        if csv_to_stdout {
+            eprintln!("{summary}");
+        } else {
+            println!("{summary}");
+        }
     }
     Ok(())
 }

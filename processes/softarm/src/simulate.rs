@@ -1,5 +1,6 @@
 //! `softarm simulate`: the closed loop in one process, with the paper's numbers beside ours.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -41,10 +42,13 @@ pub struct SimulateArgs {
     /// Controller settings file (default: launch/control.toml, compiled in).
     #[arg(long, value_name = "FILE")]
     control: Option<PathBuf>,
-    /// Write the results as JSON (metres, pascals).
+    /// Write the results as JSON (metres, pascals; an error of a window without ticks is
+    /// null), `-` for standard output (the table then goes to standard error).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
-    /// Record every tick to a log (bincode, versioned) for `softarm report` and `export`.
+    /// Record every tick to a log (bincode, versioned; mode 0600) for `softarm report` and
+    /// `export`, `-` for standard output (the table then goes to standard error). About
+    /// 0.35 MB per simulated second.
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
 }
@@ -115,17 +119,21 @@ struct RelativeJson {
     z: [f64; 2],
 }
 
-fn load_scenario(name: &str) -> anyhow::Result<Scenario> {
-    if SCENARIO_NAMES.contains(&name) {
-        Ok(Scenario::load_named(name)?)
+/// Loads a scenario by name or path and refuses one whose trajectory the arm cannot follow
+/// ([`Scenario::check_reachable`] with the run's parameters).
+fn load_scenario(name: &str, params: &Params) -> anyhow::Result<Scenario> {
+    let sc = if SCENARIO_NAMES.contains(&name) {
+        Scenario::load_named(name)?
     } else if Path::new(name).exists() {
-        Scenario::load(Path::new(name)).with_context(|| format!("loading scenario file {name}"))
+        Scenario::load(Path::new(name)).with_context(|| format!("loading scenario file {name}"))?
     } else {
         bail!(
             "unknown scenario `{name}`: give one of {} or a scenario file path",
             SCENARIO_NAMES.join(", ")
         )
-    }
+    };
+    sc.check_reachable(&sc.params(params))?;
+    Ok(sc)
 }
 
 /// Runs one scenario and returns its JSON record (and prints nothing).
@@ -190,25 +198,40 @@ pub fn to_json(sc: &Scenario, sensing: Sensing, preset: &str, seed: u64, m: &Met
     }
 }
 
+/// mm with 2 decimals; `-` for an absent figure (NaN: a window without ticks, e.g. the
+/// settled part of a run shorter than its start).
 fn mm(v: f64) -> String {
-    format!("{:.2}", v * 1e3)
+    if v.is_nan() {
+        "-".into()
+    } else {
+        format!("{:.2}", v * 1e3)
+    }
+}
+
+/// The table header.
+fn header_text() -> String {
+    [
+        "errors in mm: mean/peak of |tip - desired| (whole run | settled part; - where the run has no settled part); paper = the paper's figure (mean/peak)",
+        "| scenario | sensing | preset | x whole | z whole | x settled | z settled | paper x | paper z | y whole | max p (kPa) | sat % | chatter (kPa) |",
+        "|---|---|---|---|---|---|---|---|---|---|---:|---:|---:|",
+    ]
+    .join("\n")
 }
 
 /// Prints the table header.
 pub fn print_header() {
-    println!(
-        "errors in mm: mean/peak of |tip - desired| (whole run | settled part); paper = the paper's figure (mean/peak)"
-    );
-    println!(
-        "| scenario | sensing | preset | x whole | z whole | x settled | z settled | paper x | paper z | y whole | max p (kPa) | sat % | chatter (kPa) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|---:|---:|---:|");
+    println!("{}", header_text());
 }
 
 /// Prints one row.
 pub fn print_row(r: &RunJson) {
+    println!("{}", row_text(r));
+}
+
+/// One row of the table.
+fn row_text(r: &RunJson) -> String {
     let e = &r.errors;
-    println!(
+    format!(
         "| {} | {} | {} | {}/{} | {}/{} | {}/{} | {}/{} | {}/{} ({}) | {}/{} | {}/{} | {:.0} | {:.1} | {:.2} |",
         r.scenario,
         r.sensing,
@@ -231,7 +254,7 @@ pub fn print_row(r: &RunJson) {
         r.max_pressure_pa / 1e3,
         r.saturated_fraction * 100.0,
         r.chatter_rms_pa / 1e3,
-    );
+    )
 }
 
 /// Runs `softarm simulate`.
@@ -245,8 +268,21 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         SensingArg::Ideal => Sensing::Ideal,
         SensingArg::Camera => Sensing::Camera,
     };
+    let to_stdout = |p: &Option<PathBuf>| p.as_deref().is_some_and(softarm::record::is_stdout);
+    if to_stdout(&args.json) && to_stdout(&args.log) {
+        bail!("--json - and --log - both name standard output: give one of them a file");
+    }
+    // Standard output may carry the JSON or the log: the table goes to standard error then.
+    let table_to_stderr = to_stdout(&args.json) || to_stdout(&args.log);
+    let show = |text: String| {
+        if table_to_stderr {
+            eprintln!("{text}");
+        } else {
+            println!("{text}");
+        }
+    };
     let mut runs = Vec::new();
-    print_header();
+    show(header_text());
     if args.all {
         if args.log.is_some() {
             bail!("--log records one run: use it with --scenario, not --all");
@@ -256,18 +292,18 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
                 let (j, _) = run_one(
                     params,
                     &control,
-                    Scenario::load_named(name)?,
+                    load_scenario(name, params)?,
                     s,
                     &args.preset,
                     args.seed,
                 )?;
-                print_row(&j);
+                show(row_text(&j));
                 runs.push(j);
             }
         }
     } else {
         let name = args.scenario.as_deref().unwrap_or_default();
-        let sc = load_scenario(name)?;
+        let sc = load_scenario(name, params)?;
         let (j, result) = run_one(
             params,
             &control,
@@ -276,7 +312,7 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
             &args.preset,
             args.seed,
         )?;
-        print_row(&j);
+        show(row_text(&j));
         if let Some(path) = &args.log {
             softarm::record::write_run_log(path, &sc, sensing, &args.preset, j.seed, &result.ticks)
                 .with_context(|| format!("writing log {}", path.display()))?;
@@ -284,12 +320,64 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         runs.push(j);
     }
     if let Some(path) = &args.json {
-        let text = if args.all {
+        let mut text = if args.all {
             serde_json::to_string_pretty(&runs)?
         } else {
             serde_json::to_string_pretty(&runs[0])?
         };
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        text.push('\n');
+        let mut out = softarm::record::create_output(path, false)
+            .with_context(|| format!("creating {}", path.display()))?;
+        out.write_all(text.as_bytes())
+            .and_then(|()| out.flush())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 15, item 7: a run shorter than the start of its settled window has no settled
+    /// errors: the table prints `-` and the JSON `null`, not 0.
+    #[test]
+    fn settled_errors_of_a_run_without_a_settled_part_are_absent() {
+        let sc = Scenario::load_named("reach").expect("reach");
+        // Ticks up to 0.5 s; the settled window of reach starts at 2 s.
+        let ticks: Vec<sim::TickRecord> = (0..=500)
+            .map(|k| sim::TickRecord {
+                t_s: k as f64 * 1e-3,
+                desired_m: [0.0, 0.0, 0.56],
+                tip_m: [0.001, 0.0, 0.56],
+                estimate_m: [0.0; 3],
+                command_pa: [1e5; 6],
+                feedforward_pa: [1e5; 6],
+                chamber_pa: [1e5; 6],
+                q_plant: vec![0.1; 12],
+                saturated: false,
+                contact: false,
+                contact_force_n: [0.0; 3],
+            })
+            .collect();
+        let m = sim::metrics(&ticks, sc.settled_window_s());
+        assert!(m.settled.x.is_absent() && m.settled.z.is_absent());
+        assert!(!m.whole.x.is_absent());
+        let j = to_json(&sc, Sensing::Ideal, "default", 7, &m);
+        let v = serde_json::to_value(&j).expect("json");
+        assert!(v["errors"]["settled"]["x"]["mean_abs"].is_null(), "{v}");
+        assert!(v["errors"]["settled"]["z"]["peak_abs"].is_null(), "{v}");
+        assert!(
+            (v["errors"]["whole"]["x"]["mean_abs"]
+                .as_f64()
+                .unwrap_or(0.0)
+                - 1e-3)
+                .abs()
+                < 1e-12
+        );
+        let row = row_text(&j);
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert_eq!((cells[6], cells[7]), ("-/-", "-/-"), "{row}");
+        assert_eq!(cells[4], "1.00/1.00", "{row}");
+    }
 }

@@ -119,8 +119,8 @@ pub struct CommonArgs {
     /// collide, collide-aware) or the path of a scenario TOML file.
     #[arg(long, value_name = "NAME|FILE", default_value = "reach")]
     pub scenario: String,
-    /// Duration of the scenario after the 3 s pre-roll, s (default: the scenario's).
-    #[arg(long, value_name = "S")]
+    /// Duration of the scenario after the 3 s pre-roll, s, > 0 (default: the scenario's).
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = crate::scenario::parse_duration_s)]
     pub duration: Option<f64>,
     /// iceoryx2 file prefix of the run (default: $SOFTARM_IOX2_PREFIX, else `softarm_`).
     #[arg(long, value_name = "P")]
@@ -344,14 +344,16 @@ impl RunSetup {
             .map_err(PipelineError::Invalid)?;
         let mut scenario = load_scenario(&args.scenario)?;
         if let Some(d) = args.duration {
-            if !(d.is_finite() && d >= 0.0) {
+            if !(d.is_finite() && d > 0.0) {
                 return Err(PipelineError::Invalid(format!(
-                    "--duration must be a finite number of seconds >= 0, got {d}"
+                    "--duration must be a finite number of seconds > 0, got {d}"
                 )));
             }
             scenario.duration_s = d;
         }
         let params = scenario.params(&base);
+        // A trajectory the arm cannot follow is refused here, naming the waypoint.
+        scenario.check_reachable(&params)?;
         let run = match &args.prefix {
             Some(p) => RunConfig::with_prefix(p)?,
             None => RunConfig::from_env()?,
