@@ -20,9 +20,8 @@ use crate::launcher::{launcher_args, spawn_launcher};
 /// The deadline of the safe state after a critical-path process dies, ns (issue 7).
 const SAFE_WITHIN_NS: u64 = 20_000_000;
 
-/// The shortest gap in a killed stage's samples from which its outage must have tripped the
-/// watchdogs into the safe state (twice their 12 ms), ns.
-const OUTAGE_NS: u64 = 24_000_000;
+/// Hang guard of the wait for the safe state of a frozen stage (a loaded machine).
+const SAFE_STATE_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Sends `signal` to `pid` through kill(1) (the tests start these processes themselves).
 fn signal(pid: u32, signal: &str) {
@@ -75,6 +74,25 @@ fn largest_gap(stamps: &[u64]) -> (u64, u64) {
         .expect("at least two samples")
 }
 
+/// Waits (hang guard [`SAFE_STATE_TIMEOUT`]) until the run's log holds a safe-state write of
+/// pressure-io after `t_ns` (the recorder flushes every 100 ms).
+fn wait_for_safe_state_in_log(log: &Path, t_ns: u64, stage: &str, run: &Run) {
+    let deadline = Instant::now() + SAFE_STATE_TIMEOUT;
+    loop {
+        if let Ok(l) = record::read_log(log)
+            && first_safe_after(&Samples::of(&l).applied, t_ns).is_some()
+        {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "pressure-io did not go safe within {SAFE_STATE_TIMEOUT:?} of freezing {stage}\n{}",
+            run.all_stderr()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// The first safe-state write after `t_ns` and its delay from `t_ns`.
 fn first_safe_after(applied: &[AppliedPressure], t_ns: u64) -> Option<u64> {
     applied
@@ -84,8 +102,19 @@ fn first_safe_after(applied: &[AppliedPressure], t_ns: u64) -> Option<u64> {
         .min()
 }
 
+/// The stages of the critical path, whose death must put pressure-io in its safe state.
+const CRITICAL: [&str; 3] = ["camera", "estimator", "smc"];
+
 /// One real-time `reach` run under the launcher with `stage` killed by SIGKILL 1.5 s after
-/// the pipeline is up; checks the recovery and returns the safe-state delay if measured.
+/// the pipeline is up; checks the recovery and returns the safe-state delay, which every kill
+/// of a critical-path stage measures.
+///
+/// The launcher can restart a killed stage within the watchdogs' 12 ms (it did on CI,
+/// commit 3fc8dd5), and then no safe state is due: a bare SIGKILL may leave nothing to
+/// measure. So a critical-path stage is frozen first (SIGSTOP: its samples stop as at a
+/// death, but the launcher sees no exit) until the log shows pressure-io's safe state, and
+/// only then killed: every such kill is an outage the watchdogs had to act on, and its delay
+/// (from the stage's last sample to the first safe write) is measured.
 fn kill_during_reach(stage: &str) -> Option<u64> {
     let mut run = Run::new(&format!("k{}", &stage[..3]));
     let log_path = run.dir.join("run.log");
@@ -106,6 +135,11 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
     );
     wait_line(&run, "launch", "started camera (pid", &mut seen, up);
     std::thread::sleep(Duration::from_millis(1500));
+    if CRITICAL.contains(&stage) {
+        let frozen_at = softarm::pipeline::monotonic_ns();
+        signal(pid_of(&target), "-STOP");
+        wait_for_safe_state_in_log(&log_path, frozen_at, stage, &run);
+    }
     signal(pid_of(&target), "-KILL");
     let restarted = wait_line(
         &run,
@@ -170,21 +204,8 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
                 "estimator" => s.states.iter().map(|m| m.t_ns).collect(),
                 _ => s.commands.iter().map(|m| m.t_ns).collect(),
             };
+            // The outage: from the frozen stage's last sample to the restarted one's first.
             let (last, back) = largest_gap(&stamps);
-            // How long the stage was gone depends on how fast the launcher noticed and
-            // restarted it (it polls every 50 ms). Back within twice the 12 ms watchdogs, the
-            // safe state may rightly not have come: the run must go on, nothing to measure.
-            if back - last < OUTAGE_NS {
-                assert!(
-                    resumed(back),
-                    "the loop did not resume after {stage} restarted"
-                );
-                eprintln!(
-                    "killed {stage}: back after {:.1} ms, before the watchdogs had to act",
-                    (back - last) as f64 * 1e-6
-                );
-                return None;
-            }
             let delay = first_safe_after(&s.applied, last)
                 .unwrap_or_else(|| panic!("pressure-io never went safe after {stage} died\n{err}"));
             // Safe before the process came back. The delay itself is a wall-clock figure
@@ -215,6 +236,8 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
                 // Nothing logs events but the processes that print their counts.
                 assert_eq!(trips as u64, counted, "{err}");
             }
+            // `softarm export` of this real-time recorder's log (it exported 0 rows before).
+            exported_rows_of(&log_path, stage);
             Some(delay)
         }
         "pressure-io" => {
@@ -275,8 +298,10 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
 /// run: the others keep running, pressure-io is safe after a dead critical-path process's
 /// last sample and before it is back (its own write stamps; the delay is printed, and held to
 /// 20 ms with SOFTARM_STRICT_TIMING=1), the launcher restarts the process, the loop
-/// resumes, the run completes, and no iceoryx2 file of the run is left. One test, the runs in
-/// turn (about 6 s of wall time each), so that they do not load each other.
+/// resumes, the run completes, and no iceoryx2 file of the run is left. Issue 15, item 8:
+/// every kill of camera, estimator and smc measures a safe-state delay (the test fails if one
+/// does not; see [`kill_during_reach`]). One test, the runs in turn (about 6 s of wall time
+/// each), so that they do not load each other.
 #[test]
 fn sigkill_of_each_process_is_survived_and_cleaned_up() {
     let mut delays = Vec::new();
@@ -300,6 +325,35 @@ fn sigkill_of_each_process_is_survived_and_cleaned_up() {
             .map(|(s, d)| (s, *d as f64 * 1e-6))
             .collect::<Vec<_>>()
     );
+    // Every kill of a critical-path stage measured its delay.
+    let measured: Vec<&str> = delays.iter().map(|(s, _)| *s).collect();
+    assert_eq!(
+        measured, CRITICAL,
+        "kills without a measured safe-state delay"
+    );
+}
+
+/// `softarm export --csv -` of a real-time recorder's log with an outage of `stage`: about one
+/// row per command of the scored 1.5 s, with the flag columns (the outage itself falls in the
+/// pre-roll, which is not scored; the flags' values are tested in `softarm export`'s own
+/// tests).
+fn exported_rows_of(log: &Path, stage: &str) {
+    let out = harness::softarm_ok([
+        OsStr::new("export"),
+        log.as_os_str(),
+        OsStr::new("--csv"),
+        OsStr::new("-"),
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header row").split(',').collect();
+    for name in ["safe_state", "command_safe", "device_fault"] {
+        assert!(header.contains(&name), "{stage}: no column {name}");
+    }
+    let rows = lines
+        .filter(|l| l.split(',').count() == header.len())
+        .count();
+    assert!(rows > 1000, "{stage}: {rows} rows exported");
 }
 
 /// The recorder started on its own in real time, with its log in the run's directory.

@@ -425,16 +425,49 @@ pub fn strip_ansi(text: &str) -> String {
 }
 
 /// Whether a test needing the iceoryx2 Python package must be skipped: true, with the reason
-/// printed, when `python3 -c "import iceoryx2"` fails.
+/// printed, when `python3 -c "import iceoryx2"` fails and the environment variable `CI` is not
+/// set. With `CI` set (CI services set it: GitHub Actions, GitLab CI) a missing package is a failure,
+/// not a skip: this panics with the import error, so that a CI run cannot pass without the
+/// test having run.
 pub fn skip_without_python_iceoryx2() -> bool {
+    skip_without_python_module(
+        "iceoryx2",
+        std::env::var_os("CI").is_some_and(|v| !v.is_empty()),
+    )
+}
+
+/// Whether a test needing the Python module `module` must be skipped: false if python3 imports
+/// it; else true outside CI (the reason printed), and a panic with the import error if `ci`.
+fn skip_without_python_module(module: &str, ci: bool) -> bool {
     let missing = match Command::new("python3")
-        .args(["-c", "import iceoryx2"])
+        .args(["-c", &format!("import {module}")])
         .output()
     {
         Ok(o) if o.status.success() => return false,
         Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
         Err(e) => format!("python3 not runnable: {e}"),
     };
-    println!("skipped: python3 cannot import iceoryx2 ({missing})");
+    assert!(
+        !ci,
+        "CI is set, so this test must not skip, but python3 cannot import {module} ({missing}); install it (`python3 -m pip install iceoryx2==0.10.0`)"
+    );
+    println!("skipped: python3 cannot import {module} ({missing}); with CI set this fails");
     true
+}
+
+/// The CI rule of the Python tests: a module python3 cannot import skips the test outside CI
+/// and fails it with `CI` set; an importable one runs it in both.
+#[test]
+fn python_tests_fail_in_ci_when_the_module_is_missing() {
+    let missing = "softarm_no_such_module";
+    assert!(skip_without_python_module(missing, false));
+    let in_ci = std::panic::catch_unwind(|| skip_without_python_module(missing, true));
+    let msg = in_ci.expect_err("CI set: a missing module must fail the test");
+    let text = msg.downcast_ref::<String>().cloned().unwrap_or_default();
+    assert!(
+        text.contains("CI is set") && text.contains(missing),
+        "{text}"
+    );
+    assert!(!skip_without_python_module("sys", true));
+    assert!(!skip_without_python_module("sys", false));
 }

@@ -1,7 +1,8 @@
 //! A Python client of the wire format: `python/read_services.py` reads softarm/marker and
 //! softarm/command with the `iceoryx2` PyPI package during a lockstep run, using only the
 //! layouts of shared/docs/wire-format.md, and what it read must equal the recorder's samples
-//! bit for bit. Skipped, with the reason printed, when `python3 -c "import iceoryx2"` fails.
+//! bit for bit. Skipped, with the reason printed, when `python3 -c "import iceoryx2"` fails;
+//! with `CI` set that is a failure instead (`harness::skip_without_python_iceoryx2`).
 
 use std::collections::HashMap;
 use std::path::PathBuf;

@@ -553,6 +553,31 @@ mod tests {
         crate::config::Params::default_arm().camera
     }
 
+    /// The tip filter settings the estimator runs with: launch/control.toml's `[tip_filter]`
+    /// (gate 100, not the default 16.27).
+    fn shipped() -> TipFilterParams {
+        crate::control::ControlConfig::default_control().tip_filter
+    }
+
+    /// The settings the behaviour tests run with: the shipped ones and the defaults.
+    fn settings() -> [(&'static str, TipFilterParams); 2] {
+        [
+            ("shipped (launch/control.toml)", shipped()),
+            ("default", TipFilterParams::default()),
+        ]
+    }
+
+    /// The shipped settings differ from the defaults in the gate: the tests below cover both.
+    #[test]
+    fn shipped_settings_are_tested_beside_the_defaults() {
+        let shipped = shipped();
+        shipped
+            .validate(Path::new("launch/control.toml"))
+            .expect("the shipped settings are valid");
+        assert_eq!(shipped.gate_chi2, 100.0);
+        assert_ne!(shipped.gate_chi2, TipFilterParams::default().gate_chi2);
+    }
+
     fn constant_velocity(t: f64) -> (Vector3<f64>, Vector3<f64>) {
         let v = Vector3::new(0.1, 0.05, -0.02);
         (Vector3::new(0.0, 0.0, 0.56) + v * t, v)
@@ -768,7 +793,7 @@ mod tests {
 
     /// The default tuning predicts the tip at the tick better than the last frame on motions
     /// like the arm's (quintic legs, a 3 Hz oscillation, pushes), with no more rejections than
-    /// the gate's 0.1 % false-alarm rate allows for.
+    /// the gate's 0.1 % false-alarm rate allows for; so do the shipped settings.
     #[test]
     fn default_tuning_beats_last_frame_on_arm_like_motions() {
         let tracks: [(&str, &Track); 3] = [
@@ -776,15 +801,17 @@ mod tests {
             ("3 Hz oscillation", &oscillation),
             ("pushes", &pushes),
         ];
-        for (name, track) in tracks {
-            let r = run(TipFilterParams::default(), 12, 10.0, track, None);
-            report(name, &r);
-            assert!(r.filter_rms_m < r.last_frame_rms_m, "{name}");
-            assert!(
-                r.rejected * 200 < r.frames,
-                "{name}: {} rejected",
-                r.rejected
-            );
+        for (which, params) in settings() {
+            for (name, track) in tracks {
+                let r = run(params.clone(), 12, 10.0, track, None);
+                report(&format!("{which}: {name}"), &r);
+                assert!(r.filter_rms_m < r.last_frame_rms_m, "{which}: {name}");
+                assert!(
+                    r.rejected * 200 < r.frames,
+                    "{which}: {name}: {} rejected",
+                    r.rejected
+                );
+            }
         }
     }
 
@@ -792,18 +819,26 @@ mod tests {
     /// accelerates.
     #[test]
     fn acceleration_input_improves_the_prediction() {
-        let without = run(TipFilterParams::default(), 13, 10.0, &oscillation, None);
-        let with = run(
-            TipFilterParams::default(),
-            13,
-            10.0,
-            &oscillation,
-            Some(&oscillation_acceleration),
-        );
-        report("3 Hz oscillation, no acceleration input", &without);
-        report("3 Hz oscillation, true acceleration input", &with);
-        assert!(with.filter_rms_m < 0.8 * without.filter_rms_m);
-        assert!(with.velocity_rms_m_s < without.velocity_rms_m_s);
+        for (which, params) in settings() {
+            let without = run(params.clone(), 13, 10.0, &oscillation, None);
+            let with = run(
+                params,
+                13,
+                10.0,
+                &oscillation,
+                Some(&oscillation_acceleration),
+            );
+            report(
+                &format!("{which}: 3 Hz oscillation, no acceleration input"),
+                &without,
+            );
+            report(
+                &format!("{which}: 3 Hz oscillation, true acceleration input"),
+                &with,
+            );
+            assert!(with.filter_rms_m < 0.8 * without.filter_rms_m, "{which}");
+            assert!(with.velocity_rms_m_s < without.velocity_rms_m_s, "{which}");
+        }
     }
 
     #[test]
@@ -844,95 +879,113 @@ mod tests {
         assert!(filter.predict_at(f64::NAN).is_none());
     }
 
+    /// A marker outlier of 10 cm, and one of 1 cm, is gated with the shipped settings (gate
+    /// 100) as with the defaults, and leaves the state untouched.
     #[test]
     fn outlier_of_10_cm_is_rejected() {
-        let at = Vector3::new(0.1, 0.0, 0.5);
-        let (mut filter, t) = settled_filter(TipFilterParams::default(), at);
-        let before = filter.predict_at(t).expect("initialised");
-        let outcome = filter.update(t, at + Vector3::new(0.1, 0.0, 0.0), None);
-        let UpdateOutcome::Rejected(RejectReason::Gated { mahalanobis_sq }) = outcome else {
-            panic!("not gated: {outcome:?}");
-        };
-        assert!(mahalanobis_sq > 1e3);
-        assert_eq!(filter.predict_at(t).expect("initialised"), before);
-        // The next good frame is accepted as usual.
-        assert!(matches!(
-            filter.update(t + 1.0 / 120.0, at, None),
-            UpdateOutcome::Accepted { .. }
-        ));
+        for (which, params) in settings() {
+            for size in [0.1, 0.01] {
+                let at = Vector3::new(0.1, 0.0, 0.5);
+                let (mut filter, t) = settled_filter(params.clone(), at);
+                let before = filter.predict_at(t).expect("initialised");
+                let outcome = filter.update(t, at + Vector3::new(size, 0.0, 0.0), None);
+                let UpdateOutcome::Rejected(RejectReason::Gated { mahalanobis_sq }) = outcome
+                else {
+                    panic!("{which}, {size} m: not gated: {outcome:?}");
+                };
+                assert!(mahalanobis_sq > params.gate_chi2, "{which}, {size} m");
+                if size >= 0.1 {
+                    assert!(mahalanobis_sq > 1e3, "{which}");
+                }
+                assert_eq!(filter.predict_at(t).expect("initialised"), before);
+                // The next good frame is accepted as usual.
+                assert!(
+                    matches!(
+                        filter.update(t + 1.0 / 120.0, at, None),
+                        UpdateOutcome::Accepted { .. }
+                    ),
+                    "{which}, {size} m"
+                );
+            }
+        }
     }
 
     /// A burst of outliers as long as the re-initialisation count does not throw away the
     /// state: the good frame after it passes the gate and is fused.
     #[test]
     fn good_frame_after_an_outlier_burst_is_fused_not_reinitialised_on() {
-        let params = TipFilterParams::default();
-        let n = params.reinit_after_rejections;
-        let at = Vector3::new(0.1, 0.0, 0.5);
-        let (mut filter, t) = settled_filter(params, at);
-        for k in 0..n {
-            let outcome = filter.update(t + k as f64 / 120.0, at + Vector3::repeat(0.05), None);
-            assert!(matches!(
-                outcome,
-                UpdateOutcome::Rejected(RejectReason::Gated { .. })
-            ));
+        for (which, params) in settings() {
+            let n = params.reinit_after_rejections;
+            let at = Vector3::new(0.1, 0.0, 0.5);
+            let (mut filter, t) = settled_filter(params, at);
+            for k in 0..n {
+                let outcome = filter.update(t + k as f64 / 120.0, at + Vector3::repeat(0.05), None);
+                assert!(
+                    matches!(outcome, UpdateOutcome::Rejected(RejectReason::Gated { .. })),
+                    "{which}: {outcome:?}"
+                );
+            }
+            let outcome = filter.update(t + n as f64 / 120.0, at, None);
+            assert!(
+                matches!(outcome, UpdateOutcome::Accepted { .. }),
+                "{which}: {outcome:?}"
+            );
         }
-        let outcome = filter.update(t + n as f64 / 120.0, at, None);
-        assert!(
-            matches!(outcome, UpdateOutcome::Accepted { .. }),
-            "{outcome:?}"
-        );
     }
 
     /// After a real jump the first `reinit_after_rejections` frames are rejected and the next
     /// one re-initialises the filter: back on the new track within N + 1 frames.
     #[test]
     fn real_step_change_recovers_within_the_documented_frames() {
-        let params = TipFilterParams::default();
-        let n = params.reinit_after_rejections;
-        let mut camera = Camera::new(&camera_params(), 16);
-        let mut filter = TipFilter::new(params);
-        let before = Vector3::new(0.05, 0.0, 0.55);
-        let after = before + Vector3::new(0.05, -0.02, 0.01);
-        let t_jump = 1.0;
-        let mut after_jump = Vec::new();
-        for k in 0..4000 {
-            let t = k as f64 * SIM_DT;
-            let truth = if t < t_jump { before } else { after };
-            camera.observe(t, truth, Vector3::zeros());
-            for frame in camera.deliver_all(t) {
-                let outcome = filter.update(frame.t_capture, frame.position, None);
-                if frame.t_capture >= t_jump {
-                    let error = filter.predict_at(t).map(|e| (e.position - after).norm());
-                    after_jump.push((outcome, error));
-                } else {
-                    assert!(outcome.is_accepted(), "{outcome:?}");
+        for (which, params) in settings() {
+            let n = params.reinit_after_rejections;
+            let mut camera = Camera::new(&camera_params(), 16);
+            let mut filter = TipFilter::new(params);
+            let before = Vector3::new(0.05, 0.0, 0.55);
+            let after = before + Vector3::new(0.05, -0.02, 0.01);
+            let t_jump = 1.0;
+            let mut after_jump = Vec::new();
+            for k in 0..4000 {
+                let t = k as f64 * SIM_DT;
+                let truth = if t < t_jump { before } else { after };
+                camera.observe(t, truth, Vector3::zeros());
+                for frame in camera.deliver_all(t) {
+                    let outcome = filter.update(frame.t_capture, frame.position, None);
+                    if frame.t_capture >= t_jump {
+                        let error = filter.predict_at(t).map(|e| (e.position - after).norm());
+                        after_jump.push((outcome, error));
+                    } else {
+                        assert!(outcome.is_accepted(), "{which}: {outcome:?}");
+                    }
                 }
             }
-        }
-        for (outcome, _) in &after_jump[..n] {
-            assert!(
-                matches!(outcome, UpdateOutcome::Rejected(RejectReason::Gated { .. })),
-                "{outcome:?}"
-            );
-        }
-        assert_eq!(
-            after_jump[n].0,
-            UpdateOutcome::Initialised(InitCause::AfterRejections)
-        );
-        for (i, (outcome, error)) in after_jump[n..].iter().enumerate() {
-            let error = error.expect("initialised");
-            let number = n + i + 1; // 1-based count of frames since the jump
-            if i < 8 {
-                eprintln!(
-                    "frame {number} after the jump: error at delivery {:.2} mm",
-                    error * 1e3
+            for (outcome, _) in &after_jump[..n] {
+                assert!(
+                    matches!(outcome, UpdateOutcome::Rejected(RejectReason::Gated { .. })),
+                    "{which}: {outcome:?}"
                 );
             }
-            assert!(outcome.is_accepted(), "frame {number}: {outcome:?}");
-            assert!(error < 2.5e-3, "frame {number}: error {error}");
-            if i >= 5 {
-                assert!(error < 1.5e-3, "frame {number}: error {error}");
+            assert_eq!(
+                after_jump[n].0,
+                UpdateOutcome::Initialised(InitCause::AfterRejections)
+            );
+            for (i, (outcome, error)) in after_jump[n..].iter().enumerate() {
+                let error = error.expect("initialised");
+                let number = n + i + 1; // 1-based count of frames since the jump
+                if i < 8 {
+                    eprintln!(
+                        "frame {number} after the jump: error at delivery {:.2} mm",
+                        error * 1e3
+                    );
+                }
+                assert!(
+                    outcome.is_accepted(),
+                    "{which}: frame {number}: {outcome:?}"
+                );
+                assert!(error < 2.5e-3, "{which}: frame {number}: error {error}");
+                if i >= 5 {
+                    assert!(error < 1.5e-3, "{which}: frame {number}: error {error}");
+                }
             }
         }
     }
@@ -954,34 +1007,35 @@ mod tests {
 
     #[test]
     fn staleness_and_reinitialisation_after_a_gap() {
-        let params = TipFilterParams::default();
-        let limit = params.stale_after_s;
-        let at = Vector3::new(0.0, 0.0, 0.56);
-        let empty = TipFilter::new(params.clone());
-        assert!(empty.is_stale(0.0));
-        assert!(empty.predict_at(0.0).is_none());
-        let (mut filter, t) = settled_filter(params, at);
-        let last = t - 1.0 / 120.0;
-        assert!(!filter.is_stale(last + limit - 1e-9));
-        assert!(filter.is_stale(last + limit + 1e-6));
-        assert!(filter.is_stale(f64::NAN));
-        let estimate = filter.predict_at(last + 0.05).expect("initialised");
-        assert!((estimate.age_s - 0.05).abs() < 1e-12);
-        // A frame that arrives too late is stale; the same frame on time is used.
-        assert_eq!(
-            filter.update_at(t + limit + 0.01, t, at, None),
-            UpdateOutcome::Rejected(RejectReason::Stale)
-        );
-        assert!(filter.update_at(t + 0.008, t, at, None).is_accepted());
-        // After a gap longer than the limit the next frame re-initialises.
-        let moved = at + Vector3::new(0.03, 0.0, 0.0);
-        assert_eq!(
-            filter.update(t + 2.0 * limit, moved, None),
-            UpdateOutcome::Initialised(InitCause::AfterGap)
-        );
-        let estimate = filter.predict_at(t + 2.0 * limit).expect("initialised");
-        assert_eq!(estimate.position, moved);
-        assert_eq!(estimate.velocity, Vector3::zeros());
+        for (_, params) in settings() {
+            let limit = params.stale_after_s;
+            let at = Vector3::new(0.0, 0.0, 0.56);
+            let empty = TipFilter::new(params.clone());
+            assert!(empty.is_stale(0.0));
+            assert!(empty.predict_at(0.0).is_none());
+            let (mut filter, t) = settled_filter(params, at);
+            let last = t - 1.0 / 120.0;
+            assert!(!filter.is_stale(last + limit - 1e-9));
+            assert!(filter.is_stale(last + limit + 1e-6));
+            assert!(filter.is_stale(f64::NAN));
+            let estimate = filter.predict_at(last + 0.05).expect("initialised");
+            assert!((estimate.age_s - 0.05).abs() < 1e-12);
+            // A frame that arrives too late is stale; the same frame on time is used.
+            assert_eq!(
+                filter.update_at(t + limit + 0.01, t, at, None),
+                UpdateOutcome::Rejected(RejectReason::Stale)
+            );
+            assert!(filter.update_at(t + 0.008, t, at, None).is_accepted());
+            // After a gap longer than the limit the next frame re-initialises.
+            let moved = at + Vector3::new(0.03, 0.0, 0.0);
+            assert_eq!(
+                filter.update(t + 2.0 * limit, moved, None),
+                UpdateOutcome::Initialised(InitCause::AfterGap)
+            );
+            let estimate = filter.predict_at(t + 2.0 * limit).expect("initialised");
+            assert_eq!(estimate.position, moved);
+            assert_eq!(estimate.velocity, Vector3::zeros());
+        }
     }
 
     #[test]
