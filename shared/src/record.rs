@@ -265,7 +265,7 @@ impl Decimation {
             Record::Applied(x) => x.t_written_ns,
             _ => return true,
         };
-        self.every <= 1 || self.tick(t) % self.every == 0
+        self.every <= 1 || self.tick(t).is_multiple_of(self.every)
     }
 }
 

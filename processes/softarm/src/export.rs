@@ -44,8 +44,11 @@ use softarm::pipeline::replay::{self, TickFlags};
 use softarm::record::{LogContents, read_log};
 use softarm::sim::TickRecord;
 
+/// Whether a flag column is set for a row's [`TickFlags`].
+type FlagTest = fn(&TickFlags) -> bool;
+
 /// The flag columns after the contact force: name, and the bit of [`TickFlags`] it shows.
-const FLAG_COLUMNS: [(&str, fn(&TickFlags) -> bool); 9] = [
+const FLAG_COLUMNS: [(&str, FlagTest); 9] = [
     ("safe_state", |f| {
         f.applied & AppliedPressure::FLAG_SAFE_STATE != 0
     }),

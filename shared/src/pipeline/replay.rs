@@ -180,7 +180,7 @@ fn rebuild_lockstep(h: &PipelineHeader, s: &Samples, every: u64) -> Result<Rebui
     let mut ticks = Vec::new();
     let mut flags = Vec::new();
     let mut incomplete = 0;
-    for k in (plan.preroll..=plan.last_tick).filter(|k| k % every.max(1) == 0) {
+    for k in (plan.preroll..=plan.last_tick).filter(|k| k.is_multiple_of(every.max(1))) {
         match (rig.get(&k), sp.get(&k), cmd.get(&k)) {
             (Some(r), Some(p), Some(c)) => {
                 let estimate = state.get(&k).map_or([0.0; 3], |e| {
