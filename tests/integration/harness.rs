@@ -468,6 +468,10 @@ fn python_tests_fail_in_ci_when_the_module_is_missing() {
         text.contains("CI is set") && text.contains(missing),
         "{text}"
     );
-    assert!(!skip_without_python_module("sys", true));
-    assert!(!skip_without_python_module("sys", false));
+    // An importable module runs the test, in CI or not (where python3 itself runs).
+    let python = Command::new("python3").args(["-c", "pass"]).output();
+    if python.is_ok_and(|o| o.status.success()) {
+        assert!(!skip_without_python_module("sys", true));
+        assert!(!skip_without_python_module("sys", false));
+    }
 }

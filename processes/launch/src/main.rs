@@ -223,6 +223,13 @@ fn run() -> anyhow::Result<bool> {
         .log
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("softarm-{prefix}log")));
+    for (flag, path) in [("--log", Some(&log)), ("--trace", cli.trace.as_ref())] {
+        if path.is_some_and(|p| softarm::record::is_stdout(p)) {
+            bail!(
+                "{flag} -: the launcher's standard output carries its progress and the error table; give a file"
+            );
+        }
+    }
     let mut common = vec![
         "--scenario".to_string(),
         cli.scenario.clone(),

@@ -27,7 +27,7 @@ use tracing_subscriber::Layer as _;
 /// Arguments of `softarm bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Write the figures as JSON.
+    /// Write the figures as JSON; `-` writes them to standard output instead of the table.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
     /// Fewer samples (a smoke run: the figures are noisier).
@@ -571,10 +571,16 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         plant_realtime_factor: rtf,
         plant_step_s: dt,
     };
-    print_report(&report, dt, rtf);
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+    match &args.json {
+        Some(path) if softarm::record::is_stdout(path) => {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        }
+        Some(path) => {
+            print_report(&report, dt, rtf);
+            std::fs::write(path, serde_json::to_string_pretty(&report)?)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        None => print_report(&report, dt, rtf),
     }
     Ok(())
 }
