@@ -50,8 +50,8 @@ struct Cli {
     /// Scenario name or file.
     #[arg(long, default_value = "reach")]
     scenario: String,
-    /// Duration after the 3 s pre-roll, s (default: the scenario's).
-    #[arg(long, value_name = "S")]
+    /// Duration after the 3 s pre-roll, s, > 0 (default: the scenario's).
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = softarm::scenario::parse_duration_s)]
     duration: Option<f64>,
     /// Simulated time (deterministic, as fast as the processes compute) instead of real time.
     #[arg(long)]
@@ -223,6 +223,13 @@ fn run() -> anyhow::Result<bool> {
         .log
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("softarm-{prefix}log")));
+    for (flag, path) in [("--log", Some(&log)), ("--trace", cli.trace.as_ref())] {
+        if path.is_some_and(|p| softarm::record::is_stdout(p)) {
+            bail!(
+                "{flag} -: the launcher's standard output carries its progress and the error table; give a file"
+            );
+        }
+    }
     let mut common = vec![
         "--scenario".to_string(),
         cli.scenario.clone(),
@@ -282,8 +289,7 @@ fn run() -> anyhow::Result<bool> {
         return Ok(true);
     }
     if let Some(dir) = &span_dir {
-        let _ = std::fs::remove_dir_all(dir);
-        std::fs::create_dir_all(dir)
+        trace::create_span_dir(dir)
             .with_context(|| format!("creating the span directory {}", dir.display()))?;
     }
     println!(

@@ -31,9 +31,14 @@ pub struct Inputs<'a> {
     pub y_oscillation: Option<Oscillation>,
 }
 
-/// Metres as millimetres with 3 decimals.
+/// Metres as millimetres with 3 decimals; `-` for an absent figure (NaN: a window without
+/// ticks, e.g. the settled part of a run too short to have one).
 pub fn mm(v: f64) -> String {
-    format!("{:.3}", v * 1e3)
+    if v.is_nan() {
+        "-".into()
+    } else {
+        format!("{:.3}", v * 1e3)
+    }
 }
 
 /// The markdown report.
