@@ -130,6 +130,8 @@ pub struct Camera {
     delay_s: f64,
     /// Probability of losing a captured frame.
     drop_probability: f64,
+    /// Injected transport faults.
+    faults: crate::config::CameraFaults,
     velocity_mode: VelocityMode,
     rng: ChaCha8Rng,
     /// Index of the first capture instant not yet taken.
@@ -174,6 +176,7 @@ impl Camera {
             noise_m: params.noise_m,
             delay_s: params.delay_s,
             drop_probability: params.drop_probability,
+            faults: params.faults.clone(),
             velocity_mode: VelocityMode::FiniteDifference,
             rng: ChaCha8Rng::seed_from_u64(seed),
             next_instant: 0,
@@ -240,10 +243,15 @@ impl Camera {
         };
         self.previous = Some(Previous { seq, t, position });
         self.stats.captured += 1;
-        if dropped {
+        if dropped || self.faults.lost_frames.contains(&seq) {
             self.stats.dropped += 1;
             return;
         }
+        let late_s = if self.faults.late_frames.contains(&seq) {
+            self.faults.late_by_s
+        } else {
+            0.0
+        };
         if self.in_flight.len() >= self.capacity {
             self.in_flight.pop_front();
             self.stats.overflowed += 1;
@@ -251,7 +259,7 @@ impl Camera {
         self.in_flight.push_back(Frame {
             seq,
             t_capture: t,
-            t_delivered: t + self.delay_s,
+            t_delivered: t + self.delay_s + late_s,
             position,
             velocity,
             velocity_is_finite_difference: matches!(

@@ -331,6 +331,34 @@ pub struct CameraParams {
     pub delay_s: f64,
     /// Probability that a frame is dropped, in [0, 1).
     pub drop_probability: f64,
+    /// Transport faults injected at given frames (none by default): for fault studies and the
+    /// tests that play a lost and a late frame through the simulation and the processes.
+    #[serde(default, skip_serializing_if = "CameraFaults::is_none")]
+    pub faults: CameraFaults,
+}
+
+/// Transport faults of the simulated camera at given frames (numbered by capture instant,
+/// `seq / rate_hz`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraFaults {
+    /// Frames lost in transport (captured, never delivered).
+    #[serde(default)]
+    pub lost_frames: Vec<u64>,
+    /// Frames delivered `late_by_s` after their normal delivery time; the frames behind a late
+    /// one wait for it (the transport delivers in order).
+    #[serde(default)]
+    pub late_frames: Vec<u64>,
+    /// Extra transport delay of a late frame, s (0..=1).
+    #[serde(default)]
+    pub late_by_s: f64,
+}
+
+impl CameraFaults {
+    /// Whether no fault is injected.
+    pub fn is_none(&self) -> bool {
+        self.lost_frames.is_empty() && self.late_frames.is_empty()
+    }
 }
 
 impl CameraParams {
@@ -340,6 +368,7 @@ impl CameraParams {
         v.non_negative("noise_m", self.noise_m)?;
         v.within("delay_s", self.delay_s, 0.0, 1.0)?;
         v.within("drop_probability", self.drop_probability, 0.0, 0.99)?;
+        v.within("faults.late_by_s", self.faults.late_by_s, 0.0, 1.0)?;
         Ok(())
     }
 }

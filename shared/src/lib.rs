@@ -8,7 +8,8 @@
 //! the feedforward and the sliding mode controller ([`control`]), trajectories and scenarios,
 //! the shared-memory pipeline's samples ([`msg`]) and services ([`services`]), and the
 //! plumbing of its processes ([`pipeline`]).
-//! Every stage is a plain struct with a `step`: inputs and time in, outputs out.
+//! Every stage of the pipeline is a node ([`node`]): messages and time in, messages out; the
+//! processes and the in-process simulation ([`sim`]) run the same nodes.
 
 pub mod actuator;
 pub mod camera;
@@ -17,6 +18,7 @@ pub mod control;
 pub mod estimate;
 pub mod model;
 pub mod msg;
+pub mod node;
 pub mod pipeline;
 pub mod plant;
 pub mod record;
@@ -25,4 +27,5 @@ pub mod scenario;
 pub mod services;
 pub mod sim;
 pub mod telemetry;
+pub mod time;
 pub mod trajectory;

@@ -399,7 +399,7 @@ pub struct AppliedPressure {
     pub measured_pa: [f64; CHAMBERS],
     /// Bit 0 [`Self::FLAG_SAFE_STATE`], bit 1 [`Self::FLAG_CLAMPED`], bit 2
     /// [`Self::FLAG_STALE_COMMAND`], bit 3 [`Self::FLAG_DEVICE_FAULT`], bit 4
-    /// [`Self::FLAG_DEVICE_FALLBACK`].
+    /// [`Self::FLAG_DEVICE_FALLBACK`], bit 5 [`Self::FLAG_HELD`].
     pub flags: u32,
     /// Number of chambers clamped to a limit in this sample.
     pub clamp_count: u32,
@@ -418,6 +418,14 @@ impl AppliedPressure {
     /// Flag bit 4: the actuator device reports that its own fallback is active (it missed the
     /// host's frames for its deadline).
     pub const FLAG_DEVICE_FALLBACK: u32 = 1 << 4;
+    /// Flag bit 5: nothing was written (safe state `hold` before the first command): the
+    /// valves keep what they have and `pressures_pa` means nothing.
+    pub const FLAG_HELD: u32 = 1 << 5;
+
+    /// Whether pressures were written (not [`Self::FLAG_HELD`]).
+    pub fn was_written(&self) -> bool {
+        self.flags & Self::FLAG_HELD == 0
+    }
 }
 
 /// The simulated plant's truth and, in lockstep, the clock (service `softarm/rig`,

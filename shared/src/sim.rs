@@ -6,28 +6,31 @@
 //! rig's equivalent of waiting at the start pose before a run. Time 0 of the records is the
 //! start of the trajectory.
 //!
-//! Order of one control tick k at `t_k = k / rate`:
-//! 1. the plant's true state at `t_k`;
-//! 2. the camera observes it (capturing a frame if an instant has come) and delivers every
-//!    frame whose delivery time is `<= t_k`; the estimator's filter takes each;
-//! 3. the tip estimate: the truth at `t_k` ("ideal") or the filter's state at its last frame
-//!    ("camera"), extrapolated to `t_k` by the controller;
-//! 4. the feedforward's setpoint for `t_k`;
-//! 5. the controller's command, held by the plant (through the actuator) until `t_{k+1}`.
+//! The stages are the pipeline's own nodes ([`crate::node`]), so the simulation runs their
+//! safety path too: the marker guard, the three watchdogs, pressure-io's clamp and safe
+//! pressures. [`run_traced`] gives the order of one tick; a lockstep run through the
+//! processes with the same seed publishes the same samples, flags included.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Camera;
+use std::collections::VecDeque;
+
 use crate::config::Params;
 use crate::control::ControlConfig;
-use crate::control::controller::{ControlMode, Controller, TipState};
-use crate::control::feedforward::{Feedforward, FeedforwardModel};
-use crate::estimate::Estimator;
+use crate::control::controller::TipState;
 use crate::model::arm::{ArmModel, Statics};
 use crate::model::statics::solve_equilibrium;
+use crate::msg::{
+    AppliedPressure, MarkerSample, PressureCommand, RigState, Setpoint, StateEstimate,
+};
+use crate::node::{
+    CameraNode, EstimatorNode, FeedforwardNode, NodeError, PressureIoNode, RigNode, SafePressure,
+    SimValves, SmcNode, convert, estimator, feedforward, pressure_io, smc,
+};
 use crate::plant::{Disturbance, Plant, PlantError, Surface};
-use crate::scenario::{ControllerMode, FeedforwardKind, Scenario};
+use crate::scenario::Scenario;
+use crate::time::{Clock, TickPlan};
 
 /// What the controller sees of the tip (MODEL.md section 8).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -136,8 +139,14 @@ pub enum SimError {
     #[error("the plant has no equilibrium under the start feedforward (residual {0})")]
     NoStart(f64),
     /// An unknown gain preset.
-    #[error("{0}")]
-    Preset(String),
+    #[error(transparent)]
+    Preset(crate::control::ControlError),
+    /// A node failed.
+    #[error(transparent)]
+    Node(NodeError),
+    /// The smc had no setpoint or estimate at a tick (a wiring error).
+    #[error("the smc had nothing to command at tick {0}")]
+    Stalled(u64),
 }
 
 impl Surface for crate::model::obstacle::Obstacle {
@@ -145,18 +154,6 @@ impl Surface for crate::model::obstacle::Obstacle {
         self.sphere_penetration(centre, radius)
             .map(|p| (p.depth, p.normal))
     }
-}
-
-fn arr3(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-fn arr6(v: &[f64]) -> [f64; 6] {
-    let mut a = [0.0; 6];
-    for (d, s) in a.iter_mut().zip(v) {
-        *d = *s;
-    }
-    a
 }
 
 /// Closed-loop hold at the start point before the trajectory starts, s.
@@ -210,80 +207,203 @@ pub fn start_plant(params: &Params, sc: &Scenario, p_start: &[f64]) -> Result<Pl
     Ok(plant)
 }
 
+/// The samples of an in-process run, by service, in the order they were published: what a
+/// recorder would have logged of a lockstep run through the processes.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// `softarm/rig`.
+    pub rig: Vec<RigState>,
+    /// `softarm/setpoint`.
+    pub setpoints: Vec<Setpoint>,
+    /// `softarm/marker` (camera sensing only).
+    pub markers: Vec<MarkerSample>,
+    /// `softarm/state` (camera sensing only).
+    pub states: Vec<StateEstimate>,
+    /// `softarm/command`.
+    pub commands: Vec<PressureCommand>,
+    /// `softarm/applied`.
+    pub applied: Vec<AppliedPressure>,
+}
+
+impl TickRecord {
+    /// The record of one tick at trajectory time `t_s` from its samples: the rig's truth, the
+    /// setpoint, the command and the tip estimate the controller used, extrapolated to the
+    /// tick (`estimate_m`). The in-process run and a recorder's log both build their ticks
+    /// here.
+    pub fn from_samples(
+        t_s: f64,
+        rig: &RigState,
+        sp: &Setpoint,
+        cmd: &PressureCommand,
+        estimate_m: [f64; 3],
+    ) -> Self {
+        TickRecord {
+            t_s,
+            desired_m: sp.x_d_m,
+            tip_m: rig.tip_position_m,
+            estimate_m,
+            command_pa: cmd.pressures_pa,
+            feedforward_pa: sp.p_ff_pa,
+            chamber_pa: rig.chamber_pa,
+            q_plant: rig.q.to_vec(),
+            saturated: cmd.flags & PressureCommand::FLAG_SATURATED != 0,
+            contact: sp.in_contact(),
+            contact_force_n: rig.contact_force_n,
+        }
+    }
+}
+
+/// The estimate of ideal sensing at tick `k`: the rig's true tip, valid at the tick.
+fn ideal_estimate(k: u64, r: &RigState) -> StateEstimate {
+    StateEstimate {
+        seq: k,
+        t_ns: r.t_ns,
+        t_state_ns: r.t_ns,
+        t_estimator_publish_ns: r.t_ns,
+        tip_position_m: r.tip_position_m,
+        tip_velocity_m_s: r.tip_velocity_m_s,
+        ..StateEstimate::default()
+    }
+}
+
+fn node_error(e: NodeError) -> SimError {
+    match e {
+        NodeError::Plant(p) => SimError::Plant(p),
+        NodeError::Control(p) => SimError::Preset(p),
+        other => SimError::Node(other),
+    }
+}
+
 /// Runs one scenario in process.
 pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
+    run_traced(spec, false).map(|(r, _)| r)
+}
+
+/// Runs one scenario in process through the pipeline's nodes ([`crate::node`]), wired
+/// through in-memory queues in simulated time, in the order of a lockstep run of the
+/// processes: per tick k the rig publishes its state at `t_k`; the feedforward keeps the
+/// setpoints of ticks up to `k + lead` computed; the camera observes and delivers this tick's
+/// frames (its transport delay and faults simulated); the estimator takes each (guard, filter,
+/// frame watchdog); the smc takes the estimate (state watchdog) and commands; pressure-io
+/// judges the command (command watchdog, clamp, safe pressures); the rig steps under what was
+/// written. The hops between stages take no simulated time, as in lockstep. With
+/// `keep_trace` every sample is kept ([`Trace`]).
+pub fn run_traced(spec: &RunSpec, keep_trace: bool) -> Result<(RunResult, Trace), SimError> {
     let params = spec.scenario.params(&spec.params);
     let sc = &spec.scenario;
-    let dt = 1.0 / spec.control.rate_hz;
-    let model_kind = match sc.controller.feedforward {
-        FeedforwardKind::Static => FeedforwardModel::Static,
-        FeedforwardKind::ContactAware => FeedforwardModel::ContactAware,
-    };
-    let mode = match sc.controller.mode {
-        ControllerMode::FeedforwardOnly => ControlMode::FeedforwardOnly,
-        ControllerMode::Smc => ControlMode::SlidingMode,
-    };
-    let mut ff = Feedforward::new(&params, sc.obstacles.clone(), model_kind);
-    let mut ctrl = Controller::from_config(&params, &spec.control, &spec.preset, mode)
-        .map_err(SimError::Preset)?;
-    let traj = sc.trajectory();
-    // Start: the plant at rest under the feedforward of the start point.
-    let sp0 = ff.setpoint(0.0, &traj.sample(0.0));
-    let mut plant = start_plant(&params, sc, sp0.p_ff_pa.as_slice())?;
-    let mut camera = Camera::new(&params.camera, spec.seed);
-    let mut estimator = Estimator::with_configuration(spec.control.tip_filter.clone(), &params);
-    let preroll = (PREROLL_S / dt).round() as usize;
-    let steps = preroll + (sc.duration_s / dt).round() as usize;
-    let mut ticks = Vec::with_capacity(steps + 1 - preroll);
-    let mut state = plant.state();
+    let plan = TickPlan::new(spec.control.rate_hz, sc.duration_s);
+    let clock = Clock::Lockstep(plan);
+    let sp0 = FeedforwardNode::start_of(&params, sc);
+    let mut rig = RigNode::new(
+        start_plant(&params, sc, sp0.p_ff_pa.as_slice())?,
+        plan.dt_s,
+        true,
+    );
     // Before the first frame the controller holds the start pose's true tip at rest.
-    let start_estimate = TipState {
+    let start = TipState {
         t_s: 0.0,
-        position_m: state.tip_m,
+        position_m: rig.state().tip_m,
         velocity_m_s: Vector3::zeros(),
     };
-    for k in 0..=steps {
-        // Plant, camera and estimator run on the time since the pre-roll began; the trajectory
-        // and the records on the time since the trajectory began.
-        let t = k as f64 * dt;
-        let t_run = (k as f64 - preroll as f64) * dt;
-        let estimate = match spec.sensing {
-            Sensing::Ideal => TipState {
-                t_s: t,
-                position_m: state.tip_m,
-                velocity_m_s: state.tip_velocity_m_s,
-            },
-            Sensing::Camera => {
-                camera.observe(t, state.tip_m, state.tip_velocity_m_s);
-                for frame in camera.deliver_all(t) {
-                    estimator.on_frame(t, frame.t_capture, frame.position, frame.velocity);
-                }
-                estimator.latest().unwrap_or(start_estimate)
+    let mut ff = FeedforwardNode::new(&params, sc, plan);
+    let mut camera = CameraNode::new(&params.camera, spec.seed, clock);
+    let mut estimator = EstimatorNode::new(
+        &params,
+        &spec.control,
+        start,
+        estimator::DEFAULT_FRAME_TIMEOUT,
+        clock,
+    );
+    let mut smc = SmcNode::new(
+        &params,
+        &spec.control,
+        &spec.preset,
+        sc.controller.mode,
+        plan,
+        smc::DEFAULT_STATE_TIMEOUT,
+        clock,
+    )
+    .map_err(node_error)?;
+    let mut pio = PressureIoNode::new(
+        SimValves,
+        params.arm.p_min_pa,
+        params.arm.p_max_pa,
+        SafePressure::Hold,
+        pressure_io::DEFAULT_COMMAND_TIMEOUT,
+    );
+    let mut trace = Trace::default();
+    let mut ticks = Vec::with_capacity((plan.last_tick + 1 - plan.preroll) as usize);
+    // Setpoints computed ahead, by tick, and the estimate of the tick.
+    let mut ahead: VecDeque<Setpoint> = VecDeque::new();
+    let mut state: Option<StateEstimate> = None;
+    for k in 0..=plan.last_tick {
+        let t_k = plan.t_ns(k);
+        let r = rig.sample(t_k).map_err(node_error)?;
+        let upto = (k + feedforward::DEFAULT_LEAD).min(plan.last_tick);
+        for sp in ff
+            .setpoints_until(upto, t_k, |j| plan.t_ns(j))
+            .map_err(node_error)?
+        {
+            smc.on_setpoint(&sp);
+            ahead.push_back(sp);
+            if keep_trace {
+                trace.setpoints.push(sp);
             }
-        };
-        let sp = ff.setpoint(t_run, &traj.sample(t_run));
-        let out = ctrl.tick(t, dt, &estimate, &sp);
-        if k >= preroll {
-            ticks.push(TickRecord {
-                t_s: t_run,
-                desired_m: arr3(&sp.position_m),
-                tip_m: arr3(&state.tip_m),
-                estimate_m: arr3(&out.tip_m),
-                command_pa: arr6(&out.pressures_pa),
-                feedforward_pa: arr6(sp.p_ff_pa.as_slice()),
-                chamber_pa: arr6(&state.chamber_pa),
-                q_plant: state.q.as_slice().to_vec(),
-                saturated: out.saturated,
-                contact: sp.contact.is_some(),
-                contact_force_n: arr3(&state.contact_force_n),
-            });
         }
-        if k < steps {
-            state = plant.step(&out.pressures_pa, dt)?;
+        match spec.sensing {
+            Sensing::Ideal => state = Some(ideal_estimate(k, &r)),
+            Sensing::Camera => {
+                for m in camera.on_rig_tick(&r) {
+                    if let Some(s) = estimator.on_marker(&m, m.t_ns) {
+                        state = Some(s);
+                        if keep_trace {
+                            trace.states.push(s);
+                        }
+                    }
+                    if keep_trace {
+                        trace.markers.push(m);
+                    }
+                }
+            }
+        }
+        if let Some(s) = &state {
+            smc.on_state(s, t_k);
+        }
+        let cmd = smc
+            .tick(t_k, 0)
+            .map_err(node_error)?
+            .ok_or(SimError::Stalled(k))?;
+        let (applied, _) = pio.on_tick_command(&cmd, cmd.t_tick_ns);
+        rig.on_applied(&applied);
+        while ahead.front().is_some_and(|sp| sp.t_setpoint_ns < t_k) {
+            ahead.pop_front();
+        }
+        if k >= plan.preroll
+            && let Some(sp) = ahead.front()
+        {
+            let estimate_m = state.as_ref().map_or([0.0; 3], |e| {
+                let tip = convert::tip_state(e, &clock).at(plan.t_s(k));
+                [tip.x, tip.y, tip.z]
+            });
+            ticks.push(TickRecord::from_samples(
+                plan.t_run_s(k),
+                &r,
+                sp,
+                &cmd,
+                estimate_m,
+            ));
+        }
+        if keep_trace {
+            trace.rig.push(r);
+            trace.commands.push(cmd);
+            trace.applied.push(applied);
+        }
+        if k < plan.last_tick {
+            rig.step().map_err(node_error)?;
         }
     }
     let metrics = metrics(&ticks, sc.settled_window_s());
-    Ok(RunResult { ticks, metrics })
+    Ok((RunResult { ticks, metrics }, trace))
 }
 
 fn window(ticks: &[TickRecord], from: f64, to: f64) -> WindowErrors {

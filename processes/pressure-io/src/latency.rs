@@ -10,6 +10,7 @@
 
 use hdrhistogram::Histogram;
 use softarm::msg::{LatencyStage, LatencySummary, Percentiles, PressureCommand};
+use softarm::pipeline::driver::CommandObserver;
 use softarm::services::{LatencyService, Sender};
 
 /// Largest latency a histogram holds, ns (10 s); larger values are recorded as this.
@@ -208,6 +209,16 @@ impl LatencyReport {
         LatencyStats::log(&s);
         self.out.send(s)?;
         Ok(())
+    }
+}
+
+impl CommandObserver for LatencyReport {
+    fn written(&mut self, c: &PressureCommand, now_ns: u64) {
+        self.stats.record(c, now_ns);
+    }
+
+    fn summary(&mut self, now_ns: u64) -> softarm::pipeline::Result<()> {
+        Ok(self.publish(now_ns)?)
     }
 }
 

@@ -1,6 +1,6 @@
 //! The `serial` backend: writes each applied pressure set to the valve microcontroller as a
 //! command frame (`softarm::rig::serial`, specified in README.md) and reads its replies with
-//! the measured pressures on a reader thread.
+//! the measured pressures on a reader thread: the [`Valves`] of the pressure-io node.
 //!
 //! Faults. When no valid reply has arrived for `reply_timeout_ms` (the device stopped
 //! answering, the cable is out, garbage only), the link is in fault: [`SerialBackend::write`]
@@ -24,6 +24,7 @@ use nix::fcntl::OFlag;
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use nix::sys::termios::{self, BaudRate, SetArg};
 use softarm::msg::CHAMBERS;
+use softarm::node::{ValveReport, Valves};
 use softarm::pipeline::monotonic_ns;
 use softarm::rig::config::SerialSettings;
 use softarm::rig::serial::{
@@ -46,17 +47,6 @@ struct LinkStatus {
     replies: u64,
     /// What the stream decoder skipped.
     decoder: DecoderCounts,
-}
-
-/// What one write reports back.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WriteReport {
-    /// The last measured pressures, Pa (zeros before the first reply).
-    pub measured_pa: [f64; CHAMBERS],
-    /// No valid reply for `reply_timeout_ms`.
-    pub device_fault: bool,
-    /// The device reports that its own fallback is active.
-    pub device_fallback: bool,
 }
 
 /// The link's counters, logged at exit.
@@ -249,7 +239,7 @@ impl SerialBackend {
         pressures_pa: &[f64; CHAMBERS],
         safe: bool,
         now_ns: u64,
-    ) -> WriteReport {
+    ) -> ValveReport {
         let mut hpa = [0u16; CHAMBERS];
         for (u, p) in hpa.iter_mut().zip(pressures_pa) {
             *u = proto::pa_to_units(*p);
@@ -272,7 +262,7 @@ impl SerialBackend {
         }
         self.unanswered_writes += 1;
         let s = self.status.lock().map(|s| *s).unwrap_or_default();
-        WriteReport {
+        ValveReport {
             measured_pa: s.measured_pa,
             device_fault: silent,
             device_fallback: s.status & STATUS_FALLBACK != 0,
@@ -282,6 +272,30 @@ impl SerialBackend {
     /// The link's counters.
     pub fn stats(&self) -> LinkStats {
         self.stats
+    }
+}
+
+impl Valves for SerialBackend {
+    fn write(&mut self, pressures_pa: &[f64; CHAMBERS], safe: bool, now_ns: u64) -> ValveReport {
+        SerialBackend::write(self, pressures_pa, safe, now_ns)
+    }
+
+    fn poll_fault(&mut self, now_ns: u64) -> bool {
+        SerialBackend::poll_fault(self, now_ns)
+    }
+
+    fn log_summary(&self) {
+        let s = self.stats();
+        tracing::info!(
+            sent = s.sent,
+            lost = s.lost,
+            replies = s.replies,
+            skipped_bytes = s.skipped_bytes,
+            bad_frames = s.bad_frames,
+            faults = s.faults,
+            device_bad_frames = s.device_bad_frames,
+            "serial link"
+        );
     }
 }
 

@@ -53,6 +53,15 @@ pub enum ControlMode {
     SlidingMode,
 }
 
+impl From<crate::scenario::ControllerMode> for ControlMode {
+    fn from(mode: crate::scenario::ControllerMode) -> Self {
+        match mode {
+            crate::scenario::ControllerMode::FeedforwardOnly => ControlMode::FeedforwardOnly,
+            crate::scenario::ControllerMode::Smc => ControlMode::SlidingMode,
+        }
+    }
+}
+
 /// The command of one tick.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlOutput {
@@ -114,7 +123,7 @@ impl Controller {
         control: &ControlConfig,
         preset: &str,
         mode: ControlMode,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, super::ControlError> {
         let gains = control.preset(preset)?.clone();
         if preset == PAPER_PRESET {
             return Ok(Self::new(params, gains, mode));

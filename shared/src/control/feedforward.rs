@@ -29,6 +29,15 @@ pub enum FeedforwardModel {
     ContactAware,
 }
 
+impl From<crate::scenario::FeedforwardKind> for FeedforwardModel {
+    fn from(kind: crate::scenario::FeedforwardKind) -> Self {
+        match kind {
+            crate::scenario::FeedforwardKind::Static => FeedforwardModel::Static,
+            crate::scenario::FeedforwardKind::ContactAware => FeedforwardModel::ContactAware,
+        }
+    }
+}
+
 /// The contact state of a setpoint.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactState {

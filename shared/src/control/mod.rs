@@ -91,14 +91,27 @@ impl ControlConfig {
     }
 
     /// The gains of preset `name`, or an error listing the known presets.
-    pub fn preset(&self, name: &str) -> Result<&SmcGains, String> {
-        self.presets.get(name).ok_or_else(|| {
-            format!(
-                "unknown preset `{name}`: known presets are {}",
-                self.presets.keys().cloned().collect::<Vec<_>>().join(", ")
-            )
-        })
+    pub fn preset(&self, name: &str) -> Result<&SmcGains, ControlError> {
+        self.presets
+            .get(name)
+            .ok_or_else(|| ControlError::UnknownPreset {
+                name: name.to_string(),
+                known: self.presets.keys().cloned().collect::<Vec<_>>().join(", "),
+            })
     }
+}
+
+/// Errors of choosing the controller's settings.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ControlError {
+    /// The controller settings have no preset of this name.
+    #[error("unknown preset `{name}`: known presets are {known}")]
+    UnknownPreset {
+        /// The name asked for.
+        name: String,
+        /// The presets there are, comma-separated.
+        known: String,
+    },
 }
 
 #[cfg(test)]
@@ -117,6 +130,7 @@ mod tests {
         assert!(
             c.preset("nope")
                 .expect_err("must be refused")
+                .to_string()
                 .contains("default, paper")
         );
     }

@@ -19,6 +19,8 @@ use std::str::FromStr;
 use nix::sched::{CpuSet, sched_setaffinity};
 use nix::unistd::Pid;
 
+use super::Stage;
+
 /// A set of CPU numbers, as given to `--cpus`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CpuList {
@@ -208,14 +210,20 @@ impl fmt::Display for CpuList {
     }
 }
 
-/// The stages of the critical path (frame -> command), kept together on one core by a
-/// [`CpuPlan`]: the camera process (any `camera*`), the estimator, the smc and pressure-io.
-pub const CRITICAL_STAGES: [&str; 4] = ["camera", "estimator", "smc", "pressure-io"];
+/// The launcher names of the stages of the critical path (frame -> command), kept together
+/// on one core by a [`CpuPlan`]: the camera process (any camera), the estimator, the smc and
+/// pressure-io ([`Stage::is_critical`]).
+pub const CRITICAL_STAGES: [&str; 4] = [
+    Stage::Camera(super::CameraSource::Sim).name(),
+    Stage::Estimator.name(),
+    Stage::Smc.name(),
+    Stage::PressureIo.name(),
+];
 
 /// Whether the stage `name` (a launcher stage name or a binary name such as `camera-sim`) is
 /// on the critical path.
 pub fn is_critical(name: &str) -> bool {
-    name.starts_with("camera") || CRITICAL_STAGES.contains(&name)
+    Stage::from_name(name).is_some_and(Stage::is_critical)
 }
 
 /// Where the launcher places the stages (`softarm-launch --cpus`).

@@ -4,17 +4,135 @@
 
 use std::path::{Path, PathBuf};
 
-/// The binaries of the simulated pipeline's stages in the order the launcher starts them:
-/// consumers before producers on the critical path, so that nothing is published before its
-/// reader is there.
+/// Where the camera's frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum CameraSource {
+    /// The simulated camera (`camera-sim`).
+    Sim,
+    /// Motion capture over UDP (`camera-udp`).
+    Udp,
+    /// Replay of a recorded run (`camera-replay`).
+    Replay,
+    /// A USB camera (`camera-v4l`).
+    V4l,
+}
+
+/// A stage of the pipeline: the binary that runs it, its name in the launcher, whether it is
+/// on the critical path (frame -> command) and when the launcher stops it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// The recorder (`recorder`).
+    Recorder,
+    /// The simulated rig (`rig-sim`).
+    RigSim,
+    /// Pressure I/O (`pressure-io`).
+    PressureIo,
+    /// The feedforward (`feedforward`).
+    Feedforward,
+    /// The sliding mode controller (`smc`).
+    Smc,
+    /// The estimator (`estimator`).
+    Estimator,
+    /// A camera (`camera-*`; the launcher calls it `camera`).
+    Camera(CameraSource),
+}
+
+impl Stage {
+    /// The simulated pipeline's stages in the order the launcher starts them: consumers before
+    /// producers on the critical path, so that nothing is published before its reader is
+    /// there.
+    pub const SIM: [Stage; 7] = [
+        Stage::Recorder,
+        Stage::RigSim,
+        Stage::PressureIo,
+        Stage::Feedforward,
+        Stage::Smc,
+        Stage::Estimator,
+        Stage::Camera(CameraSource::Sim),
+    ];
+
+    /// The order the launcher stops stages in: the control chain first, so that pressure-io
+    /// sees the commands stop and writes its safe pressures; then (after a pause)
+    /// pressure-io, rig-sim, and the recorder last, so that it records every last sample.
+    pub const STOP_ORDER: [Stage; 7] = [
+        Stage::Camera(CameraSource::Sim),
+        Stage::Estimator,
+        Stage::Smc,
+        Stage::Feedforward,
+        Stage::PressureIo,
+        Stage::RigSim,
+        Stage::Recorder,
+    ];
+
+    /// The binary's name.
+    pub const fn binary(self) -> &'static str {
+        match self {
+            Stage::Recorder => "recorder",
+            Stage::RigSim => "rig-sim",
+            Stage::PressureIo => "pressure-io",
+            Stage::Feedforward => "feedforward",
+            Stage::Smc => "smc",
+            Stage::Estimator => "estimator",
+            Stage::Camera(CameraSource::Sim) => "camera-sim",
+            Stage::Camera(CameraSource::Udp) => "camera-udp",
+            Stage::Camera(CameraSource::Replay) => "camera-replay",
+            Stage::Camera(CameraSource::V4l) => "camera-v4l",
+        }
+    }
+
+    /// The stage's name in the launcher (every camera is `camera`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::Camera(_) => "camera",
+            other => other.binary(),
+        }
+    }
+
+    /// Whether the stage is on the critical path (camera, estimator, smc, pressure-io).
+    pub const fn is_critical(self) -> bool {
+        matches!(
+            self,
+            Stage::Camera(_) | Stage::Estimator | Stage::Smc | Stage::PressureIo
+        )
+    }
+
+    /// Whether the launcher stops the stage before the pause (the control chain).
+    pub const fn stops_first(self) -> bool {
+        matches!(
+            self,
+            Stage::Camera(_) | Stage::Estimator | Stage::Smc | Stage::Feedforward
+        )
+    }
+
+    /// The stage of a launcher name or a binary name.
+    pub fn from_name(name: &str) -> Option<Stage> {
+        const ALL: [Stage; 10] = [
+            Stage::Recorder,
+            Stage::RigSim,
+            Stage::PressureIo,
+            Stage::Feedforward,
+            Stage::Smc,
+            Stage::Estimator,
+            Stage::Camera(CameraSource::Sim),
+            Stage::Camera(CameraSource::Udp),
+            Stage::Camera(CameraSource::Replay),
+            Stage::Camera(CameraSource::V4l),
+        ];
+        ALL.into_iter()
+            .find(|s| s.binary() == name || s.name() == name)
+    }
+}
+
+/// The binaries of the simulated pipeline's stages in the order the launcher starts them
+/// ([`Stage::SIM`]).
 pub const STAGES: [&str; 7] = [
-    "recorder",
-    "rig-sim",
-    "pressure-io",
-    "feedforward",
-    "smc",
-    "estimator",
-    "camera-sim",
+    Stage::SIM[0].binary(),
+    Stage::SIM[1].binary(),
+    Stage::SIM[2].binary(),
+    Stage::SIM[3].binary(),
+    Stage::SIM[4].binary(),
+    Stage::SIM[5].binary(),
+    Stage::SIM[6].binary(),
 ];
 
 /// Errors of finding the directory of the process binaries.
@@ -73,6 +191,35 @@ pub fn bin_dir_of(exe: &Path) -> Result<PathBuf, BinDirError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every stage is found by its launcher name and its binary; the critical path and the
+    /// stop order are those the launcher and the CPU placement rely on.
+    #[test]
+    fn stages_are_found_by_name_and_binary() {
+        for s in Stage::SIM {
+            assert_eq!(Stage::from_name(s.binary()), Some(s));
+        }
+        assert_eq!(
+            Stage::from_name("camera"),
+            Some(Stage::Camera(CameraSource::Sim))
+        );
+        assert_eq!(
+            Stage::from_name("camera-udp"),
+            Some(Stage::Camera(CameraSource::Udp))
+        );
+        assert_eq!(Stage::from_name("cam"), None);
+        let critical: Vec<_> = Stage::SIM.iter().filter(|s| s.is_critical()).collect();
+        assert_eq!(critical.len(), 4);
+        let first: Vec<_> = Stage::STOP_ORDER
+            .iter()
+            .take_while(|s| s.stops_first())
+            .collect();
+        assert_eq!(first.len(), 4, "the control chain stops first");
+        assert_eq!(Stage::STOP_ORDER.last(), Some(&Stage::Recorder));
+        for s in Stage::SIM {
+            assert!(Stage::STOP_ORDER.contains(&s), "{s:?} is stopped");
+        }
+    }
 
     #[test]
     fn binaries_are_beside_a_process_binary() {

@@ -22,11 +22,11 @@
 //!   processes run until SIGINT or SIGTERM.
 
 pub mod affinity;
+pub use crate::node::{convert, watchdog};
 pub mod bins;
-pub mod convert;
+pub mod driver;
 pub mod replay;
 pub mod timer;
-pub mod watchdog;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -38,19 +38,23 @@ use iceoryx2_bb_posix::clock::{ClockType, Time};
 use iceoryx2_bb_posix::signal::SignalHandler;
 use nalgebra::Vector3;
 
-pub use bins::{BinDirError, STAGES, bin_dir, bin_dir_of};
+pub use crate::time::{Clock, TickPlan};
+pub use bins::{BinDirError, CameraSource, STAGES, Stage, bin_dir, bin_dir_of};
 
 use crate::config::{ConfigError, Params};
 use crate::control::ControlConfig;
 use crate::control::controller::TipState;
-use crate::control::feedforward::{Feedforward, FeedforwardModel, Setpoint as StageSetpoint};
+use crate::node::{
+    CameraNode, EstimatorNode, FeedforwardNode, NodeError, PressureIoNode, RigNode, SafePressure,
+    SmcNode, Valves,
+};
 use crate::plant::Plant;
-use crate::scenario::{FeedforwardKind, SCENARIO_NAMES, Scenario, ScenarioError};
+use crate::scenario::{SCENARIO_NAMES, Scenario, ScenarioError};
 use crate::services::{
     AppliedService, Bus, BusError, CommandService, MarkerService, Receiver, RunConfig, ServiceSpec,
     SetpointService, StateService,
 };
-use crate::sim::{PREROLL_S, SimError};
+use crate::sim::SimError;
 
 /// Environment variable holding the `CLOCK_MONOTONIC` nanoseconds of a real-time run's time 0
 /// (set by the launcher, so that every process counts seconds from the same instant).
@@ -75,6 +79,9 @@ pub enum PipelineError {
     /// The simulation's start or the plant failed.
     #[error(transparent)]
     Sim(#[from] SimError),
+    /// A node failed.
+    #[error(transparent)]
+    Node(#[from] NodeError),
     /// A flag or a received sample is not usable.
     #[error("{0}")]
     Invalid(String),
@@ -140,101 +147,6 @@ pub struct CommonArgs {
     pub cpus: Option<affinity::CpuList>,
 }
 
-/// The ticks of a run: the control period, the pre-roll and the last tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickPlan {
-    /// Control rate, Hz.
-    pub rate_hz: f64,
-    /// Control period `1 / rate_hz`, s.
-    pub dt_s: f64,
-    /// Control period rounded to ns (the step of lockstep time stamps).
-    pub dt_ns: u64,
-    /// Ticks of the pre-roll (`round(PREROLL_S / dt)`); tick `preroll` is trajectory time 0.
-    pub preroll: u64,
-    /// The last tick of a lockstep run (`preroll + round(duration / dt)`).
-    pub last_tick: u64,
-}
-
-impl TickPlan {
-    /// The plan of a run at `rate_hz` lasting `duration_s` after the pre-roll; the same tick
-    /// counts as [`crate::sim::run`].
-    pub fn new(rate_hz: f64, duration_s: f64) -> Self {
-        let dt_s = 1.0 / rate_hz;
-        let preroll = (PREROLL_S / dt_s).round() as u64;
-        Self {
-            rate_hz,
-            dt_s,
-            dt_ns: ((1e9 / rate_hz).round() as u64).max(1),
-            preroll,
-            last_tick: preroll + (duration_s / dt_s).round() as u64,
-        }
-    }
-
-    /// Time of tick `k` since the pre-roll began, s: `k * dt`, computed as the simulation does.
-    pub fn t_s(&self, k: u64) -> f64 {
-        k as f64 * self.dt_s
-    }
-
-    /// Trajectory time of tick `k`, s (negative during the pre-roll), as the simulation does.
-    pub fn t_run_s(&self, k: u64) -> f64 {
-        (k as f64 - self.preroll as f64) * self.dt_s
-    }
-
-    /// Lockstep time stamp of tick `k`, ns.
-    pub fn t_ns(&self, k: u64) -> u64 {
-        k.saturating_mul(self.dt_ns)
-    }
-
-    /// The tick of a lockstep time stamp (the nearest tick).
-    pub fn tick_of_ns(&self, t_ns: u64) -> u64 {
-        (t_ns + self.dt_ns / 2) / self.dt_ns
-    }
-
-    /// The tick of a time in s since the pre-roll began (the nearest tick, 0 for negative).
-    pub fn tick_of_s(&self, t_s: f64) -> u64 {
-        (t_s * self.rate_hz).round().max(0.0) as u64
-    }
-}
-
-/// The clock of a run: how time stamps are made and turned into seconds.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Clock {
-    /// Simulated time on the ticks of the plan.
-    Lockstep(TickPlan),
-    /// `CLOCK_MONOTONIC`, seconds counted from `epoch_ns`.
-    Realtime {
-        /// `CLOCK_MONOTONIC` ns of time 0.
-        epoch_ns: u64,
-    },
-}
-
-impl Clock {
-    /// Whether this is a lockstep clock.
-    pub fn is_lockstep(&self) -> bool {
-        matches!(self, Clock::Lockstep(_))
-    }
-
-    /// A time stamp in s: in lockstep the time of its tick (exactly `k * dt`), in real time
-    /// the seconds since the epoch.
-    pub fn secs(&self, t_ns: u64) -> f64 {
-        match self {
-            Clock::Lockstep(plan) => plan.t_s(plan.tick_of_ns(t_ns)),
-            Clock::Realtime { epoch_ns } => (t_ns as i128 - *epoch_ns as i128) as f64 * 1e-9,
-        }
-    }
-
-    /// The time stamp of a time in s (the inverse of [`Clock::secs`]; in lockstep `t_s` must
-    /// be a tick time).
-    pub fn ns(&self, t_s: f64) -> u64 {
-        match self {
-            Clock::Lockstep(plan) => plan.t_ns(plan.tick_of_s(t_s)),
-            Clock::Realtime { epoch_ns } => {
-                (*epoch_ns as f64 + (t_s * 1e9).round()).max(0.0) as u64
-            }
-        }
-    }
-}
-
 /// `CLOCK_MONOTONIC` now, ns (0 if the clock cannot be read, which POSIX rules out).
 pub fn monotonic_ns() -> u64 {
     match Time::now_with_clock(ClockType::Monotonic) {
@@ -281,6 +193,38 @@ pub fn ready(name: &str) {
     // A closed stdout (launcher gone) is no reason to stop the stage.
     let _ = writeln!(out, "READY {name}");
     let _ = out.flush();
+}
+
+impl CommonArgs {
+    /// The flags that give a process these arguments (parsing them gives `self` back): the
+    /// scenario, the prefix, the clock, then each optional flag that is set, and the preset
+    /// and the CPUs when not the defaults. The launcher and `softarm bench` hand them to
+    /// every stage.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = vec!["--scenario".to_string(), self.scenario.clone()];
+        if let Some(p) = &self.prefix {
+            a.extend(["--prefix".into(), p.clone()]);
+        }
+        a.extend(["--clock".into(), self.clock.name().into()]);
+        if let Some(d) = self.duration {
+            a.extend(["--duration".into(), d.to_string()]);
+        }
+        if let Some(s) = self.seed {
+            a.extend(["--seed".into(), s.to_string()]);
+        }
+        for (flag, v) in [("--config", &self.config), ("--control", &self.control)] {
+            if let Some(p) = v {
+                a.extend([flag.into(), p.display().to_string()]);
+            }
+        }
+        if self.preset != "default" {
+            a.extend(["--preset".into(), self.preset.clone()]);
+        }
+        if let Some(c) = &self.cpus {
+            a.extend(["--cpus".into(), c.to_string()]);
+        }
+        a
+    }
 }
 
 /// Loads a scenario by compiled-in name or file path.
@@ -341,7 +285,7 @@ impl RunSetup {
         };
         control
             .preset(&args.preset)
-            .map_err(PipelineError::Invalid)?;
+            .map_err(|e| PipelineError::Invalid(e.to_string()))?;
         let mut scenario = load_scenario(&args.scenario)?;
         if let Some(d) = args.duration {
             if !(d.is_finite() && d >= 0.0) {
@@ -391,28 +335,10 @@ impl RunSetup {
         Ok(Bus::new(self.name, &self.run)?)
     }
 
-    /// A fresh feedforward stage of the scenario (model, obstacles), as the simulation builds
-    /// it.
-    pub fn feedforward(&self) -> Feedforward {
-        let kind = match self.scenario.controller.feedforward {
-            FeedforwardKind::Static => FeedforwardModel::Static,
-            FeedforwardKind::ContactAware => FeedforwardModel::ContactAware,
-        };
-        Feedforward::new(&self.params, self.scenario.obstacles.clone(), kind)
-    }
-
-    /// The start point's setpoint: the first call on a fresh feedforward, as in the
-    /// simulation (it also warm-starts `ff` the same way).
-    pub fn start_setpoint(&self, ff: &mut Feedforward) -> StageSetpoint {
-        let traj = self.scenario.trajectory();
-        ff.setpoint(0.0, &traj.sample(0.0))
-    }
-
     /// The plant at its start: at rest under the start point's feedforward
     /// ([`crate::sim::start_plant`]).
     pub fn start_plant(&self) -> Result<Plant> {
-        let mut ff = self.feedforward();
-        let sp0 = self.start_setpoint(&mut ff);
+        let sp0 = FeedforwardNode::start_of(&self.params, &self.scenario);
         Ok(crate::sim::start_plant(
             &self.params,
             &self.scenario,
@@ -429,6 +355,65 @@ impl RunSetup {
             position_m: state.tip_m,
             velocity_m_s: Vector3::zeros(),
         })
+    }
+
+    /// The rig node of the run: the plant at its start.
+    pub fn rig_node(&self) -> Result<RigNode> {
+        Ok(RigNode::new(
+            self.start_plant()?,
+            self.plan.dt_s,
+            self.clock.is_lockstep(),
+        ))
+    }
+
+    /// The camera node of the run.
+    pub fn camera_node(&self) -> CameraNode {
+        CameraNode::new(&self.params.camera, self.seed, self.clock)
+    }
+
+    /// The estimator node of the run, its frame watchdog tripping after `frame_timeout`.
+    pub fn estimator_node(&self, frame_timeout: Duration) -> Result<EstimatorNode> {
+        Ok(EstimatorNode::new(
+            &self.params,
+            &self.control,
+            self.start_estimate()?,
+            frame_timeout,
+            self.clock,
+        ))
+    }
+
+    /// The feedforward node of the run.
+    pub fn feedforward_node(&self) -> FeedforwardNode {
+        FeedforwardNode::new(&self.params, &self.scenario, self.plan)
+    }
+
+    /// The smc node of the run, its state watchdog tripping after `state_timeout`.
+    pub fn smc_node(&self, state_timeout: Duration) -> Result<SmcNode> {
+        Ok(SmcNode::new(
+            &self.params,
+            &self.control,
+            &self.preset,
+            self.scenario.controller.mode,
+            self.plan,
+            state_timeout,
+            self.clock,
+        )?)
+    }
+
+    /// The pressure-io node of the run over `valves`.
+    pub fn pressure_io_node<V: Valves>(
+        &self,
+        valves: V,
+        safe: SafePressure,
+        command_timeout: Duration,
+    ) -> PressureIoNode<V> {
+        PressureIoNode::new(
+            valves,
+            self.params.arm.p_min_pa,
+            self.params.arm.p_max_pa,
+            safe,
+            command_timeout,
+        )
     }
 
     /// The time stamp of "now": the tick time `k` in lockstep, `CLOCK_MONOTONIC` in real time.
@@ -661,4 +646,46 @@ pub fn attach_error(
     what: &'static str,
 ) -> impl FnOnce(iceoryx2::waitset::WaitSetAttachmentError) -> PipelineError {
     move |e| PipelineError::Invalid(format!("cannot attach {what} to the WaitSet: {e:?}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        common: CommonArgs,
+    }
+
+    /// `to_args` is the inverse of parsing: every flag survives the round trip.
+    #[test]
+    fn common_args_round_trip_through_their_flags() {
+        use clap::Parser;
+        let args = [
+            "x",
+            "--scenario",
+            "swing",
+            "--prefix",
+            "p_",
+            "--clock",
+            "lockstep",
+            "--duration",
+            "1.5",
+            "--seed",
+            "7",
+            "--config",
+            "a.toml",
+            "--control",
+            "c.toml",
+            "--preset",
+            "paper",
+            "--cpus",
+            "0-1",
+        ];
+        let parsed = Cli::parse_from(args).common;
+        let again = Cli::parse_from(std::iter::once("x".to_string()).chain(parsed.to_args()));
+        assert_eq!(format!("{:?}", again.common), format!("{parsed:?}"));
+        assert_eq!(parsed.to_args(), args[1..]);
+    }
 }

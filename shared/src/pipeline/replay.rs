@@ -74,28 +74,6 @@ fn plan_of(h: &PipelineHeader) -> Result<TickPlan> {
     Ok(plan)
 }
 
-fn record(
-    t_s: f64,
-    rig: &RigState,
-    sp: &Setpoint,
-    cmd: &PressureCommand,
-    estimate_m: [f64; 3],
-) -> TickRecord {
-    TickRecord {
-        t_s,
-        desired_m: sp.x_d_m,
-        tip_m: rig.tip_position_m,
-        estimate_m,
-        command_pa: cmd.pressures_pa,
-        feedforward_pa: sp.p_ff_pa,
-        chamber_pa: rig.chamber_pa,
-        q_plant: rig.q.to_vec(),
-        saturated: cmd.flags & PressureCommand::FLAG_SATURATED != 0,
-        contact: sp.in_contact(),
-        contact_force_n: rig.contact_force_n,
-    }
-}
-
 /// Rebuilds the ticks of a recorder's log.
 pub fn rebuild(log: &LogContents) -> Result<Rebuilt> {
     let h = log
@@ -135,7 +113,7 @@ fn rebuild_lockstep(h: &PipelineHeader, s: &Samples) -> Result<Rebuilt> {
                     let tip = convert::tip_state(e, &clock).at(plan.t_s(k));
                     [tip.x, tip.y, tip.z]
                 });
-                ticks.push(record(plan.t_run_s(k), r, p, c, estimate));
+                ticks.push(TickRecord::from_samples(plan.t_run_s(k), r, p, c, estimate));
             }
             _ => incomplete += 1,
         }
@@ -168,7 +146,7 @@ fn rebuild_realtime(h: &PipelineHeader, s: &Samples) -> Rebuilt {
             let tip = convert::tip_state(&states[i], &clock).at(clock.secs(c.t_tick_ns));
             [tip.x, tip.y, tip.z]
         });
-        ticks.push(record(t_run, r, p, c, estimate));
+        ticks.push(TickRecord::from_samples(t_run, r, p, c, estimate));
     }
     Rebuilt {
         ticks,

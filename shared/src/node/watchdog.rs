@@ -1,4 +1,4 @@
-//! Input watchdogs of the pipeline's consumers (real time only) and the checks of the samples
+//! Input watchdogs of the pipeline's consumers (in real time and in simulated time alike) and the checks of the samples
 //! a stage takes from shared memory before it computes with them.
 //!
 //! A [`Watchdog`] watches one input stream with a deadline: the process attaches the stream's

@@ -1,10 +1,10 @@
 //! Conversions between the stages' nalgebra types and the fixed-layout payloads of
-//! [`crate::msg`], at the edge of each process. Every conversion copies `f64` values
+//! [`crate::msg`], at the edge of each node. Every conversion copies `f64` values
 //! unchanged, so a value survives a trip through shared memory bit for bit.
 
 use nalgebra::{DVector, Vector3};
 
-use super::{Clock, PipelineError, Result};
+use super::{NodeError, Result};
 use crate::camera::Frame;
 use crate::control::controller::TipState;
 use crate::control::feedforward::{ContactState, Setpoint as StageSetpoint};
@@ -12,17 +12,17 @@ use crate::msg::{
     CHAMBERS, CONTROLLER_COORDS, MarkerSample, PLANT_COORDS, RigState, Setpoint, StateEstimate,
 };
 use crate::plant::PlantState;
+use crate::time::Clock;
 
 fn arr3(v: &Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
 fn fixed<const N: usize>(v: &[f64], what: &str) -> Result<[f64; N]> {
-    <[f64; N]>::try_from(v).map_err(|_| {
-        PipelineError::Invalid(format!(
-            "{what} has {} values, the payload holds {N}",
-            v.len()
-        ))
+    <[f64; N]>::try_from(v).map_err(|_| NodeError::Layout {
+        what: what.to_string(),
+        len: v.len(),
+        holds: N,
     })
 }
 
@@ -138,7 +138,7 @@ pub fn tip_state(s: &StateEstimate, clock: &Clock) -> TipState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pipeline::TickPlan;
+    use crate::time::TickPlan;
 
     /// Lockstep times survive the trip through ns stamps exactly: `k * dt` in, `k * dt` out.
     #[test]

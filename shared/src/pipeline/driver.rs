@@ -1,0 +1,477 @@
+//! The one driver of the pipeline's nodes ([`crate::node`]) over iceoryx2: it opens a stage's
+//! ports, prints the readiness line, and moves samples between the ports and the node, in
+//! lockstep or in real time. The node decides everything else (guard, watchdog, flags,
+//! sequence numbers, safe state); the driver passes it the time (the tick time in lockstep,
+//! `CLOCK_MONOTONIC` in real time), stamps the publish time of a real-time sample and enters
+//! the stage's tick span.
+//!
+//! Lockstep. `rig-sim` is the clock: it waits until every stage is connected
+//! ([`super::wait_for_pipeline`]), publishes `RigState(t_k)` and steps only when the applied
+//! pressures of tick k have come; every other stage waits on its inputs
+//! ([`super::wait_for`]), so a run is deterministic and the in-process simulation
+//! ([`crate::sim::run`]) publishes the same samples. A stage opens its subscribers before its
+//! publishers: the start barrier reads a publisher as "inputs connected".
+//!
+//! Real time. Every wait is on iceoryx2 events, never a busy poll:
+//! - rig-sim steps on a timerfd ([`super::timer::PeriodicTimer`]: the WaitSet's interval
+//!   rounds to whole ms) with the latest applied pressures;
+//! - camera-sim sleeps on the node until its next frame is due;
+//! - the estimator waits on a WaitSet with the frame deadline and, 1 ms after a wake-up, does
+//!   its deferred work ([`crate::node::estimator::QUIET`]);
+//! - the feedforward keeps `lead` ticks ahead of the wall clock, waking every `lead / 4` ticks;
+//! - the smc ticks on a timerfd at the control rate and at once on a new estimate, with the
+//!   state deadline;
+//! - pressure-io waits with the command deadline and a latency summary interval; it starts in
+//!   its safe state and leaves the actuators in it when it stops.
+
+use std::time::Duration;
+
+use super::timer::PeriodicTimer;
+use super::{
+    PipelineError, Result, RunSetup, attach_error, monotonic_ns, ready, run_waitset,
+    run_waitset_quiet, stop_requested, wait_for, wait_for_pipeline, waitset,
+};
+use crate::msg::PressureCommand;
+use crate::node::{
+    CameraNode, EstimatorNode, FeedforwardNode, PressureIoNode, RigNode, SmcNode, Valves, estimator,
+};
+use crate::services::{
+    AppliedService, Bus, CommandService, MarkerService, RigService, SetpointService, StateService,
+};
+
+/// What pressure-io reports besides the applied pressures: its latency statistics.
+pub trait CommandObserver {
+    /// Command `c` was written at `now_ns`.
+    fn written(&mut self, c: &PressureCommand, now_ns: u64);
+    /// Time for a summary at `now_ns` (periodic, and once at the end).
+    fn summary(&mut self, now_ns: u64) -> Result<()>;
+}
+
+/// An observer that records nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoObserver;
+
+impl CommandObserver for NoObserver {
+    fn written(&mut self, _: &PressureCommand, _: u64) {}
+    fn summary(&mut self, _: u64) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Runs a stage's node over the bus (see the module docs).
+#[derive(Clone, Copy)]
+pub struct Driver<'a> {
+    bus: &'a Bus,
+    setup: &'a RunSetup,
+}
+
+impl<'a> Driver<'a> {
+    /// The driver of the stage of `setup` on `bus`.
+    pub fn new(bus: &'a Bus, setup: &'a RunSetup) -> Self {
+        Self { bus, setup }
+    }
+
+    fn lockstep(&self) -> bool {
+        self.setup.clock.is_lockstep()
+    }
+
+    /// Runs the rig: the run's clock in lockstep, a periodic step in real time.
+    pub fn rig(&self, node: &mut RigNode) -> Result<()> {
+        let plan = self.setup.plan;
+        if self.lockstep() {
+            let applied = self.bus.open_receiver::<AppliedService>()?;
+            let rig = self.bus.open_sender::<RigService>()?;
+            ready(self.setup.name);
+            if !wait_for_pipeline(self.bus)? {
+                return Ok(());
+            }
+            tracing::info!(ticks = plan.last_tick + 1, "lockstep run started");
+            for k in 0..=plan.last_tick {
+                let t_k = plan.t_ns(k);
+                rig.send(node.sample(t_k)?)?;
+                let mut got = None;
+                let what = || format!("the applied pressure of tick {k}");
+                if !wait_for(&applied, &what, |a| {
+                    got = (a.t_ns == t_k).then_some(a);
+                    Ok(got.is_some())
+                })? {
+                    return Ok(());
+                }
+                if let Some(a) = got
+                    && k < plan.last_tick
+                {
+                    let _span = crate::tick_span!("rig-sim", seq = k).entered();
+                    node.on_applied(&a);
+                    node.step().map_err(|e| {
+                        PipelineError::Invalid(format!("plant step at tick {k}: {e}"))
+                    })?;
+                }
+            }
+            tracing::info!("lockstep run complete");
+            return Ok(());
+        }
+        // A periodic step with the latest applied pressures, read at the step: nothing wakes
+        // rig-sim but its timer.
+        let applied = self.bus.open_subscription::<AppliedService>()?;
+        let rig = self.bus.open_sender::<RigService>()?;
+        ready(self.setup.name);
+        let step_timer = PeriodicTimer::new(Duration::from_nanos(plan.dt_ns))?;
+        let waitset = waitset()?;
+        let timer = waitset
+            .attach_notification(&step_timer)
+            .map_err(attach_error("the step timer"))?;
+        let mut seq = 0u64;
+        run_waitset(&waitset, |id| {
+            if id.has_event_from(&timer) && step_timer.acknowledge()? {
+                if let Some(a) = applied.latest()? {
+                    node.on_applied(&a);
+                }
+                let _span = crate::tick_span!("rig-sim", seq).entered();
+                node.step()
+                    .map_err(|e| PipelineError::Invalid(format!("plant step: {e}")))?;
+                rig.send(node.sample(monotonic_ns())?)?;
+                seq += 1;
+            }
+            Ok(true)
+        })
+    }
+
+    /// Runs the camera: one tick's samples per rig state in lockstep; in real time it wakes
+    /// when the next frame is due.
+    pub fn camera(&self, node: &mut CameraNode) -> Result<()> {
+        let plan = self.setup.plan;
+        if self.lockstep() {
+            // The input before the output: rig-sim starts the run once softarm/marker has a
+            // publisher, which must mean that this process already subscribes to softarm/rig.
+            let rig = self.bus.open_receiver::<RigService>()?;
+            let marker = self.bus.open_sender::<MarkerService>()?;
+            ready(self.setup.name);
+            wait_for(&rig, &|| "the next rig state".into(), |r| {
+                let _span = crate::tick_span!("camera", rig_seq = r.seq).entered();
+                for m in node.on_rig_tick(&r) {
+                    marker.send(m)?;
+                }
+                Ok(plan.tick_of_ns(r.t_ns) >= plan.last_tick)
+            })?;
+        } else {
+            // A subscription without a listener: the rig's states are read when a frame is
+            // due.
+            let rig = self.bus.open_subscription::<RigService>()?;
+            let marker = self.bus.open_sender::<MarkerService>()?;
+            ready(self.setup.name);
+            loop {
+                while let Some(r) = rig.try_receive()? {
+                    node.on_rig(&r);
+                }
+                for m in node.on_deadline(monotonic_ns()) {
+                    let _span = crate::tick_span!("camera", frame_seq = m.frame_seq).entered();
+                    marker.send(m)?;
+                }
+                let wait = node.next_wait(monotonic_ns());
+                // Err on SIGINT/SIGTERM.
+                if self.bus.node().wait(wait).is_err() || stop_requested() {
+                    break;
+                }
+            }
+        }
+        let stats = node.stats();
+        tracing::info!(
+            captured = stats.captured,
+            dropped = stats.dropped,
+            published = node.published(),
+            "camera stopped"
+        );
+        Ok(())
+    }
+
+    /// Runs the estimator: one estimate per tick in lockstep; in real time one per marker and
+    /// per missed frame deadline while tripped, with the deferred work when quiet.
+    pub fn estimator(&self, node: &mut EstimatorNode) -> Result<()> {
+        let plan = self.setup.plan;
+        let markers = self.bus.open_receiver::<MarkerService>()?;
+        let state = self.bus.open_sender::<StateService>()?;
+        ready(self.setup.name);
+        if self.lockstep() {
+            wait_for(&markers, &|| "the next marker".into(), |m| {
+                let _span = crate::tick_span!("estimator", frame_seq = m.frame_seq).entered();
+                if let Some(s) = node.on_marker(&m, m.t_ns) {
+                    state.send(s)?;
+                }
+                Ok(m.completes_tick() && plan.tick_of_ns(m.t_ns) >= plan.last_tick)
+            })?;
+        } else {
+            let send = |mut s: crate::msg::StateEstimate| -> Result<()> {
+                s.t_ns = monotonic_ns();
+                s.t_estimator_publish_ns = s.t_ns;
+                state.send(s)?;
+                Ok(())
+            };
+            let waitset = waitset()?;
+            let guard = waitset
+                .attach_deadline(markers.listener(), node.timeout())
+                .map_err(attach_error("softarm/marker"))?;
+            run_waitset_quiet(&waitset, Some(estimator::QUIET), |id| {
+                let Some(id) = id else {
+                    node.on_quiet();
+                    return Ok(true);
+                };
+                if id.has_event_from(&guard) {
+                    markers.drain_notifications()?;
+                    while let Some(m) = markers.try_receive()? {
+                        let _span =
+                            crate::tick_span!("estimator", frame_seq = m.frame_seq).entered();
+                        if let Some(s) = node.on_marker(&m, monotonic_ns()) {
+                            send(s)?;
+                        }
+                    }
+                } else if id.has_missed_deadline(&guard) {
+                    let _span = crate::tick_span!("estimator", frame_seq = 0).entered();
+                    if let Some(s) = node.on_deadline(monotonic_ns()) {
+                        send(s)?;
+                    }
+                }
+                Ok(true)
+            })?;
+        }
+        node.log_summary();
+        Ok(())
+    }
+
+    /// Runs the feedforward `lead` ticks ahead: of the rig's clock in lockstep, of the wall
+    /// clock (ticks counted from the run's epoch) in real time.
+    pub fn feedforward(&self, node: &mut FeedforwardNode, lead: u64) -> Result<()> {
+        let plan = self.setup.plan;
+        let rig = self.bus.open_receiver::<RigService>()?;
+        let out = self.bus.open_sender::<SetpointService>()?;
+        ready(self.setup.name);
+        let start = self.setup.run_start_ns;
+        if !self.lockstep() {
+            // Ticks already past when this process starts are of no use to anyone.
+            node.skip_to(monotonic_ns().saturating_sub(start) / plan.dt_ns);
+        }
+        let mut publish = |upto: u64, t_ns: u64, tick_ns: &dyn Fn(u64) -> u64| -> Result<()> {
+            let _span =
+                crate::tick_span!("feedforward", from_tick = node.next_tick(), upto).entered();
+            for sp in node.setpoints_until(upto, t_ns, tick_ns)? {
+                out.send(sp)?;
+            }
+            Ok(())
+        };
+        if self.lockstep() {
+            let mut done = false;
+            wait_for(&rig, &|| "the next rig state (the clock)".into(), |r| {
+                let now = plan.tick_of_ns(r.t_ns);
+                let upto = (now + lead).min(plan.last_tick);
+                publish(upto, r.t_ns, &|k| plan.t_ns(k))?;
+                done = upto >= plan.last_tick;
+                Ok(done)
+            })?;
+            return Ok(());
+        }
+        // Tick k is at run_start + k dt; keep `lead` ticks ahead of the wall clock.
+        let tick_ns = move |k: u64| start + plan.t_ns(k);
+        let period = Duration::from_nanos(plan.dt_ns * (lead / 4).max(1));
+        loop {
+            let now = monotonic_ns();
+            let current = now.saturating_sub(start) / plan.dt_ns;
+            publish(current + lead, now, &tick_ns)?;
+            if !super::sleep(self.bus, period) {
+                return Ok(());
+            }
+        }
+    }
+
+    /// Runs the smc: in lockstep one command per tick once it holds the tick's setpoint and
+    /// estimate; in real time on its timer and at once on a new estimate.
+    pub fn smc(&self, node: &mut SmcNode) -> Result<()> {
+        let plan = self.setup.plan;
+        let states = self.bus.open_receiver::<StateService>()?;
+        let setpoints = self.bus.open_receiver::<SetpointService>()?;
+        let out = self.bus.open_sender::<CommandService>()?;
+        ready(self.setup.name);
+        if self.lockstep() {
+            for k in 0..=plan.last_tick {
+                let t_k = plan.t_ns(k);
+                let what = || format!("the setpoint of tick {k}");
+                if !node.has_setpoint_for(t_k)
+                    && !wait_for(&setpoints, &what, |sp| {
+                        node.on_setpoint(&sp);
+                        Ok(sp.t_setpoint_ns == t_k)
+                    })?
+                {
+                    return Ok(());
+                }
+                let mut estimate = None;
+                let what = || format!("the estimate of tick {k}");
+                if !wait_for(&states, &what, |s| {
+                    estimate = (s.t_ns == t_k).then_some(s);
+                    Ok(estimate.is_some())
+                })? {
+                    return Ok(());
+                }
+                if let Some(est) = estimate {
+                    node.on_state(&est, t_k);
+                }
+                let _span =
+                    crate::tick_span!("smc", frame_seq = node.frame_seq(), timer = false).entered();
+                let c = node.tick(t_k, 0)?.ok_or_else(|| {
+                    PipelineError::Invalid(format!("the smc has nothing to command at tick {k}"))
+                })?;
+                out.send(c)?;
+            }
+            node.log_summary();
+            return Ok(());
+        }
+        let waitset = waitset()?;
+        // A timerfd, not the WaitSet's millisecond-resolution interval (pipeline::timer).
+        let control_timer = PeriodicTimer::new(Duration::from_nanos(plan.dt_ns))?;
+        let timer = waitset
+            .attach_notification(&control_timer)
+            .map_err(attach_error("the control timer"))?;
+        let state_guard = waitset
+            .attach_deadline(states.listener(), node.timeout())
+            .map_err(attach_error("softarm/state"))?;
+        let sp_guard = waitset
+            .attach_notification(setpoints.listener())
+            .map_err(attach_error("softarm/setpoint"))?;
+        run_waitset(&waitset, |id| {
+            let timer_fired = id.has_event_from(&timer) && control_timer.acknowledge()?;
+            let mut fire = timer_fired;
+            // A timer tick keeps its flag when it also takes a new estimate (pressure-io
+            // measures the period on the timer's ticks; a frame tick alone is not one).
+            let flags = if timer_fired {
+                PressureCommand::FLAG_TIMER_TICK
+            } else {
+                0
+            };
+            if id.has_event_from(&sp_guard) {
+                setpoints.drain_notifications()?;
+                while let Some(sp) = setpoints.try_receive()? {
+                    node.on_setpoint(&sp);
+                }
+            }
+            if id.has_event_from(&state_guard) {
+                states.drain_notifications()?;
+            } else if id.has_missed_deadline(&state_guard) {
+                node.on_deadline(monotonic_ns());
+            }
+            // A new estimate is taken at every wake-up, also the timer's: when both fired at
+            // once the WaitSet calls back once per attachment, and the estimate must not wait
+            // behind a timer tick computed from the old one. The later state callback then
+            // finds nothing.
+            if let Some(s) = states.latest()? {
+                node.on_state(&s, monotonic_ns());
+                fire = true;
+            }
+            if !fire {
+                return Ok(true);
+            }
+            let _span = crate::tick_span!("smc", frame_seq = node.frame_seq(), timer = timer_fired)
+                .entered();
+            if let Some(mut c) = node.tick(monotonic_ns(), flags)? {
+                if c.flags & PressureCommand::FLAG_SAFE == 0 {
+                    c.t_ns = monotonic_ns();
+                    c.t_smc_publish_ns = c.t_ns;
+                }
+                out.send(c)?;
+            }
+            Ok(true)
+        })?;
+        node.log_summary();
+        Ok(())
+    }
+
+    /// Runs pressure-io: one applied sample per command in lockstep (a summary every `every`
+    /// of simulated time); in real time with the command deadline, starting in the safe
+    /// state. It leaves the actuators safe when stopped by a signal, an error or the end of a
+    /// real-time run, and gives `observer` a last summary.
+    pub fn pressure_io<V: Valves>(
+        &self,
+        node: &mut PressureIoNode<V>,
+        observer: &mut dyn CommandObserver,
+        every: Duration,
+    ) -> Result<()> {
+        let plan = self.setup.plan;
+        let commands = self.bus.open_receiver::<CommandService>()?;
+        let out = self.bus.open_sender::<AppliedService>()?;
+        ready(self.setup.name);
+        let result = if self.lockstep() {
+            let every_ticks = ((every.as_secs_f64() * plan.rate_hz).round() as u64).max(1);
+            wait_for(&commands, &|| "the next command".into(), |c| {
+                let _span = crate::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
+                let (a, written) = node.on_tick_command(&c, c.t_tick_ns);
+                out.send(a)?;
+                if written {
+                    observer.written(&c, c.t_tick_ns);
+                }
+                let k = plan.tick_of_ns(c.t_tick_ns);
+                if k % every_ticks == every_ticks - 1 {
+                    observer.summary(c.t_tick_ns)?;
+                }
+                Ok(k >= plan.last_tick)
+            })
+            .map(|_| ())
+        } else {
+            self.pressure_io_realtime(node, observer, every, &commands, &out)
+        };
+        // A completed lockstep run ends on its last command.
+        if (!self.lockstep() || stop_requested() || result.is_err())
+            && let Some(a) = node.go_safe(self.setup.stamp(plan.last_tick))
+        {
+            out.send(a)?;
+        }
+        // The final summary, for the launcher's table.
+        if let Err(e) = observer.summary(self.setup.stamp(plan.last_tick)) {
+            tracing::warn!(error = %e, "cannot publish the final latency summary");
+        }
+        node.log_summary();
+        result
+    }
+
+    fn pressure_io_realtime<V: Valves>(
+        &self,
+        node: &mut PressureIoNode<V>,
+        observer: &mut dyn CommandObserver,
+        every: Duration,
+        commands: &crate::services::Receiver<CommandService>,
+        out: &crate::services::Sender<AppliedService>,
+    ) -> Result<()> {
+        let waitset = waitset()?;
+        let guard = waitset
+            .attach_deadline(commands.listener(), node.timeout())
+            .map_err(attach_error("softarm/command"))?;
+        // Start (and restart after a crash) in the safe state: a fixed safe pressure is
+        // written at once; `hold` writes nothing until a command arrives (the valves hold
+        // what they have).
+        if let Some(a) = node.start(monotonic_ns()) {
+            out.send(a)?;
+        }
+        let summary_timer = waitset
+            .attach_interval(every)
+            .map_err(attach_error("the latency summary timer"))?;
+        run_waitset(&waitset, |id| {
+            if id.has_event_from(&guard) {
+                commands.drain_notifications()?;
+                while let Some(c) = commands.try_receive()? {
+                    let _span = crate::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
+                    let now = monotonic_ns();
+                    let (a, written) = node.on_command(&c, now);
+                    if let Some(a) = a {
+                        out.send(a)?;
+                    }
+                    if written {
+                        observer.written(&c, now);
+                    }
+                }
+            } else if id.has_missed_deadline(&guard)
+                && let Some(a) = node.on_deadline(monotonic_ns())
+            {
+                out.send(a)?;
+            }
+            if id.has_event_from(&summary_timer) {
+                observer.summary(monotonic_ns())?;
+            }
+            Ok(true)
+        })
+    }
+}
