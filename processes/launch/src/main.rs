@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Parser;
 use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
-use softarm::pipeline::{self, EPOCH_ENV};
+use softarm::pipeline::{self, CameraSource, EPOCH_ENV, Stage};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
 
@@ -223,37 +223,23 @@ fn run() -> anyhow::Result<bool> {
         .log
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("softarm-{prefix}log")));
-    let mut common = vec![
-        "--scenario".to_string(),
-        cli.scenario.clone(),
-        "--prefix".into(),
-        prefix.clone(),
-        "--clock".into(),
-        if cli.lockstep { "lockstep" } else { "realtime" }.into(),
-    ];
-    if let Some(d) = cli.duration {
-        common.extend(["--duration".into(), d.to_string()]);
-    }
-    if let Some(s) = cli.seed {
-        common.extend(["--seed".into(), s.to_string()]);
-    }
-    for (flag, v) in [("--config", &cli.config), ("--control", &cli.control)] {
-        if let Some(p) = v {
-            common.extend([flag.into(), p.display().to_string()]);
-        }
-    }
-    // The run's duration, to stop a real-time run.
+    // The flags every stage gets, and the run's duration (to stop a real-time run).
     let setup_args = pipeline::CommonArgs {
         config: cli.config.clone(),
         control: cli.control.clone(),
         scenario: cli.scenario.clone(),
         duration: cli.duration,
         prefix: Some(prefix.clone()),
-        clock: pipeline::ClockMode::Realtime,
+        clock: if cli.lockstep {
+            pipeline::ClockMode::Lockstep
+        } else {
+            pipeline::ClockMode::Realtime
+        },
         seed: cli.seed,
         preset: "default".into(),
         cpus: None,
     };
+    let common = setup_args.to_args();
     let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
     let run_s = PREROLL_S + setup.scenario.duration_s;
     let epoch_ns = pipeline::monotonic_ns();
@@ -401,13 +387,13 @@ fn run() -> anyhow::Result<bool> {
     // Stop (restart.rs): the control chain first, so pressure-io sees its commands stop and
     // goes to safe pressures (its deadline is 10 ms) while the recorder still records; then
     // pressure-io, rig-sim, and the recorder last.
-    for name in restart::STOP_FIRST {
+    for name in restart::stop_first() {
         if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
             stop(s);
         }
     }
     std::thread::sleep(Duration::from_millis(150));
-    for name in restart::STOP_LAST {
+    for name in restart::stop_last() {
         if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
             stop(s);
         }
@@ -475,15 +461,17 @@ fn run() -> anyhow::Result<bool> {
         None => eprintln!("softarm-launch: pressure-io published no latency summary"),
     }
     if let (Some(file), Some(dir)) = (&cli.trace, &span_dir) {
+        // The critical path first, in the frame's order of travel, then the others.
         let order = [
-            "camera-sim",
-            "estimator",
-            "smc",
-            "pressure-io",
-            "rig-sim",
-            "feedforward",
-            "recorder",
-        ];
+            Stage::Camera(CameraSource::Sim),
+            Stage::Estimator,
+            Stage::Smc,
+            Stage::PressureIo,
+            Stage::RigSim,
+            Stage::Feedforward,
+            Stage::Recorder,
+        ]
+        .map(Stage::binary);
         match trace::merge(dir, file, epoch_ns, &order) {
             Ok(m) => {
                 println!(

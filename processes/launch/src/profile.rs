@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use softarm::pipeline::affinity::CpuPlan;
+use softarm::pipeline::{CameraSource, Stage};
 use softarm::rig::config::RigSettings;
 
 /// What runs simulated.
@@ -50,10 +51,14 @@ pub struct StagePlan {
 /// The executable of a camera name: `sim`, `udp`, `replay`, `v4l` are the project's camera
 /// processes in `bin_dir`; anything else is a path.
 pub fn camera_program(camera: &str, bin_dir: &Path) -> PathBuf {
-    match camera {
-        "sim" | "udp" | "replay" | "v4l" => bin_dir.join(format!("camera-{camera}")),
-        path => PathBuf::from(path),
-    }
+    let source = match camera {
+        "sim" => CameraSource::Sim,
+        "udp" => CameraSource::Udp,
+        "replay" => CameraSource::Replay,
+        "v4l" => CameraSource::V4l,
+        path => return PathBuf::from(path),
+    };
+    bin_dir.join(Stage::Camera(source).binary())
 }
 
 /// The stages of a run in start order. `common` holds the flags every stage gets; `camera` is
@@ -105,37 +110,42 @@ pub fn stages(
         a.extend(extra.iter().cloned());
         a
     };
-    let stage = |name, program: PathBuf, args| StagePlan {
-        name,
+    let stage = |s: Stage, program: PathBuf, args| StagePlan {
+        name: s.name(),
         program,
         args,
-        restartable: crate::restart::restartable(name, lockstep),
+        restartable: crate::restart::restartable(s.name(), lockstep),
     };
+    let program = |s: Stage| bin_dir.join(s.binary());
     let mut out = vec![stage(
-        "recorder",
-        bin_dir.join("recorder"),
+        Stage::Recorder,
+        program(Stage::Recorder),
         with(&["--log".into(), log.display().to_string()]),
     )];
     match profile {
         Profile::Sim => {
-            out.push(stage("rig-sim", bin_dir.join("rig-sim"), with(&[])));
-            out.push(stage("pressure-io", bin_dir.join("pressure-io"), with(&[])));
+            out.push(stage(Stage::RigSim, program(Stage::RigSim), with(&[])));
+            out.push(stage(
+                Stage::PressureIo,
+                program(Stage::PressureIo),
+                with(&[]),
+            ));
         }
         Profile::Rig => {
             let mut extra = vec!["--backend".to_string(), "serial".into()];
             extra.extend(rig_config.iter().cloned());
             out.push(stage(
-                "pressure-io",
-                bin_dir.join("pressure-io"),
+                Stage::PressureIo,
+                program(Stage::PressureIo),
                 with(&extra),
             ));
         }
     }
-    out.push(stage("feedforward", bin_dir.join("feedforward"), with(&[])));
-    out.push(stage("smc", bin_dir.join("smc"), with(&[])));
-    out.push(stage("estimator", bin_dir.join("estimator"), with(&[])));
+    for s in [Stage::Feedforward, Stage::Smc, Stage::Estimator] {
+        out.push(stage(s, program(s), with(&[])));
+    }
     out.push(stage(
-        "camera",
+        Stage::Camera(CameraSource::Sim),
         camera_program(&camera, bin_dir),
         camera_args,
     ));

@@ -10,14 +10,26 @@
 //! sees the commands stop and writes its safe pressures; then pressure-io, then rig-sim, and
 //! the recorder last, so that it records the safe pressures and every last sample.
 
+use softarm::pipeline::Stage;
+
 /// How often a stage is restarted at most.
 pub const MAX_RESTARTS: u32 = 3;
 
-/// The stages stopped first, in order.
-pub const STOP_FIRST: [&str; 4] = ["camera", "estimator", "smc", "feedforward"];
+/// The stages stopped first, in order (`Stage::stops_first`).
+pub fn stop_first() -> impl Iterator<Item = &'static str> {
+    Stage::STOP_ORDER
+        .into_iter()
+        .filter(|s| s.stops_first())
+        .map(Stage::name)
+}
 
 /// The stages stopped after a pause, in order (the recorder last).
-pub const STOP_LAST: [&str; 3] = ["pressure-io", "rig-sim", "recorder"];
+pub fn stop_last() -> impl Iterator<Item = &'static str> {
+    Stage::STOP_ORDER
+        .into_iter()
+        .filter(|s| !s.stops_first())
+        .map(Stage::name)
+}
 
 /// Whether stage `name` is restarted when it exits early.
 pub fn restartable(_name: &str, lockstep: bool) -> bool {
@@ -27,7 +39,7 @@ pub fn restartable(_name: &str, lockstep: bool) -> bool {
 /// The arguments of a restart of stage `name` first started with `args`.
 pub fn restart_args(name: &str, args: &[String]) -> Vec<String> {
     let mut a = args.to_vec();
-    if name == "recorder" && !a.iter().any(|x| x == "--append") {
+    if name == Stage::Recorder.name() && !a.iter().any(|x| x == "--append") {
         a.push("--append".into());
     }
     a
@@ -53,8 +65,12 @@ mod tests {
 
     #[test]
     fn the_recorder_stops_last_and_pressure_io_after_the_control_chain() {
-        assert_eq!(STOP_LAST.last(), Some(&"recorder"));
-        assert_eq!(STOP_LAST.first(), Some(&"pressure-io"));
+        assert_eq!(stop_last().last(), Some("recorder"));
+        assert_eq!(stop_last().next(), Some("pressure-io"));
+        assert_eq!(
+            stop_first().collect::<Vec<_>>(),
+            ["camera", "estimator", "smc", "feedforward"]
+        );
         assert!(restartable("pressure-io", false));
         assert!(!restartable("camera", true));
     }
