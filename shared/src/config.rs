@@ -227,10 +227,101 @@ impl ArmParams {
     }
 }
 
-/// The simulated plant (MODEL.md section 6): discretisation, damping, integration step.
+/// Which simulated plant runs (shared/docs/model.md, "The plants").
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantModel {
+    /// The piecewise-constant-curvature arm of MODEL.md section 6 (the controller's model
+    /// family).
+    #[default]
+    Pcc,
+    /// The discrete Cosserat rod (Simo-Reissner: stretch, shear, bending, torsion).
+    Cosserat,
+}
+
+impl PlantModel {
+    /// The name used in files, on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlantModel::Pcc => "pcc",
+            PlantModel::Cosserat => "cosserat",
+        }
+    }
+}
+
+/// The Cosserat-rod plant (`[plant.cosserat]`; shared/docs/model.md, "The Cosserat plant").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CosseratParams {
+    /// Number N of rod elements over the arm's natural length (40); a multiple of the PCC
+    /// plant's segment count, so that each segment's equivalent coordinates cover whole
+    /// elements.
+    pub elements: usize,
+    /// Fixed step of the velocity-Verlet scheme, s (2.5e-4; the explicit limit of the shear
+    /// mode is about 3e-4 s at 40 elements).
+    pub dt_s: f64,
+    /// Shear stiffness over axial stiffness, `k GA / (3 E A_s)` (10; at least 10).
+    pub shear_to_axial: f64,
+    /// Mass-proportional damping rate alpha of the node velocities and element angular
+    /// velocities, 1/s: zeta ~ alpha / (2 omega).
+    pub damping_mass_rate_per_s: f64,
+    /// Bending-rate damping time beta_b: the couple `beta_b (E I / l_v) Delta omega` on the
+    /// bending components of the relative angular velocity of neighbouring elements, s.
+    pub damping_bending_time_s: f64,
+    /// Torsion-rate damping time beta_t, as beta_b for the twist component with G J, s.
+    pub damping_torsion_time_s: f64,
+    /// Stretch-rate damping time beta_a: the dashpot `beta_a (3 E A_s / l_e)` along each
+    /// element's edge, s.
+    pub damping_axial_time_s: f64,
+}
+
+impl CosseratParams {
+    fn validate(&self, path: &Path, segments: usize) -> Result<()> {
+        let v = Validator::new(path, "plant.cosserat");
+        v.count("elements", self.elements, 4, 400)?;
+        v.require(
+            "elements",
+            segments > 0 && self.elements % segments == 0,
+            self.elements,
+            &format!(
+                "a multiple of the PCC plant's {segments} segments (sections x segments_per_section)"
+            ),
+        )?;
+        v.within("dt_s", self.dt_s, 1e-6, 1e-3)?;
+        v.within("shear_to_axial", self.shear_to_axial, 10.0, 1000.0)?;
+        v.within(
+            "damping_mass_rate_per_s",
+            self.damping_mass_rate_per_s,
+            0.0,
+            100.0,
+        )?;
+        v.within(
+            "damping_bending_time_s",
+            self.damping_bending_time_s,
+            0.0,
+            1.0,
+        )?;
+        v.within(
+            "damping_torsion_time_s",
+            self.damping_torsion_time_s,
+            0.0,
+            1.0,
+        )?;
+        v.within("damping_axial_time_s", self.damping_axial_time_s, 0.0, 1.0)?;
+        Ok(())
+    }
+}
+
+/// The simulated plant (MODEL.md section 6): which model, its discretisation, damping,
+/// integration step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantParams {
+    /// Which plant runs: "pcc" (default) or "cosserat". `--plant` overrides it.
+    #[serde(default)]
+    pub model: PlantModel,
     /// Model segments per physical section; they share the section's three chambers (2).
     pub segments_per_section: usize,
     /// Point masses per model segment, at arc fractions (k - 1/2)/count (4).
@@ -243,10 +334,12 @@ pub struct PlantParams {
     pub damping_mass_rate_per_s: f64,
     /// Stiffness-proportional part beta of the joint damping, s: zeta ~ beta omega / 2.
     pub damping_stiffness_time_s: f64,
+    /// The Cosserat rod's settings (used when `model = "cosserat"`).
+    pub cosserat: CosseratParams,
 }
 
 impl PlantParams {
-    fn validate(&self, path: &Path) -> Result<()> {
+    fn validate(&self, path: &Path, sections: usize) -> Result<()> {
         let v = Validator::new(path, "plant");
         v.count("segments_per_section", self.segments_per_section, 1, 8)?;
         v.count(
@@ -268,6 +361,8 @@ impl PlantParams {
             0.0,
             0.1,
         )?;
+        self.cosserat
+            .validate(path, self.segments_per_section * sections)?;
         Ok(())
     }
 }
@@ -387,6 +482,11 @@ pub struct Params {
     pub camera: CameraParams,
     /// The static feedforward solver.
     pub feedforward: FeedforwardParams,
+    /// The plant's own parameters when they differ from these (`--plant-config`: a real arm
+    /// never matches its model). Read only by the plant's constructor
+    /// ([`crate::plant::start`]); never by the controller, estimator or feedforward.
+    #[serde(skip)]
+    pub plant_config: Option<Box<Params>>,
 }
 
 /// The project's default parameter file, compiled in so that tests and the CLI agree with
@@ -415,10 +515,33 @@ impl Params {
         }
     }
 
+    /// The parameters the plant runs on: the `--plant-config` file's if one was given
+    /// ([`Params::with_plant`]), else these.
+    pub fn plant_params(&self) -> &Params {
+        self.plant_config.as_deref().unwrap_or(self)
+    }
+
+    /// These parameters with the plant's own: `plant_config` (a parameter file of the same
+    /// keys, for the plant only) and `model` (`--plant`, overriding the plant file's
+    /// `[plant] model`). The controller keeps reading `self`.
+    pub fn with_plant(mut self, plant_config: Option<Params>, model: Option<PlantModel>) -> Self {
+        if let Some(mut p) = plant_config {
+            p.plant_config = None;
+            self.plant_config = Some(Box::new(p));
+        }
+        if let Some(m) = model {
+            match self.plant_config.as_deref_mut() {
+                Some(p) => p.plant.model = m,
+                None => self.plant.model = m,
+            }
+        }
+        self
+    }
+
     /// Validates every table.
     pub fn validate(&self, path: &Path) -> Result<()> {
         self.arm.validate(path)?;
-        self.plant.validate(path)?;
+        self.plant.validate(path, self.arm.sections)?;
         self.contact.validate(path)?;
         self.actuator.validate(path)?;
         self.camera.validate(path)?;
@@ -487,6 +610,49 @@ mod tests {
         assert!(e.to_string().contains("arm.elastic_modulus_pa"), "{e}");
         let e = with_replaced("dt_s = ", "dt_s = 1.0 #").expect_err("the file must be refused");
         assert!(e.to_string().contains("plant.dt_s"), "{e}");
+    }
+
+    /// `[plant] model` and `[plant.cosserat]`: a bad model name or rod setting is refused with
+    /// its key and range; a file without `model` runs the PCC plant.
+    #[test]
+    fn plant_model_and_rod_settings_are_validated() {
+        assert_eq!(Params::default_arm().plant.model, PlantModel::Pcc);
+        let e = with_replaced("model = \"pcc\"", "model = \"rod\"")
+            .expect_err("the file must be refused");
+        assert!(e.to_string().contains("t.toml") && e.to_string().contains("rod"), "{e}");
+        let p = with_replaced("model = \"pcc\"", "model = \"cosserat\"").expect("valid");
+        assert_eq!(p.plant.model, PlantModel::Cosserat);
+        let p = with_replaced("model = \"pcc\"\n", "").expect("valid");
+        assert_eq!(p.plant.model, PlantModel::Pcc);
+        let e = with_replaced("elements = 40", "elements = 42").expect_err("refused");
+        assert!(
+            e.to_string().contains("plant.cosserat.elements") && e.to_string().contains("multiple"),
+            "{e}"
+        );
+        let e = with_replaced("shear_to_axial = 10.0", "shear_to_axial = 2.0").expect_err("refused");
+        assert!(e.to_string().contains("plant.cosserat.shear_to_axial"), "{e}");
+        let e = with_replaced("dt_s = 2.5e-4", "dt_s = 0.01").expect_err("refused");
+        assert!(e.to_string().contains("plant.cosserat.dt_s"), "{e}");
+        let e = with_replaced("[plant.cosserat]\n", "[plant.cosserat]\nnodes = 3\n")
+            .expect_err("refused");
+        assert!(e.to_string().contains("nodes"), "{e}");
+    }
+
+    /// `--plant-config` and `--plant`: the plant's parameters come from its own file and model
+    /// while the controller's stay those of `--config`.
+    #[test]
+    fn plant_parameters_can_differ_from_the_controllers() {
+        let base = Params::default_arm();
+        assert_eq!(base.plant_params(), &base);
+        let mut other = Params::default_arm();
+        other.arm.elastic_modulus_pa = 0.7e6;
+        let p = base.clone().with_plant(Some(other.clone()), Some(PlantModel::Cosserat));
+        assert_eq!(p.arm, base.arm, "the controller keeps --config");
+        assert_eq!(p.plant.model, PlantModel::Pcc);
+        assert_eq!(p.plant_params().arm.elastic_modulus_pa, 0.7e6);
+        assert_eq!(p.plant_params().plant.model, PlantModel::Cosserat);
+        let p = base.clone().with_plant(None, Some(PlantModel::Cosserat));
+        assert_eq!(p.plant_params().plant.model, PlantModel::Cosserat);
     }
 
     #[test]

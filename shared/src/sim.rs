@@ -24,8 +24,6 @@ use crate::control::ControlConfig;
 use crate::control::controller::{ControlMode, Controller, TipState};
 use crate::control::feedforward::{Feedforward, FeedforwardModel};
 use crate::estimate::Estimator;
-use crate::model::arm::{ArmModel, Statics};
-use crate::model::statics::solve_equilibrium;
 use crate::plant::{Disturbance, Plant, PlantError, Surface};
 use crate::scenario::{ControllerMode, FeedforwardKind, Scenario};
 
@@ -181,21 +179,18 @@ pub struct RunSpec {
 
 /// The plant of a run at its start: at rest in the equilibrium under the start point's
 /// feedforward `p_start`, with the scenario's obstacles and disturbance (its times shifted by
-/// the pre-roll). The `rig-sim` process starts from the same.
-pub fn start_plant(params: &Params, sc: &Scenario, p_start: &[f64]) -> Result<Plant, SimError> {
-    let plant_model = ArmModel::plant(&params.arm, &params.plant);
-    let mut st = Statics::new(plant_model.clone());
-    let eq = solve_equilibrium(
-        &mut st,
-        p_start,
-        &plant_model.straight(params.arm.work_length_m),
-        1e-9,
-        200,
-    );
-    if !eq.converged {
-        return Err(SimError::NoStart(eq.residual));
-    }
-    let mut plant = Plant::new(params, eq.q, p_start);
+/// the pre-roll). The plant runs on its own parameters ([`Params::plant_params`], with the
+/// scenario's overrides) and is of the kind they name ([`crate::plant::start`]). The `rig-sim`
+/// process starts from the same.
+pub fn start_plant(
+    params: &Params,
+    sc: &Scenario,
+    p_start: &[f64],
+) -> Result<Box<dyn Plant>, SimError> {
+    let mut plant = match crate::plant::start(&sc.params(params.plant_params()), p_start) {
+        Err(PlantError::NoEquilibrium { residual }) => return Err(SimError::NoStart(residual)),
+        other => other?,
+    };
     for ob in &sc.obstacles {
         plant.add_obstacle(Box::new(ob.clone()));
     }

@@ -1,4 +1,4 @@
-//! The simulated plant (MODEL.md section 6): the n = 4 point-mass arm with joint damping,
+//! The piecewise-constant-curvature plant (MODEL.md section 6): the n = 4 point-mass arm with joint damping,
 //! penalty contact with obstacles, a point disturbance, and the pressure actuator, integrated
 //! with a documented fixed-step scheme. A plain struct: command and dt in, state out; no IO.
 //!
@@ -16,70 +16,11 @@ use crate::model::arm::ArmModel;
 use crate::model::dynamics::{Dynamics, PointForce};
 use crate::model::kinematics::{BackbonePoint, COORDS_PER_SEGMENT};
 
-/// A rigid obstacle surface that the arm's backbone spheres can touch.
-pub trait Surface: std::fmt::Debug + Send {
-    /// Penetration of the sphere (`centre`, `radius`): `Some((depth, outward unit normal))` if
-    /// the sphere overlaps the obstacle, depth > 0 in m.
-    fn sphere_contact(&self, centre: &Vector3<f64>, radius: f64) -> Option<(f64, Vector3<f64>)>;
-}
-
-/// A time-windowed point force at the arc-length midpoint (paper Fig. 8).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Disturbance {
-    /// Force in the base frame, N.
-    pub force_n: Vector3<f64>,
-    /// Switch-on time, s.
-    pub start_s: f64,
-    /// Switch-off time, s (infinite: stays on).
-    pub end_s: f64,
-    /// Arc-length fraction of the whole backbone where it acts (0.5: midpoint).
-    pub arc_fraction: f64,
-}
-
-/// The plant's observable state.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlantState {
-    /// Simulated time, s.
-    pub t_s: f64,
-    /// Configuration q (3 per segment: l, ux, uy).
-    pub q: DVector<f64>,
-    /// Velocity q'.
-    pub qd: DVector<f64>,
-    /// Tip position, m.
-    pub tip_m: Vector3<f64>,
-    /// Tip velocity, m/s.
-    pub tip_velocity_m_s: Vector3<f64>,
-    /// Actual chamber pressures, Pa.
-    pub chamber_pa: Vec<f64>,
-    /// Sum of the contact forces on the arm, N.
-    pub contact_force_n: Vector3<f64>,
-    /// Deepest penetration of a backbone sphere into an obstacle, m (0 without contact).
-    pub max_penetration_m: f64,
-}
-
-/// Errors of the plant.
-#[derive(Debug, thiserror::Error)]
-pub enum PlantError {
-    /// The mass matrix lost positive definiteness or the state became non-finite: the
-    /// integration diverged (step too large for the stiffness, or a degenerate shape).
-    #[error("plant integration diverged at t = {t_s} s")]
-    Diverged {
-        /// Time of the failure, s.
-        t_s: f64,
-    },
-    /// A command of the wrong length.
-    #[error("expected {expected} chamber pressures, got {got}")]
-    CommandLength {
-        /// Chambers of the plant.
-        expected: usize,
-        /// Length given.
-        got: usize,
-    },
-}
+use super::{Disturbance, PlantError, PlantState, Surface};
 
 /// The simulated arm.
 #[derive(Debug)]
-pub struct Plant {
+pub struct PccPlant {
     dynamics: Dynamics,
     contact: ContactParams,
     obstacles: Vec<Box<dyn Surface>>,
@@ -94,7 +35,7 @@ pub struct Plant {
     chamber_pa: Vec<f64>,
     /// The pressure actuator between command and chambers.
     actuator: Option<Actuator>,
-    /// Last command given to [`Plant::step`], Pa.
+    /// Last command given to [`PccPlant::step`], Pa.
     commanded_pa: Vec<f64>,
     contact_points: usize,
     last_contact_force: Vector3<f64>,
@@ -149,7 +90,7 @@ fn rk4_stage(
     }
 }
 
-impl Plant {
+impl PccPlant {
     /// The plant of `params` at rest in configuration `q0` with chamber pressures `p0`.
     pub fn new(params: &Params, q0: DVector<f64>, p0: &[f64]) -> Self {
         let model = ArmModel::plant(&params.arm, &params.plant);
@@ -339,7 +280,7 @@ impl Plant {
         result
     }
 
-    /// [`Plant::rk4`] on the buffers `w`; on success the new state is swapped in from `w`.
+    /// [`PccPlant::rk4`] on the buffers `w`; on success the new state is swapped in from `w`.
     fn rk4_with(&mut self, h: f64, w: &mut Rk4Work) -> Result<(), PlantError> {
         w.resize(self.q.len());
         let Rk4Work {
@@ -454,6 +395,50 @@ impl Plant {
             contact_force_n: total,
             max_penetration_m: deepest,
         }
+    }
+}
+
+impl super::Plant for PccPlant {
+    fn model_kind(&self) -> crate::config::PlantModel {
+        crate::config::PlantModel::Pcc
+    }
+
+    fn add_obstacle(&mut self, obstacle: Box<dyn Surface>) {
+        PccPlant::add_obstacle(self, obstacle);
+    }
+
+    fn set_disturbance(&mut self, disturbance: Option<Disturbance>) {
+        PccPlant::set_disturbance(self, disturbance);
+    }
+
+    fn step(&mut self, command_pa: &[f64], dt: f64) -> Result<PlantState, PlantError> {
+        PccPlant::step(self, command_pa, dt)
+    }
+
+    fn step_with_pressures(&mut self, chamber_pa: &[f64], dt: f64) -> Result<(), PlantError> {
+        PccPlant::step_with_pressures(self, chamber_pa, dt)
+    }
+
+    fn state(&mut self) -> PlantState {
+        PccPlant::state(self)
+    }
+
+    fn commanded_pa(&self) -> &[f64] {
+        PccPlant::commanded_pa(self)
+    }
+
+    fn time_s(&self) -> f64 {
+        PccPlant::time_s(self)
+    }
+
+    /// `1/2 q'^T M q' + U_e + U_g - sum_ij p_ij A_d l_ij` (the last term: the chamber pressures'
+    /// potential at the pressures now acting).
+    fn energy(&mut self) -> f64 {
+        let mut f = DVector::zeros(self.q.len());
+        self.dynamics.model.add_pressure_force(&self.chamber_pa, &mut f);
+        // The pressure force A p is constant in q (MODEL.md section 3): its potential is -f.q.
+        let q = self.q.clone();
+        PccPlant::energy(self) - f.dot(&q)
     }
 }
 
@@ -614,7 +599,7 @@ mod tests {
             q0[3 * i + 1] = 0.3;
             q0[3 * i + 2] = -0.1;
         }
-        let mut plant = Plant::new(&params, q0, &[0.0; 6]);
+        let mut plant = PccPlant::new(&params, q0, &[0.0; 6]);
         plant.set_damping(DVector::zeros(n));
         plant.set_step(1e-4);
         let e0 = plant.energy();
@@ -649,7 +634,7 @@ mod tests {
         let model = ArmModel::plant(&params.arm, &params.plant);
         let mut q0 = model.straight(0.46);
         q0[1] = 0.2; // released slightly bent
-        let mut plant = Plant::new(&params, q0.clone(), &[0.0; 6]);
+        let mut plant = PccPlant::new(&params, q0.clone(), &[0.0; 6]);
         for _ in 0..30 {
             plant.step_with_pressures(&[0.0; 6], 1.0).expect("stable");
         }
@@ -675,7 +660,7 @@ mod tests {
         let (q, p0) = start_equilibrium(&params);
         let beta = params.arm.beta_rad();
         for chamber in 0..3 {
-            let mut plant = Plant::new(&params, q.clone(), &p0);
+            let mut plant = PccPlant::new(&params, q.clone(), &p0);
             let mut p = p0.clone();
             p[chamber] += 1.5e5;
             p[3 + chamber] += 1.5e5;
@@ -702,7 +687,7 @@ mod tests {
     fn step_passes_commands_through_the_actuator() {
         let params = Params::default_arm();
         let (q, p0) = start_equilibrium(&params);
-        let mut plant = Plant::new(&params, q, &p0);
+        let mut plant = PccPlant::new(&params, q, &p0);
         let mut cmd = p0.clone();
         cmd[0] += 1e5;
         let lag = params.actuator.lag_s;
@@ -730,7 +715,7 @@ mod tests {
             0.121, 0.31, -0.12, 0.118, 0.22, 0.17, 0.124, -0.15, 0.26, 0.119, 0.28, -0.09,
         ]);
         let p = [2.0e5, 1.0e5, 1.5e5, 1.0e5, 3.0e5, 0.5e5];
-        let mut plant = Plant::new(&params, q0, &p);
+        let mut plant = PccPlant::new(&params, q0, &p);
         if contact {
             plant.add_obstacle(Box::new(Ball {
                 centre: Vector3::new(0.15, 0.05, 0.40),
@@ -831,8 +816,8 @@ mod tests {
         p[1] += 2.0e5;
         p[3] += 0.5e5;
         p[4] += 1.0e5;
-        let mut free = Plant::new(&params, q.clone(), &p0);
-        let mut blocked = Plant::new(&params, q.clone(), &p0);
+        let mut free = PccPlant::new(&params, q.clone(), &p0);
+        let mut blocked = PccPlant::new(&params, q.clone(), &p0);
         blocked.add_obstacle(Box::new(Ball {
             centre: Vector3::new(0.12, 0.0, 0.45),
             radius: 0.04,
