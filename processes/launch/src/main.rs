@@ -76,6 +76,13 @@ struct Cli {
     /// Controller settings file handed to every process.
     #[arg(long, value_name = "FILE")]
     control: Option<PathBuf>,
+    /// The plant's own parameter file (the keys of --config), handed to every process (rig-sim
+    /// runs its plant on it; the controller keeps --config).
+    #[arg(long, value_name = "FILE")]
+    plant_config: Option<PathBuf>,
+    /// The plant model ("pcc" or "cosserat"), overriding `[plant] model`; handed on.
+    #[arg(long, value_enum, value_name = "MODEL")]
+    plant: Option<softarm::config::PlantModel>,
     /// Directory of the process binaries (default: the launcher's own directory).
     #[arg(long, value_name = "DIR")]
     bin_dir: Option<PathBuf>,
@@ -237,7 +244,14 @@ fn run() -> anyhow::Result<bool> {
     if let Some(s) = cli.seed {
         common.extend(["--seed".into(), s.to_string()]);
     }
-    for (flag, v) in [("--config", &cli.config), ("--control", &cli.control)] {
+    if let Some(m) = cli.plant {
+        common.extend(["--plant".into(), m.name().into()]);
+    }
+    for (flag, v) in [
+        ("--config", &cli.config),
+        ("--control", &cli.control),
+        ("--plant-config", &cli.plant_config),
+    ] {
         if let Some(p) = v {
             common.extend([flag.into(), p.display().to_string()]);
         }
@@ -246,6 +260,8 @@ fn run() -> anyhow::Result<bool> {
     let setup_args = pipeline::CommonArgs {
         config: cli.config.clone(),
         control: cli.control.clone(),
+        plant_config: cli.plant_config.clone(),
+        plant: cli.plant,
         scenario: cli.scenario.clone(),
         duration: cli.duration,
         prefix: Some(prefix.clone()),

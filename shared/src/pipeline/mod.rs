@@ -115,6 +115,13 @@ pub struct CommonArgs {
     /// launch/control.toml, compiled in.
     #[arg(long, value_name = "FILE")]
     pub control: Option<PathBuf>,
+    /// The plant's own parameter file (the keys of --config): the plant runs on it while the
+    /// controller keeps --config (a real arm never matches its model). Read by rig-sim only.
+    #[arg(long, value_name = "FILE")]
+    pub plant_config: Option<PathBuf>,
+    /// The plant model, overriding `[plant] model` of the plant's parameters.
+    #[arg(long, value_enum, value_name = "MODEL")]
+    pub plant: Option<crate::config::PlantModel>,
     /// Scenario: a compiled-in name (reach-ff, reach, reach-disturbed, circle, track, swing,
     /// collide, collide-aware) or the path of a scenario TOML file.
     #[arg(long, value_name = "NAME|FILE", default_value = "reach")]
@@ -335,6 +342,8 @@ impl RunSetup {
             Some(p) => Params::load(p)?,
             None => Params::default_arm(),
         };
+        let plant_config = args.plant_config.as_deref().map(Params::load).transpose()?;
+        let base = base.with_plant(plant_config, args.plant);
         let control = match &args.control {
             Some(p) => ControlConfig::load(p)?,
             None => ControlConfig::default_control(),
@@ -410,7 +419,7 @@ impl RunSetup {
 
     /// The plant at its start: at rest under the start point's feedforward
     /// ([`crate::sim::start_plant`]).
-    pub fn start_plant(&self) -> Result<Plant> {
+    pub fn start_plant(&self) -> Result<Box<dyn Plant>> {
         let mut ff = self.feedforward();
         let sp0 = self.start_setpoint(&mut ff);
         Ok(crate::sim::start_plant(
