@@ -21,7 +21,7 @@ use softarm::model::kinematics::{BackbonePoint, Kinematics};
 use softarm::model::statics::nearest_equilibrium;
 use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
 use softarm::pipeline::affinity::CpuPlan;
-use softarm::plant::Plant;
+use softarm::plant::PccPlant;
 use tracing_subscriber::Layer as _;
 
 /// Arguments of `softarm bench`.
@@ -178,7 +178,7 @@ fn scaling(params: &Params, n: usize, samples: usize) -> anyhow::Result<Scaling>
     let mut pst = Statics::new(pm.clone());
     let p0 = vec![1.5e5; pm.chambers()];
     let near = nearest_equilibrium(&mut pst, &start, &p0, &pm.straight(0.56), 60);
-    let mut plant = Plant::with_model(pm, &pp, near.q.clone(), near.pressures_pa.as_slice());
+    let mut plant = PccPlant::with_model(pm, &pp, near.q.clone(), near.pressures_pa.as_slice());
     let p = near.pressures_pa.as_slice().to_vec();
     let mut failed = false;
     let step = measure("plant", samples, 20, || {
@@ -297,6 +297,42 @@ struct Report {
     scaling: Vec<Scaling>,
     plant_realtime_factor: f64,
     plant_step_s: f64,
+    /// Simulated s per wall s of the Cosserat plant (`[plant.cosserat]`, 40 elements by
+    /// default) stepped in 1 ms chunks through the actuator, as rig-sim steps it; one core.
+    cosserat_realtime_factor: f64,
+    /// The Cosserat plant's integration step, s.
+    cosserat_step_s: f64,
+}
+
+/// The Cosserat plant at the start pose stepped in 1 ms chunks under a bending command (as
+/// rig-sim steps it): its figure, and (real-time factor, integration step).
+fn cosserat_figure(
+    params: &Params,
+    figures: &mut Vec<Figure>,
+    samples: usize,
+) -> anyhow::Result<(f64, f64)> {
+    let mut rod_params = params.plant_params().clone();
+    rod_params.plant.model = softarm::config::PlantModel::Cosserat;
+    let mut rod = softarm::plant::start(&rod_params, &[1.5e5; 6])
+        .context("starting the Cosserat plant for the benchmark")?;
+    let cmd = [1.5e5, 2.5e5, 1.5e5, 1.5e5, 2.5e5, 1.5e5];
+    let mut failed = false;
+    let c = &rod_params.plant.cosserat;
+    let name = format!(
+        "Cosserat plant, 1 ms chunk (N = {}, dt = {} s, through the actuator)",
+        c.elements, c.dt_s
+    );
+    let fig = measure(&name, samples.min(200), 10, || {
+        if rod.step(black_box(&cmd), 1e-3).is_err() {
+            failed = true;
+        }
+    });
+    if failed {
+        anyhow::bail!("the Cosserat plant diverged during the benchmark");
+    }
+    let rtf = 1e3 / fig.median_us;
+    figures.push(fig);
+    Ok((rtf, c.dt_s))
 }
 
 /// How many latency samples each figure is over.
@@ -500,7 +536,7 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     );
     let mut p = near.pressures_pa.as_slice().to_vec();
     p[1] += 1e5;
-    let mut plant = Plant::new(params, near.q.clone(), near.pressures_pa.as_slice());
+    let mut plant = PccPlant::new(params, near.q.clone(), near.pressures_pa.as_slice());
     let dt = params.plant.dt_s;
     let mut failed = false;
     let step = measure("plant step (n = 4, 16 mass points)", samples, 50, || {
@@ -513,6 +549,7 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     }
     let rtf = dt * 1e6 / step.median_us;
     figures.push(step);
+    let (cosserat_rtf, cosserat_step) = cosserat_figure(params, &mut figures, samples)?;
 
     let mut scale = Vec::new();
     for n in [2, 4, 8, 16] {
@@ -570,6 +607,8 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         scaling: scale,
         plant_realtime_factor: rtf,
         plant_step_s: dt,
+        cosserat_realtime_factor: cosserat_rtf,
+        cosserat_step_s: cosserat_step,
     };
     print_report(&report, dt, rtf);
     if let Some(path) = &args.json {
@@ -662,6 +701,10 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
     println!(
         "\nplant real-time factor at dt = {} s: {:.1}x (one core)",
         dt, rtf
+    );
+    println!(
+        "Cosserat plant real-time factor (1 ms chunks, dt = {} s): {:.1}x (one core)",
+        report.cosserat_step_s, report.cosserat_realtime_factor
     );
     println!("\n| segments n | SMC tick (us) | warm f_xg (us) | plant step (us) |");
     println!("|---:|---:|---:|---:|");

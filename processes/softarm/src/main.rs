@@ -27,6 +27,14 @@ struct Cli {
     /// project's launch/arm.toml, compiled in.
     #[arg(long, global = true, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// The plant's own parameter file (the keys of --config): `plant` and `simulate` run the
+    /// plant on it while the controller keeps --config (a real arm never matches its model).
+    #[arg(long, global = true, value_name = "FILE")]
+    plant_config: Option<PathBuf>,
+    /// The plant model, overriding `[plant] model` of the plant's parameters: "pcc" (the
+    /// controller's model family) or "cosserat" (an independent Cosserat rod).
+    #[arg(long, global = true, value_enum, value_name = "MODEL")]
+    plant: Option<softarm::config::PlantModel>,
     #[command(subcommand)]
     command: Command,
 }
@@ -67,9 +75,19 @@ fn load_params(path: Option<&PathBuf>) -> anyhow::Result<Params> {
     }
 }
 
+/// The parameters of `--config` with the plant's own of `--plant-config` and `--plant`.
+fn load_all_params(cli: &Cli) -> anyhow::Result<Params> {
+    let plant_config = cli
+        .plant_config
+        .as_ref()
+        .map(|p| load_params(Some(p)))
+        .transpose()?;
+    Ok(load_params(cli.config.as_ref())?.with_plant(plant_config, cli.plant))
+}
+
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let result = load_params(cli.config.as_ref()).and_then(|params| match cli.command {
+    let result = load_all_params(&cli).and_then(|params| match cli.command {
         Command::Plant(args) => plant_cmd::run(&params, &args),
         Command::Bench(args) => bench::run(&params, &args),
         Command::BenchHop(args) => bench_chain::hop(&args),

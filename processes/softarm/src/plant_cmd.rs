@@ -1,5 +1,5 @@
-//! `softarm plant`: the plant from rest under constant chamber pressure commands (through the
-//! actuator model: lag, rate limit, hysteresis).
+//! `softarm plant`: the plant (PCC or Cosserat, `--plant`) from rest under constant chamber
+//! pressure commands (through the actuator model: lag, rate limit, hysteresis).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -8,9 +8,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use serde::Serialize;
 use softarm::config::Params;
-use softarm::model::arm::{ArmModel, Statics};
-use softarm::model::statics::solve_equilibrium;
-use softarm::plant::Plant;
+use softarm::plant;
 
 /// Arguments of `softarm plant`.
 #[derive(Debug, Args)]
@@ -72,24 +70,9 @@ pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
             );
         }
     }
-    // Rest: the hanging equilibrium at zero pressure.
-    let model = ArmModel::plant(&params.arm, &params.plant);
-    let mut st = Statics::new(model.clone());
-    let zero = vec![params.arm.p_min_pa; model.chambers()];
-    let rest = solve_equilibrium(
-        &mut st,
-        &zero,
-        &model.straight(model.natural_length_m.iter().sum()),
-        1e-9,
-        200,
-    );
-    if !rest.converged {
-        bail!(
-            "no hanging rest pose found for these parameters (residual {})",
-            rest.residual
-        );
-    }
-    let mut plant = Plant::new(params, rest.q, &zero);
+    // Rest: the hanging equilibrium at zero pressure, of the plant `[plant] model` names.
+    let zero = vec![params.arm.p_min_pa; params.arm.chambers()];
+    let mut plant = plant::start(params, &zero).context("finding the hanging rest pose")?;
     let mut csv = match &args.csv {
         Some(path) => {
             let f = std::fs::File::create(path)

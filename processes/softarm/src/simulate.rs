@@ -251,19 +251,45 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         if args.log.is_some() {
             bail!("--log records one run: use it with --scenario, not --all");
         }
+        // A run that fails (the plant diverged) gets its row with the reason; the table goes
+        // on, and the command fails at the end.
+        let mut failed = Vec::new();
         for s in [Sensing::Ideal, Sensing::Camera] {
             for name in SCENARIO_NAMES {
-                let (j, _) = run_one(
+                match run_one(
                     params,
                     &control,
                     Scenario::load_named(name)?,
                     s,
                     &args.preset,
                     args.seed,
-                )?;
-                print_row(&j);
-                runs.push(j);
+                ) {
+                    Ok((j, _)) => {
+                        print_row(&j);
+                        runs.push(j);
+                    }
+                    Err(e) => {
+                        println!(
+                            "| {name} | {} | {} | failed: {e:#} |",
+                            s.name(),
+                            args.preset
+                        );
+                        failed.push(format!("{name} ({})", s.name()));
+                    }
+                }
             }
+        }
+        if !failed.is_empty() {
+            if let Some(path) = &args.json {
+                std::fs::write(path, serde_json::to_string_pretty(&runs)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            bail!(
+                "{} of {} runs failed: {}",
+                failed.len(),
+                2 * SCENARIO_NAMES.len(),
+                failed.join(", ")
+            );
         }
     } else {
         let name = args.scenario.as_deref().unwrap_or_default();
