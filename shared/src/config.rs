@@ -228,9 +228,7 @@ impl ArmParams {
 }
 
 /// Which simulated plant runs (shared/docs/model.md, "The plants").
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum PlantModel {
     /// The piecewise-constant-curvature arm of MODEL.md section 6 (the controller's model
@@ -283,7 +281,7 @@ impl CosseratParams {
         v.count("elements", self.elements, 4, 400)?;
         v.require(
             "elements",
-            segments > 0 && self.elements % segments == 0,
+            segments > 0 && self.elements.is_multiple_of(segments),
             self.elements,
             &format!(
                 "a multiple of the PCC plant's {segments} segments (sections x segments_per_section)"
@@ -619,7 +617,10 @@ mod tests {
         assert_eq!(Params::default_arm().plant.model, PlantModel::Pcc);
         let e = with_replaced("model = \"pcc\"", "model = \"rod\"")
             .expect_err("the file must be refused");
-        assert!(e.to_string().contains("t.toml") && e.to_string().contains("rod"), "{e}");
+        assert!(
+            e.to_string().contains("t.toml") && e.to_string().contains("rod"),
+            "{e}"
+        );
         let p = with_replaced("model = \"pcc\"", "model = \"cosserat\"").expect("valid");
         assert_eq!(p.plant.model, PlantModel::Cosserat);
         let p = with_replaced("model = \"pcc\"\n", "").expect("valid");
@@ -629,8 +630,12 @@ mod tests {
             e.to_string().contains("plant.cosserat.elements") && e.to_string().contains("multiple"),
             "{e}"
         );
-        let e = with_replaced("shear_to_axial = 10.0", "shear_to_axial = 2.0").expect_err("refused");
-        assert!(e.to_string().contains("plant.cosserat.shear_to_axial"), "{e}");
+        let e =
+            with_replaced("shear_to_axial = 10.0", "shear_to_axial = 2.0").expect_err("refused");
+        assert!(
+            e.to_string().contains("plant.cosserat.shear_to_axial"),
+            "{e}"
+        );
         let e = with_replaced("dt_s = 2.5e-4", "dt_s = 0.01").expect_err("refused");
         assert!(e.to_string().contains("plant.cosserat.dt_s"), "{e}");
         let e = with_replaced("[plant.cosserat]\n", "[plant.cosserat]\nnodes = 3\n")
@@ -646,7 +651,9 @@ mod tests {
         assert_eq!(base.plant_params(), &base);
         let mut other = Params::default_arm();
         other.arm.elastic_modulus_pa = 0.7e6;
-        let p = base.clone().with_plant(Some(other.clone()), Some(PlantModel::Cosserat));
+        let p = base
+            .clone()
+            .with_plant(Some(other.clone()), Some(PlantModel::Cosserat));
         assert_eq!(p.arm, base.arm, "the controller keeps --config");
         assert_eq!(p.plant.model, PlantModel::Pcc);
         assert_eq!(p.plant_params().arm.elastic_modulus_pa, 0.7e6);

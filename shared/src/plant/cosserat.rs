@@ -299,7 +299,10 @@ impl CosseratPlant {
         assert_eq!(p0.len(), arm.chambers(), "one initial pressure per chamber");
         let n = cp.elements;
         let sections = arm.sections;
-        assert!(n % sections == 0, "elements must split into the sections");
+        assert!(
+            n.is_multiple_of(sections),
+            "elements must split into the sections"
+        );
         let length = arm.section_natural_length_m * sections as f64;
         let l_ref = length / n as f64;
         let per_section = n / sections;
@@ -317,7 +320,11 @@ impl CosseratPlant {
         let joint_sections = (0..n)
             .map(|k| {
                 let upper = element_section[k];
-                let lower = if k == 0 { upper } else { element_section[k - 1] };
+                let lower = if k == 0 {
+                    upper
+                } else {
+                    element_section[k - 1]
+                };
                 if lower == upper {
                     JointSections {
                         parts: [(upper, 1.0), (upper, 0.0)],
@@ -409,7 +416,7 @@ impl CosseratPlant {
             if speed < SETTLE_SPEED_M_S {
                 break;
             }
-            if k % 100 == 0 {
+            if k.is_multiple_of(100) {
                 // Stalled at a negligible speed (rounding keeps the stiffest modes ticking):
                 // settled too.
                 if k >= 300 && speed < SETTLE_STALLED_SPEED_M_S && speed > 0.5 * second_ago {
@@ -418,7 +425,7 @@ impl CosseratPlant {
                 second_ago = speed;
             }
         }
-        if !(speed < SETTLE_STALLED_SPEED_M_S) {
+        if speed.is_nan() || speed >= SETTLE_STALLED_SPEED_M_S {
             return Err(PlantError::NoEquilibrium { residual: speed });
         }
         rod.alpha = alpha;
@@ -749,7 +756,7 @@ impl CosseratPlant {
             self.r[i] = rotated(&self.r[i], &(self.w[i] * h));
         }
         self.steps += 1;
-        if self.steps % 64 == 0 {
+        if self.steps.is_multiple_of(64) {
             for r in &mut self.r {
                 *r = orthonormalised(r);
             }
@@ -763,7 +770,7 @@ impl CosseratPlant {
         }
         self.half_kick(h);
         let every = ((DAMPING_INTERVAL_S / h).round() as u64).max(1);
-        if self.steps % every == 0 && !self.damp(h * every as f64) {
+        if self.steps.is_multiple_of(every) && !self.damp(h * every as f64) {
             return Err(diverged);
         }
         let finite = self.x[self.n].iter().all(|c| c.is_finite())
@@ -1149,7 +1156,11 @@ mod tests {
             rod.step(&cmd, 1e-3).expect("stable");
         }
         let wall = start.elapsed().as_secs_f64();
-        eprintln!("2 s simulated in {wall} s: {}x, tip {:?}", 2.0 / wall, rod.x[rod.n]);
+        eprintln!(
+            "2 s simulated in {wall} s: {}x, tip {:?}",
+            2.0 / wall,
+            rod.x[rod.n]
+        );
     }
 
     /// The fast rotation update is `r exp(phi)`, and `so3_log` inverts `so3_exp` on both
@@ -1162,7 +1173,10 @@ mod tests {
             let d = rotated(&r, &phi) - r * so3_exp(&phi);
             assert!(d.amax() < 1e-15, "{scale}: {d}");
             let back = so3_log(&so3_exp(&phi));
-            assert!((back - phi).amax() < 1e-15 * (1.0 + scale), "{scale}: {back} vs {phi}");
+            assert!(
+                (back - phi).amax() < 1e-15 * (1.0 + scale),
+                "{scale}: {back} vs {phi}"
+            );
         }
     }
 
@@ -1233,7 +1247,11 @@ mod tests {
     /// by frequency.
     fn modes(rod: &mut CosseratPlant, p: &[f64], motion: Motion) -> Vec<RodMode> {
         let n = rod.n;
-        let dim = if motion == Motion::Bending { 4 * n } else { 2 * n };
+        let dim = if motion == Motion::Bending {
+            4 * n
+        } else {
+            2 * n
+        };
         let snap = snapshot(rod);
         let dt = 1e-3;
         let eps = 1e-7;
@@ -1328,7 +1346,12 @@ mod tests {
         for term in 1..5 {
             let mut params = Params::default_arm();
             let c = &mut params.plant.cosserat;
-            let (a, b, t, x) = (c.damping_mass_rate_per_s, c.damping_bending_time_s, c.damping_torsion_time_s, c.damping_axial_time_s);
+            let (a, b, t, x) = (
+                c.damping_mass_rate_per_s,
+                c.damping_bending_time_s,
+                c.damping_torsion_time_s,
+                c.damping_axial_time_s,
+            );
             c.damping_mass_rate_per_s = if term == 1 { a } else { 0.0 };
             c.damping_bending_time_s = if term == 2 { b } else { 0.0 };
             c.damping_torsion_time_s = if term == 3 { t } else { 0.0 };
@@ -1475,7 +1498,10 @@ mod tests {
             worst / peak
         );
         assert!(peak > 0.05, "the rod moves: {peak} J");
-        assert!(worst < 1e-3 * peak, "energy deviation {worst} J of {peak} J");
+        assert!(
+            worst < 1e-3 * peak,
+            "energy deviation {worst} J of {peak} J"
+        );
     }
 
     /// The feedforward pressures (controller model, static) of the paper's waypoints.
@@ -1557,7 +1583,11 @@ mod tests {
             let b = fine.step(&cmd, 1e-3).expect("stable").tip_m;
             worst = worst.max((a - b).norm());
         }
-        eprintln!("step {} vs {}: worst tip difference {worst:e} m", params.plant.cosserat.dt_s, params.plant.cosserat.dt_s / 8.0);
+        eprintln!(
+            "step {} vs {}: worst tip difference {worst:e} m",
+            params.plant.cosserat.dt_s,
+            params.plant.cosserat.dt_s / 8.0
+        );
         assert!(worst < 5e-5, "{worst} m");
     }
 
@@ -1570,7 +1600,9 @@ mod tests {
         rod.set_step(2e-3);
         let mut result = Ok(());
         for _ in 0..2000 {
-            result = rod.step(&[3.0e5, 0.0, 0.0, 0.0, 3.0e5, 0.0], 1e-3).map(|_| ());
+            result = rod
+                .step(&[3.0e5, 0.0, 0.0, 0.0, 3.0e5, 0.0], 1e-3)
+                .map(|_| ());
             if result.is_err() {
                 break;
             }

@@ -435,7 +435,9 @@ impl super::Plant for PccPlant {
     /// potential at the pressures now acting).
     fn energy(&mut self) -> f64 {
         let mut f = DVector::zeros(self.q.len());
-        self.dynamics.model.add_pressure_force(&self.chamber_pa, &mut f);
+        self.dynamics
+            .model
+            .add_pressure_force(&self.chamber_pa, &mut f);
         // The pressure force A p is constant in q (MODEL.md section 3): its potential is -f.q.
         let q = self.q.clone();
         PccPlant::energy(self) - f.dot(&q)
