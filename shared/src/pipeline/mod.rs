@@ -116,7 +116,9 @@ pub struct CommonArgs {
     #[arg(long, value_name = "FILE")]
     pub control: Option<PathBuf>,
     /// The plant's own parameter file (the keys of --config): the plant runs on it while the
-    /// controller keeps --config (a real arm never matches its model). Read by rig-sim only.
+    /// controller keeps --config (a real arm never matches its model). Only the plant is built
+    /// from it: rig-sim's, and the estimator's start pose (the true tip at rest, as in the
+    /// in-process simulation).
     #[arg(long, value_name = "FILE")]
     pub plant_config: Option<PathBuf>,
     /// The plant model, overriding `[plant] model` of the plant's parameters.
