@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Parser;
 use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
-use softarm::pipeline::{self, CameraSource, EPOCH_ENV, Stage};
+use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
 
@@ -76,6 +76,13 @@ struct Cli {
     /// Controller settings file handed to every process.
     #[arg(long, value_name = "FILE")]
     control: Option<PathBuf>,
+    /// The plant's own parameter file (the keys of --config), handed to every process (rig-sim
+    /// runs its plant on it; the controller keeps --config).
+    #[arg(long, value_name = "FILE")]
+    plant_config: Option<PathBuf>,
+    /// The plant model ("pcc" or "cosserat"), overriding `[plant] model`; handed on.
+    #[arg(long, value_enum, value_name = "MODEL")]
+    plant: Option<softarm::config::PlantModel>,
     /// Directory of the process binaries (default: the launcher's own directory).
     #[arg(long, value_name = "DIR")]
     bin_dir: Option<PathBuf>,
@@ -234,6 +241,8 @@ fn run() -> anyhow::Result<bool> {
     let setup_args = pipeline::CommonArgs {
         config: cli.config.clone(),
         control: cli.control.clone(),
+        plant_config: cli.plant_config.clone(),
+        plant: cli.plant,
         scenario: cli.scenario.clone(),
         duration: cli.duration,
         prefix: Some(prefix.clone()),
@@ -468,16 +477,17 @@ fn run() -> anyhow::Result<bool> {
     }
     if let (Some(file), Some(dir)) = (&cli.trace, &span_dir) {
         // The critical path first, in the frame's order of travel, then the others.
+        use pipeline::Stage as S;
         let order = [
-            Stage::Camera(CameraSource::Sim),
-            Stage::Estimator,
-            Stage::Smc,
-            Stage::PressureIo,
-            Stage::RigSim,
-            Stage::Feedforward,
-            Stage::Recorder,
+            S::Camera(pipeline::CameraSource::Sim),
+            S::Estimator,
+            S::Smc,
+            S::PressureIo,
+            S::RigSim,
+            S::Feedforward,
+            S::Recorder,
         ]
-        .map(Stage::binary);
+        .map(S::binary);
         match trace::merge(dir, file, epoch_ns, &order) {
             Ok(m) => {
                 println!(

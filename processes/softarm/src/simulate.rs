@@ -287,19 +287,43 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         if args.log.is_some() {
             bail!("--log records one run: use it with --scenario, not --all");
         }
+        // A run that fails (the plant diverged) gets its row with the reason; the table goes
+        // on, and the command fails at the end.
+        let mut failed = Vec::new();
         for s in [Sensing::Ideal, Sensing::Camera] {
             for name in SCENARIO_NAMES {
-                let (j, _) = run_one(
+                match run_one(
                     params,
                     &control,
                     load_scenario(name, params)?,
                     s,
                     &args.preset,
                     args.seed,
-                )?;
-                show(row_text(&j));
-                runs.push(j);
+                ) {
+                    Ok((j, _)) => {
+                        show(row_text(&j));
+                        runs.push(j);
+                    }
+                    Err(e) => {
+                        show(format!(
+                            "| {name} | {} | {} | failed: {e:#} |",
+                            s.name(),
+                            args.preset
+                        ));
+                        failed.push(format!("{name} ({})", s.name()));
+                    }
+                }
             }
+        }
+        if !failed.is_empty() {
+            // The runs that finished still reach --json.
+            write_json(args, &runs)?;
+            bail!(
+                "{} of {} runs failed: {}",
+                failed.len(),
+                2 * SCENARIO_NAMES.len(),
+                failed.join(", ")
+            );
         }
     } else {
         let name = args.scenario.as_deref().unwrap_or_default();
@@ -319,11 +343,17 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         }
         runs.push(j);
     }
+    write_json(args, &runs)?;
+    Ok(())
+}
+
+/// Writes `--json` (a list of runs with `--all`, else the one run), if given.
+fn write_json(args: &SimulateArgs, runs: &[RunJson]) -> anyhow::Result<()> {
     if let Some(path) = &args.json {
         let mut text = if args.all {
             serde_json::to_string_pretty(&runs)?
         } else {
-            serde_json::to_string_pretty(&runs[0])?
+            serde_json::to_string_pretty(&runs.first())?
         };
         text.push('\n');
         let mut out = softarm::record::create_output(path, false)

@@ -9,7 +9,7 @@ use crate::plant::{Plant, PlantState};
 /// The rig node (see the module docs).
 #[derive(Debug)]
 pub struct RigNode {
-    plant: Plant,
+    plant: Box<dyn Plant>,
     state: PlantState,
     /// The pressures the next step holds: the latest written ones (the start pressures before
     /// the first).
@@ -21,7 +21,7 @@ pub struct RigNode {
 
 impl RigNode {
     /// The rig of `plant` (at its start), stepping `dt_s` at a time.
-    pub fn new(mut plant: Plant, dt_s: f64, lockstep: bool) -> Self {
+    pub fn new(mut plant: Box<dyn Plant>, dt_s: f64, lockstep: bool) -> Self {
         let state = plant.state();
         let pressures_pa = plant.commanded_pa().to_vec();
         Self {
