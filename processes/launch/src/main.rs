@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Parser;
 use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
-use softarm::pipeline::{self, CameraSource, EPOCH_ENV, Stage};
+use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
 
@@ -462,16 +462,17 @@ fn run() -> anyhow::Result<bool> {
     }
     if let (Some(file), Some(dir)) = (&cli.trace, &span_dir) {
         // The critical path first, in the frame's order of travel, then the others.
+        use pipeline::Stage as S;
         let order = [
-            Stage::Camera(CameraSource::Sim),
-            Stage::Estimator,
-            Stage::Smc,
-            Stage::PressureIo,
-            Stage::RigSim,
-            Stage::Feedforward,
-            Stage::Recorder,
+            S::Camera(pipeline::CameraSource::Sim),
+            S::Estimator,
+            S::Smc,
+            S::PressureIo,
+            S::RigSim,
+            S::Feedforward,
+            S::Recorder,
         ]
-        .map(Stage::binary);
+        .map(S::binary);
         match trace::merge(dir, file, epoch_ns, &order) {
             Ok(m) => {
                 println!(
