@@ -152,12 +152,13 @@ fn a_lost_and_a_late_frame_play_out_the_same_in_simulation_and_processes() {
         "1".to_string(),
     ];
     let (samples, piped) = lockstep_run(&mut run, "reach", &extra);
+    let faulty = Params::load(&params).expect("the faulty parameters");
     drop(run);
 
     let mut scenario = Scenario::load_named("reach").expect("reach");
     scenario.duration_s = 1.0;
     let mut spec = sim::default_spec(scenario, Sensing::Camera, "default");
-    spec.params = Params::load(&params).expect("the faulty parameters");
+    spec.params = faulty;
     let (reference, trace) = sim::run_traced(&spec, true).expect("in-process run");
 
     // The fault played out: stale estimates after the first fresh one, safe commands, held
