@@ -17,7 +17,7 @@ use softarm::rig::config::RigSettings;
 use softarm::rig::udp::{Accepted, MarkerFilter, Reject};
 use softarm::services::MarkerService;
 
-/// The motion-capture camera: receives marker datagrams on UDP ([camera_udp] of the rig
+/// The motion-capture camera: receives marker datagrams on UDP (table `[camera_udp]` of the rig
 /// file: bind address, allowed senders, clock, transform, age limits) and publishes each
 /// accepted one on softarm/marker at once.
 ///

@@ -16,7 +16,7 @@ use softarm_camera_v4l::homography;
 mod capture;
 
 /// The USB camera: grey frames, the bright marker's sub-pixel centroid, the plane homography
-/// ([camera_v4l] of the rig file), published on softarm/marker. Real time only. Built without
+/// (table `[camera_v4l]` of the rig file), published on softarm/marker. Real time only. Built without
 /// the cargo feature `v4l` it can only calibrate.
 ///
 /// --calibrate FILE: reads `u,v,x,z` lines (marker pixel, its plane point in m; at least 4

@@ -42,7 +42,7 @@ struct Cli {
     /// The camera process: `sim` (camera-sim), `udp` (camera-udp), `replay` (camera-replay,
     /// with --replay FILE), `v4l` (camera-v4l), or the path of an executable that takes the
     /// common flags, publishes softarm/marker and prints `READY <anything>`. Default: `sim`
-    /// with --profile sim, the rig file's [launch] camera with --profile rig.
+    /// with --profile sim, the rig file's `[launch]` camera with --profile rig.
     #[arg(long, value_name = "NAME|PATH")]
     camera: Option<String>,
     #[command(flatten)]
@@ -64,7 +64,7 @@ struct Cli {
     /// iceoryx2 prefix of the run (default: a unique one).
     #[arg(long, value_name = "P")]
     prefix: Option<String>,
-    /// The recorder's log (default: softarm-<prefix>.log in the current directory).
+    /// The recorder's log (default: `softarm-<prefix>.log` in the current directory).
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
     /// Seed of the camera (default: the scenario's).

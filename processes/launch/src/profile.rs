@@ -15,8 +15,8 @@ pub enum Profile {
     /// Everything simulated: rig-sim, the camera (camera-sim unless --camera), pressure-io with
     /// its sim backend.
     Sim,
-    /// The real rig: no rig-sim; the camera of the rig file ([launch] camera, or --camera) and
-    /// pressure-io with its serial backend ([serial] of the rig file). Real time only.
+    /// The real rig: no rig-sim; the camera of the rig file (`[launch]` camera, or --camera) and
+    /// pressure-io with its serial backend (`[serial]` of the rig file). Real time only.
     Rig,
 }
 

@@ -3,7 +3,7 @@
 //! sample and its time in, a setpoint out.
 //!
 //! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution carried
-//! forward along the motion ([`Feedforward::warm_start`]: a smooth path predicts the next
+//! forward along the motion (`Feedforward::warm_start`: a smooth path predicts the next
 //! configuration from the last two, which halves the solver's iterations), and
 //! `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shapes along the path are swept against
 //! the obstacles (spheres of radius r_s along the backbone); where they overlap, the first

@@ -25,7 +25,7 @@ pub struct FeedforwardNode {
 
 impl FeedforwardNode {
     /// The feedforward of the scenario (model, obstacles) on `plan`'s ticks. Its first call is
-    /// the start point ([`FeedforwardNode::start_setpoint`]): it warm-starts the solver.
+    /// the start point (`FeedforwardNode::start_setpoint`): it warm-starts the solver.
     pub fn new(params: &Params, scenario: &Scenario, plan: TickPlan) -> Self {
         let mut node = Self {
             ff: Feedforward::new(

@@ -221,10 +221,17 @@ impl CommonArgs {
         if let Some(s) = self.seed {
             a.extend(["--seed".into(), s.to_string()]);
         }
-        for (flag, v) in [("--config", &self.config), ("--control", &self.control)] {
+        for (flag, v) in [
+            ("--config", &self.config),
+            ("--control", &self.control),
+            ("--plant-config", &self.plant_config),
+        ] {
             if let Some(p) = v {
                 a.extend([flag.into(), p.display().to_string()]);
             }
+        }
+        if let Some(m) = self.plant {
+            a.extend(["--plant".into(), m.name().into()]);
         }
         if self.preset != "default" {
             a.extend(["--preset".into(), self.preset.clone()]);
@@ -691,6 +698,10 @@ mod tests {
             "a.toml",
             "--control",
             "c.toml",
+            "--plant-config",
+            "plant.toml",
+            "--plant",
+            "cosserat",
             "--preset",
             "paper",
             "--cpus",
