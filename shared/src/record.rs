@@ -16,10 +16,11 @@
 //! ([`LogContents::tail_cut`]). The framing has carried length and CRC since version 1, so
 //! version 1 logs of any age are read this way; the format is unchanged.
 //!
-//! Size: a recorder's log of a pipeline run grows about 0.9 MB per second of run (the 1 kHz
-//! streams: state, setpoint, command, applied pressure, rig state; about 180 bytes per sample),
-//! an in-process `softarm simulate --log` about 0.35 MB per simulated second. The recorder's
-//! `--decimate N` keeps every Nth tick of the 1 kHz streams and every camera-rate sample
+//! Size: a recorder's log of a real-time pipeline run grows about 0.9 MB per second of run
+//! (the 1 kHz streams: setpoint, command, applied pressure, rig state, about 200 bytes per
+//! sample, and the camera-rate markers and estimates), 1.0 MB/s in lockstep (estimates every
+//! tick); an in-process `softarm simulate --log` about 0.35 MB per simulated second. The
+//! recorder's `--decimate N` keeps every Nth tick of the 1 kHz streams and every other sample
 //! (marked by a [`Record::Decimation`] after the pipeline header).
 //!
 //! Log files are created readable and writable by their owner only (mode 0600,
