@@ -1,5 +1,6 @@
-//! The pressure actuator between the commanded and the actual chamber pressures (MODEL.md
-//! section 6; paper 4.2: air in the hydraulic lines causes lag and hysteresis).
+//! The pressure actuator between the commanded and the actual chamber pressures
+//! (shared/docs/model.md, section 2.10; paper 4.2: air in the hydraulic lines causes lag and
+//! hysteresis).
 //!
 //! Each of the six chambers follows its command through, in this order:
 //!

@@ -1,6 +1,6 @@
 //! The simulated tip camera: frames at a fixed rate, Gaussian noise, a transport delay and
-//! dropped frames (MODEL.md section 6; paper 4.2: a camera tracks one marker at the tip and
-//! sends its position and velocity).
+//! dropped frames (shared/docs/model.md, section 2.10; paper 4.2: a camera tracks one marker at the
+//! tip and sends its position and velocity).
 //!
 //! Timing. Frame `k` belongs to the capture instant `k / rate_hz`. [`Camera::observe`] is called
 //! at every simulation step with the true tip; the first call at or after an instant (within

@@ -134,7 +134,7 @@ impl<'a> Validator<'a> {
     }
 }
 
-/// The physical arm (MODEL.md section 1). SI units throughout.
+/// The physical arm (shared/docs/model.md, sections 1 and 3). SI units throughout.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ArmParams {
@@ -152,8 +152,8 @@ pub struct ArmParams {
     pub chamber_area_m2: f64,
     /// Annular solid area A_s of one chamber wall, m^2 (3.93e-4, Table 1).
     pub solid_area_m2: f64,
-    /// Bending moment of inertia I of a section cross-section, m^4 (8.17e-7; MODEL.md section 1:
-    /// three chamber tubes moved to r_d by the parallel-axis rule).
+    /// Bending moment of inertia I of a section cross-section, m^4 (8.17e-7; shared/docs/model.md,
+    /// section 3 item 4: three chamber tubes moved to r_d by the parallel-axis rule).
     pub bending_inertia_m4: f64,
     /// Cross-section radius r_s of the arm, used for contact, m (0.05, Table 1).
     pub contact_radius_m: f64,
@@ -191,7 +191,8 @@ impl ArmParams {
         for (j, a) in self.chamber_angles_deg.iter().enumerate() {
             v.within(&format!("chamber_angles_deg[{j}]"), *a, -360.0, 360.0)?;
         }
-        // The three chambers must span the plane, or B (MODEL.md section 3) is singular.
+        // The three chambers must span the plane, or B (shared/docs/model.md, section 2.2) is
+        // singular.
         let b = crate::model::actuation::chamber_matrix(self.chamber_radius_m, self.beta_rad());
         let det = b.determinant().abs() / self.chamber_radius_m.powi(2);
         v.require(
@@ -231,8 +232,8 @@ impl ArmParams {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum PlantModel {
-    /// The piecewise-constant-curvature arm of MODEL.md section 6 (the controller's model
-    /// family).
+    /// The piecewise-constant-curvature arm of shared/docs/model.md, section 2.10 (the controller's
+    /// model family).
     #[default]
     Pcc,
     /// The discrete Cosserat rod (Simo-Reissner: stretch, shear, bending, torsion).
@@ -312,8 +313,8 @@ impl CosseratParams {
     }
 }
 
-/// The simulated plant (MODEL.md section 6): which model, its discretisation, damping,
-/// integration step.
+/// The simulated plant (shared/docs/model.md, sections 2.10 and 6): which model, its
+/// discretisation, damping, integration step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantParams {
@@ -365,7 +366,8 @@ impl PlantParams {
     }
 }
 
-/// Penalty contact between the arm's backbone spheres and obstacles (MODEL.md section 6).
+/// Penalty contact between the arm's backbone spheres and obstacles
+/// (shared/docs/model.md, section 2.10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ContactParams {
@@ -390,7 +392,7 @@ impl ContactParams {
     }
 }
 
-/// The pressure actuator between command and chamber (MODEL.md section 6).
+/// The pressure actuator between command and chamber (shared/docs/model.md, section 2.10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActuatorParams {
@@ -412,7 +414,7 @@ impl ActuatorParams {
     }
 }
 
-/// The camera that tracks the tip marker (MODEL.md section 6).
+/// The camera that tracks the tip marker (shared/docs/model.md, section 2.10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraParams {
@@ -466,7 +468,7 @@ impl CameraParams {
     }
 }
 
-/// The static feedforward solver (MODEL.md section 4).
+/// The static feedforward solver (shared/docs/model.md, section 2.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FeedforwardParams {

@@ -2,7 +2,7 @@
 //!
 //! The library behind every softarm process: the piecewise-constant-curvature model of the
 //! paper "Sliding Mode Control with Feedforward Compensation for a Soft Manipulator That
-//! Considers Environment Contact Constraints" as fixed by `MODEL.md` (see `docs/model.md`):
+//! Considers Environment Contact Constraints" as implemented here (see `shared/docs/model.md`):
 //! kinematics, statics, dynamics and contact ([`model`]), the simulated plant ([`plant`]) with
 //! its pressure actuator ([`actuator`]) and camera ([`camera`]), the estimator ([`estimate`]),
 //! the feedforward and the sliding mode controller ([`control`]), trajectories and scenarios,

@@ -1,4 +1,4 @@
-//! Scenario files: everything that defines one run (MODEL.md section 8).
+//! Scenario files: everything that defines one run (shared/docs/scenarios.md).
 //!
 //! A scenario is a TOML file (`launch/scenarios/<name>.toml`, format in `docs/scenarios.md`):
 //! the desired tip trajectory, the obstacles, an optional disturbance force, the controller
@@ -55,7 +55,7 @@ pub type Result<T> = std::result::Result<T, ScenarioError>;
 /// the compiled-in files).
 pub const SCENARIO_DIR: &str = "launch/scenarios";
 
-/// The compiled-in scenarios (MODEL.md section 8), by name and text.
+/// The compiled-in scenarios (the paper's eight runs, `launch/scenarios/`), by name and text.
 const COMPILED_IN: [(&str, &str); 8] = [
     (
         "reach-ff",
@@ -79,7 +79,7 @@ const COMPILED_IN: [(&str, &str); 8] = [
     ),
 ];
 
-/// Names of the compiled-in scenarios, in the order of MODEL.md section 8's table.
+/// Names of the compiled-in scenarios, in the order of shared/docs/scenarios.md.
 pub const SCENARIO_NAMES: [&str; 8] = [
     "reach-ff",
     "reach",
@@ -105,8 +105,8 @@ pub fn parse_duration_s(text: &str) -> std::result::Result<f64, String> {
 /// Length of the default settled window when the run does not end in a hold, s.
 pub const DEFAULT_SETTLED_WINDOW_S: f64 = 1.0;
 
-/// An external force on the arm (paper Fig. 8; MODEL.md section 6), switched on at `start_s` and
-/// off at `end_s`.
+/// An external force on the arm (paper Fig. 8; shared/docs/model.md, section 2.10), switched on at
+/// `start_s` and off at `end_s`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Disturbance {
@@ -149,7 +149,8 @@ impl Disturbance {
 pub enum ControllerMode {
     /// The feedforward pressures alone, no feedback (paper Fig. 6).
     FeedforwardOnly,
-    /// The feedforward plus the sliding mode feedback (paper Fig. 5, MODEL.md section 7).
+    /// The feedforward plus the sliding mode feedback (paper Fig. 5;
+    /// shared/docs/model.md, section 2.8).
     Smc,
 }
 
@@ -157,10 +158,11 @@ pub enum ControllerMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FeedforwardKind {
-    /// The static feedforward p_ff = f_gp(f_xg(X_d)), blind to obstacles (MODEL.md section 4).
+    /// The static feedforward p_ff = f_gp(f_xg(X_d)), blind to obstacles (shared/docs/model.md,
+    /// section 2.4).
     #[default]
     Static,
-    /// The contact-aware feedforward of MODEL.md section 5 (paper 2.2).
+    /// The contact-aware feedforward of shared/docs/model.md, section 2.5 (paper 2.2).
     ContactAware,
 }
 
@@ -195,7 +197,7 @@ pub enum PaperCondition {
     Rig,
 }
 
-/// The errors the paper reports for this run (MODEL.md section 8's table), m.
+/// The errors the paper reports for this run (for its `paper_figure`), m.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PaperReference {
@@ -390,14 +392,13 @@ impl Scenario {
         out
     }
 
-    /// Refuses a trajectory the arm cannot follow: every waypoint ([`Self::waypoints`]) must
-    /// be a reachable equilibrium of the feedforward's own model (`f_xg` of the controller's
-    /// model of `params`, inside the hard pressure limits; MODEL.md section 4), the test the
-    /// feedforward flags unreachable setpoints with. The first waypoint that is not is the
-    /// error, named by its key, with the reason: above the mount, beyond the arm's reach, or
-    /// outside what the pressure limits can hold. Solved in the order of the path, each warm
-    /// started at the last solution (from the straight arm if that fails), as the feedforward
-    /// walks it.
+    /// Refuses a trajectory the arm cannot follow: every waypoint ([`Self::waypoints`]) must be a
+    /// reachable equilibrium of the feedforward's own model (`f_xg` of the controller's model of
+    /// `params`, inside the hard pressure limits; shared/docs/model.md, section 2.4), the test the
+    /// feedforward flags unreachable setpoints with. The first waypoint that is not is the error,
+    /// named by its key, with the reason: above the mount, beyond the arm's reach, or outside what
+    /// the pressure limits can hold. Solved in the order of the path, each warm started at the last
+    /// solution (from the straight arm if that fails), as the feedforward walks it.
     pub fn check_reachable(&self, params: &Params) -> Result<()> {
         let model = ArmModel::controller(&params.arm);
         let straight = model.straight(params.arm.work_length_m);
@@ -613,8 +614,8 @@ mod tests {
         ]
     }
 
-    /// The eight runs of MODEL.md section 8 with its default timing: 2 s quintic legs, a 2 s
-    /// final hold, the straight start (0, 0, 0.56), and the paper's reported errors.
+    /// The paper's eight runs with the default timing: 2 s quintic legs, a 2 s final hold, the
+    /// straight start (0, 0, 0.56), and the paper's reported errors.
     #[test]
     fn all_eight_scenarios_load_with_model_md_properties() {
         let all = Scenario::all_named().expect("every compiled-in scenario is valid");
@@ -758,10 +759,11 @@ mod tests {
         }
     }
 
-    /// A geometric proxy of MODEL.md section 8's check that the collision really happens: the
-    /// arm's backbone spheres (radius r_s) clear the capsule at the straight start pose, and
-    /// overlap it on a single constant-curvature arc to the target (-0.2, 0.53). The check on the
-    /// feedforward's own shapes belongs to the contact-aware feedforward.
+    /// A geometric proxy of the check that the collide run really makes contact
+    /// (shared/docs/model.md, section 2.5): the arm's backbone spheres (radius r_s) clear the
+    /// capsule at the straight start pose, and overlap it on a single constant-curvature arc to the
+    /// target (-0.2, 0.53). The check on the feedforward's own shapes belongs to the contact-aware
+    /// feedforward.
     #[test]
     fn collide_obstacle_is_in_the_way_of_the_target_but_clear_of_the_start() {
         let s = load("collide");

@@ -30,7 +30,7 @@ use crate::plant::{Disturbance, Plant, PlantError, Surface};
 use crate::scenario::Scenario;
 use crate::time::{Clock, TickPlan};
 
-/// What the controller sees of the tip (MODEL.md section 8).
+/// What the controller sees of the tip (the README's "Sensing conditions").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Sensing {
@@ -106,7 +106,7 @@ pub struct WindowErrors {
     pub z: AxisStats,
 }
 
-/// The metrics of a run (MODEL.md section 8).
+/// The metrics of a run (shared/docs/model.md, section 3 item 14).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// Whole run.
@@ -532,10 +532,10 @@ mod tests {
         assert_ne!(a.ticks, c.ticks);
     }
 
-    /// The targets of the reach run (MODEL.md section 8 / issue targets): with ideal sensing the
-    /// mean x and z errors are at most half the paper's simulated figures and the peaks at most
-    /// the paper's peaks; with the camera at most the paper's figures; commands within the
-    /// limits and chatter at most 5 kPa in the camera condition.
+    /// The targets of the reach run (the issue's targets): with ideal sensing the mean x and z
+    /// errors are at most half the paper's simulated figures and the peaks at most the paper's
+    /// peaks; with the camera at most the paper's figures; commands within the limits and chatter
+    /// at most 5 kPa in the camera condition.
     #[test]
     fn reach_meets_the_paper_targets() {
         for sensing in [Sensing::Ideal, Sensing::Camera] {

@@ -1,4 +1,5 @@
-//! Desired tip trajectories X_d(t) with their first two time derivatives (MODEL.md section 8).
+//! Desired tip trajectories X_d(t) with their first two time derivatives (shared/docs/scenarios.md,
+//! `[trajectory]`).
 //!
 //! A trajectory starts at a point at t = 0 s and runs through a sequence of [`Segment`]s: a
 //! straight [`Segment::Move`] to a waypoint, a [`Segment::Hold`] in place, and a

@@ -7,7 +7,7 @@
 //!    capture time, or t itself with ideal sensing), is extrapolated to t with its velocity;
 //! 2. the configuration estimate q^ = f_xg(X^) warm-started at q_ff (minimum-norm projection in
 //!    the metric of the f_xg solve), and q'^ as the minimum-norm solution of J q' = X'^
-//!    (MODEL.md section 7);
+//!    (shared/docs/model.md, section 2.9);
 //! 3. the sliding mode law on (X^, X'^, q^, q'^) and the setpoint, or the feedforward alone,
 //!    with the contact gains while the setpoint reports contact or the command has stayed
 //!    saturated ([`AuthoritySchedule`]).

@@ -1,6 +1,6 @@
 //! The static feedforward `p_ff = f_gp(f_xg(X_d))` (paper end of section 2.1.2) and its
-//! contact-aware form (paper section 2.2; MODEL.md section 5), as a stage: a desired trajectory
-//! sample and its time in, a setpoint out.
+//! contact-aware form (paper section 2.2; shared/docs/model.md, section 2.5), as a stage: a desired
+//! trajectory sample and its time in, a setpoint out.
 //!
 //! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution carried
 //! forward along the motion (`Feedforward::warm_start`: a smooth path predicts the next
@@ -23,9 +23,9 @@ use crate::trajectory::TrajectorySample;
 /// Which feedforward model runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FeedforwardModel {
-    /// The static model without contact (MODEL.md section 4).
+    /// The static model without contact (shared/docs/model.md, section 2.4).
     Static,
-    /// The static model with contact constraints (MODEL.md section 5).
+    /// The static model with contact constraints (shared/docs/model.md, section 2.5).
     ContactAware,
 }
 
@@ -98,7 +98,8 @@ pub struct Feedforward {
     /// succeed (for the predicted warm start).
     history: Option<WarmHistory>,
     radius: f64,
-    /// The first touch along the path while the shapes keep overlapping (MODEL.md 5.1).
+    /// The first touch along the path while the shapes keep overlapping (shared/docs/model.md,
+    /// section 2.5, "Detection").
     touch: Option<ContactPoint>,
 }
 
@@ -184,9 +185,9 @@ impl Feedforward {
         if self.obstacles.is_empty() || self.model_kind == FeedforwardModel::Static {
             return sp;
         }
-        // The sweep along the path (MODEL.md 5.1): no overlap, non-contact; the first shape
-        // that overlaps gives the first touch between it and the previous shape, kept while
-        // the shapes overlap.
+        // The sweep along the path (shared/docs/model.md, section 2.5): no overlap, non-contact;
+        // the first shape that overlaps gives the first touch between it and the previous shape,
+        // kept while the shapes overlap.
         if detect_contact(&sol.q, self.radius, &self.obstacles).is_none() {
             self.touch = None;
             return sp;

@@ -1,4 +1,5 @@
-//! Sliding mode control in operational space (paper section 3; MODEL.md section 7).
+//! Sliding mode control in operational space (paper section 3; shared/docs/model.md, sections 2.7
+//! and 2.8).
 //!
 //! With J, M and the velocity-product force h = sum m_k J_k^T dJ_k/dt q' of the controller's
 //! model at the estimated configuration q^:
@@ -11,10 +12,10 @@
 //! ```
 //!
 //! The paper's eq. 23 keeps N_p in f while the feedforward p_ff also supplies the statics: that
-//! counts the static load twice, so N_p is omitted (MODEL.md section 7). `sat` with Phi = 0 is
-//! the paper's `sgn` (with sgn(0) = 0); with `c_i = 0` and `Phi = 0` this is eq. 23 exactly.
-//! The integral stops while the allocation saturates (conditional integration, anti-windup) and
-//! is bounded.
+//! counts the static load twice, so N_p is omitted (shared/docs/model.md, section 3 item 11). `sat`
+//! with Phi = 0 is the paper's `sgn` (with sgn(0) = 0); with `c_i = 0` and `Phi = 0` this is eq. 23
+//! exactly. The integral stops while the allocation saturates (conditional integration,
+//! anti-windup) and is bounded.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};

@@ -1,8 +1,8 @@
-//! The configuration estimate of the controller's model from the tip estimate (MODEL.md
-//! section 7): q^ by f_xg of X^ warm-started at the previous q^ (the minimum-norm projection in
-//! the metric of the f_xg solve), and q'^ as the minimum-norm solution of J q' = X'^ in the same
-//! metric. One tip marker cannot observe the null space: q^ keeps the null-space part of its
-//! warm start, which the elastic stiffness of the real arm also holds.
+//! The configuration estimate of the controller's model from the tip estimate
+//! (shared/docs/model.md, section 2.9): q^ by f_xg of X^ warm-started at the previous q^ (the
+//! minimum-norm projection in the metric of the f_xg solve), and q'^ as the minimum-norm solution
+//! of J q' = X'^ in the same metric. One tip marker cannot observe the null space: q^ keeps the
+//! null-space part of its warm start, which the elastic stiffness of the real arm also holds.
 
 use nalgebra::{DVector, Vector3};
 

@@ -1,12 +1,12 @@
 //! State estimation: from delayed, noisy camera frames to the tip state the controller uses
-//! (the estimate `X^`, `X'^` of MODEL.md section 7, in the "camera" sensing condition of
-//! section 8).
+//! (the estimate `X^`, `X'^` of shared/docs/model.md, section 2.9, in the "camera" sensing
+//! condition of the README's "Sensing conditions").
 //!
 //! - [`tip_filter`]: a Kalman filter of the tip position and velocity with innovation gating,
 //!   re-initialisation and latency compensation by prediction to the control tick. Its design
 //!   is documented in the module.
-//! - [`configuration`]: q^ and q'^ of the controller's model for the tip estimate (MODEL.md
-//!   section 7).
+//! - [`configuration`]: q^ and q'^ of the controller's model for the tip estimate
+//!   (shared/docs/model.md, section 2.9).
 
 pub mod configuration;
 pub mod guard;

@@ -1,5 +1,5 @@
 //! Chamber geometry, the generalised force of the pressures, and pressure allocation within
-//! limits (paper eq. 6; MODEL.md section 3).
+//! limits (paper eq. 6; shared/docs/model.md, section 2.2).
 //!
 //! Chamber `j` of a segment has length `l_j = l - r_d (ux cos beta_j + uy sin beta_j)`, i.e.
 //! `l_j = B_j . q_i` with rows `B_j = [1, -r_d cos beta_j, -r_d sin beta_j]`. By virtual work the
@@ -79,7 +79,8 @@ impl Allocation {
     }
 }
 
-/// Allocates requested pressures of one section within `[p_min, p_max]` (MODEL.md section 3).
+/// Allocates requested pressures of one section within `[p_min, p_max]` (shared/docs/model.md,
+/// section 2.2).
 ///
 /// The bending part (the differences between chambers) is kept exact and the common mode is
 /// shifted: if the lowest chamber is below `p_min`, all three are raised by the smallest common

@@ -1,7 +1,9 @@
 //! The arm as a chain of constant-curvature segments with elastic, gravity and pressure forces
-//! (MODEL.md sections 3, 4 and 6): the part shared by the controller's model and the plant.
+//! (shared/docs/model.md, sections 2.2, 2.3 and 2.10): the part shared by the controller's model
+//! and the plant.
 //!
-//! Potential energy per segment with natural length `l0_i` (eq. 7 corrected, MODEL.md section 4):
+//! Potential energy per segment with natural length `l0_i` (eq. 7 corrected: shared/docs/model.md,
+//! section 2.3 and section 3 item 3):
 //!
 //! ```text
 //! U_e = 1/2 k_a (l - l0)^2 + 1/2 k_b theta^2,   k_a = 3 E A_s / l0,   k_b = E I / l0
@@ -66,7 +68,8 @@ impl ArmModel {
                         .push((BackbonePoint::segment_tip(i), arm.mass_kg / segments as f64));
                 }
             }
-            // MODEL.md section 6: `count` points per segment at arc fractions (k - 1/2)/count.
+            // The plant (shared/docs/model.md, section 2.3): `count` points per segment at arc
+            // fractions (k - 1/2)/count.
             Some(count) => {
                 let m = arm.mass_kg / (segments * count) as f64;
                 for segment in 0..segments {
@@ -113,8 +116,8 @@ impl ArmModel {
         Self::build(arm, per_section, None)
     }
 
-    /// The plant's model (MODEL.md section 6): `segments_per_section` segments per section, the
-    /// mass spread over `mass_points_per_segment` points per segment.
+    /// The plant's model (shared/docs/model.md, sections 2.3 and 2.10): `segments_per_section`
+    /// segments per section, the mass spread over `mass_points_per_segment` points per segment.
     pub fn plant(arm: &ArmParams, plant: &PlantParams) -> Self {
         Self::build(
             arm,
@@ -253,8 +256,8 @@ impl ArmModel {
         }
     }
 
-    /// The static load N(q) = dU_e/dq + dU_g/dq (MODEL.md section 4), from a kinematics evaluator
-    /// already updated at q.
+    /// The static load N(q) = dU_e/dq + dU_g/dq (shared/docs/model.md, section 2.3), from a
+    /// kinematics evaluator already updated at q.
     pub fn static_load(&self, q: &DVector<f64>, kin: &Kinematics, out: &mut DVector<f64>) {
         self.elastic_force(q, out);
         self.add_gravity_force(kin, out);
@@ -285,9 +288,9 @@ impl ArmModel {
         a
     }
 
-    /// `f_gp(q)`: the pressures that hold configuration `q` (paper section 2.1.2; MODEL.md
-    /// section 4), given its static load `n = N(q)`: `(A_d B^T)^-1 N_i` per segment. Only defined
-    /// for one segment per section (the controller's model); may be negative.
+    /// `f_gp(q)`: the pressures that hold configuration `q` (paper section 2.1.2;
+    /// shared/docs/model.md, section 2.4), given its static load `n = N(q)`: `(A_d B^T)^-1 N_i` per
+    /// segment. Only defined for one segment per section (the controller's model); may be negative.
     pub fn holding_pressures(&self, static_load: &DVector<f64>) -> DVector<f64> {
         assert!(
             self.segments_per_section == 1,

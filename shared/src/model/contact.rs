@@ -1,4 +1,5 @@
-//! Contact with known obstacles in the static model (paper section 2.2; MODEL.md section 5).
+//! Contact with known obstacles in the static model (paper section 2.2; shared/docs/model.md,
+//! section 2.5).
 //!
 //! 1. Detection (paper Fig. 3): the arm is a string of spheres of radius r_s along its
 //!    backbone; [`detect_contact`] tests a configuration's spheres against the obstacles and
@@ -397,8 +398,9 @@ mod tests {
         }
     }
 
-    /// The non-contact shape for the collide target overlaps the capsule (MODEL.md section 8:
-    /// "check that contact really happens"), and the straight start pose does not.
+    /// The non-contact shape for the collide target overlaps the capsule (the collide run must
+    /// really make contact: shared/docs/model.md, section 2.5), and the straight start pose does
+    /// not.
     #[test]
     fn collide_path_runs_into_the_capsule() {
         let p = Params::default_arm();

@@ -1,4 +1,4 @@
-//! Point-mass dynamics of the segment chain (paper eq. 13; MODEL.md section 6).
+//! Point-mass dynamics of the segment chain (paper eq. 13; shared/docs/model.md, section 2.6).
 //!
 //! Newton's law for each point mass `m_k` at backbone point `x_k(q)`, projected by its Jacobian
 //! `J_k` (what a Newton-Euler recursion computes):

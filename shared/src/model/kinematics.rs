@@ -1,4 +1,5 @@
-//! Piecewise-constant-curvature kinematics in singularity-free coordinates (MODEL.md section 2).
+//! Piecewise-constant-curvature kinematics in singularity-free coordinates (shared/docs/model.md,
+//! sections 1 and 2.1).
 //!
 //! Segment `i` has coordinates `q_i = [l_i, ux_i, uy_i]` with `ux = theta cos(phi)`,
 //! `uy = theta sin(phi)`: the paper's `(l, theta, phi)` of eq. 1 without the singularity of phi
@@ -352,8 +353,8 @@ impl FrameMotion {
 
 /// Forward kinematics of an `n`-segment chain at a set of backbone points: positions, exact
 /// Jacobians `J_k = dx_k/dq` (eq. 5) and, on request, velocities `J_k q'` and the velocity-product
-/// accelerations `dJ_k/dt q'` (MODEL.md section 6). Allocates once; [`Kinematics::update`] reuses
-/// its buffers.
+/// accelerations `dJ_k/dt q'` (shared/docs/model.md, sections 2.1 and 2.6). Allocates once;
+/// [`Kinematics::update`] reuses its buffers.
 #[derive(Debug, Clone)]
 pub struct Kinematics {
     segments: usize,

@@ -1,4 +1,5 @@
-//! The arm's model: kinematics, actuation, statics, dynamics and contact (MODEL.md sections 2-6).
+//! The arm's model: kinematics, actuation, statics, dynamics and contact (shared/docs/model.md,
+//! section 2).
 
 pub mod actuation;
 pub mod arm;

@@ -1,5 +1,5 @@
-//! Known obstacle primitives and their geometry against the arm's backbone spheres (MODEL.md
-//! sections 5 and 6).
+//! Known obstacle primitives and their geometry against the arm's backbone spheres
+//! (shared/docs/model.md, sections 2.5 and 2.10).
 //!
 //! The arm is treated as spheres of radius r_s along its backbone; an obstacle is a sphere, a
 //! capsule (the set of points within a radius of a segment) or a half-space. Each gives the
@@ -37,7 +37,7 @@ pub enum ObstacleError {
 /// Result alias of this module.
 pub type Result<T> = std::result::Result<T, ObstacleError>;
 
-/// A known obstacle (MODEL.md section 5). In a scenario file it is a table tagged
+/// A known obstacle (shared/docs/model.md, section 2.5). In a scenario file it is a table tagged
 /// `kind = "sphere" | "capsule" | "half_space"` whose keys carry their unit (`centre_m`, ...).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -85,7 +85,7 @@ pub struct Penetration {
     /// sphere out.
     pub normal: Vector3<f64>,
     /// The obstacle surface point closest to the sphere's centre (the contact point X_j1 of
-    /// MODEL.md section 5), base frame, m.
+    /// shared/docs/model.md, section 2.5), base frame, m.
     pub surface_point: Vector3<f64>,
 }
 
@@ -232,7 +232,7 @@ impl Obstacle {
 
     /// The overlap of a sphere of radius `r` (m) centred at `centre` with the obstacle, or `None`
     /// if they do not overlap (touching counts as no overlap). The arm's backbone spheres have
-    /// r = r_s (MODEL.md sections 5 and 6); a non-finite input gives `None`.
+    /// r = r_s (shared/docs/model.md, sections 2.5 and 2.10); a non-finite input gives `None`.
     ///
     /// ```
     /// # use nalgebra::Vector3;

@@ -1,5 +1,5 @@
 //! Static solves: the forward equilibrium (pressures to shape) and `f_xg` with the redundancy
-//! resolved physically (MODEL.md section 4).
+//! resolved physically (shared/docs/model.md, section 2.4).
 //!
 //! * [`solve_equilibrium`]: given chamber pressures `p`, the shape `q` with `A p = N(q)`, by
 //!   Newton's method on the total potential `Pi(q) = U_e + U_g - q^T A p` with a backtracking
@@ -32,7 +32,7 @@ pub struct Equilibrium {
     pub converged: bool,
 }
 
-/// Solves `A p = N(q)` for `q` from `q0` (MODEL.md section 4; the test of f_gp).
+/// Solves `A p = N(q)` for `q` from `q0` (shared/docs/model.md, section 2.4; the test of f_gp).
 pub fn solve_equilibrium(
     st: &mut Statics,
     pressures: &[f64],
@@ -141,7 +141,8 @@ pub struct InverseSolution {
     pub iterations: usize,
 }
 
-/// `f_xg` with the redundancy resolved physically (MODEL.md section 4), warm-startable.
+/// `f_xg` with the redundancy resolved physically (shared/docs/model.md, section 2.4),
+/// warm-startable.
 #[derive(Debug, Clone)]
 pub struct InverseStatics {
     st: Statics,
@@ -312,8 +313,8 @@ impl InverseStatics {
         self.restore(target, q)
     }
 
-    /// The minimum-norm velocity `q'` in the metric W with `J(q) q' = tip_velocity` (MODEL.md
-    /// section 7), at the configuration of the last update.
+    /// The minimum-norm velocity `q'` in the metric W with `J(q) q' = tip_velocity`
+    /// (shared/docs/model.md, section 2.9), at the configuration of the last update.
     pub fn min_norm_velocity(&self, tip_velocity: &Vector3<f64>) -> Option<DVector<f64>> {
         let j = self.st.tip_jacobian();
         let n = j.ncols();
@@ -567,7 +568,7 @@ mod tests {
         (p, s)
     }
 
-    /// Every waypoint of the paper's runs (MODEL.md section 8), as (x, y, z).
+    /// Every waypoint of the paper's runs (the scenarios in `launch/scenarios/`), as (x, y, z).
     pub(crate) fn paper_waypoints() -> Vec<Vector3<f64>> {
         let mut pts = vec![
             Vector3::new(0.0, 0.0, 0.56),

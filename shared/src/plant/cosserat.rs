@@ -26,15 +26,16 @@
 //!
 //! A uniformly bent section (constant `kappa`, no shear, stretch `eps`) stores
 //! `1/2 EA eps^2 L0 + 1/2 E I kappa^2 L0 = 1/2 k_a (l - l0)^2 + 1/2 k_b theta^2`: exactly the
-//! PCC energy of MODEL.md section 4.
+//! PCC energy of shared/docs/model.md, section 2.3.
 //!
 //! # Chambers
 //! Chamber j at the offset `r_j = r_d (cos beta_j, sin beta_j, 0)` of its section has the length
 //! `l_j = sum_i l nu_{3,i} + sum_k w_k theta_k . (r_j x e3)` over the section's elements and
 //! joints (`nu = sigma + e3`; `w_k` the share of joint k's Voronoi length inside the section:
 //! 1, or 1/2 at the joint between the sections), the discrete form of
-//! `int (nu + u x r_j) . e3 ds`, MODEL.md's `l_ij = l_i - r_d (ux cos beta + uy sin beta)` for a
-//! uniform bend. Its pressure p_j does the virtual work `p_j A_d delta l_j`: an internal force
+//! `int (nu + u x r_j) . e3 ds`, the PCC chamber length
+//! `l_ij = l_i - r_d (ux cos beta + uy sin beta)` for a uniform bend (shared/docs/model.md,
+//! section 2.2). Its pressure p_j does the virtual work `p_j A_d delta l_j`: an internal force
 //! `p_j A_d` along the local tangent d3 in every element of the section and the couple
 //! `p_j A_d (r_j x e3)` of that force about the centreline at every joint. Both are internal and
 //! self-equilibrated; no end-point force.
@@ -618,8 +619,8 @@ impl CosseratPlant {
 
     /// Adds the contact forces on the node spheres (penalty `max(0, k_c delta + d_c delta')`
     /// along the obstacle normal and regularised Coulomb friction
-    /// `-mu f_n v_t / sqrt(|v_t|^2 + eps^2)`, MODEL.md section 6) and the disturbance (split
-    /// between the two nodes around its reference arc-length fraction).
+    /// `-mu f_n v_t / sqrt(|v_t|^2 + eps^2)`, shared/docs/model.md, section 2.10) and the
+    /// disturbance (split between the two nodes around its reference arc-length fraction).
     fn external_forces(&mut self) {
         let mut total = Vector3::zeros();
         let mut deepest: f64 = 0.0;
@@ -806,8 +807,8 @@ impl CosseratPlant {
     /// The PCC-equivalent coordinates (l, ux, uy) of each of the `segments_out` equal parts of
     /// the rod (shared/docs/wire-format.md): the part's arc length `l = sum |x_{i+1} - x_i|`,
     /// and `(ux, uy) = (w_y, -w_x)` of the rotation vector `w = log(F_a^T F_b)` between the
-    /// frames at the part's ends, in the part's base frame (MODEL.md: `w = [-uy, ux, 0]`; the
-    /// twist `w_z` has no PCC coordinate and is dropped).
+    /// frames at the part's ends, in the part's base frame (shared/docs/model.md, section 2.1:
+    /// `w = [-uy, ux, 0]`; the twist `w_z` has no PCC coordinate and is dropped).
     pub fn equivalent_coordinates(&self) -> DVector<f64> {
         let per = self.n / self.segments_out;
         let mut q = DVector::zeros(3 * self.segments_out);
@@ -952,7 +953,8 @@ mod tests {
     use crate::model::arm::{ArmModel, Statics};
     use crate::model::statics::solve_equilibrium;
 
-    /// The PCC plant's static tip under `p` (MODEL.md section 4, the plant's n = 4 model).
+    /// The PCC plant's static tip under `p` (shared/docs/model.md, section 2.4, on the plant's
+    /// n = 4 model).
     fn pcc_static_tip(params: &Params, p: &[f64]) -> Vector3<f64> {
         let model = ArmModel::plant(&params.arm, &params.plant);
         let mut st = Statics::new(model.clone());
@@ -1058,7 +1060,8 @@ mod tests {
     /// virtual motion (every node and element moved): the difference of the forces with and
     /// without one chamber's pressure, paired with the motion, equals `p A_d` times the
     /// chamber length's central difference along it. And a uniformly bent section's chamber
-    /// lengths are MODEL.md's `l - r_d (ux cos beta + uy sin beta)`.
+    /// lengths are the PCC model's `l - r_d (ux cos beta + uy sin beta)` (shared/docs/model.md,
+    /// section 2.2).
     #[test]
     fn chamber_loads_do_the_virtual_work_of_their_length_change() {
         let mut params = Params::default_arm();
@@ -1104,7 +1107,8 @@ mod tests {
                 "chamber {chamber}: virtual work {work} vs p A_d dl {expected}"
             );
         }
-        // A uniform bend (ux, uy) of the whole rod, stretched: MODEL.md's chamber lengths.
+        // A uniform bend (ux, uy) of the whole rod, stretched: the PCC chamber lengths
+        // (shared/docs/model.md, section 2.2).
         let (ux, uy, stretch) = (0.4, -0.25, 1.1);
         let kappa = Vector3::new(-uy, ux, 0.0) / 0.46;
         let mut x = vec![Vector3::zeros(); n + 1];
@@ -1424,7 +1428,7 @@ mod tests {
     /// Without gravity, equal pressures in both sections bend the whole rod uniformly: every
     /// node lies on the constant-curvature arc (curvature `B^-1 sum p_j A_d (r_j x e3)`, stretch
     /// `1 + sum p_j A_d / (3 E A_s)`) within 0.1 mm; and the equivalent coordinates of each
-    /// segment are MODEL.md's (l, ux, uy) of that arc.
+    /// segment are the PCC coordinates (l, ux, uy) of that arc (shared/docs/model.md, section 1).
     #[test]
     fn uniform_bend_without_gravity_is_the_constant_curvature_arc() {
         let mut params = Params::default_arm();
@@ -1446,7 +1450,7 @@ mod tests {
         );
         assert!(worst < 1e-4, "worst node off the arc by {worst} m");
         assert!((tip - Vector3::zeros()).norm() > 0.1);
-        // MODEL.md's coordinates of a quarter: l = stretch L0 / 4, (ux, uy) = (w_y, -w_x) of
+        // The PCC coordinates of a quarter: l = stretch L0 / 4, (ux, uy) = (w_y, -w_x) of
         // its rotation vector w = kappa L0 / 4.
         let q = rod.equivalent_coordinates();
         for c in 0..4 {

@@ -1,8 +1,8 @@
 //! The simulated plants behind one trait (shared/docs/model.md, "The plants"): the
-//! piecewise-constant-curvature arm of MODEL.md section 6 ([`pcc::PccPlant`]) and an
-//! independent Cosserat rod ([`cosserat::CosseratPlant`]). The controller, the estimator and the
-//! feedforward never learn which one runs: the simulation and `rig-sim` hold a
-//! `Box<dyn Plant>` built by [`start`] from `[plant] model` of the plant's parameters.
+//! piecewise-constant-curvature arm of shared/docs/model.md, section 2.10 ([`pcc::PccPlant`]) and
+//! an independent Cosserat rod ([`cosserat::CosseratPlant`]). The controller, the estimator and the
+//! feedforward never learn which one runs: the simulation and `rig-sim` hold a `Box<dyn Plant>`
+//! built by [`start`] from `[plant] model` of the plant's parameters.
 
 pub mod cosserat;
 pub mod pcc;
@@ -122,8 +122,8 @@ pub trait Plant: std::fmt::Debug + Send {
 /// The plant of `params` (its own parameters: [`Params::plant_params`]) at rest in its static
 /// equilibrium under the chamber pressures `p0` (Pa), of the kind `[plant] model` names.
 ///
-/// PCC: the equilibrium `A(p0) = N(q)` (MODEL.md section 4) solved from the straight arm at
-/// `arm.work_length_m`. Cosserat: the rod relaxed from straight at its natural length under
+/// PCC: the equilibrium `A(p0) = N(q)` (shared/docs/model.md, section 2.4) solved from the straight
+/// arm at `arm.work_length_m`. Cosserat: the rod relaxed from straight at its natural length under
 /// `p0` and gravity ([`CosseratPlant::settled`]).
 pub fn start(params: &Params, p0: &[f64]) -> Result<Box<dyn Plant>, PlantError> {
     let params = params.plant_params();

@@ -1,6 +1,7 @@
-//! The piecewise-constant-curvature plant (MODEL.md section 6): the n = 4 point-mass arm with joint damping,
-//! penalty contact with obstacles, a point disturbance, and the pressure actuator, integrated
-//! with a documented fixed-step scheme. A plain struct: command and dt in, state out; no IO.
+//! The piecewise-constant-curvature plant (shared/docs/model.md, section 2.10): the n = 4
+//! point-mass arm with joint damping, penalty contact with obstacles, a point disturbance, and the
+//! pressure actuator, integrated with a documented fixed-step scheme. A plain struct: command and
+//! dt in, state out; no IO.
 //!
 //! Integration: the actuator is advanced by exact-exponential steps of `h` (its own model), and
 //! the mechanics by the classical fourth-order Runge-Kutta scheme over the same `h` with the
@@ -438,14 +439,16 @@ impl super::Plant for PccPlant {
         self.dynamics
             .model
             .add_pressure_force(&self.chamber_pa, &mut f);
-        // The pressure force A p is constant in q (MODEL.md section 3): its potential is -f.q.
+        // The pressure force A p is constant in q (shared/docs/model.md, section 2.2): its
+        // potential is -f.q.
         let q = self.q.clone();
         PccPlant::energy(self) - f.dot(&q)
     }
 }
 
 /// The plant's diagonal joint damping `D = alpha diag(M(q_ref)) + beta diag(K_e)` with `q_ref`
-/// straight at the natural length (MODEL.md section 6: a chosen parameter; see `launch/arm.toml`).
+/// straight at the natural length (a chosen parameter: shared/docs/model.md, section 3
+/// item 10; see `launch/arm.toml`).
 pub fn joint_damping(model: &ArmModel, plant: &crate::config::PlantParams) -> DVector<f64> {
     let n = model.coords();
     let q_ref = model.straight(model.natural_length_m.iter().sum());
@@ -573,7 +576,8 @@ mod tests {
     }
 
     /// The default damping gives the lowest bending pair and the lowest axial mode a damping
-    /// ratio in [0.1, 0.3] at the start pose (MODEL.md section 6).
+    /// ratio in [0.1, 0.3] at the start pose (the target of shared/docs/model.md,
+    /// section 3 item 10).
     #[test]
     fn lowest_modes_have_damping_ratio_between_0_1_and_0_3() {
         let params = Params::default_arm();
