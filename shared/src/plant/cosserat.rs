@@ -632,16 +632,7 @@ impl CosseratPlant {
                         continue;
                     };
                     deepest = deepest.max(depth);
-                    let depth_rate = -v.dot(&normal);
-                    let fn_mag = (self.contact.stiffness_n_per_m * depth
-                        + self.contact.damping_n_s_per_m * depth_rate)
-                        .max(0.0);
-                    let vt = v - normal * v.dot(&normal);
-                    let eps = self.contact.friction_slip_speed_m_s;
-                    let ft = -vt
-                        * (self.contact.friction_coefficient * fn_mag
-                            / (vt.norm_squared() + eps * eps).sqrt());
-                    let f = normal * fn_mag + ft;
+                    let f = super::contact_force(&self.contact, depth, &normal, &v);
                     total += f;
                     self.force[i] += f;
                 }

@@ -9,7 +9,7 @@ pub mod pcc;
 
 use nalgebra::{DVector, Vector3};
 
-use crate::config::{Params, PlantModel};
+use crate::config::{ContactParams, Params, PlantModel};
 use crate::model::arm::{ArmModel, Statics};
 use crate::model::statics::solve_equilibrium;
 
@@ -153,4 +153,24 @@ pub fn start(params: &Params, p0: &[f64]) -> Result<Box<dyn Plant>, PlantError> 
         }
         PlantModel::Cosserat => Ok(Box::new(CosseratPlant::settled(params, p0)?)),
     }
+}
+
+/// The contact force on one backbone sphere (shared/docs/model.md, section 2.10): the normal
+/// force `max(0, k_c delta + d_c delta')` along the obstacle's outward `normal` at penetration
+/// `depth` (m), with `delta' = -v . normal`, plus regularised Coulomb friction
+/// `-mu F_n v_t / sqrt(|v_t|^2 + v_eps^2)` against the tangential velocity `v_t` (N).
+pub fn contact_force(
+    contact: &ContactParams,
+    depth: f64,
+    normal: &Vector3<f64>,
+    v: &Vector3<f64>,
+) -> Vector3<f64> {
+    let depth_rate = -v.dot(normal);
+    let normal_n =
+        (contact.stiffness_n_per_m * depth + contact.damping_n_s_per_m * depth_rate).max(0.0);
+    let vt = v - normal * v.dot(normal);
+    let eps = contact.friction_slip_speed_m_s;
+    let friction =
+        -vt * (contact.friction_coefficient * normal_n / (vt.norm_squared() + eps * eps).sqrt());
+    normal * normal_n + friction
 }

@@ -220,16 +220,7 @@ impl PccPlant {
                         continue;
                     };
                     deepest = deepest.max(depth);
-                    let depth_rate = -v.dot(&normal);
-                    let fn_mag = (self.contact.stiffness_n_per_m * depth
-                        + self.contact.damping_n_s_per_m * depth_rate)
-                        .max(0.0);
-                    let vt = v - normal * v.dot(&normal);
-                    let eps = self.contact.friction_slip_speed_m_s;
-                    let ft = -vt
-                        * (self.contact.friction_coefficient * fn_mag
-                            / (vt.norm_squared() + eps * eps).sqrt());
-                    let force = normal * fn_mag + ft;
+                    let force = super::contact_force(&self.contact, depth, &normal, &v);
                     total += force;
                     f.gemv_tr(1.0, &kin.jacobian(k), &force, 1.0);
                 }
