@@ -230,7 +230,8 @@ pub struct StateEstimate {
     pub qd: [f64; CONTROLLER_COORDS],
     /// Norm of the measurement innovation (measured minus predicted tip), m.
     pub innovation_m: f64,
-    /// Bit 0 [`Self::FLAG_STALE`], bit 1 [`Self::FLAG_REJECTED`], bit 2 [`Self::FLAG_FXG`].
+    /// Bit 0 [`Self::FLAG_STALE`], bit 1 [`Self::FLAG_REJECTED`], bit 2 [`Self::FLAG_FXG`],
+    /// bit 3 [`Self::FLAG_PREDICTED`].
     pub flags: u32,
     /// Explicit padding, always zero.
     pub _pad: [u8; 4],
@@ -243,10 +244,19 @@ impl StateEstimate {
     pub const FLAG_REJECTED: u32 = 1 << 1;
     /// Flag bit 2: the estimator flagged the measurement function f_xg (e.g. near-singular).
     pub const FLAG_FXG: u32 = 1 << 2;
+    /// Flag bit 3: no good frame within the frame timeout, but the last one is at most the
+    /// estimator's prediction limit old: the estimate is predicted across the gap (it stays
+    /// usable; [`Self::FLAG_STALE`] is set instead once the gap is longer).
+    pub const FLAG_PREDICTED: u32 = 1 << 3;
 
     /// Whether the estimate is a prediction without a fresh measurement.
     pub fn is_stale(&self) -> bool {
         self.flags & Self::FLAG_STALE != 0
+    }
+
+    /// Whether the estimate is predicted across a short gap of frames (still usable).
+    pub fn is_predicted(&self) -> bool {
+        self.flags & Self::FLAG_PREDICTED != 0
     }
 
     /// The model coordinates as a nalgebra vector.

@@ -130,17 +130,20 @@ fn faulty_camera_params(dir: &Path) -> std::path::PathBuf {
     let mut text =
         std::fs::read_to_string(workspace_root().join("launch/arm.toml")).expect("launch/arm.toml");
     text.push_str(
-        "\n[camera.faults]\nlost_frames = [400]\nlate_frames = [440]\nlate_by_s = 0.03\n",
+        "\n[camera.faults]\nlost_frames = [400, 450, 451, 452, 453, 454, 455, 456, 457]\n\
+         late_frames = [430]\nlate_by_s = 0.03\n",
     );
     let path = dir.join("faulty-camera.toml");
     std::fs::write(&path, text).expect("write the parameter file");
     path
 }
 
-/// A lost and a late camera frame play out the same in the simulation and through the
-/// processes in lockstep: the estimator flags its estimate stale, the smc sends safe commands,
-/// pressure-io holds its last pressures, and the chain recovers with the next good frame; the
-/// samples of both runs are equal, flags included.
+/// A lost frame, a late frame and an outage (eight frames lost in a row, 67 ms) play out the
+/// same in the simulation and through the processes in lockstep: across the lost and the late
+/// frame the estimator predicts (estimates flagged predicted, no safe command); in the outage,
+/// once the gap passes the estimator's 50 ms prediction limit, it flags its estimate stale, the
+/// smc sends safe commands, pressure-io holds its last pressures, and the chain recovers with
+/// the next good frame; the samples of both runs are equal, flags included.
 #[test]
 fn a_lost_and_a_late_frame_play_out_the_same_in_simulation_and_processes() {
     let mut run = Run::new("fault-eq");
@@ -161,28 +164,49 @@ fn a_lost_and_a_late_frame_play_out_the_same_in_simulation_and_processes() {
     spec.params = faulty;
     let (reference, trace) = sim::run_traced(&spec, true).expect("in-process run");
 
-    // The fault played out: stale estimates after the first fresh one, safe commands, held
-    // pressures; and the chain came back.
+    // The faults played out: predicted estimates across the short gaps, then stale estimates,
+    // safe commands and held pressures in the outage only; and the chain came back.
     let first_fresh = trace
         .states
         .iter()
         .position(|s| !s.is_stale())
         .expect("a fresh estimate");
-    let stale = trace.states[first_fresh..]
-        .iter()
-        .filter(|s| s.flags & StateEstimate::FLAG_STALE != 0)
-        .count();
+    let episodes = |flag: u32, flags: &mut dyn Iterator<Item = u32>| {
+        let mut n = 0;
+        let mut on = false;
+        for f in flags {
+            let now = f & flag != 0;
+            n += usize::from(now && !on);
+            on = now;
+        }
+        n
+    };
+    let states = &trace.states[first_fresh..];
+    let predicted = episodes(
+        StateEstimate::FLAG_PREDICTED,
+        &mut states.iter().map(|s| s.flags),
+    );
+    let stale = episodes(
+        StateEstimate::FLAG_STALE,
+        &mut states.iter().map(|s| s.flags),
+    );
     let safe = trace
         .commands
         .iter()
         .filter(|c| c.flags & PressureCommand::FLAG_SAFE != 0)
         .count();
+    let safe_episodes = episodes(
+        PressureCommand::FLAG_SAFE,
+        &mut trace.commands.iter().map(|c| c.flags),
+    );
     let held = trace
         .applied
         .iter()
         .filter(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0)
         .count();
-    assert!(stale >= 2, "stale estimates: {stale}");
+    assert!(predicted >= 2, "predicted gaps: {predicted}");
+    assert_eq!(stale, 1, "one stale episode: the outage");
+    assert_eq!(safe_episodes, 1, "one safe-state episode: the outage");
     assert!(
         safe >= 2 && held == safe,
         "safe commands {safe}, safe pressures {held}"

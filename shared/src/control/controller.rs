@@ -12,19 +12,38 @@
 //!    with the contact gains while the setpoint reports contact or the command has stayed
 //!    saturated ([`AuthoritySchedule`]).
 
-use nalgebra::{DVector, Vector3};
+use nalgebra::{DVector, Matrix3, Vector3};
 
 use super::ControlConfig;
 use super::feedforward::Setpoint;
+use super::hysteresis::HysteresisCompensator;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
 use crate::config::Params;
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
+use crate::model::arm::Statics;
 use crate::model::statics::InverseStatics;
 
 /// The preset that is the paper's law exactly (eq. 23, Table 1): never gain-scheduled.
 pub const PAPER_PRESET: &str = "paper";
+
+/// Ticks between evaluations of the operational-space compliance for the static integral
+/// (it follows the pose, which moves little in 10 ms; one evaluation costs 12 kinematics
+/// updates).
+const COMPLIANCE_EVERY_TICKS: u32 = 10;
+
+/// The operational-space compliance C_op = J K^-1 J^T (m/N) of the controller's model at `q`
+/// (K = dN/dq, elastic and gravity), after `statics` was updated at `q`; `None` where K is not
+/// positive definite.
+pub fn operational_compliance(statics: &mut Statics, q: &DVector<f64>) -> Option<Matrix3<f64>> {
+    let k = statics.stiffness(q);
+    let j = statics.tip_jacobian().into_owned();
+    let kj = k.cholesky()?.solve(&j.transpose());
+    let c = &j * kj;
+    let c = Matrix3::from_fn(|r, s| c[(r, s)]);
+    c.iter().all(|v| v.is_finite()).then_some(c)
+}
 
 /// A tip state estimate valid at a time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -91,6 +110,10 @@ pub struct Controller {
     projector: InverseStatics,
     mode: ControlMode,
     q_hat: Option<DVector<f64>>,
+    /// C_op at q^ and the ticks until it is evaluated again.
+    compliance: Option<Matrix3<f64>>,
+    compliance_due: u32,
+    hysteresis: Option<HysteresisCompensator>,
     p_min: f64,
     p_max: f64,
 }
@@ -109,6 +132,9 @@ impl Controller {
             projector: InverseStatics::new(model, params.feedforward.clone()),
             mode,
             q_hat: None,
+            compliance: None,
+            compliance_due: 0,
+            hysteresis: None,
             p_min: params.arm.p_min_pa,
             p_max: params.arm.p_max_pa,
         }
@@ -137,9 +163,16 @@ impl Controller {
             Some(a) => Some(control.preset(&a.preset)?.clone()),
             None => None,
         };
+        let hysteresis = control.hysteresis_compensation.as_ref().map(|h| {
+            HysteresisCompensator::new(
+                0.5 * h.fraction * params.actuator.hysteresis_pa,
+                h.reversal_pa,
+            )
+        });
         Ok(Self::new(params, gains, mode)
             .with_contact_gains(contact_gains)
-            .with_authority_schedule(schedule, blocked_gains))
+            .with_authority_schedule(schedule, blocked_gains)
+            .with_hysteresis_compensation(hysteresis))
     }
 
     /// Gains used while the setpoint reports contact (gain scheduling on the contact state of
@@ -158,6 +191,13 @@ impl Controller {
     ) -> Self {
         self.authority = params.map(AuthoritySchedule::new);
         self.blocked_gains = gains;
+        self
+    }
+
+    /// Compensation of the valves' hysteresis on the sliding mode law's command (none: the
+    /// command as allocated).
+    pub fn with_hysteresis_compensation(mut self, h: Option<HysteresisCompensator>) -> Self {
+        self.hysteresis = h.filter(HysteresisCompensator::is_active);
         self
     }
 
@@ -231,6 +271,13 @@ impl Controller {
             self.q_hat.clone().unwrap_or_else(|| sp.q_ff.clone())
         };
         self.projector.statics().update(&q);
+        if self.smc.gains().static_integral_per_s > 0.0 {
+            if self.compliance_due == 0 {
+                self.compliance = operational_compliance(self.projector.statics(), &q);
+                self.compliance_due = COMPLIANCE_EVERY_TICKS;
+            }
+            self.compliance_due -= 1;
+        }
         let qd = self
             .projector
             .min_norm_velocity(&tip_v)
@@ -241,6 +288,7 @@ impl Controller {
             tip_velocity_m_s: tip_v,
             q: &q,
             qd: &qd,
+            compliance: self.compliance.as_ref(),
         };
         let setpoint = SmcSetpoint {
             position_m: sp.position_m,
@@ -254,6 +302,10 @@ impl Controller {
             sliding_m_s,
             ..
         } = self.smc.step(&state, &setpoint, dt_s);
+        let pressures_pa = match &mut self.hysteresis {
+            Some(h) => h.command(&pressures_pa, self.p_min, self.p_max),
+            None => pressures_pa,
+        };
         self.q_hat = Some(q.clone());
         if let Some(a) = &mut self.authority {
             a.step(saturated, dt_s);

@@ -3,6 +3,7 @@
 
 pub mod controller;
 pub mod feedforward;
+pub mod hysteresis;
 pub mod schedule;
 pub mod smc;
 
@@ -32,8 +33,25 @@ pub struct ControlConfig {
     /// [`schedule`]); none: no such schedule.
     #[serde(default)]
     pub authority_schedule: Option<AuthorityScheduleParams>,
+    /// Compensation of the valves' hysteresis ([`hysteresis`]); none: no compensation. Never
+    /// applied with the `paper` preset.
+    #[serde(default)]
+    pub hysteresis_compensation: Option<HysteresisCompensationParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
+}
+
+/// `[hysteresis_compensation]` of `launch/control.toml`: the inverse of the valves' play
+/// ([`hysteresis::HysteresisCompensator`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HysteresisCompensationParams {
+    /// Fraction of the configured play (`[actuator] hysteresis_pa` of the controller's
+    /// parameters) that is compensated, in [0, 1].
+    pub fraction: f64,
+    /// How far the wanted pressure must move back from its last extreme before a reversal
+    /// counts, Pa (the Schmitt trigger against noise), in [0, 50e3].
+    pub reversal_pa: f64,
 }
 
 /// The project's default controller settings, compiled in.
@@ -71,6 +89,15 @@ impl ControlConfig {
                 c.presets.contains_key(&a.preset),
                 &a.preset,
                 "the name of a preset of [presets]",
+            )?;
+        }
+        if let Some(h) = &c.hysteresis_compensation {
+            v.within("hysteresis_compensation.fraction", h.fraction, 0.0, 1.0)?;
+            v.within(
+                "hysteresis_compensation.reversal_pa",
+                h.reversal_pa,
+                0.0,
+                50e3,
             )?;
         }
         c.tip_filter.validate(path)?;

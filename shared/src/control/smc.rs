@@ -43,6 +43,20 @@ pub struct SmcGains {
     pub integral_per_s2: f64,
     /// Bound of |c_i int(e)| per axis, m/s.
     pub integral_limit_m_s: f64,
+    /// Rate w_s of the static integral f_s' = -w_s K_op e, 1/s (K_op the operational-space
+    /// stiffness of the controller's model at q^, shared/docs/model.md section 2.8): the
+    /// static model's error removed at the same rate along every direction, however stiff the
+    /// arm is along it; 0 disables it (the paper).
+    #[serde(default)]
+    pub static_integral_per_s: f64,
+    /// Bound of |f_s|, N.
+    #[serde(default)]
+    pub static_integral_limit_n: f64,
+    /// Time constant of a first-order low-pass on the feedback pressures p_fb, s: it smooths
+    /// the staircase a camera's frames make of the feedback (a step at every frame) at little
+    /// phase cost at the loop's crossover; 0 disables it (the paper).
+    #[serde(default)]
+    pub feedback_filter_s: f64,
 }
 
 impl SmcGains {
@@ -62,6 +76,19 @@ impl SmcGains {
         v.within("boundary_layer_m_s", self.boundary_layer_m_s, 0.0, 10.0)?;
         v.within("integral_per_s2", self.integral_per_s2, 0.0, 1e4)?;
         v.within("integral_limit_m_s", self.integral_limit_m_s, 0.0, 10.0)?;
+        v.within(
+            "static_integral_per_s",
+            self.static_integral_per_s,
+            0.0,
+            100.0,
+        )?;
+        v.within(
+            "static_integral_limit_n",
+            self.static_integral_limit_n,
+            0.0,
+            100.0,
+        )?;
+        v.within("feedback_filter_s", self.feedback_filter_s, 0.0, 0.1)?;
         Ok(())
     }
 }
@@ -77,6 +104,9 @@ pub struct SmcState<'a> {
     pub q: &'a DVector<f64>,
     /// Estimated velocity q'^.
     pub qd: &'a DVector<f64>,
+    /// Operational-space compliance C_op = J K^-1 J^T of the controller's model at q^ (m/N),
+    /// if known: the static integral needs it (K_op = C_op^-1).
+    pub compliance: Option<&'a Matrix3<f64>>,
 }
 
 /// The desired motion and feedforward at a tick.
@@ -142,6 +172,9 @@ pub struct SlidingModeController {
     gains: SmcGains,
     kin: Kinematics,
     integral: Vector3<f64>,
+    static_force: Vector3<f64>,
+    /// The low-passed feedback pressures (`feedback_filter_s`), once a tick has run.
+    filtered_feedback: Option<DVector<f64>>,
 }
 
 impl SlidingModeController {
@@ -157,6 +190,8 @@ impl SlidingModeController {
             gains,
             kin,
             integral: Vector3::zeros(),
+            static_force: Vector3::zeros(),
+            filtered_feedback: None,
         }
     }
 
@@ -173,6 +208,13 @@ impl SlidingModeController {
     /// Clears the integral state.
     pub fn reset(&mut self) {
         self.integral = Vector3::zeros();
+        self.static_force = Vector3::zeros();
+        self.filtered_feedback = None;
+    }
+
+    /// The static integral's force f_s, N.
+    pub fn static_force(&self) -> Vector3<f64> {
+        self.static_force
     }
 
     /// M_p and C_p at `(q, q')` (eq. 16). `None` if M or J M^-1 J^T is singular.
@@ -240,15 +282,33 @@ impl SlidingModeController {
             - e * g.integral_per_s2
             - sat * g.eps_m_s2
             - s * g.k_per_s;
-        let f = os.inertia * accel + os.velocity_force_n - sat * g.disturbance_bound_n;
+        let f = os.inertia * accel + os.velocity_force_n - sat * g.disturbance_bound_n
+            + self.static_force;
         let tau = os.jacobian.transpose() * f;
-        let feedback = self.model.holding_pressures(&tau);
+        let mut feedback = self.model.holding_pressures(&tau);
+        if g.feedback_filter_s > 0.0 {
+            if let Some(prev) = &self.filtered_feedback {
+                let a = dt / (g.feedback_filter_s + dt);
+                feedback = prev + (feedback - prev) * a;
+            }
+            self.filtered_feedback = Some(feedback.clone());
+        }
         let out = self.allocate_output(sp.feedforward_pa, feedback.as_slice(), f, s, false);
         // Conditional integration: only while the command is not saturated.
         if g.integral_per_s2 > 0.0 && !out.saturated {
             let lim = g.integral_limit_m_s;
             self.integral =
                 (self.integral + e * (g.integral_per_s2 * dt)).map(|v| v.clamp(-lim, lim));
+        }
+        if g.static_integral_per_s > 0.0
+            && !out.saturated
+            && let Some(k_op) = x.compliance.and_then(|c| c.try_inverse())
+            && k_op.iter().all(|v| v.is_finite())
+        {
+            let next = self.static_force - k_op * e * (g.static_integral_per_s * dt);
+            let lim = g.static_integral_limit_n;
+            let n = next.norm();
+            self.static_force = if n > lim { next * (lim / n) } else { next };
         }
         out
     }
@@ -298,6 +358,9 @@ mod tests {
             boundary_layer_m_s: 0.0,
             integral_per_s2: 0.0,
             integral_limit_m_s: 0.0,
+            static_integral_per_s: 0.0,
+            static_integral_limit_n: 0.0,
+            feedback_filter_s: 0.0,
         }
     }
 
@@ -331,6 +394,7 @@ mod tests {
                 tip_velocity_m_s: Vector3::zeros(),
                 q: &q,
                 qd: &zero,
+                compliance: None,
             };
             let sp = SmcSetpoint {
                 position_m: x,
@@ -371,6 +435,7 @@ mod tests {
             tip_velocity_m_s: xd,
             q: &q,
             qd: &qd,
+            compliance: None,
         };
         let os = smc.operational_space(&q, &qd).expect("regular");
         let out = smc.step(&state, &sp, 1e-3);
@@ -423,6 +488,7 @@ mod tests {
                 tip_velocity_m_s: Vector3::new(tip_v[0], tip_v[1], tip_v[2]),
                 q: &q,
                 qd: &qd,
+                compliance: None,
             };
             let sp = SmcSetpoint {
                 position_m: target,
@@ -460,6 +526,79 @@ mod tests {
         let _ = p;
     }
 
+    /// The static integral removes a static model error at the same rate along every
+    /// direction: the plant is the model's own forward statics (the equilibrium under the
+    /// commanded pressures, `solve_equilibrium`, independent of the compliance the controller
+    /// computes), with the feedforward computed for a target 4 mm off in x (a soft bending
+    /// direction) and in z (the stiff axial one). With only the static integral acting
+    /// (quasi-static: no velocity), the error must decay like e^(-w t) along both.
+    #[test]
+    fn the_static_integral_removes_a_static_error_at_one_rate_in_every_direction() {
+        use crate::control::controller::operational_compliance;
+        use crate::model::statics::solve_equilibrium;
+        let (p, model, _, _) = setup();
+        let w = 5.0;
+        let dt = 0.01;
+        let gains = SmcGains {
+            c_per_s: 3.0,
+            k_per_s: 0.0,
+            eps_m_s2: 0.0,
+            disturbance_bound_n: 0.0,
+            boundary_layer_m_s: 1.0,
+            integral_per_s2: 0.0,
+            integral_limit_m_s: 0.0,
+            static_integral_per_s: w,
+            static_integral_limit_n: 50.0,
+            feedback_filter_s: 0.0,
+        };
+        let target = Vector3::new(0.16, 0.0, 0.53);
+        for miss in [Vector3::new(0.004, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.004)] {
+            // The feedforward of a point `miss` away: the static model's error.
+            let mut inv = InverseStatics::new(model.clone(), p.feedforward.clone());
+            let ff = inv.solve(&(target + miss), &model.straight(0.56));
+            assert!(ff.reachable);
+            let mut smc = SlidingModeController::new(model.clone(), gains.clone());
+            let mut st = Statics::new(model.clone());
+            let mut q = ff.q.clone();
+            let zero = DVector::zeros(6);
+            let steps = (1.0 / w / dt).round() as usize;
+            let mut e0 = None;
+            let mut e = Vector3::zeros();
+            for _ in 0..=steps {
+                st.update(&q);
+                e = st.tip() - target;
+                e0.get_or_insert(e);
+                let c = operational_compliance(&mut st, &q).expect("positive definite");
+                let state = SmcState {
+                    tip_m: st.tip(),
+                    tip_velocity_m_s: Vector3::zeros(),
+                    q: &q,
+                    qd: &zero,
+                    compliance: Some(&c),
+                };
+                let sp = SmcSetpoint {
+                    position_m: target,
+                    velocity_m_s: Vector3::zeros(),
+                    acceleration_m_s2: Vector3::zeros(),
+                    feedforward_pa: ff.pressures_pa.as_slice(),
+                };
+                let out = smc.step(&state, &sp, dt);
+                assert!(!out.saturated);
+                let eq = solve_equilibrium(&mut st, &out.pressures_pa, &q, 1e-10, 100);
+                assert!(eq.converged);
+                q = eq.q;
+            }
+            let e0 = e0.expect("a first step").norm();
+            // After 1/w: (1 - w dt)^(1/(w dt)) = 0.349 of the start (e^-1 = 0.368 continuous).
+            let ratio = e.norm() / e0;
+            assert!(
+                (ratio - 0.349).abs() < 0.05,
+                "miss {miss:?}: error {e0} -> {} m, ratio {ratio}",
+                e.norm()
+            );
+        }
+    }
+
     #[test]
     fn non_finite_state_falls_back_to_feedforward() {
         let (_, model, q, p_ff) = setup();
@@ -470,6 +609,7 @@ mod tests {
             tip_velocity_m_s: Vector3::zeros(),
             q: &q,
             qd: &zero,
+            compliance: None,
         };
         let sp = SmcSetpoint {
             position_m: Vector3::zeros(),

@@ -5,8 +5,11 @@
 //! frames and, in real time, a frozen camera are refused and counted), then the tip filter
 //! ([`crate::estimate::Estimator`]). The frame watchdog is fed only by frames that pass both,
 //! so silence, a frozen camera and a stream of broken frames end the same way: after the
-//! timeout the estimate is published flagged stale (its last value, not extrapolated) until a
-//! good frame arrives. Before the first accepted frame the node publishes the start pose's tip
+//! timeout the estimate is predicted across the gap (published flagged predicted: the last
+//! accepted state, which the controller extrapolates at its velocity), for at most
+//! [`MAX_PREDICTION`] after the last good frame; after that it is published flagged stale (its
+//! last value, not extrapolated) until a good frame arrives, and the smc goes to its safe
+//! state. A late or lost frame thus never sends the chain to its safe state; an outage does. Before the first accepted frame the node publishes the start pose's tip
 //! at rest, flagged stale.
 //!
 //! When it publishes: in lockstep once per tick, on the sample flagged "tick complete"; in
@@ -31,6 +34,12 @@ use crate::time::Clock;
 /// The frame timeout of the estimator by default: 12 ms (frames come every 8.3 ms at
 /// 120 Hz).
 pub const DEFAULT_FRAME_TIMEOUT: Duration = Duration::from_millis(12);
+
+/// How long after the last good frame the estimator predicts across a gap of frames before it
+/// flags the estimate stale: 50 ms, six frames at 120 Hz and three at 60 Hz. Over 50 ms a tip
+/// moving at 0.2 m/s with a velocity error of 0.02 m/s drifts 1 mm from the constant-velocity
+/// prediction; longer gaps are outages (shared/docs/model.md, section 2.9).
+pub const MAX_PREDICTION: Duration = Duration::from_millis(50);
 
 /// How long after a frame a real-time driver waits before the deferred work
 /// ([`EstimatorNode::on_quiet`]): by then the smc and pressure-io, woken by the estimate on
@@ -147,8 +156,15 @@ impl EstimatorNode {
         let latest = self.estimator.latest();
         let tip = latest.unwrap_or(self.start);
         let mut flags = 0;
-        if silent || latest.is_none() || self.estimator.is_stale(t_now) {
+        // A gap of frames no longer than MAX_PREDICTION after the last good one: predicted.
+        let gap_ns = self
+            .fused
+            .map_or(u64::MAX, |(_, received)| now_ns.saturating_sub(received));
+        let predictable = gap_ns <= MAX_PREDICTION.as_nanos() as u64;
+        if latest.is_none() || self.estimator.is_stale(t_now) || (silent && !predictable) {
             flags |= StateEstimate::FLAG_STALE;
+        } else if silent {
+            flags |= StateEstimate::FLAG_PREDICTED;
         }
         if self.rejected {
             flags |= StateEstimate::FLAG_REJECTED;
@@ -247,8 +263,9 @@ mod tests {
     }
 
     /// In simulated time too: the start pose is published stale before the first frame, fresh
-    /// estimates follow good frames, and a gap beyond the frame timeout flags the estimate
-    /// stale until the next good frame.
+    /// estimates follow good frames, a gap beyond the frame timeout is predicted across (flagged
+    /// predicted, not stale) up to MAX_PREDICTION, and a longer one flags the estimate stale
+    /// until the next good frame.
     #[test]
     fn a_gap_beyond_the_frame_timeout_flags_the_estimate_stale() {
         let mut n = node();
@@ -262,13 +279,27 @@ mod tests {
             let s = n.on_marker(&frame(seq, t), t * MS).expect("estimate");
             assert!(!s.is_stale(), "frame at {t} ms");
         }
-        // No frame for 13 ms after the last at 58 ms: stale.
+        // No frame for 13 ms after the last at 58 ms: predicted across the gap, usable.
         let s = n
             .on_marker(&MarkerSample::no_frame(99, 71 * MS), 71 * MS)
             .expect("estimate");
-        assert!(s.is_stale());
+        assert!(!s.is_stale() && s.is_predicted(), "{:#b}", s.flags);
         assert_eq!(n.watchdog_events(), 1);
-        let s = n.on_marker(&frame(seq + 1, 72), 72 * MS).expect("estimate");
-        assert!(!s.is_stale(), "recovered with the next good frame");
+        // Up to 50 ms after the last good frame: still predicted; 51 ms: stale.
+        let s = n
+            .on_marker(&MarkerSample::no_frame(100, 108 * MS), 108 * MS)
+            .expect("estimate");
+        assert!(!s.is_stale() && s.is_predicted(), "{:#b}", s.flags);
+        let s = n
+            .on_marker(&MarkerSample::no_frame(101, 109 * MS), 109 * MS)
+            .expect("estimate");
+        assert!(s.is_stale() && !s.is_predicted(), "{:#b}", s.flags);
+        let s = n
+            .on_marker(&frame(seq + 1, 110), 110 * MS)
+            .expect("estimate");
+        assert!(
+            !s.is_stale() && !s.is_predicted(),
+            "recovered with the next good frame"
+        );
     }
 }
