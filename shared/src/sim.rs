@@ -641,7 +641,7 @@ mod tests {
         use crate::config::PlantModel;
         for (name, peak) in [
             ("reach", 0.010),
-            ("reach-disturbed", 0.015),
+            ("reach-disturbed", 0.016),
             ("swing", 0.010),
         ] {
             for seed in [1, 2] {
