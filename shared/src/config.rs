@@ -567,6 +567,17 @@ impl Params {
         self
     }
 
+    /// Sets the camera rate `[camera] rate_hz` to `rate_hz` on the controller's side and on
+    /// the plant's own parameters alike (`--camera-rate`): the rate is the camera's and the
+    /// controller is configured with it (its watchdogs follow it,
+    /// [`crate::node::watchdog::Timeouts`]).
+    pub fn set_camera_rate(&mut self, rate_hz: f64) {
+        self.camera.rate_hz = rate_hz;
+        if let Some(p) = self.plant_config.as_deref_mut() {
+            p.camera.rate_hz = rate_hz;
+        }
+    }
+
     /// Validates every table.
     pub fn validate(&self, path: &Path) -> Result<()> {
         self.arm.validate(path)?;

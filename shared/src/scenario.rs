@@ -338,14 +338,22 @@ impl Scenario {
     }
 
     /// The parameters of this run: `base` with the scenario's `[camera]` and `[actuator]`
-    /// tables, where given, in place of its own.
+    /// tables, where given, in place of its own, on the controller's side and on the plant's
+    /// own parameters ([`Params::plant_params`]) alike: the scenario's camera and actuator are
+    /// the physical ones, and the controller is configured with them.
     pub fn params(&self, base: &Params) -> Params {
         let mut p = base.clone();
         if let Some(c) = &self.camera {
             p.camera = c.clone();
+            if let Some(plant) = p.plant_config.as_deref_mut() {
+                plant.camera = c.clone();
+            }
         }
         if let Some(a) = &self.actuator {
             p.actuator = a.clone();
+            if let Some(plant) = p.plant_config.as_deref_mut() {
+                plant.actuator = a.clone();
+            }
         }
         p
     }

@@ -22,9 +22,10 @@ use crate::control::controller::TipState;
 use crate::msg::{
     AppliedPressure, MarkerSample, PressureCommand, RigState, Setpoint, StateEstimate,
 };
+use crate::node::watchdog::Timeouts;
 use crate::node::{
     CameraNode, EstimatorNode, FeedforwardNode, NodeError, PressureIoNode, RigNode, SafePressure,
-    SimValves, SmcNode, convert, estimator, feedforward, pressure_io, smc,
+    SimValves, SmcNode, convert, feedforward,
 };
 use crate::plant::{Disturbance, Plant, PlantError, Surface};
 use crate::scenario::Scenario;
@@ -310,21 +311,17 @@ pub fn run_traced(spec: &RunSpec, keep_trace: bool) -> Result<(RunResult, Trace)
         velocity_m_s: Vector3::zeros(),
     };
     let mut ff = FeedforwardNode::new(&params, sc, plan);
-    let mut camera = CameraNode::new(&params.camera, spec.seed, clock);
-    let mut estimator = EstimatorNode::new(
-        &params,
-        &spec.control,
-        start,
-        estimator::DEFAULT_FRAME_TIMEOUT,
-        clock,
-    );
+    // The physical camera is the plant side's; the watchdogs follow the configured rate.
+    let mut camera = CameraNode::new(&params.plant_params().camera, spec.seed, clock);
+    let timeouts = Timeouts::of(&params, &spec.control);
+    let mut estimator = EstimatorNode::new(&params, &spec.control, start, timeouts.frame, clock);
     let mut smc = SmcNode::new(
         &params,
         &spec.control,
         &spec.preset,
         sc.controller.mode,
         plan,
-        smc::DEFAULT_STATE_TIMEOUT,
+        timeouts.state,
         clock,
     )
     .map_err(node_error)?;
@@ -333,7 +330,7 @@ pub fn run_traced(spec: &RunSpec, keep_trace: bool) -> Result<(RunResult, Trace)
         params.arm.p_min_pa,
         params.arm.p_max_pa,
         SafePressure::Hold,
-        pressure_io::DEFAULT_COMMAND_TIMEOUT,
+        timeouts.command,
     );
     let mut trace = Trace::default();
     let mut ticks = Vec::with_capacity((plan.last_tick + 1 - plan.preroll) as usize);

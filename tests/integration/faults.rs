@@ -17,8 +17,16 @@ use softarm::services::{AppliedService, Bus, files_of_prefix};
 use crate::harness::{self, Run, strip_ansi};
 use crate::launcher::{launcher_args, spawn_launcher};
 
-/// The deadline of the safe state after a critical-path process dies, ns (issue 7).
-const SAFE_WITHIN_NS: u64 = 20_000_000;
+/// The deadline of the safe state after a critical-path process dies, ns: the longest watchdog
+/// of the default run (the smc's state timeout at the default 120 Hz camera, derived from the
+/// camera rate, issue 14) plus the 8 ms margin of issue 7 (which asked for 20 ms with the
+/// former 12 ms timeouts).
+fn safe_within_ns() -> u64 {
+    let params = softarm::config::Params::default_arm();
+    let control = softarm::control::ControlConfig::default_control();
+    let t = softarm::node::watchdog::Timeouts::of(&params, &control);
+    u64::try_from(t.state.as_nanos()).unwrap_or(u64::MAX) + 8_000_000
+}
 
 /// Hang guard of the wait for the safe state of a frozen stage (a loaded machine).
 const SAFE_STATE_TIMEOUT: Duration = Duration::from_secs(60);
@@ -109,7 +117,7 @@ const CRITICAL: [&str; 3] = ["camera", "estimator", "smc"];
 /// the pipeline is up; checks the recovery and returns the safe-state delay, which every kill
 /// of a critical-path stage measures.
 ///
-/// The launcher can restart a killed stage within the watchdogs' 12 ms (it did on CI,
+/// The launcher can restart a killed stage within the watchdogs' timeouts (it did on CI,
 /// commit 3fc8dd5), and then no safe state is due: a bare SIGKILL may leave nothing to
 /// measure. So a critical-path stage is frozen first (SIGSTOP: its samples stop as at a
 /// death, but the launcher sees no exit) until the log shows pressure-io's safe state, and
@@ -210,14 +218,14 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
                 .unwrap_or_else(|| panic!("pressure-io never went safe after {stage} died\n{err}"));
             // Safe before the process came back. The delay itself is a wall-clock figure
             // (tests must not depend on the machine's speed): printed, and compared with the
-            // 20 ms of issue 7 only under SOFTARM_STRICT_TIMING=1 (an unloaded machine).
+            // bound of `safe_within_ns` only under SOFTARM_STRICT_TIMING=1 (an unloaded machine).
             assert!(
                 delay < back - last,
                 "not safe before {stage} came back\n{err}"
             );
             if std::env::var_os("SOFTARM_STRICT_TIMING").is_some() {
                 assert!(
-                    delay <= SAFE_WITHIN_NS,
+                    delay <= safe_within_ns(),
                     "safe state {:.1} ms after the last sample of {stage}\n{err}",
                     delay as f64 * 1e-6
                 );
@@ -297,7 +305,7 @@ fn kill_during_reach(stage: &str) -> Option<u64> {
 /// Issue 7, item 2: each process in turn is killed with SIGKILL during a real-time `reach`
 /// run: the others keep running, pressure-io is safe after a dead critical-path process's
 /// last sample and before it is back (its own write stamps; the delay is printed, and held to
-/// 20 ms with SOFTARM_STRICT_TIMING=1), the launcher restarts the process, the loop
+/// the watchdogs' timeout + 8 ms with SOFTARM_STRICT_TIMING=1), the launcher restarts the process, the loop
 /// resumes, the run completes, and no iceoryx2 file of the run is left. Issue 15, item 8:
 /// every kill of camera, estimator and smc measures a safe-state delay (the test fails if one
 /// does not; see [`kill_during_reach`]). One test, the runs in turn (about 6 s of wall time

@@ -124,21 +124,22 @@ fn lockstep_pipeline_reproduces_the_in_process_simulation_bit_for_bit() {
     same_trace(&samples, &trace);
 }
 
-/// The default parameters with a lost camera frame (400, at 3.33 s: just after the pre-roll)
-/// and a frame 30 ms late (440, at 3.67 s), written to `dir`.
+/// The default parameters with five camera frames lost in a row (400-404, from 3.33 s: just
+/// after the pre-roll; 50 ms between good frames, beyond the 37.5 ms frame timeout of the
+/// 120 Hz camera) and a frame 60 ms late (440, at 3.67 s), written to `dir`.
 fn faulty_camera_params(dir: &Path) -> std::path::PathBuf {
     let mut text =
         std::fs::read_to_string(workspace_root().join("launch/arm.toml")).expect("launch/arm.toml");
     text.push_str(
-        "\n[camera.faults]\nlost_frames = [400]\nlate_frames = [440]\nlate_by_s = 0.03\n",
+        "\n[camera.faults]\nlost_frames = [400, 401, 402, 403, 404]\nlate_frames = [440]\nlate_by_s = 0.06\n",
     );
     let path = dir.join("faulty-camera.toml");
     std::fs::write(&path, text).expect("write the parameter file");
     path
 }
 
-/// A lost and a late camera frame play out the same in the simulation and through the
-/// processes in lockstep: the estimator flags its estimate stale, the smc sends safe commands,
+/// Lost camera frames (more in a row than the frame watchdog rides through) and a late frame
+/// play out the same in the simulation and through the processes in lockstep: the estimator flags its estimate stale, the smc sends safe commands,
 /// pressure-io holds its last pressures, and the chain recovers with the next good frame; the
 /// samples of both runs are equal, flags included.
 #[test]

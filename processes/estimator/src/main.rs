@@ -7,7 +7,6 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use softarm::node::estimator::DEFAULT_FRAME_TIMEOUT;
 use softarm::pipeline::driver::Driver;
 use softarm::pipeline::{self, CommonArgs, RunSetup};
 
@@ -21,7 +20,8 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 /// Every marker passes a guard first (non-finite values, positions outside the workspace,
 /// stamps from the future or too old, repeated or reordered frames and, in real time, a frozen
 /// camera are refused and counted). Watchdog (in simulated time as in real time): when no good
-/// frame came for --frame-timeout-ms, it publishes its last estimate flagged stale, not
+/// frame came for the frame timeout (derived from the configured camera rate, 4.5 frame
+/// periods, see --frame-timeout-ms), it publishes its last estimate flagged stale, not
 /// extrapolated, at each missed deadline and marker until a good frame arrives; each outage is
 /// logged once.
 #[derive(Debug, Parser)]
@@ -29,10 +29,12 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
-    /// Time without a good camera frame after which the estimate is published stale, ms
-    /// (frames come every 8.3 ms at 120 Hz).
-    #[arg(long, default_value_t = DEFAULT_FRAME_TIMEOUT.as_millis() as u64, value_name = "MS")]
-    frame_timeout_ms: u64,
+    /// Time without a good camera frame after which the estimate is published stale, ms.
+    /// Default: derived from the configured camera rate (`[camera] rate_hz`, --camera-rate):
+    /// 4.5 frame periods, at least 3 control periods (37.5 ms at 120 Hz; see
+    /// `softarm::node::watchdog::Timeouts`).
+    #[arg(long, value_name = "MS")]
+    frame_timeout_ms: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -43,7 +45,10 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("estimator", &cli.common).context("loading the run's settings")?;
     let mut node = setup
-        .estimator_node(Duration::from_millis(cli.frame_timeout_ms))
+        .estimator_node(
+            cli.frame_timeout_ms
+                .map_or(setup.timeouts().frame, Duration::from_millis),
+        )
         .context("computing the start pose")?;
     let bus = setup.bus()?;
     Driver::new(&bus, &setup).estimator(&mut node)?;

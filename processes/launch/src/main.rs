@@ -80,6 +80,10 @@ struct Cli {
     /// runs its plant on it; the controller keeps --config).
     #[arg(long, value_name = "FILE")]
     plant_config: Option<PathBuf>,
+    /// The camera's frame rate, Hz, 1..=1000, overriding `[camera] rate_hz` (a mocap at
+    /// 60-240 Hz); handed on: the camera runs at it and the watchdogs are derived from it.
+    #[arg(long, value_name = "HZ", value_parser = pipeline::parse_camera_rate)]
+    camera_rate: Option<f64>,
     /// The plant model ("pcc" or "cosserat"), overriding `[plant] model`; handed on.
     #[arg(long, value_enum, value_name = "MODEL")]
     plant: Option<softarm::config::PlantModel>,
@@ -253,6 +257,7 @@ fn run() -> anyhow::Result<bool> {
         },
         seed: cli.seed,
         preset: "default".into(),
+        camera_rate: cli.camera_rate,
         cpus: None,
     };
     let common = setup_args.to_args();

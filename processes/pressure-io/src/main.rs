@@ -12,7 +12,6 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
-use softarm::node::pressure_io::DEFAULT_COMMAND_TIMEOUT;
 use softarm::node::{SafePressure, SimValves, Valves};
 use softarm::pipeline::driver::Driver;
 use softarm::pipeline::{self, CommonArgs, RunSetup};
@@ -53,9 +52,10 @@ struct Cli {
     #[arg(long, default_value = "hold", value_name = "hold|PA")]
     safe: SafePressure,
     /// Time without a good command after which the safe pressures are written, ms; also the
-    /// largest age of a command written.
-    #[arg(long, default_value_t = DEFAULT_COMMAND_TIMEOUT.as_millis() as u64, value_name = "MS")]
-    command_timeout_ms: u64,
+    /// largest age of a command written. Default: 10 control periods (10 ms at 1 kHz; see
+    /// `softarm::node::watchdog::Timeouts`).
+    #[arg(long, value_name = "MS")]
+    command_timeout_ms: Option<u64>,
     /// Rig settings file, for --backend serial (default: launch/rig.toml, compiled in).
     #[arg(long, value_name = "FILE")]
     rig_config: Option<PathBuf>,
@@ -95,7 +95,9 @@ fn run() -> anyhow::Result<()> {
 
 /// Runs the node over `valves`.
 fn drive<V: Valves>(cli: &Cli, setup: &RunSetup, valves: V) -> anyhow::Result<()> {
-    let timeout = Duration::from_millis(cli.command_timeout_ms);
+    let timeout = cli
+        .command_timeout_ms
+        .map_or(setup.timeouts().command, Duration::from_millis);
     let mut node = setup.pressure_io_node(valves, cli.safe, timeout);
     let bus: Bus = setup.bus()?;
     let mut latency = LatencyReport::new(setup.plan.dt_ns, bus.open_sender::<LatencyService>()?)?;

@@ -7,7 +7,6 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use softarm::node::smc::DEFAULT_STATE_TIMEOUT;
 use softarm::pipeline::driver::Driver;
 use softarm::pipeline::{self, CommonArgs, RunSetup};
 
@@ -20,7 +19,7 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 /// control rate (launch/control.toml) and at once when a new estimate arrives, with the newest
 /// setpoint not later than now; silent until it has both an estimate and a setpoint. Its
 /// watchdog (in simulated time as in real time): when no usable estimate came for
-/// --state-timeout-ms, or one is stale or non-finite, it sends safe commands (flag SAFE) at
+/// the state timeout (derived from the configured camera rate, see --state-timeout-ms), or one is stale or non-finite, it sends safe commands (flag SAFE) at
 /// every tick until a fresh estimate arrives; each outage is logged once and counted.
 /// Non-finite setpoints are dropped.
 #[derive(Debug, Parser)]
@@ -28,10 +27,12 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
-    /// Time without a usable state estimate after which safe commands are sent, ms (the
-    /// camera's frames come every 8.3 ms at 120 Hz).
-    #[arg(long, default_value_t = DEFAULT_STATE_TIMEOUT.as_millis() as u64, value_name = "MS")]
-    state_timeout_ms: u64,
+    /// Time without a usable state estimate after which safe commands are sent, ms. Default:
+    /// derived from the configured camera rate (`[camera] rate_hz`, --camera-rate): the
+    /// estimator's frame timeout plus 2 control periods (39.5 ms at 120 Hz; see
+    /// `softarm::node::watchdog::Timeouts`).
+    #[arg(long, value_name = "MS")]
+    state_timeout_ms: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -42,7 +43,9 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("smc", &cli.common).context("loading the run's settings")?;
     let mut node = setup
-        .smc_node(Duration::from_millis(cli.state_timeout_ms.max(1)))
+        .smc_node(cli.state_timeout_ms.map_or(setup.timeouts().state, |ms| {
+            Duration::from_millis(ms.max(1))
+        }))
         .context("building the controller")?;
     let bus = setup.bus()?;
     Driver::new(&bus, &setup).smc(&mut node)?;

@@ -28,8 +28,9 @@ use crate::estimate::guard::{MarkerFault, MarkerGuard};
 use crate::msg::{CONTROLLER_COORDS, MarkerSample, StateEstimate};
 use crate::time::Clock;
 
-/// The frame timeout of the estimator by default: 12 ms (frames come every 8.3 ms at
-/// 120 Hz).
+/// A short frame timeout, 12 ms, for the node's own tests. A run takes its frame timeout from
+/// its configured camera rate ([`crate::node::watchdog::Timeouts::for_rates`]: 37.5 ms at
+/// 120 Hz), in the simulation and in the processes alike.
 pub const DEFAULT_FRAME_TIMEOUT: Duration = Duration::from_millis(12);
 
 /// How long after a frame a real-time driver waits before the deferred work

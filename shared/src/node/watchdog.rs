@@ -158,6 +158,95 @@ impl Watchdog {
     }
 }
 
+/// Consecutive lost camera frames the frame watchdog rides through ([`Timeouts::for_rates`]).
+pub const LOST_FRAMES_TOLERATED: u32 = 3;
+
+/// Margin for a late frame in the frame timeout, in frame periods ([`Timeouts::for_rates`]).
+pub const FRAME_LATENESS_PERIODS: f64 = 0.5;
+
+/// The smc's state timeout beyond the frame timeout, in control periods
+/// ([`Timeouts::for_rates`]).
+pub const STATE_MARGIN_TICKS: u32 = 2;
+
+/// pressure-io's command timeout, in control periods ([`Timeouts::for_rates`]).
+pub const COMMAND_TIMEOUT_TICKS: u32 = 10;
+
+/// The shortest frame timeout, in control periods: a frame is seen at a control tick at the
+/// earliest (in lockstep exactly there).
+pub const MIN_FRAME_TIMEOUT_TICKS: u32 = 3;
+
+/// The watchdog timeouts of the critical path, derived from the configured camera rate
+/// (`[camera] rate_hz`) and the control rate (`rate_hz` of the controller settings). The
+/// in-process simulation ([`crate::sim::run`]) and the processes
+/// ([`crate::pipeline::RunSetup::timeouts`]) take them from [`Timeouts::for_rates`] alike, so
+/// the two stay sample for sample the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Timeouts {
+    /// The estimator's frame timeout: no good frame for this long and its estimate is stale.
+    pub frame: Duration,
+    /// The smc's state timeout: no usable estimate for this long and it sends safe commands.
+    pub state: Duration,
+    /// pressure-io's command timeout (also the largest age of a command written).
+    pub command: Duration,
+}
+
+impl Timeouts {
+    /// The timeouts for a camera at `camera_rate_hz` (frame period `T_f = 1 / camera_rate_hz`)
+    /// and a control loop at `control_rate_hz` (period `T_c`):
+    ///
+    /// - frame: `(LOST_FRAMES_TOLERATED + 1 + FRAME_LATENESS_PERIODS) T_f` = 4.5 `T_f`, at
+    ///   least `MIN_FRAME_TIMEOUT_TICKS T_c`. Three frames lost in a row leave a gap of
+    ///   4 `T_f` between good frames, which passes, with half a period to spare for a late
+    ///   frame; a fourth lost frame, or a camera silent for longer, trips. A frame lost now and
+    ///   then (the sweep's 2 %: four in a row about once in 6 10^6 frames) is no outage, a
+    ///   camera that stopped is one after 4.5 periods: 75 ms at 60 Hz, 37.5 ms at 120 Hz,
+    ///   18.75 ms at 240 Hz.
+    /// - state: frame + `STATE_MARGIN_TICKS T_c`. In real time the estimator publishes on
+    ///   frames only (and its stale estimates at its own deadline), so the smc must wait longer
+    ///   than the estimator: a silent camera then reaches the smc as the estimator's stale
+    ///   estimate, and the smc's own deadline catches a dead estimator.
+    /// - command: `COMMAND_TIMEOUT_TICKS T_c` (10 ms at 1 kHz): the smc commands at every
+    ///   control tick whatever the camera does.
+    ///
+    /// Each is rounded to whole microseconds (the same value on every machine). Rates must be
+    /// finite and > 0 (the configuration's validation guarantees it).
+    ///
+    /// ```
+    /// # use std::time::Duration;
+    /// # use softarm::node::watchdog::Timeouts;
+    /// let t = Timeouts::for_rates(120.0, 1000.0);
+    /// assert_eq!(t.frame, Duration::from_micros(37_500));
+    /// assert_eq!(t.state, Duration::from_micros(39_500));
+    /// assert_eq!(t.command, Duration::from_millis(10));
+    /// ```
+    pub fn for_rates(camera_rate_hz: f64, control_rate_hz: f64) -> Self {
+        assert!(
+            camera_rate_hz.is_finite() && camera_rate_hz > 0.0,
+            "camera rate must be finite and > 0, got {camera_rate_hz}"
+        );
+        assert!(
+            control_rate_hz.is_finite() && control_rate_hz > 0.0,
+            "control rate must be finite and > 0, got {control_rate_hz}"
+        );
+        let micros = |s: f64| Duration::from_micros((s * 1e6).round().max(1.0) as u64);
+        let tick_s = 1.0 / control_rate_hz;
+        let frame_s = ((f64::from(LOST_FRAMES_TOLERATED) + 1.0 + FRAME_LATENESS_PERIODS)
+            / camera_rate_hz)
+            .max(f64::from(MIN_FRAME_TIMEOUT_TICKS) * tick_s);
+        Self {
+            frame: micros(frame_s),
+            state: micros(frame_s + f64::from(STATE_MARGIN_TICKS) * tick_s),
+            command: micros(f64::from(COMMAND_TIMEOUT_TICKS) * tick_s),
+        }
+    }
+
+    /// The timeouts of a run: the configured camera rate of `params` (the controller's side,
+    /// `[camera] rate_hz`) and the control rate of `control`.
+    pub fn of(params: &crate::config::Params, control: &crate::control::ControlConfig) -> Self {
+        Self::for_rates(params.camera.rate_hz, control.rate_hz)
+    }
+}
+
 /// Whether a sample stamped `t_ns` is fresh at `now_ns`: not older than `max_age_ns` and not
 /// more than `max_age_ns` in the future (a clock from another run, or corruption).
 pub fn is_fresh(t_ns: u64, now_ns: u64, max_age_ns: u64) -> bool {

@@ -44,6 +44,7 @@ pub use bins::{BinDirError, CameraSource, STAGES, Stage, bin_dir, bin_dir_of};
 use crate::config::{ConfigError, Params};
 use crate::control::ControlConfig;
 use crate::control::controller::TipState;
+use crate::node::watchdog::Timeouts;
 use crate::node::{
     CameraNode, EstimatorNode, FeedforwardNode, NodeError, PressureIoNode, RigNode, SafePressure,
     SmcNode, Valves,
@@ -150,10 +151,35 @@ pub struct CommonArgs {
     /// Gain preset of the controller settings ("default" or "paper").
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// The camera's frame rate, Hz, 1..=1000, overriding `[camera] rate_hz` of --config and
+    /// --plant-config (and of the scenario): the camera runs at it and every watchdog of the
+    /// critical path is derived from it (`softarm::node::watchdog::Timeouts`).
+    #[arg(long, value_name = "HZ", value_parser = parse_camera_rate)]
+    pub camera_rate: Option<f64>,
     /// Run only on these CPUs (kernel list syntax: `1`, `0,2`, `0-3`); default: wherever the
     /// scheduler puts it. The launcher's `--cpus` sets it per process.
     #[arg(long, value_name = "LIST")]
     pub cpus: Option<affinity::CpuList>,
+}
+
+/// The range of `--camera-rate`, Hz.
+pub const CAMERA_RATE_RANGE_HZ: std::ops::RangeInclusive<f64> = 1.0..=1000.0;
+
+/// Parses `--camera-rate`: a frame rate in Hz within [`CAMERA_RATE_RANGE_HZ`].
+pub fn parse_camera_rate(v: &str) -> std::result::Result<f64, String> {
+    let hz: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{v}` is not a number of Hz"))?;
+    if hz.is_finite() && CAMERA_RATE_RANGE_HZ.contains(&hz) {
+        Ok(hz)
+    } else {
+        Err(format!(
+            "the camera rate must be within {}..={} Hz, got {v}",
+            CAMERA_RATE_RANGE_HZ.start(),
+            CAMERA_RATE_RANGE_HZ.end()
+        ))
+    }
 }
 
 /// `CLOCK_MONOTONIC` now, ns (0 if the clock cannot be read, which POSIX rules out).
@@ -206,8 +232,8 @@ pub fn ready(name: &str) {
 
 impl CommonArgs {
     /// The flags that give a process these arguments (parsing them gives `self` back): the
-    /// scenario, the prefix, the clock, then each optional flag that is set, and the preset
-    /// and the CPUs when not the defaults. The launcher and `softarm bench` hand them to
+    /// scenario, the prefix, the clock, then each optional flag that is set, and the preset,
+    /// the camera rate and the CPUs when not the defaults. The launcher and `softarm bench` hand them to
     /// every stage.
     pub fn to_args(&self) -> Vec<String> {
         let mut a = vec!["--scenario".to_string(), self.scenario.clone()];
@@ -235,6 +261,9 @@ impl CommonArgs {
         }
         if self.preset != "default" {
             a.extend(["--preset".into(), self.preset.clone()]);
+        }
+        if let Some(hz) = self.camera_rate {
+            a.extend(["--camera-rate".into(), hz.to_string()]);
         }
         if let Some(c) = &self.cpus {
             a.extend(["--cpus".into(), c.to_string()]);
@@ -313,7 +342,10 @@ impl RunSetup {
             }
             scenario.duration_s = d;
         }
-        let params = scenario.params(&base);
+        let mut params = scenario.params(&base);
+        if let Some(hz) = args.camera_rate {
+            params.set_camera_rate(hz);
+        }
         // A trajectory the arm cannot follow is refused here, naming the waypoint.
         scenario.check_reachable(&params)?;
         let run = match &args.prefix {
@@ -386,9 +418,16 @@ impl RunSetup {
         ))
     }
 
-    /// The camera node of the run.
+    /// The camera node of the run: the physical camera, of the plant's own parameters
+    /// ([`Params::plant_params`], as in [`crate::sim::run`]).
     pub fn camera_node(&self) -> CameraNode {
-        CameraNode::new(&self.params.camera, self.seed, self.clock)
+        CameraNode::new(&self.params.plant_params().camera, self.seed, self.clock)
+    }
+
+    /// The watchdog timeouts of the run, derived from the configured camera rate and the
+    /// control rate as in [`crate::sim::run`] ([`Timeouts::for_rates`]).
+    pub fn timeouts(&self) -> Timeouts {
+        Timeouts::of(&self.params, &self.control)
     }
 
     /// The estimator node of the run, its frame watchdog tripping after `frame_timeout`.
@@ -704,6 +743,8 @@ mod tests {
             "cosserat",
             "--preset",
             "paper",
+            "--camera-rate",
+            "60",
             "--cpus",
             "0-1",
         ];
