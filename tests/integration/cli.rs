@@ -354,3 +354,139 @@ fn damaged_simulate_log_loses_one_tick_and_says_where() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The arguments of a quick sweep: two draws of reach on the PCC plant.
+fn quick_sweep(extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "robustness",
+        "--draws",
+        "2",
+        "--scenarios",
+        "reach",
+        "--plants",
+        "pcc",
+        "--seed",
+        "5",
+    ]
+    .iter()
+    .map(ToString::to_string)
+    .collect();
+    a.extend(extra.iter().map(ToString::to_string));
+    a
+}
+
+/// `softarm robustness`: a quick sweep writes the JSON schema and the table; the same
+/// command gives the same JSON byte for byte whatever `--jobs`; the parts of `--shard 1/2` and
+/// `--shard 2/2`, merged, give the unsharded JSON and table byte for byte; `--draw K` re-runs
+/// one draw and prints its parameters.
+#[test]
+fn robustness_sweep_is_deterministic_and_shards_merge_to_the_unsharded_run() {
+    let dir = temp_dir("robust");
+    let path = |n: &str| dir.join(n).display().to_string();
+    let a = softarm_ok(quick_sweep(&["--jobs", "2", "--json", &path("a.json")]));
+    let text = std::fs::read_to_string(dir.join("a.json")).expect("a.json");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(v["draws"], 2, "{v}");
+    let failures = v["failures"].as_u64().expect("failures");
+    let reach = &v["scenarios"]["reach"];
+    assert_eq!(reach["failures"].as_u64(), Some(failures), "{v}");
+    assert_eq!(reach["runs"], 2, "{v}");
+    for key in ["p50_mean_abs_m", "p95_mean_abs_m"] {
+        // A number (a metre figure), or null only when a run stopped.
+        assert!(
+            reach[key].as_f64().is_some_and(|m| m > 0.0 && m < 1.0) || failures > 0,
+            "{key}: {v}"
+        );
+    }
+    assert_eq!(
+        v["failed"].as_array().map(Vec::len),
+        Some(failures as usize),
+        "{v}"
+    );
+    let table = String::from_utf8_lossy(&a.stdout).to_string();
+    assert!(
+        table.contains("| scenario | plant | runs | p50 mean (mm)"),
+        "{table}"
+    );
+    assert!(table.contains("| reach | pcc | 2 |"), "{table}");
+
+    softarm_ok(quick_sweep(&["--jobs", "1", "--json", &path("b.json")]));
+    let again = std::fs::read_to_string(dir.join("b.json")).expect("b.json");
+    assert!(again == text, "another --jobs changed the JSON");
+
+    let parts = path("parts");
+    for shard in ["2/2", "1/2"] {
+        let out = softarm_ok(quick_sweep(&["--shard", shard, "--out", &parts]));
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("1 draws, 1 runs written"),
+            "{}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+    }
+    let merged = softarm_ok(["robustness", "merge", &parts, "--json", &path("m.json")]);
+    let m = std::fs::read_to_string(dir.join("m.json")).expect("m.json");
+    assert!(m == text, "merged:\n{m}\nunsharded:\n{text}");
+    assert_eq!(String::from_utf8_lossy(&merged.stdout), table);
+
+    let one = softarm_ok(quick_sweep(&["--draw", "1"]));
+    let out = String::from_utf8_lossy(&one.stdout);
+    assert!(
+        out.contains("draw 1 of seed 5") && out.contains("elastic_modulus_factor"),
+        "{out}"
+    );
+    assert!(out.contains("reach on pcc: mean "), "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Bad flags of `softarm robustness` are refused with a message saying what is wrong, never a
+/// panic.
+#[test]
+fn robustness_refuses_bad_flags() {
+    let dir = temp_dir("robust-bad");
+    let out_dir = dir.join("o").display().to_string();
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).expect("empty dir");
+    let empty = empty.display().to_string();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            quick_sweep(&["--shard", "0/2", "--out", &out_dir]),
+            "1 <= I <= N",
+        ),
+        (
+            quick_sweep(&["--shard", "3/2", "--out", &out_dir]),
+            "1 <= I <= N",
+        ),
+        (quick_sweep(&["--shard", "1/2"]), "--out"),
+        (
+            vec!["robustness".into(), "--draws".into(), "0".into()],
+            "at least 1 draw",
+        ),
+        (
+            vec![
+                "robustness".into(),
+                "--scenarios".into(),
+                "reach,orbit".into(),
+            ],
+            "unknown scenario `orbit`",
+        ),
+        (
+            vec!["robustness".into(), "--plants".into(), "rod".into()],
+            "unknown plant `rod`",
+        ),
+        (quick_sweep(&["--draw", "2"]), "draws 0..2"),
+        (
+            vec!["robustness".into(), "merge".into(), empty.clone()],
+            "no part-I-of-N.json",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = softarm(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(
+            err.contains(needle) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

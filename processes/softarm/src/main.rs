@@ -8,6 +8,7 @@ mod export;
 mod plant_cmd;
 mod report;
 mod report_table;
+mod robustness;
 mod simulate;
 
 use std::path::PathBuf;
@@ -62,6 +63,11 @@ enum Command {
     /// Print the error table (as `softarm simulate` does) and the latency summary of a run
     /// log, e.g. the pipeline recorder's.
     ReportTable(report_table::ReportTableArgs),
+    /// The mismatch sweep: draw plant and camera mismatches from a documented family
+    /// (shared/docs/robustness.md), run the scenarios in the in-process simulation with the
+    /// controller's nominal settings, and report the error percentiles and the failures
+    /// (divergence, safe-state outage, saturation); shards for batch schedulers.
+    Robustness(robustness::RobustnessArgs),
     /// Remove the shared-memory and iceoryx2 files a run with the given prefix left behind.
     Cleanup(report_table::CleanupArgs),
 }
@@ -96,6 +102,7 @@ fn main() -> std::process::ExitCode {
         Command::Export(args) => export::run(&args),
         Command::ReportTable(args) => report_table::run(&args),
         Command::Cleanup(args) => report_table::cleanup(&args),
+        Command::Robustness(args) => robustness::run(&params, &args),
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
