@@ -1112,10 +1112,18 @@ mod tests {
 
     #[test]
     fn bad_shards_are_refused_with_the_rule() {
-        assert!(parse_shard("0/2").unwrap_err().contains("1 <= I <= N"));
-        assert!(parse_shard("3/2").unwrap_err().contains("1 <= I <= N"));
+        assert!(
+            parse_shard("0/2")
+                .expect_err("refused")
+                .contains("1 <= I <= N")
+        );
+        assert!(
+            parse_shard("3/2")
+                .expect_err("refused")
+                .contains("1 <= I <= N")
+        );
         assert!(parse_shard("1/0").is_err());
-        assert!(parse_shard("x").unwrap_err().contains("I/N"));
+        assert!(parse_shard("x").expect_err("refused").contains("I/N"));
         assert_eq!(parse_shard("2/3"), Ok(Shard { index: 2, count: 3 }));
         assert!(parse_draws("0").is_err());
         assert!(parse_scenarios("reach,nope").is_err());
