@@ -124,23 +124,27 @@ fn lockstep_pipeline_reproduces_the_in_process_simulation_bit_for_bit() {
     same_trace(&samples, &trace);
 }
 
-/// The default parameters with a lost camera frame (400, at 3.33 s: just after the pre-roll)
-/// and a frame 30 ms late (440, at 3.67 s), written to `dir`.
+/// The default parameters with four camera frames lost in a row (400-403, from 3.33 s: just
+/// after the pre-roll; 42 ms between good frames, beyond the 37.5 ms frame timeout of the
+/// 120 Hz camera, within the 50 ms prediction limit), a frame 35 ms late (430, at 3.58 s) and
+/// an outage of eight lost frames (450-457, from 3.75 s: 75 ms between good frames), written
+/// to `dir`.
 fn faulty_camera_params(dir: &Path) -> std::path::PathBuf {
     let mut text =
         std::fs::read_to_string(workspace_root().join("launch/arm.toml")).expect("launch/arm.toml");
     text.push_str(
-        "\n[camera.faults]\nlost_frames = [400, 450, 451, 452, 453, 454, 455, 456, 457]\n\
-         late_frames = [430]\nlate_by_s = 0.03\n",
+        "\n[camera.faults]\nlost_frames = [400, 401, 402, 403, 450, 451, 452, 453, 454, 455, 456, \
+         457]\nlate_frames = [430]\nlate_by_s = 0.035\n",
     );
     let path = dir.join("faulty-camera.toml");
     std::fs::write(&path, text).expect("write the parameter file");
     path
 }
 
-/// A lost frame, a late frame and an outage (eight frames lost in a row, 67 ms) play out the
-/// same in the simulation and through the processes in lockstep: across the lost and the late
-/// frame the estimator predicts (estimates flagged predicted, no safe command); in the outage,
+/// Four frames lost in a row (a 42 ms gap, past the 37.5 ms frame timeout at 120 Hz), a frame
+/// 35 ms late and an outage (eight frames lost in a row, 75 ms) play out the same in the
+/// simulation and through the processes in lockstep: across the short gap the estimator
+/// predicts (estimates flagged predicted, no safe command); in the outage,
 /// once the gap passes the estimator's 50 ms prediction limit, it flags its estimate stale, the
 /// smc sends safe commands, pressure-io holds its last pressures, and the chain recovers with
 /// the next good frame; the samples of both runs are equal, flags included.
