@@ -1,7 +1,8 @@
 //! `softarm bench`: the latency of the pipeline's critical path beside a bare iceoryx2 chain and
 //! a Unix domain socket chain of the same shape ([`crate::bench_chain`]), the lockstep
 //! pipeline's throughput ([`crate::bench_pipeline`]), the cost of the per-tick spans, and
-//! medians (and p99) of the model's computations, all measured in one run.
+//! medians (and p99) of the model's computations, and the closed-loop simulation's speed per
+//! core on both plants ([`closed_loop`]), all measured in one run (`--only` runs one part).
 //!
 //! Each figure times batches of calls and reports the median and 99th percentile of the
 //! per-call time over the batches, so a shared, noisy machine shows in the p99 and not in the
@@ -24,6 +25,17 @@ use softarm::pipeline::affinity::CpuPlan;
 use softarm::plant::PccPlant;
 use tracing_subscriber::Layer as _;
 
+#[path = "bench_closed_loop.rs"]
+pub mod closed_loop;
+
+/// A part of `softarm bench` that runs on its own (`--only`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchPart {
+    /// The closed-loop simulation's speed on both plants (`closed_loop_realtime_factor`): a
+    /// camera run of `track` per plant, three times each; a few seconds.
+    ClosedLoop,
+}
+
 /// Arguments of `softarm bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -40,6 +52,9 @@ pub struct BenchArgs {
     /// is also measured once unplaced, for comparison.
     #[arg(long, default_value = "auto", value_name = "auto|off|CRITICAL:REST")]
     cpus: CpuPlan,
+    /// Run only this part and report only its figures (`--json`: the `machine` and that key).
+    #[arg(long, value_enum, value_name = "PART")]
+    only: Option<BenchPart>,
 }
 
 /// Median and tail of one measured operation, microseconds per call.
@@ -302,6 +317,16 @@ struct Report {
     cosserat_realtime_factor: f64,
     /// The Cosserat plant's integration step, s.
     cosserat_step_s: f64,
+    /// Simulated s per CPU s of one thread of the closed-loop camera run of `track` with the
+    /// default preset (the whole controller), per plant model; median of three runs.
+    closed_loop_realtime_factor: closed_loop::ClosedLoopFactor,
+}
+
+/// The report of `softarm bench --only closed-loop`.
+#[derive(Debug, Serialize)]
+struct ClosedLoopReport {
+    machine: String,
+    closed_loop_realtime_factor: closed_loop::ClosedLoopFactor,
 }
 
 /// The Cosserat plant at the start pose stepped in 1 ms chunks under a bending command (as
@@ -386,6 +411,27 @@ fn machine() -> String {
 
 /// Runs `softarm bench`.
 pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
+    if args.only == Some(BenchPart::ClosedLoop) {
+        let report = ClosedLoopReport {
+            machine: machine(),
+            closed_loop_realtime_factor: closed_loop::measure(params),
+        };
+        let json = serde_json::to_string_pretty(&report)?;
+        match &args.json {
+            Some(path) if softarm::record::is_stdout(path) => println!("{json}"),
+            Some(path) => {
+                println!("machine: {}\n", report.machine);
+                println!("{}", closed_loop::row(&report.closed_loop_realtime_factor));
+                std::fs::write(path, json)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            None => {
+                println!("machine: {}\n", report.machine);
+                println!("{}", closed_loop::row(&report.closed_loop_realtime_factor));
+            }
+        }
+        return Ok(());
+    }
     let samples = if args.quick { 30 } else { 300 };
     // Latency first, on a quiet machine: the real pipeline in real time, then the bare chains
     // of the same shape at the camera's rate, then the pipeline again with the span trace on.
@@ -550,6 +596,7 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
     let rtf = dt * 1e6 / step.median_us;
     figures.push(step);
     let (cosserat_rtf, cosserat_step) = cosserat_figure(params, &mut figures, samples)?;
+    let closed_loop_factor = closed_loop::measure(params);
 
     let mut scale = Vec::new();
     for n in [2, 4, 8, 16] {
@@ -609,6 +656,7 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
         plant_step_s: dt,
         cosserat_realtime_factor: cosserat_rtf,
         cosserat_step_s: cosserat_step,
+        closed_loop_realtime_factor: closed_loop_factor,
     };
     match &args.json {
         Some(path) if softarm::record::is_stdout(path) => {
@@ -712,6 +760,7 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
         "Cosserat plant real-time factor (1 ms chunks, dt = {} s): {:.1}x (one core)",
         report.cosserat_step_s, report.cosserat_realtime_factor
     );
+    println!("{}", closed_loop::row(&report.closed_loop_realtime_factor));
     println!("\n| segments n | SMC tick (us) | warm f_xg (us) | plant step (us) |");
     println!("|---:|---:|---:|---:|");
     for s in &report.scaling {

@@ -322,6 +322,7 @@ pub struct Statics {
     kin_fd: Kinematics,
     load: DVector<f64>,
     tmp: DVector<f64>,
+    tmp_plus: DVector<f64>,
 }
 
 impl Statics {
@@ -337,6 +338,7 @@ impl Statics {
             kin_fd,
             load: DVector::zeros(n),
             tmp: DVector::zeros(n),
+            tmp_plus: DVector::zeros(n),
         }
     }
 
@@ -386,20 +388,27 @@ impl Statics {
         for c in 0..n {
             qp[c] = q[c] + h;
             self.kin_fd.update(&qp, None);
-            self.tmp.fill(0.0);
-            self.model.add_gravity_force(&self.kin_fd, &mut self.tmp);
-            let gp = self.tmp.clone();
+            self.tmp_plus.fill(0.0);
+            self.model
+                .add_gravity_force(&self.kin_fd, &mut self.tmp_plus);
             qp[c] = q[c] - h;
             self.kin_fd.update(&qp, None);
             self.tmp.fill(0.0);
             self.model.add_gravity_force(&self.kin_fd, &mut self.tmp);
             qp[c] = q[c];
             for r in 0..n {
-                k[(r, c)] += (gp[r] - self.tmp[r]) / (2.0 * h);
+                k[(r, c)] += (self.tmp_plus[r] - self.tmp[r]) / (2.0 * h);
             }
         }
         // Symmetrise away the finite-difference noise: the exact matrix is a Hessian.
-        (&k + k.transpose()) * 0.5
+        for c in 0..n {
+            for r in 0..c {
+                let v = (k[(r, c)] + k[(c, r)]) * 0.5;
+                k[(r, c)] = v;
+                k[(c, r)] = v;
+            }
+        }
+        k
     }
 }
 

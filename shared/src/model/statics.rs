@@ -121,6 +121,17 @@ pub fn solve_equilibrium(
     }
 }
 
+/// How far a holding pressure lies outside the margin band `[lo, hi]` (signed; 0 inside).
+fn band_violation(p: f64, lo: f64, hi: f64) -> f64 {
+    if p > hi {
+        p - hi
+    } else if p < lo {
+        p - lo
+    } else {
+        0.0
+    }
+}
+
 /// Result of `f_xg`.
 #[derive(Debug, Clone)]
 pub struct InverseSolution {
@@ -150,6 +161,25 @@ pub struct InverseStatics {
     metric: DVector<f64>,
     /// Weight of the margin-band penalty relative to the pressure norm.
     band_weight: f64,
+    /// The last solve: its target, its start and its solution. The solve is deterministic, so
+    /// the same target from the same start (bit for bit: a hold that has reached its fixed
+    /// point) returns it without solving again.
+    last: Option<(Vector3<f64>, DVector<f64>, InverseSolution)>,
+}
+
+/// True if `a` and `b` are the same numbers bit for bit.
+fn same_bits<'a>(
+    a: impl IntoIterator<Item = &'a f64>,
+    b: impl IntoIterator<Item = &'a f64>,
+) -> bool {
+    let (mut a, mut b) = (a.into_iter(), b.into_iter());
+    loop {
+        match (a.next(), b.next()) {
+            (None, None) => return true,
+            (Some(x), Some(y)) if x.to_bits() == y.to_bits() => {}
+            _ => return false,
+        }
+    }
 }
 
 impl InverseStatics {
@@ -165,6 +195,7 @@ impl InverseStatics {
             params,
             metric,
             band_weight: 1e6,
+            last: None,
         }
     }
 
@@ -191,6 +222,7 @@ impl InverseStatics {
 
     /// Mutable access to the statics evaluator (shared with callers that need N(q) or J).
     pub fn statics(&mut self) -> &mut Statics {
+        self.last = None;
         &mut self.st
     }
 
@@ -202,50 +234,84 @@ impl InverseStatics {
         )
     }
 
-    /// Least-squares residual and Jacobian of the pressure objective at the current update:
-    /// rows `p/ps` and `sqrt(w) (p - band)/ps` for chambers outside `[lo, hi]`.
-    fn objective(
+    /// Least-squares residual of the pressure objective at the current update: rows `p/ps` and
+    /// `sqrt(w) (p - band)/ps` for chambers outside `[lo, hi]` (zero rows inside), with the
+    /// holding pressures `p`.
+    fn residual(&self, lo: f64, hi: f64, w: f64) -> (DVector<f64>, DVector<f64>) {
+        let m = self.st.model.chambers();
+        let ps = self.st.model.p_max_pa - self.st.model.p_min_pa;
+        let p = self.st.model.holding_pressures(self.st.static_load());
+        let sw = w.sqrt();
+        let mut r = DVector::zeros(2 * m);
+        for j in 0..m {
+            r[j] = p[j] / ps;
+            let v = band_violation(p[j], lo, hi);
+            if v != 0.0 {
+                r[m + j] = sw * v / ps;
+            }
+        }
+        (r, p)
+    }
+
+    /// The Jacobian of [`InverseStatics::residual`] at `q` with holding pressures `p`:
+    /// `dp/dq = blockdiag((A_d B^T)^-1) dN/dq` scaled as the residual's rows (the band rows only
+    /// where the band is violated). Costs a stiffness evaluation: computed only for accepted
+    /// iterates that the solver steps from.
+    fn residual_jacobian(
         &mut self,
         q: &DVector<f64>,
+        p: &DVector<f64>,
         lo: f64,
         hi: f64,
         w: f64,
-    ) -> (DVector<f64>, DMatrix<f64>, DVector<f64>) {
+    ) -> DMatrix<f64> {
         let m = self.st.model.chambers();
         let ps = self.st.model.p_max_pa - self.st.model.p_min_pa;
-        let load = self.st.static_load().clone();
-        let p = self.st.model.holding_pressures(&load);
         let k = self.st.stiffness(q);
-        // dp/dq = blockdiag((A_d B^T)^-1) dN/dq.
+        // dp/dq, column by column: f_gp is linear in the load, segment by segment.
         let mut dp = DMatrix::zeros(m, q.len());
         for c in 0..q.len() {
-            let col = DVector::from_fn(q.len(), |r, _| k[(r, c)]);
-            let pc = self.st.model.holding_pressures(&col);
-            dp.set_column(c, &pc);
-        }
-        let sw = w.sqrt();
-        let mut r = DVector::zeros(2 * m);
-        let mut jr = DMatrix::zeros(2 * m, q.len());
-        for j in 0..m {
-            r[j] = p[j] / ps;
-            jr.row_mut(j).copy_from(&(dp.row(j) / ps));
-            let v = if p[j] > hi {
-                p[j] - hi
-            } else if p[j] < lo {
-                p[j] - lo
-            } else {
-                0.0
-            };
-            if v != 0.0 {
-                r[m + j] = sw * v / ps;
-                jr.row_mut(m + j).copy_from(&(dp.row(j) * (sw / ps)));
+            for i in 0..self.st.model.segments {
+                let load = Vector3::new(k[(3 * i, c)], k[(3 * i + 1, c)], k[(3 * i + 2, c)]);
+                let pc = self.st.model.actuation.pressures_for(&load);
+                for a in 0..3 {
+                    dp[(3 * i + a, c)] = pc[a];
+                }
             }
         }
-        (r, jr, p)
+        let sw = w.sqrt();
+        let mut jr = DMatrix::zeros(2 * m, q.len());
+        for j in 0..m {
+            for c in 0..q.len() {
+                jr[(j, c)] = dp[(j, c)] / ps;
+            }
+            if band_violation(p[j], lo, hi) != 0.0 {
+                let f = sw / ps;
+                for c in 0..q.len() {
+                    jr[(m + j, c)] = dp[(j, c)] * f;
+                }
+            }
+        }
+        jr
     }
 
-    /// `f_xg(target)`, warm-started at `q0`.
+    /// `f_xg(target)`, warm-started at `q0`. Leaves the statics updated at the solution.
     pub fn solve(&mut self, target: &Vector3<f64>, q0: &DVector<f64>) -> InverseSolution {
+        if let Some((x, start, sol)) = &self.last
+            && same_bits(x.iter(), target.iter())
+            && same_bits(start.iter(), q0.iter())
+        {
+            let sol = sol.clone();
+            self.st.update(&sol.q);
+            return sol;
+        }
+        let sol = self.solve_from(target, q0);
+        self.last = Some((*target, q0.clone(), sol.clone()));
+        sol
+    }
+
+    /// [`InverseStatics::solve`] without the memo of the last solve.
+    fn solve_from(&mut self, target: &Vector3<f64>, q0: &DVector<f64>) -> InverseSolution {
         let (lo, hi) = self.band();
         let bad_start = q0.iter().any(|v| !v.is_finite()) || q0.len() != self.st.model.coords();
         let q_start = if bad_start {
@@ -379,8 +445,15 @@ impl InverseStatics {
         }
         let w = self.band_weight;
         let mut mu = 1e-8;
-        let (mut r, mut jr, _) = self.objective(&q, lo, hi, w);
+        let (mut r, p) = self.residual(lo, hi, w);
+        // The Jacobian of the residual at `q`, computed when a step is taken from `q` (an
+        // iterate that ends the solve never needs it).
+        let mut jr_at = Some(p);
+        let mut jr = DMatrix::zeros(0, 0);
         for it in 0..self.params.max_iterations {
+            if let Some(p) = jr_at.take() {
+                jr = self.residual_jacobian(&q, &p, lo, hi, w);
+            }
             self.st.update(&q);
             let jt = self.st.tip_jacobian().into_owned();
             let c = target - self.st.tip();
@@ -408,7 +481,8 @@ impl InverseStatics {
                     mu *= 10.0;
                     continue;
                 }
-                let (rt, jrt, _) = self.objective(&trial, lo, hi, w);
+                // The residual only: a rejected trial needs no Jacobian.
+                let (rt, pt) = self.residual(lo, hi, w);
                 let ft = rt.norm_squared();
                 if ft <= f0 {
                     let dq = &trial - &q;
@@ -418,18 +492,18 @@ impl InverseStatics {
                         .map(|(d, m)| d * d * m)
                         .sum::<f64>()
                         .sqrt();
-                    accepted = Some((trial, rt, jrt, step_w, f0 - ft));
+                    accepted = Some((trial, rt, pt, step_w, f0 - ft));
                     break;
                 }
                 mu *= 10.0;
             }
-            let Some((trial, rt, jrt, step_w, decrease)) = accepted else {
+            let Some((trial, rt, pt, step_w, decrease)) = accepted else {
                 // No descent left at any damping: a stationary point of the objective.
                 return (q, it + 1, true);
             };
             q = trial;
             r = rt;
-            jr = jrt;
+            jr_at = Some(pt);
             mu = (mu / 10.0).max(1e-12);
             if step_w < 1e-8 || decrease <= 1e-10 * f0 {
                 return (q, it + 1, true);
@@ -604,6 +678,39 @@ mod tests {
                 assert!(pr >= lo && pr <= hi, "{x:?}: pressure {pr} outside band");
             }
         }
+    }
+
+    /// The memo of the last solve changes the cost, not the answer: along a hold (the same
+    /// target from the previous solution, as the feedforward solves it every tick) and a move,
+    /// every solve equals, bit for bit, the solve of a fresh solver (no memo) from the same
+    /// start, and leaves the statics at the solution.
+    #[test]
+    fn memoised_solve_equals_a_fresh_solve_bit_for_bit() {
+        let (p, mut s) = solver();
+        let model = s.model().clone();
+        let mut q = model.straight(0.56);
+        let targets = (0..40).map(|k| {
+            let a = (k.max(20) - 20) as f64 / 20.0;
+            Vector3::new(0.1 * a, 0.0, 0.56 - 0.02 * a)
+        });
+        let mut hits = 0;
+        for x in targets {
+            let mut fresh = InverseStatics::new(model.clone(), p.feedforward.clone());
+            let want = fresh.solve_from(&x, &q);
+            let got = s.solve(&x, &q);
+            hits += usize::from(same_bits(q.iter(), got.q.iter()));
+            assert!(same_bits(got.q.iter(), want.q.iter()), "{x:?}");
+            assert!(same_bits(got.pressures_pa.iter(), want.pressures_pa.iter()));
+            assert_eq!(got.residual_m.to_bits(), want.residual_m.to_bits());
+            assert_eq!(
+                (got.reachable, got.bound_active, got.iterations),
+                (want.reachable, want.bound_active, want.iterations)
+            );
+            assert_eq!(s.statics().tip(), fresh.statics().tip());
+            q = got.q;
+        }
+        // The hold reaches its fixed point: the memo is used there.
+        assert!(hits >= 10, "{hits} solves at a fixed point");
     }
 
     /// A forward static solve (pressures -> shape) followed by f_gp returns the same pressures.
