@@ -706,7 +706,7 @@ mod tests {
                 (got.reachable, got.bound_active, got.iterations),
                 (want.reachable, want.bound_active, want.iterations)
             );
-            assert_eq!(s.statics().tip(), fresh.statics().tip());
+            assert_eq!(s.st.tip(), fresh.st.tip());
             q = got.q;
         }
         // The hold reaches its fixed point: the memo is used there.
