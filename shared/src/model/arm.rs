@@ -323,6 +323,7 @@ pub struct Statics {
     load: DVector<f64>,
     tmp: DVector<f64>,
     tmp_plus: DVector<f64>,
+    jty_plus: DVector<f64>,
 }
 
 impl Statics {
@@ -330,7 +331,8 @@ impl Statics {
     pub fn new(model: ArmModel) -> Self {
         let tip = [BackbonePoint::segment_tip(model.segments - 1)];
         let kin = model.kinematics(&tip);
-        let kin_fd = model.kinematics(&[]);
+        // The same points: the perturbed tip Jacobians give the tip's curvature.
+        let kin_fd = model.kinematics(&tip);
         let n = model.coords();
         Self {
             model,
@@ -339,6 +341,7 @@ impl Statics {
             load: DVector::zeros(n),
             tmp: DVector::zeros(n),
             tmp_plus: DVector::zeros(n),
+            jty_plus: DVector::zeros(n),
         }
     }
 
@@ -376,6 +379,18 @@ impl Statics {
     /// The stiffness dN/dq at `q` (3n x 3n, symmetric): the elastic part exactly, the gravity
     /// part by central differences of the exact gravity force (step 1e-6).
     pub fn stiffness(&mut self, q: &DVector<f64>) -> DMatrix<f64> {
+        self.stiffness_and_curvature(q, None).0
+    }
+
+    /// [`Statics::stiffness`] and, with a tip force `y`, the curvature `d(J^T y)/dq` of the tip
+    /// position along `y` (the Hessian of `y . f_gx(q)`, 3n x 3n, symmetric), by central
+    /// differences of the exact tip Jacobian on the same perturbed kinematics (step 1e-6). The
+    /// stiffness is the same with or without `y`.
+    pub fn stiffness_and_curvature(
+        &mut self,
+        q: &DVector<f64>,
+        y: Option<&Vector3<f64>>,
+    ) -> (DMatrix<f64>, Option<DMatrix<f64>>) {
         let n = self.model.coords();
         let mut k = DMatrix::zeros(n, n);
         for i in 0..self.model.segments {
@@ -383,6 +398,15 @@ impl Statics {
             k[(3 * i + 1, 3 * i + 1)] = self.model.bending_stiffness_n_m_per_rad[i];
             k[(3 * i + 2, 3 * i + 2)] = self.model.bending_stiffness_n_m_per_rad[i];
         }
+        let mut curvature = y.map(|_| DMatrix::zeros(n, n));
+        let tip = self.tip_index();
+        // J_tip^T y at the last update of the perturbed kinematics, into `out`.
+        let jty = |kin: &Kinematics, y: &Vector3<f64>, out: &mut DVector<f64>| {
+            let j = kin.jacobian(tip);
+            for (c, o) in out.iter_mut().enumerate() {
+                *o = j[(0, c)] * y.x + j[(1, c)] * y.y + j[(2, c)] * y.z;
+            }
+        };
         let h = 1e-6;
         let mut qp = q.clone();
         for c in 0..n {
@@ -391,6 +415,9 @@ impl Statics {
             self.tmp_plus.fill(0.0);
             self.model
                 .add_gravity_force(&self.kin_fd, &mut self.tmp_plus);
+            if let Some(y) = y {
+                jty(&self.kin_fd, y, &mut self.jty_plus);
+            }
             qp[c] = q[c] - h;
             self.kin_fd.update(&qp, None);
             self.tmp.fill(0.0);
@@ -399,16 +426,24 @@ impl Statics {
             for r in 0..n {
                 k[(r, c)] += (self.tmp_plus[r] - self.tmp[r]) / (2.0 * h);
             }
-        }
-        // Symmetrise away the finite-difference noise: the exact matrix is a Hessian.
-        for c in 0..n {
-            for r in 0..c {
-                let v = (k[(r, c)] + k[(c, r)]) * 0.5;
-                k[(r, c)] = v;
-                k[(c, r)] = v;
+            if let (Some(y), Some(cm)) = (y, curvature.as_mut()) {
+                jty(&self.kin_fd, y, &mut self.tmp);
+                for r in 0..n {
+                    cm[(r, c)] = (self.jty_plus[r] - self.tmp[r]) / (2.0 * h);
+                }
             }
         }
-        k
+        // Symmetrise away the finite-difference noise: the exact matrices are Hessians.
+        for m in std::iter::once(&mut k).chain(curvature.as_mut()) {
+            for c in 0..n {
+                for r in 0..c {
+                    let v = (m[(r, c)] + m[(c, r)]) * 0.5;
+                    m[(r, c)] = v;
+                    m[(c, r)] = v;
+                }
+            }
+        }
+        (k, curvature)
     }
 }
 

@@ -165,6 +165,9 @@ pub struct InverseStatics {
     /// the same target from the same start (bit for bit: a hold that has reached its fixed
     /// point) returns it without solving again.
     last: Option<(Vector3<f64>, DVector<f64>, InverseSolution)>,
+    /// Steps on the Hessian of the Lagrangian (the tip constraint's curvature included); false:
+    /// Gauss-Newton steps on the objective's Hessian alone (the reference of the tests).
+    curvature: bool,
 }
 
 /// True if `a` and `b` are the same numbers bit for bit.
@@ -196,7 +199,15 @@ impl InverseStatics {
             metric,
             band_weight: 1e6,
             last: None,
+            curvature: true,
         }
+    }
+
+    /// The solver with Gauss-Newton steps (no constraint curvature): the slower reference.
+    #[cfg(test)]
+    fn gauss_newton(mut self) -> Self {
+        self.curvature = false;
+        self
     }
 
     /// The metric W (diagonal) of configuration steps: `1/l0^2` on lengths, 1 on the bending
@@ -256,7 +267,8 @@ impl InverseStatics {
     /// The Jacobian of [`InverseStatics::residual`] at `q` with holding pressures `p`:
     /// `dp/dq = blockdiag((A_d B^T)^-1) dN/dq` scaled as the residual's rows (the band rows only
     /// where the band is violated). Costs a stiffness evaluation: computed only for accepted
-    /// iterates that the solver steps from.
+    /// iterates that the solver steps from. With the tip constraint's multiplier `y`, also the
+    /// constraint's curvature `d(J^T y)/dq` (from the same perturbed kinematics).
     fn residual_jacobian(
         &mut self,
         q: &DVector<f64>,
@@ -264,10 +276,11 @@ impl InverseStatics {
         lo: f64,
         hi: f64,
         w: f64,
-    ) -> DMatrix<f64> {
+        y: Option<&Vector3<f64>>,
+    ) -> (DMatrix<f64>, Option<DMatrix<f64>>) {
         let m = self.st.model.chambers();
         let ps = self.st.model.p_max_pa - self.st.model.p_min_pa;
-        let k = self.st.stiffness(q);
+        let (k, curvature) = self.st.stiffness_and_curvature(q, y);
         // dp/dq, column by column: f_gp is linear in the load, segment by segment.
         let mut dp = DMatrix::zeros(m, q.len());
         for c in 0..q.len() {
@@ -292,7 +305,7 @@ impl InverseStatics {
                 }
             }
         }
-        jr
+        (jr, curvature)
     }
 
     /// `f_xg(target)`, warm-started at `q0`. Leaves the statics updated at the solution.
@@ -450,14 +463,26 @@ impl InverseStatics {
         // iterate that ends the solve never needs it).
         let mut jr_at = Some(p);
         let mut jr = DMatrix::zeros(0, 0);
+        // The tip constraint's multiplier of the last accepted step, and the Hessian of the
+        // Lagrangian at the current iterate.
+        let mut y: Option<Vector3<f64>> = None;
+        let mut h = DMatrix::zeros(0, 0);
         for it in 0..self.params.max_iterations {
             if let Some(p) = jr_at.take() {
-                jr = self.residual_jacobian(&q, &p, lo, hi, w);
+                let y = y.as_ref().filter(|_| self.curvature);
+                let (j, curvature) = self.residual_jacobian(&q, &p, lo, hi, w, y);
+                jr = j;
+                // Sequential quadratic programming: the Gauss-Newton Hessian of the objective
+                // plus the tip constraint's curvature weighted by its multiplier (without it
+                // the steps converge only linearly along the curved tip manifold).
+                h = jr.transpose() * &jr;
+                if let Some(cm) = curvature {
+                    h += cm;
+                }
             }
             self.st.update(&q);
             let jt = self.st.tip_jacobian().into_owned();
             let c = target - self.st.tip();
-            let h = jr.transpose() * &jr;
             let g = jr.transpose() * &r;
             let f0 = r.norm_squared();
             let mut accepted = None;
@@ -476,7 +501,15 @@ impl InverseStatics {
                     mu *= 10.0;
                     continue;
                 };
-                let mut trial = &q + sol.rows(0, n);
+                // Converged when the quadratic model predicts no decrease that the test below
+                // would take as progress: trying the step (and the damped ones after it,
+                // rejected on rounding noise) would not change the answer beyond that.
+                let dq = sol.rows(0, n);
+                let predicted = -2.0 * (g.dot(&dq) + 0.5 * dq.dot(&(&h * dq)));
+                if predicted.abs() <= 1e-10 * f0 {
+                    return (q, it + 1, true);
+                }
+                let mut trial = &q + dq;
                 if !self.restore(target, &mut trial) {
                     mu *= 10.0;
                     continue;
@@ -492,18 +525,23 @@ impl InverseStatics {
                         .map(|(d, m)| d * d * m)
                         .sum::<f64>()
                         .sqrt();
-                    accepted = Some((trial, rt, pt, step_w, f0 - ft));
+                    let multiplier = Vector3::new(sol[n], sol[n + 1], sol[n + 2]);
+                    accepted = Some((trial, rt, pt, step_w, f0 - ft, multiplier));
                     break;
                 }
                 mu *= 10.0;
             }
-            let Some((trial, rt, pt, step_w, decrease)) = accepted else {
+            let Some((trial, rt, pt, step_w, decrease, multiplier)) = accepted else {
                 // No descent left at any damping: a stationary point of the objective.
                 return (q, it + 1, true);
             };
             q = trial;
             r = rt;
             jr_at = Some(pt);
+            y = multiplier
+                .iter()
+                .all(|v| v.is_finite())
+                .then_some(multiplier);
             mu = (mu / 10.0).max(1e-12);
             if step_w < 1e-8 || decrease <= 1e-10 * f0 {
                 return (q, it + 1, true);
@@ -711,6 +749,46 @@ mod tests {
         }
         // The hold reaches its fixed point: the memo is used there.
         assert!(hits >= 10, "{hits} solves at a fixed point");
+    }
+
+    /// The steps on the Lagrangian's Hessian reach the optimum that the Gauss-Newton steps
+    /// (the objective's Hessian alone) reach, in fewer iterations: along the reach move, each
+    /// warm-started at its own previous solution, the tips are on the targets and the holding
+    /// pressures agree to 0.1 % of their range (the redundancy's optimum to the solvers'
+    /// tolerance, as the feedforward's warm-start test).
+    #[test]
+    fn lagrangian_steps_reach_the_gauss_newton_optimum_in_fewer_iterations() {
+        let (p, mut fast) = solver();
+        let mut slow = fast.clone().gauss_newton();
+        let (start, goal) = (Vector3::new(0.0, 0.0, 0.56), Vector3::new(0.16, 0.0, 0.53));
+        let mut q_fast = fast.model().straight(0.56);
+        let mut q_slow = q_fast.clone();
+        let (mut it_fast, mut it_slow, mut max_dp) = (0, 0, 0.0f64);
+        for k in 0..=100 {
+            let a = k as f64 / 100.0;
+            let x = start + (goal - start) * (a * a * (3.0 - 2.0 * a));
+            let f = fast.solve(&x, &q_fast);
+            let s = slow.solve(&x, &q_slow);
+            assert!(f.reachable && s.reachable, "k {k}");
+            assert!(f.residual_m <= 1e-9 && s.residual_m <= 1e-9, "k {k}");
+            max_dp = max_dp.max((&f.pressures_pa - &s.pressures_pa).amax());
+            it_fast += f.iterations;
+            it_slow += s.iterations;
+            q_fast = f.q;
+            q_slow = s.q;
+        }
+        eprintln!("largest pressure difference {max_dp:.2} Pa; iterations {it_fast} vs {it_slow}");
+        let range = p.arm.p_max_pa - p.arm.p_min_pa;
+        assert!(
+            max_dp < 1e-3 * range,
+            "pressures differ by up to {max_dp} Pa"
+        );
+        // Here about half the iterations (these steps are 1.6 mm apart; along the track's 1 ms
+        // setpoints the closed-loop run takes a fifth of them).
+        assert!(
+            3 * it_fast < 2 * it_slow,
+            "iterations {it_fast} vs {it_slow}"
+        );
     }
 
     /// A forward static solve (pressures -> shape) followed by f_gp returns the same pressures.
