@@ -4,8 +4,8 @@
 //!
 //! Non-contact: `q_ff = f_xg(X_d)` warm-started at the previous setpoint's solution carried
 //! forward along the motion (`Feedforward::warm_start`: a smooth path predicts the next
-//! configuration from the last two, which halves the solver's iterations), and
-//! `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shapes along the path are swept against
+//! configuration from the last two, which saves about 30 % of the solver's iterations along the
+//! reach move), and `p_ff = f_gp(q_ff)`. Contact-aware: the non-contact shapes along the path are swept against
 //! the obstacles (spheres of radius r_s along the backbone); where they overlap, the first
 //! touch along the path ([`first_contact_along`]) fixes segment a, s_c and X_j1, and the
 //! contact-aware equilibrium ([`ContactStatics`]) gives the pressures that hold the tip at X_d
