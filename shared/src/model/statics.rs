@@ -121,6 +121,17 @@ pub fn solve_equilibrium(
     }
 }
 
+/// How far a holding pressure lies outside the margin band `[lo, hi]` (signed; 0 inside).
+fn band_violation(p: f64, lo: f64, hi: f64) -> f64 {
+    if p > hi {
+        p - hi
+    } else if p < lo {
+        p - lo
+    } else {
+        0.0
+    }
+}
+
 /// Result of `f_xg`.
 #[derive(Debug, Clone)]
 pub struct InverseSolution {
@@ -150,6 +161,28 @@ pub struct InverseStatics {
     metric: DVector<f64>,
     /// Weight of the margin-band penalty relative to the pressure norm.
     band_weight: f64,
+    /// The last solve: its target, its start and its solution. The solve is deterministic, so
+    /// the same target from the same start (bit for bit: a hold that has reached its fixed
+    /// point) returns it without solving again.
+    last: Option<(Vector3<f64>, DVector<f64>, InverseSolution)>,
+    /// Steps on the Hessian of the Lagrangian (the tip constraint's curvature included); false:
+    /// Gauss-Newton steps on the objective's Hessian alone (the reference of the tests).
+    curvature: bool,
+}
+
+/// True if `a` and `b` are the same numbers bit for bit.
+fn same_bits<'a>(
+    a: impl IntoIterator<Item = &'a f64>,
+    b: impl IntoIterator<Item = &'a f64>,
+) -> bool {
+    let (mut a, mut b) = (a.into_iter(), b.into_iter());
+    loop {
+        match (a.next(), b.next()) {
+            (None, None) => return true,
+            (Some(x), Some(y)) if x.to_bits() == y.to_bits() => {}
+            _ => return false,
+        }
+    }
 }
 
 impl InverseStatics {
@@ -165,7 +198,16 @@ impl InverseStatics {
             params,
             metric,
             band_weight: 1e6,
+            last: None,
+            curvature: true,
         }
+    }
+
+    /// The solver with Gauss-Newton steps (no constraint curvature): the slower reference.
+    #[cfg(test)]
+    fn gauss_newton(mut self) -> Self {
+        self.curvature = false;
+        self
     }
 
     /// The metric W (diagonal) of configuration steps: `1/l0^2` on lengths, 1 on the bending
@@ -191,6 +233,7 @@ impl InverseStatics {
 
     /// Mutable access to the statics evaluator (shared with callers that need N(q) or J).
     pub fn statics(&mut self) -> &mut Statics {
+        self.last = None;
         &mut self.st
     }
 
@@ -202,50 +245,86 @@ impl InverseStatics {
         )
     }
 
-    /// Least-squares residual and Jacobian of the pressure objective at the current update:
-    /// rows `p/ps` and `sqrt(w) (p - band)/ps` for chambers outside `[lo, hi]`.
-    fn objective(
+    /// Least-squares residual of the pressure objective at the current update: rows `p/ps` and
+    /// `sqrt(w) (p - band)/ps` for chambers outside `[lo, hi]` (zero rows inside), with the
+    /// holding pressures `p`.
+    fn residual(&self, lo: f64, hi: f64, w: f64) -> (DVector<f64>, DVector<f64>) {
+        let m = self.st.model.chambers();
+        let ps = self.st.model.p_max_pa - self.st.model.p_min_pa;
+        let p = self.st.model.holding_pressures(self.st.static_load());
+        let sw = w.sqrt();
+        let mut r = DVector::zeros(2 * m);
+        for j in 0..m {
+            r[j] = p[j] / ps;
+            let v = band_violation(p[j], lo, hi);
+            if v != 0.0 {
+                r[m + j] = sw * v / ps;
+            }
+        }
+        (r, p)
+    }
+
+    /// The Jacobian of [`InverseStatics::residual`] at `q` with holding pressures `p`:
+    /// `dp/dq = blockdiag((A_d B^T)^-1) dN/dq` scaled as the residual's rows (the band rows only
+    /// where the band is violated). Costs a stiffness evaluation: computed only for accepted
+    /// iterates that the solver steps from. With the tip constraint's multiplier `y`, also the
+    /// constraint's curvature `d(J^T y)/dq` (from the same perturbed kinematics).
+    fn residual_jacobian(
         &mut self,
         q: &DVector<f64>,
+        p: &DVector<f64>,
         lo: f64,
         hi: f64,
         w: f64,
-    ) -> (DVector<f64>, DMatrix<f64>, DVector<f64>) {
+        y: Option<&Vector3<f64>>,
+    ) -> (DMatrix<f64>, Option<DMatrix<f64>>) {
         let m = self.st.model.chambers();
         let ps = self.st.model.p_max_pa - self.st.model.p_min_pa;
-        let load = self.st.static_load().clone();
-        let p = self.st.model.holding_pressures(&load);
-        let k = self.st.stiffness(q);
-        // dp/dq = blockdiag((A_d B^T)^-1) dN/dq.
+        let (k, curvature) = self.st.stiffness_and_curvature(q, y);
+        // dp/dq, column by column: f_gp is linear in the load, segment by segment.
         let mut dp = DMatrix::zeros(m, q.len());
         for c in 0..q.len() {
-            let col = DVector::from_fn(q.len(), |r, _| k[(r, c)]);
-            let pc = self.st.model.holding_pressures(&col);
-            dp.set_column(c, &pc);
-        }
-        let sw = w.sqrt();
-        let mut r = DVector::zeros(2 * m);
-        let mut jr = DMatrix::zeros(2 * m, q.len());
-        for j in 0..m {
-            r[j] = p[j] / ps;
-            jr.row_mut(j).copy_from(&(dp.row(j) / ps));
-            let v = if p[j] > hi {
-                p[j] - hi
-            } else if p[j] < lo {
-                p[j] - lo
-            } else {
-                0.0
-            };
-            if v != 0.0 {
-                r[m + j] = sw * v / ps;
-                jr.row_mut(m + j).copy_from(&(dp.row(j) * (sw / ps)));
+            for i in 0..self.st.model.segments {
+                let load = Vector3::new(k[(3 * i, c)], k[(3 * i + 1, c)], k[(3 * i + 2, c)]);
+                let pc = self.st.model.actuation.pressures_for(&load);
+                for a in 0..3 {
+                    dp[(3 * i + a, c)] = pc[a];
+                }
             }
         }
-        (r, jr, p)
+        let sw = w.sqrt();
+        let mut jr = DMatrix::zeros(2 * m, q.len());
+        for j in 0..m {
+            for c in 0..q.len() {
+                jr[(j, c)] = dp[(j, c)] / ps;
+            }
+            if band_violation(p[j], lo, hi) != 0.0 {
+                let f = sw / ps;
+                for c in 0..q.len() {
+                    jr[(m + j, c)] = dp[(j, c)] * f;
+                }
+            }
+        }
+        (jr, curvature)
     }
 
-    /// `f_xg(target)`, warm-started at `q0`.
+    /// `f_xg(target)`, warm-started at `q0`. Leaves the statics updated at the solution.
     pub fn solve(&mut self, target: &Vector3<f64>, q0: &DVector<f64>) -> InverseSolution {
+        if let Some((x, start, sol)) = &self.last
+            && same_bits(x.iter(), target.iter())
+            && same_bits(start.iter(), q0.iter())
+        {
+            let sol = sol.clone();
+            self.st.update(&sol.q);
+            return sol;
+        }
+        let sol = self.solve_from(target, q0);
+        self.last = Some((*target, q0.clone(), sol.clone()));
+        sol
+    }
+
+    /// [`InverseStatics::solve`] without the memo of the last solve.
+    fn solve_from(&mut self, target: &Vector3<f64>, q0: &DVector<f64>) -> InverseSolution {
         let (lo, hi) = self.band();
         let bad_start = q0.iter().any(|v| !v.is_finite()) || q0.len() != self.st.model.coords();
         let q_start = if bad_start {
@@ -379,12 +458,31 @@ impl InverseStatics {
         }
         let w = self.band_weight;
         let mut mu = 1e-8;
-        let (mut r, mut jr, _) = self.objective(&q, lo, hi, w);
+        let (mut r, p) = self.residual(lo, hi, w);
+        // The Jacobian of the residual at `q`, computed when a step is taken from `q` (an
+        // iterate that ends the solve never needs it).
+        let mut jr_at = Some(p);
+        let mut jr = DMatrix::zeros(0, 0);
+        // The tip constraint's multiplier of the last accepted step, and the Hessian of the
+        // Lagrangian at the current iterate.
+        let mut y: Option<Vector3<f64>> = None;
+        let mut h = DMatrix::zeros(0, 0);
         for it in 0..self.params.max_iterations {
+            if let Some(p) = jr_at.take() {
+                let y = y.as_ref().filter(|_| self.curvature);
+                let (j, curvature) = self.residual_jacobian(&q, &p, lo, hi, w, y);
+                jr = j;
+                // Sequential quadratic programming: the Gauss-Newton Hessian of the objective
+                // plus the tip constraint's curvature weighted by its multiplier (without it
+                // the steps converge only linearly along the curved tip manifold).
+                h = jr.transpose() * &jr;
+                if let Some(cm) = curvature {
+                    h += cm;
+                }
+            }
             self.st.update(&q);
             let jt = self.st.tip_jacobian().into_owned();
             let c = target - self.st.tip();
-            let h = jr.transpose() * &jr;
             let g = jr.transpose() * &r;
             let f0 = r.norm_squared();
             let mut accepted = None;
@@ -403,12 +501,21 @@ impl InverseStatics {
                     mu *= 10.0;
                     continue;
                 };
-                let mut trial = &q + sol.rows(0, n);
+                // Converged when the quadratic model predicts no decrease that the test below
+                // would take as progress: trying the step (and the damped ones after it,
+                // rejected on rounding noise) would not change the answer beyond that.
+                let dq = sol.rows(0, n);
+                let predicted = -2.0 * (g.dot(&dq) + 0.5 * dq.dot(&(&h * dq)));
+                if predicted.abs() <= 1e-10 * f0 {
+                    return (q, it + 1, true);
+                }
+                let mut trial = &q + dq;
                 if !self.restore(target, &mut trial) {
                     mu *= 10.0;
                     continue;
                 }
-                let (rt, jrt, _) = self.objective(&trial, lo, hi, w);
+                // The residual only: a rejected trial needs no Jacobian.
+                let (rt, pt) = self.residual(lo, hi, w);
                 let ft = rt.norm_squared();
                 if ft <= f0 {
                     let dq = &trial - &q;
@@ -418,18 +525,23 @@ impl InverseStatics {
                         .map(|(d, m)| d * d * m)
                         .sum::<f64>()
                         .sqrt();
-                    accepted = Some((trial, rt, jrt, step_w, f0 - ft));
+                    let multiplier = Vector3::new(sol[n], sol[n + 1], sol[n + 2]);
+                    accepted = Some((trial, rt, pt, step_w, f0 - ft, multiplier));
                     break;
                 }
                 mu *= 10.0;
             }
-            let Some((trial, rt, jrt, step_w, decrease)) = accepted else {
+            let Some((trial, rt, pt, step_w, decrease, multiplier)) = accepted else {
                 // No descent left at any damping: a stationary point of the objective.
                 return (q, it + 1, true);
             };
             q = trial;
             r = rt;
-            jr = jrt;
+            jr_at = Some(pt);
+            y = multiplier
+                .iter()
+                .all(|v| v.is_finite())
+                .then_some(multiplier);
             mu = (mu / 10.0).max(1e-12);
             if step_w < 1e-8 || decrease <= 1e-10 * f0 {
                 return (q, it + 1, true);
@@ -604,6 +716,79 @@ mod tests {
                 assert!(pr >= lo && pr <= hi, "{x:?}: pressure {pr} outside band");
             }
         }
+    }
+
+    /// The memo of the last solve changes the cost, not the answer: along a hold (the same
+    /// target from the previous solution, as the feedforward solves it every tick) and a move,
+    /// every solve equals, bit for bit, the solve of a fresh solver (no memo) from the same
+    /// start, and leaves the statics at the solution.
+    #[test]
+    fn memoised_solve_equals_a_fresh_solve_bit_for_bit() {
+        let (p, mut s) = solver();
+        let model = s.model().clone();
+        let mut q = model.straight(0.56);
+        let targets = (0..40).map(|k| {
+            let a = (k.max(20) - 20) as f64 / 20.0;
+            Vector3::new(0.1 * a, 0.0, 0.56 - 0.02 * a)
+        });
+        let mut hits = 0;
+        for x in targets {
+            let mut fresh = InverseStatics::new(model.clone(), p.feedforward.clone());
+            let want = fresh.solve_from(&x, &q);
+            let got = s.solve(&x, &q);
+            hits += usize::from(same_bits(q.iter(), got.q.iter()));
+            assert!(same_bits(got.q.iter(), want.q.iter()), "{x:?}");
+            assert!(same_bits(got.pressures_pa.iter(), want.pressures_pa.iter()));
+            assert_eq!(got.residual_m.to_bits(), want.residual_m.to_bits());
+            assert_eq!(
+                (got.reachable, got.bound_active, got.iterations),
+                (want.reachable, want.bound_active, want.iterations)
+            );
+            assert_eq!(s.st.tip(), fresh.st.tip());
+            q = got.q;
+        }
+        // The hold reaches its fixed point: the memo is used there.
+        assert!(hits >= 10, "{hits} solves at a fixed point");
+    }
+
+    /// The steps on the Lagrangian's Hessian reach the optimum that the Gauss-Newton steps
+    /// (the objective's Hessian alone) reach, in fewer iterations: along the reach move, each
+    /// warm-started at its own previous solution, the tips are on the targets and the holding
+    /// pressures agree to 0.1 % of their range (the redundancy's optimum to the solvers'
+    /// tolerance, as the feedforward's warm-start test).
+    #[test]
+    fn lagrangian_steps_reach_the_gauss_newton_optimum_in_fewer_iterations() {
+        let (p, mut fast) = solver();
+        let mut slow = fast.clone().gauss_newton();
+        let (start, goal) = (Vector3::new(0.0, 0.0, 0.56), Vector3::new(0.16, 0.0, 0.53));
+        let mut q_fast = fast.model().straight(0.56);
+        let mut q_slow = q_fast.clone();
+        let (mut it_fast, mut it_slow, mut max_dp) = (0, 0, 0.0f64);
+        for k in 0..=100 {
+            let a = k as f64 / 100.0;
+            let x = start + (goal - start) * (a * a * (3.0 - 2.0 * a));
+            let f = fast.solve(&x, &q_fast);
+            let s = slow.solve(&x, &q_slow);
+            assert!(f.reachable && s.reachable, "k {k}");
+            assert!(f.residual_m <= 1e-9 && s.residual_m <= 1e-9, "k {k}");
+            max_dp = max_dp.max((&f.pressures_pa - &s.pressures_pa).amax());
+            it_fast += f.iterations;
+            it_slow += s.iterations;
+            q_fast = f.q;
+            q_slow = s.q;
+        }
+        eprintln!("largest pressure difference {max_dp:.2} Pa; iterations {it_fast} vs {it_slow}");
+        let range = p.arm.p_max_pa - p.arm.p_min_pa;
+        assert!(
+            max_dp < 1e-3 * range,
+            "pressures differ by up to {max_dp} Pa"
+        );
+        // Here about half the iterations (these steps are 1.6 mm apart; along the track's 1 ms
+        // setpoints the closed-loop run takes a fifth of them).
+        assert!(
+            3 * it_fast < 2 * it_slow,
+            "iterations {it_fast} vs {it_slow}"
+        );
     }
 
     /// A forward static solve (pressures -> shape) followed by f_gp returns the same pressures.
