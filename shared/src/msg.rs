@@ -399,7 +399,7 @@ pub struct AppliedPressure {
     pub measured_pa: [f64; CHAMBERS],
     /// Bit 0 [`Self::FLAG_SAFE_STATE`], bit 1 [`Self::FLAG_CLAMPED`], bit 2
     /// [`Self::FLAG_STALE_COMMAND`], bit 3 [`Self::FLAG_DEVICE_FAULT`], bit 4
-    /// [`Self::FLAG_DEVICE_FALLBACK`], bit 5 [`Self::FLAG_HELD`].
+    /// [`Self::FLAG_DEVICE_FALLBACK`], bit 5 [`Self::FLAG_HELD`], bit 6 [`Self::FLAG_RAMP`].
     pub flags: u32,
     /// Number of chambers clamped to a limit in this sample.
     pub clamp_count: u32,
@@ -421,6 +421,10 @@ impl AppliedPressure {
     /// Flag bit 5: nothing was written (safe state `hold` before the first command): the
     /// valves keep what they have and `pressures_pa` means nothing.
     pub const FLAG_HELD: u32 = 1 << 5;
+    /// Flag bit 6: the pressures are on a bumpless ramp, rate-limited from the last written
+    /// ones towards the safe pressures (with [`Self::FLAG_SAFE_STATE`]) or, after an outage,
+    /// towards the commands (without it); the target is not reached yet.
+    pub const FLAG_RAMP: u32 = 1 << 6;
 
     /// Whether pressures were written (not [`Self::FLAG_HELD`]).
     pub fn was_written(&self) -> bool {
@@ -461,6 +465,30 @@ impl RigState {
     pub const FLAG_CONTACT: u32 = 1 << 0;
     /// Flag bit 1: lockstep run; `t_ns` is the simulation clock the other processes follow.
     pub const FLAG_LOCKSTEP: u32 = 1 << 1;
+}
+
+/// The launcher's heartbeat (service `softarm/heartbeat`, launcher -> pressure-io): published
+/// every [`LauncherHeartbeat::PERIOD_MS`] ms from the launcher's supervision loop while it
+/// supervises a real-time run. pressure-io, started with `--launcher-heartbeat-ms N`, goes to
+/// its safe pressures and stops when none has come for N ms (a launcher that is stopped or
+/// hung; a dead one is reported at once by the kernel's parent-death signal).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("LauncherHeartbeat")]
+pub struct LauncherHeartbeat {
+    /// Sequence number on `softarm/heartbeat`.
+    pub seq: u64,
+    /// Time the heartbeat was published, ns (`CLOCK_MONOTONIC`).
+    pub t_ns: u64,
+    /// The launcher's process id.
+    pub launcher_pid: u32,
+    /// Explicit padding, always zero.
+    pub _pad: [u8; 4],
+}
+
+impl LauncherHeartbeat {
+    /// How often the launcher publishes a heartbeat, ms.
+    pub const PERIOD_MS: u64 = 10;
 }
 
 /// A stage of the pipeline whose latency [`LatencySummary`] reports.
@@ -593,6 +621,7 @@ impl_stamped!(
     AppliedPressure,
     RigState,
     LatencySummary,
+    LauncherHeartbeat,
 );
 
 // Sizes and alignments are part of the wire contract (docs/wire-format.md): a change here is a
@@ -604,6 +633,7 @@ const _: () = assert!(size_of::<PressureCommand>() == 144 && align_of::<Pressure
 const _: () = assert!(size_of::<AppliedPressure>() == 152 && align_of::<AppliedPressure>() == 8);
 const _: () = assert!(size_of::<RigState>() == 288 && align_of::<RigState>() == 8);
 const _: () = assert!(size_of::<LatencySummary>() == 296 && align_of::<LatencySummary>() == 8);
+const _: () = assert!(size_of::<LauncherHeartbeat>() == 24 && align_of::<LauncherHeartbeat>() == 8);
 
 /// Parser of `docs/wire-format.md`, shared by the tests that keep the document and the code in
 /// agreement.
@@ -774,6 +804,7 @@ mod tests {
             layout!(RigState: seq, t_ns, tip_position_m, tip_velocity_m_s, q, chamber_pa,
                 commanded_pa, contact_force_n, flags, _pad),
             layout!(LatencySummary: seq, t_ns, count, stage_ns, missed_deadlines, lost_frames),
+            layout!(LauncherHeartbeat: seq, t_ns, launcher_pid, _pad),
         ]
     }
 

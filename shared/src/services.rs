@@ -45,8 +45,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 
 use crate::msg::{
-    AppliedPressure, LatencySummary, LossCounter, MarkerSample, PressureCommand, RigState,
-    Setpoint, Stamped, StateEstimate,
+    AppliedPressure, LatencySummary, LauncherHeartbeat, LossCounter, MarkerSample, PressureCommand,
+    RigState, Setpoint, Stamped, StateEstimate,
 };
 
 /// The iceoryx2 service flavour of every softarm port: inter-process, single-threaded ports.
@@ -360,6 +360,17 @@ service!(
     Qos::STREAM_1KHZ.with_buffer(64).with_history(1)
 );
 
+service!(
+    /// `softarm/heartbeat`: launcher -> pressure-io, a [`LauncherHeartbeat`] every 10 ms of a
+    /// real-time run. Buffer 16, no history: pressure-io reads the newest one every few ms,
+    /// and a restarted pressure-io must not take an old beat for a live launcher.
+    HeartbeatService,
+    "softarm/heartbeat",
+    LauncherHeartbeat,
+    "LauncherHeartbeat",
+    Qos::STREAM_1KHZ.with_buffer(16)
+);
+
 /// The facts of one service, as a value (for documentation, tests and tools).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ServiceInfo {
@@ -389,7 +400,7 @@ impl ServiceInfo {
 }
 
 /// Every softarm service.
-pub const SERVICES: [ServiceInfo; 7] = [
+pub const SERVICES: [ServiceInfo; 8] = [
     ServiceInfo::of::<MarkerService>(),
     ServiceInfo::of::<StateService>(),
     ServiceInfo::of::<SetpointService>(),
@@ -397,6 +408,7 @@ pub const SERVICES: [ServiceInfo; 7] = [
     ServiceInfo::of::<AppliedService>(),
     ServiceInfo::of::<RigService>(),
     ServiceInfo::of::<LatencyService>(),
+    ServiceInfo::of::<HeartbeatService>(),
 ];
 
 /// The iceoryx2 configuration of one run: above all its file prefix, which isolates the run's
@@ -975,6 +987,24 @@ pub fn cleanup_prefix(prefix: &str) -> Result<usize> {
         }
     }
     Ok(removed)
+}
+
+/// How many nodes of the run `cfg` are alive (processes that hold a node of its prefix; dead
+/// nodes, whose process is gone, are not counted).
+pub fn live_nodes(cfg: &RunConfig) -> Result<usize> {
+    let mut alive = 0;
+    Node::<Ipc>::list(cfg.iceoryx(), |state| {
+        if matches!(state, iceoryx2::node::NodeState::Alive(_)) {
+            alive += 1;
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Cleanup {
+        prefix: cfg.prefix().to_string(),
+        path: PathBuf::from(SHM_DIR),
+        source: std::io::Error::other(format!("listing the run's nodes: {e:?}")),
+    })?;
+    Ok(alive)
 }
 
 fn iceoryx_root() -> PathBuf {

@@ -14,3 +14,4 @@ mod pipeline;
 mod python;
 mod report;
 mod rig;
+mod supervision;

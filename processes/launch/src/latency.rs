@@ -8,7 +8,7 @@ use softarm::services::{Bus, LatencyService, Receiver, RunConfig};
 pub struct LatencyMonitor {
     // Declared before the node: ports are dropped before it.
     rx: Receiver<LatencyService>,
-    _bus: Bus,
+    bus: Bus,
     last: Option<LatencySummary>,
 }
 
@@ -18,9 +18,14 @@ impl LatencyMonitor {
         let bus = Bus::new("softarm-launch", run)?;
         Ok(Self {
             rx: bus.open_receiver::<LatencyService>()?,
-            _bus: bus,
+            bus,
             last: None,
         })
+    }
+
+    /// The launcher's node (for its other ports).
+    pub fn bus(&self) -> &Bus {
+        &self.bus
     }
 
     /// Takes every summary received so far, keeping the newest (no waiting).

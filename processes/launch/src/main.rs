@@ -4,6 +4,7 @@
 //! `launch/softarm-launch` builds and runs it; `launch/README.md` is its manual.
 
 mod latency;
+mod signals;
 mod trace;
 
 use std::io::{BufRead, BufReader};
@@ -15,7 +16,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use softarm::msg::LauncherHeartbeat;
 use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
+use softarm::pipeline::supervision::LAUNCHER_PID_ENV;
 use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
 use softarm::sim::PREROLL_S;
@@ -24,15 +27,21 @@ mod profile;
 use profile::Profile;
 mod restart;
 use restart::MAX_RESTARTS;
+use signals::Heartbeat;
 
 /// Starts the softarm pipeline (recorder, rig-sim, pressure-io, feedforward, smc, estimator,
 /// camera, in this order, each once the previous printed READY, printing each pid), supervises
 /// it (real time: a stage that exits early is restarted, up to 3 times, the recorder
-/// appending to its log), stops it at the end of the run or on Ctrl-C (the control chain
-/// first, then pressure-io after it went to safe pressures, rig-sim, and the recorder last),
-/// removes the run's shared-memory files and prints the scenario's error table and the
-/// latency summary from the recorder's log. Exits non-zero if any stage failed and was not
-/// recovered by a restart.
+/// appending to its log), stops it at the end of the run or at once on SIGINT (Ctrl-C),
+/// SIGTERM or SIGHUP (the control chain first, then pressure-io after it went to safe
+/// pressures, rig-sim, and the recorder last), removes the run's shared-memory files and
+/// prints the scenario's error table and the latency summary from the recorder's log. Exits
+/// non-zero if any stage failed and was not recovered by a restart; an interrupted run exits
+/// 128 + the signal's number (130 SIGINT, 143 SIGTERM, 129 SIGHUP). If the launcher itself
+/// dies (even by SIGKILL), every stage gets SIGTERM from the kernel and stops, pressure-io
+/// writing its safe pressures first, and the last stage removes the run's shared-memory
+/// files; in real time pressure-io also stops when the launcher's heartbeat is missing for
+/// 100 ms (a launcher that is stopped or hung).
 #[derive(Debug, Parser)]
 #[command(name = "softarm-launch", version, about, long_about)]
 struct Cli {
@@ -123,6 +132,7 @@ fn spawn(
     name: &str,
     cpus: Option<&CpuList>,
     timeout: Duration,
+    heartbeat: &mut Heartbeat,
 ) -> anyhow::Result<Child> {
     let mut cmd = Command::new(program);
     cmd.args(args)
@@ -155,7 +165,8 @@ fn spawn(
     });
     let deadline = Instant::now() + timeout;
     loop {
-        match rx.recv_timeout(Duration::from_millis(100)) {
+        heartbeat.beat();
+        match rx.recv_timeout(Duration::from_millis(LauncherHeartbeat::PERIOD_MS / 2)) {
             Ok(()) => return Ok(child),
             Err(mpsc::RecvTimeoutError::Disconnected) => {
                 let status = child.wait()?;
@@ -163,10 +174,10 @@ fn spawn(
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
         }
-        if pipeline::stop_requested() || Instant::now() > deadline {
+        if signals::stop_requested() || Instant::now() > deadline {
             let _ = child.kill();
             let _ = child.wait();
-            if pipeline::stop_requested() {
+            if signals::stop_requested() {
                 bail!("interrupted while starting {name}");
             }
             bail!("{name} printed no READY line within {timeout:?}");
@@ -175,7 +186,7 @@ fn spawn(
 }
 
 /// Sends SIGTERM (through kill(1), so no `unsafe`), waits, and SIGKILLs after the grace time.
-fn stop(stage: &mut Stage) {
+fn stop(stage: &mut Stage, heartbeat: &mut Heartbeat) {
     if stage.status.is_some() {
         return;
     }
@@ -197,14 +208,26 @@ fn stop(stage: &mut Stage) {
             stage.status = stage.child.wait().ok();
             return;
         }
-        std::thread::sleep(Duration::from_millis(20));
+        heartbeat.sleep(Duration::from_millis(5));
     }
 }
 
 fn main() -> ExitCode {
-    pipeline::install_signal_handler();
+    // Before any thread starts (they inherit the blocked signals): see signals.rs.
+    if let Err(e) = signals::block() {
+        eprintln!("softarm-launch: error: {e:#}");
+        return ExitCode::FAILURE;
+    }
     softarm::telemetry::init("softarm-launch");
-    match run() {
+    let result = run();
+    // An interrupted run exits 128 + the signal's number, after its cleanup and table.
+    if let Some(sig) = pipeline::stop_signal() {
+        if let Err(e) = &result {
+            eprintln!("softarm-launch: error: {e:#}");
+        }
+        return ExitCode::from(signals::exit_code(sig));
+    }
+    match result {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,
         Err(e) => {
@@ -262,6 +285,8 @@ fn run() -> anyhow::Result<bool> {
     let mut env = vec![
         (PREFIX_ENV.to_string(), prefix.clone()),
         (EPOCH_ENV.to_string(), epoch_ns.to_string()),
+        // Each stage asks the kernel for SIGTERM when the launcher dies (supervision.rs).
+        (LAUNCHER_PID_ENV.to_string(), std::process::id().to_string()),
     ];
     let span_dir = cli.trace.as_deref().map(trace::span_dir);
     if let Some(dir) = &span_dir {
@@ -278,6 +303,7 @@ fn run() -> anyhow::Result<bool> {
         &common,
         &log,
         cli.lockstep,
+        signals::HEARTBEAT_TIMEOUT_MS,
     )?;
     if cli.rig.dry_run {
         print!("{}", profile::dry_run(&order, &env, &cli.cpus));
@@ -305,6 +331,10 @@ fn run() -> anyhow::Result<bool> {
     let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
     let mut monitor = latency::LatencyMonitor::open(&run_cfg)
         .context("opening softarm/latency for the latency table")?;
+    // Declared after the monitor, whose node it uses: dropped before it.
+    let mut heartbeat = Heartbeat::open(monitor.bus(), !cli.lockstep)
+        .context("opening softarm/heartbeat for pressure-io's launcher watch")?;
+    heartbeat.beat();
     let mut stages: Vec<Stage> = Vec::new();
     let mut failed = false;
     let started = Instant::now();
@@ -322,6 +352,7 @@ fn run() -> anyhow::Result<bool> {
             name,
             cli.cpus.for_stage(name),
             timeout,
+            &mut heartbeat,
         ) {
             Ok(child) => {
                 println!("softarm-launch: started {name} (pid {})", child.id());
@@ -346,7 +377,7 @@ fn run() -> anyhow::Result<bool> {
     // Supervise.
     let end = Instant::now() + Duration::from_secs_f64(run_s);
     let mut abort = failed;
-    while !abort && !pipeline::stop_requested() {
+    while !abort && !signals::stop_requested() {
         let mut all_done = true;
         for s in &mut stages {
             if s.status.is_none() {
@@ -374,6 +405,7 @@ fn run() -> anyhow::Result<bool> {
                     s.name,
                     cli.cpus.for_stage(s.name),
                     timeout,
+                    &mut heartbeat,
                 ) {
                     Ok(child) => {
                         println!("softarm-launch: restarted {} (pid {})", s.name, child.id());
@@ -393,26 +425,33 @@ fn run() -> anyhow::Result<bool> {
             break;
         }
         monitor.poll()?;
-        std::thread::sleep(Duration::from_millis(50));
+        heartbeat.sleep(Duration::from_millis(LauncherHeartbeat::PERIOD_MS));
     }
     let wall = started.elapsed();
-    if pipeline::stop_requested() {
-        eprintln!("softarm-launch: interrupted: stopping the pipeline");
+    let interrupted = signals::stop_requested()
+        .then(pipeline::stop_signal)
+        .flatten();
+    if let Some(sig) = interrupted {
+        eprintln!(
+            "softarm-launch: interrupted by {}: stopping the pipeline",
+            signals::name(sig)
+        );
     }
     // Stop (restart.rs): the control chain first, so pressure-io sees its commands stop and
     // goes to safe pressures (its deadline is 10 ms) while the recorder still records; then
     // pressure-io, rig-sim, and the recorder last.
     for name in restart::stop_first() {
         if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
-            stop(s);
+            stop(s, &mut heartbeat);
         }
     }
-    std::thread::sleep(Duration::from_millis(150));
+    heartbeat.sleep(Duration::from_millis(150));
     for name in restart::stop_last() {
         if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
-            stop(s);
+            stop(s, &mut heartbeat);
         }
     }
+    drop(heartbeat);
     for s in &stages {
         match s.status {
             Some(st) if st.success() => {}
@@ -437,6 +476,13 @@ fn run() -> anyhow::Result<bool> {
         println!(
             "softarm-launch: stages restarted after a crash: {}",
             restarted.join(", ")
+        );
+    }
+    if let Some(sig) = interrupted {
+        println!(
+            "softarm-launch: run interrupted by {} after {:.2} s of its {run_s:.1} s",
+            signals::name(sig),
+            (wall - t_ready).as_secs_f64()
         );
     }
     let removed = cleanup_prefix(&prefix)?;

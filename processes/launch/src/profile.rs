@@ -71,6 +71,7 @@ pub fn stages(
     common: &[String],
     log: &Path,
     lockstep: bool,
+    heartbeat_timeout_ms: u64,
 ) -> anyhow::Result<Vec<StagePlan>> {
     let settings = RigSettings::load_or_default(rig.rig_config.as_deref())
         .context("loading the rig settings")?;
@@ -117,6 +118,15 @@ pub fn stages(
         restartable: crate::restart::restartable(s.name(), lockstep),
     };
     let program = |s: Stage| bin_dir.join(s.binary());
+    // Real time: pressure-io watches the launcher's heartbeat (signals.rs).
+    let mut pressure_io_args: Vec<String> = if lockstep {
+        Vec::new()
+    } else {
+        vec![
+            "--launcher-heartbeat-ms".into(),
+            heartbeat_timeout_ms.to_string(),
+        ]
+    };
     let mut out = vec![stage(
         Stage::Recorder,
         program(Stage::Recorder),
@@ -128,16 +138,16 @@ pub fn stages(
             out.push(stage(
                 Stage::PressureIo,
                 program(Stage::PressureIo),
-                with(&[]),
+                with(&pressure_io_args),
             ));
         }
         Profile::Rig => {
-            let mut extra = vec!["--backend".to_string(), "serial".into()];
-            extra.extend(rig_config.iter().cloned());
+            pressure_io_args.extend(["--backend".to_string(), "serial".into()]);
+            pressure_io_args.extend(rig_config.iter().cloned());
             out.push(stage(
                 Stage::PressureIo,
                 program(Stage::PressureIo),
-                with(&extra),
+                with(&pressure_io_args),
             ));
         }
     }
@@ -217,6 +227,7 @@ mod tests {
             &["--prefix".into(), "p_".into()],
             Path::new("run.log"),
             lockstep,
+            100,
         )
     }
 
@@ -244,6 +255,21 @@ mod tests {
         assert_eq!(names[6], "camera");
         assert_eq!(s[6].program, Path::new("/bin-dir/camera-sim"));
         assert_eq!(s[0].args, ["--prefix", "p_", "--log", "run.log"]);
+        // Real time: pressure-io (only it) watches the launcher's heartbeat; lockstep: not.
+        let watch = |s: &StagePlan| s.args.iter().any(|a| a == "--launcher-heartbeat-ms");
+        assert_eq!(
+            s.iter()
+                .filter(|s| watch(s))
+                .map(|s| s.name)
+                .collect::<Vec<_>>(),
+            ["pressure-io"]
+        );
+        assert!(
+            s[2].args
+                .ends_with(&["--launcher-heartbeat-ms".into(), "100".into()])
+        );
+        let l = plan(Profile::Sim, None, no_rig(), true).expect("plan");
+        assert!(!l.iter().any(watch));
     }
 
     #[test]

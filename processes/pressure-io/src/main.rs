@@ -63,6 +63,11 @@ struct Cli {
     /// exit), s: wall time in real time, simulated time in lockstep.
     #[arg(long, default_value_t = 2.0, value_name = "S")]
     latency_every_s: f64,
+    /// Watch the launcher's heartbeat (softarm/heartbeat): when none has come for MS ms, write
+    /// the safe pressures and exit with an error. Real time only; the launcher passes 100. A
+    /// pressure-io run by hand has no watch.
+    #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..))]
+    launcher_heartbeat_ms: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -78,6 +83,9 @@ fn run() -> anyhow::Result<()> {
         );
     }
     let setup = RunSetup::load("pressure-io", &cli.common).context("loading the run's settings")?;
+    if cli.launcher_heartbeat_ms.is_some() && setup.clock.is_lockstep() {
+        bail!("--launcher-heartbeat-ms runs in real time only (a lockstep run has no heartbeat)");
+    }
     match cli.backend {
         Backend::Sim => drive(&cli, &setup, SimValves),
         Backend::Serial => {
@@ -100,6 +108,7 @@ fn drive<V: Valves>(cli: &Cli, setup: &RunSetup, valves: V) -> anyhow::Result<()
     let bus: Bus = setup.bus()?;
     let mut latency = LatencyReport::new(setup.plan.dt_ns, bus.open_sender::<LatencyService>()?)?;
     let every = Duration::from_secs_f64(cli.latency_every_s);
-    Driver::new(&bus, setup).pressure_io(&mut node, &mut latency, every)?;
+    let heartbeat = cli.launcher_heartbeat_ms.map(Duration::from_millis);
+    Driver::new(&bus, setup).pressure_io(&mut node, &mut latency, every, heartbeat)?;
     Ok(())
 }

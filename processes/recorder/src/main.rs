@@ -27,7 +27,9 @@ use softarm::sim::Sensing;
 /// last tick are recorded. Real time: until SIGINT/SIGTERM, reading every buffered sample
 /// every 10 ms (the services buffer 1 s at 1 kHz) without being woken by each one, so the
 /// control loop's publishers notify only their stage. Start it first: samples published
-/// before it connects are not recorded. The log is created with mode 0600 and flushed every 100 ms, so a recorder
+/// before it connects are not recorded. Started by the launcher, it outlives the launcher's
+/// death long enough to record pressure-io's safe pressures (up to 0.5 s, until pressure-io
+/// is gone). The log is created with mode 0600 and flushed every 100 ms, so a recorder
 /// killed with SIGKILL leaves a log readable up to its last complete record; --append (the
 /// launcher's restart) continues such a log after that record.
 #[derive(Debug, Parser)]
@@ -52,6 +54,10 @@ struct Cli {
 
 /// How often the log is flushed to the file (what a SIGKILL can lose at most).
 const FLUSH_PERIOD: Duration = Duration::from_millis(100);
+
+/// How long an orphaned recorder (the launcher died) waits at most, after its SIGTERM, for
+/// pressure-io's last (safe) samples.
+const ORPHAN_LINGER: Duration = Duration::from_millis(500);
 
 /// How often a real-time recorder reads what the services buffered (their smallest buffer
 /// holds 1024 samples of a 1 kHz stream, 256 of the 120 Hz markers: 1 s and more).
@@ -241,6 +247,20 @@ fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     })?;
     if let Some(e) = failure {
         return Err(e);
+    }
+    // The launcher gone (its death sent every stage SIGTERM at once): keep recording until
+    // pressure-io has written its safe pressures and gone, as the launcher's stop order
+    // would have it.
+    if pipeline::supervision::orphaned() {
+        let end = std::time::Instant::now() + ORPHAN_LINGER;
+        while std::time::Instant::now() < end
+            && bus
+                .port_counts::<AppliedService>()
+                .is_ok_and(|(publishers, _)| publishers > 0)
+        {
+            drain_all(&mut log)?;
+            std::thread::sleep(DRAIN_PERIOD);
+        }
     }
     // Whatever is still buffered (the stages' last samples).
     drain_all(&mut log)?;

@@ -22,10 +22,13 @@
 //! - the smc ticks on a timerfd at the control rate and at once on a new estimate, with the
 //!   state deadline;
 //! - pressure-io waits with the command deadline and a latency summary interval; it starts in
-//!   its safe state and leaves the actuators in it when it stops.
+//!   its safe state and leaves the actuators in it when it stops. Under the launcher it also
+//!   reads the launcher's heartbeat every [`HEARTBEAT_CHECK`] and stops (safe) once it has
+//!   been silent for the given timeout.
 
 use std::time::Duration;
 
+use super::supervision::HeartbeatWatch;
 use super::timer::PeriodicTimer;
 use super::{
     PipelineError, Result, RunSetup, attach_error, monotonic_ns, ready, run_waitset,
@@ -36,8 +39,16 @@ use crate::node::{
     CameraNode, EstimatorNode, FeedforwardNode, PressureIoNode, RigNode, SmcNode, Valves, estimator,
 };
 use crate::services::{
-    AppliedService, Bus, CommandService, MarkerService, RigService, SetpointService, StateService,
+    AppliedService, Bus, CommandService, HeartbeatService, MarkerService, RigService,
+    SetpointService, StateService,
 };
+
+/// How long a stopping real-time pressure-io ramps to its safe pressures at most (the ramp
+/// over the whole pressure range takes 120 ms at the arm's 10 MPa/s).
+pub const SAFE_RAMP_BOUND: Duration = Duration::from_secs(2);
+
+/// How often pressure-io checks the launcher's heartbeat.
+pub const HEARTBEAT_CHECK: Duration = Duration::from_millis(5);
 
 /// What pressure-io reports besides the applied pressures: its latency statistics.
 pub trait CommandObserver {
@@ -384,15 +395,23 @@ impl<'a> Driver<'a> {
     /// Runs pressure-io: one applied sample per command in lockstep (a summary every `every`
     /// of simulated time); in real time with the command deadline, starting in the safe
     /// state. It leaves the actuators safe when stopped by a signal, an error or the end of a
-    /// real-time run, and gives `observer` a last summary.
+    /// real-time run, and gives `observer` a last summary. `launcher_heartbeat` (real time):
+    /// stop with an error, safe, once the launcher's heartbeat has been silent that long.
     pub fn pressure_io<V: Valves>(
         &self,
         node: &mut PressureIoNode<V>,
         observer: &mut dyn CommandObserver,
         every: Duration,
+        launcher_heartbeat: Option<Duration>,
     ) -> Result<()> {
         let plan = self.setup.plan;
         let commands = self.bus.open_receiver::<CommandService>()?;
+        let heartbeat = match launcher_heartbeat {
+            Some(t) if !self.lockstep() => {
+                Some((self.bus.open_subscription::<HeartbeatService>()?, t))
+            }
+            _ => None,
+        };
         let out = self.bus.open_sender::<AppliedService>()?;
         ready(self.setup.name);
         let result = if self.lockstep() {
@@ -412,13 +431,24 @@ impl<'a> Driver<'a> {
             })
             .map(|_| ())
         } else {
-            self.pressure_io_realtime(node, observer, every, &commands, &out)
+            self.pressure_io_realtime(node, observer, every, &commands, &out, heartbeat.as_ref())
         };
         // A completed lockstep run ends on its last command.
         if (!self.lockstep() || stop_requested() || result.is_err())
             && let Some(a) = node.go_safe(self.setup.stamp(plan.last_tick))
         {
             out.send(a)?;
+        }
+        // Real time: a fixed safe pressure is ramped to (bumpless); finish the ramp, a write
+        // a millisecond, before leaving the actuators.
+        if !self.lockstep() {
+            let bound = std::time::Instant::now() + SAFE_RAMP_BOUND;
+            while node.ramping() && std::time::Instant::now() < bound {
+                std::thread::sleep(Duration::from_millis(1));
+                if let Some(a) = node.go_safe(monotonic_ns()) {
+                    out.send(a)?;
+                }
+            }
         }
         // The final summary, for the launcher's table.
         if let Err(e) = observer.summary(self.setup.stamp(plan.last_tick)) {
@@ -435,6 +465,7 @@ impl<'a> Driver<'a> {
         every: Duration,
         commands: &crate::services::Receiver<CommandService>,
         out: &crate::services::Sender<AppliedService>,
+        heartbeat: Option<&(crate::services::Subscription<HeartbeatService>, Duration)>,
     ) -> Result<()> {
         let waitset = waitset()?;
         let guard = waitset
@@ -449,7 +480,30 @@ impl<'a> Driver<'a> {
         let summary_timer = waitset
             .attach_interval(every)
             .map_err(attach_error("the latency summary timer"))?;
+        let heartbeat_timer = match heartbeat {
+            Some(_) => Some(
+                waitset
+                    .attach_interval(HEARTBEAT_CHECK)
+                    .map_err(attach_error("the heartbeat check timer"))?,
+            ),
+            None => None,
+        };
+        let mut watch = heartbeat.map(|(_, t)| HeartbeatWatch::new(*t, monotonic_ns()));
+        let mut lost = None;
         run_waitset(&waitset, |id| {
+            if let (Some(timer), Some((beats, _)), Some(w)) =
+                (&heartbeat_timer, heartbeat, watch.as_mut())
+                && id.has_event_from(timer)
+            {
+                let now = monotonic_ns();
+                while beats.try_receive()?.is_some() {
+                    w.beat(now);
+                }
+                if w.lost(now) {
+                    lost = Some(w.silent_ms(now));
+                    return Ok(false);
+                }
+            }
             if id.has_event_from(&guard) {
                 commands.drain_notifications()?;
                 while let Some(c) = commands.try_receive()? {
@@ -472,6 +526,19 @@ impl<'a> Driver<'a> {
                 observer.summary(monotonic_ns())?;
             }
             Ok(true)
-        })
+        })?;
+        match lost {
+            Some(ms) => {
+                tracing::error!(
+                    silent_ms = ms,
+                    "no heartbeat from the launcher: safe state and stop"
+                );
+                Err(PipelineError::Invalid(format!(
+                    "the launcher's heartbeat stopped ({ms:.0} ms without one): the launcher \
+                     is stopped, hung or gone; safe pressures written"
+                )))
+            }
+            None => Ok(()),
+        }
     }
 }

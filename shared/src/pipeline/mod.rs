@@ -26,16 +26,17 @@ pub use crate::node::{convert, watchdog};
 pub mod bins;
 pub mod driver;
 pub mod replay;
+pub mod supervision;
 pub mod timer;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
 use iceoryx2_bb_posix::clock::{ClockType, Time};
-use iceoryx2_bb_posix::signal::SignalHandler;
+use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
 use nalgebra::Vector3;
 
 pub use crate::time::{Clock, TickPlan};
@@ -165,21 +166,48 @@ pub fn monotonic_ns() -> u64 {
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
+/// The signal that requested the stop (0: none, or a stop for another reason).
+static STOP_SIGNAL: AtomicI32 = AtomicI32::new(0);
 
 /// Installs iceoryx2's signal handler (SIGINT and SIGTERM are then recorded instead of killing
 /// the process). Call it first thing in `main`: a signal before it ends the process at once.
 pub fn install_signal_handler() {
-    if SignalHandler::termination_requested() {
-        STOP.store(true, Ordering::Relaxed);
-    }
+    latch_signal();
 }
 
-/// True once SIGINT or SIGTERM has arrived (latched: iceoryx2 reports a signal only once).
+/// Takes iceoryx2's last signal into the process's stop latch. iceoryx2 keeps one signal, the
+/// last, in one slot that any later signal it catches overwrites (SIGCONT too) and that a
+/// read empties: a process that must never miss a stop (the launcher) blocks its signals and
+/// reads them from a signalfd instead, and records them with [`record_stop_signal`].
+fn latch_signal() {
+    let sig = match SignalHandler::last_signal() {
+        Some(NonFatalFetchableSignal::Interrupt) => nix::sys::signal::Signal::SIGINT as i32,
+        Some(NonFatalFetchableSignal::Terminate) => nix::sys::signal::Signal::SIGTERM as i32,
+        _ => return,
+    };
+    record_stop_signal(sig);
+}
+
+/// Records that signal `sig` requested the stop (the first such signal is kept).
+pub fn record_stop_signal(sig: i32) {
+    let _ = STOP_SIGNAL.compare_exchange(0, sig, Ordering::Relaxed, Ordering::Relaxed);
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// True once SIGINT or SIGTERM has arrived (latched), or a stop was requested otherwise.
 pub fn stop_requested() -> bool {
-    if SignalHandler::termination_requested() {
-        STOP.store(true, Ordering::Relaxed);
-    }
+    latch_signal();
     STOP.load(Ordering::Relaxed)
+}
+
+/// The signal that requested the stop, if one did (SIGINT, SIGTERM, or what
+/// [`record_stop_signal`] recorded).
+pub fn stop_signal() -> Option<i32> {
+    stop_requested();
+    match STOP_SIGNAL.load(Ordering::Relaxed) {
+        0 => None,
+        s => Some(s),
+    }
 }
 
 /// Records that the process should stop (e.g. a WaitSet reported a termination request).
@@ -434,6 +462,7 @@ impl RunSetup {
             safe,
             command_timeout,
         )
+        .with_rate_limit(self.params.actuator.rate_limit_pa_per_s)
     }
 
     /// The time stamp of "now": the tick time `k` in lockstep, `CLOCK_MONOTONIC` in real time.
@@ -549,8 +578,15 @@ pub fn main_with<E: std::fmt::Display>(
     body: impl FnOnce() -> std::result::Result<(), E>,
 ) -> std::process::ExitCode {
     install_signal_handler();
+    supervision::watch_launcher();
     crate::telemetry::init(name);
     let result = body();
+    // The body's node and ports are gone: with the launcher dead, the last stage cleans up.
+    supervision::cleanup_if_last(if name == Stage::Recorder.name() {
+        supervision::LAST_STAGE_WAIT
+    } else {
+        Duration::ZERO
+    });
     crate::telemetry::flush();
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
