@@ -13,6 +13,20 @@
 //! Holding with nothing written yet writes nothing (the valves keep what they have); in
 //! lockstep, where every command has its answer, that answer is flagged
 //! `FLAG_SAFE_STATE | FLAG_HELD`.
+//!
+//! Bumpless transitions (issue 14). Into the safe state and out of it the written pressures
+//! move from the last written ones at the actuator's rate limit `r` (`[actuator]
+//! rate_limit_pa_per_s`, the full rate: what the actuator itself can follow), never by more
+//! than `r * dt` per write, `dt` the time since the previous write: towards the safe pressures
+//! on every write of the outage (the command deadline's, the refused commands'), then, when
+//! good commands return, towards each command until one is reached, after which commands are
+//! written as they come. Such writes are flagged `FLAG_RAMP`. With `hold` the safe pressures
+//! are the last written ones: entering the safe state moves nothing. With a fixed safe
+//! pressure `p_s` it is reached `max |p_last - p_s| / r` after the outage began (at most
+//! `(p_max - p_min) / r`, 120 ms for the arm's 0-1.2 MPa at 10 MPa/s) plus one write period
+//! (the command deadline, 10 ms); a real-time pressure-io that stops finishes its ramp before
+//! it exits. The first write of a process (a fixed safe pressure at start) has nothing to ramp
+//! from and is written at once.
 
 use std::time::Duration;
 
@@ -22,6 +36,11 @@ use crate::msg::{AppliedPressure, CHAMBERS, PressureCommand};
 /// The command timeout of pressure-io by default: 10 ms (also the largest age of a command
 /// written).
 pub const DEFAULT_COMMAND_TIMEOUT: Duration = Duration::from_millis(10);
+
+/// The ramp rate of the safe-state transitions of a node built with [`PressureIoNode::new`],
+/// Pa/s: the actuator rate limit of `launch/arm.toml` (10 MPa/s). A pipeline's pressure-io
+/// takes its run's `[actuator] rate_limit_pa_per_s` ([`PressureIoNode::with_rate_limit`]).
+pub const DEFAULT_RATE_LIMIT_PA_PER_S: f64 = 1.0e7;
 
 /// What one write to the valves reports back.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -98,6 +117,12 @@ pub struct PressureIoNode<V: Valves> {
     seq: u64,
     clamps: u64,
     safe: bool,
+    /// The ramp rate of the transitions, Pa/s.
+    rate_limit_pa_per_s: f64,
+    /// The pressures last written and when, ns.
+    last_written: Option<([f64; CHAMBERS], u64)>,
+    /// The last write was on a ramp (its target not reached).
+    ramping: bool,
 }
 
 impl<V: Valves> PressureIoNode<V> {
@@ -120,7 +145,53 @@ impl<V: Valves> PressureIoNode<V> {
             seq: 0,
             clamps: 0,
             safe: false,
+            rate_limit_pa_per_s: DEFAULT_RATE_LIMIT_PA_PER_S,
+            last_written: None,
+            ramping: false,
         }
+    }
+
+    /// This node with the transitions ramped at `rate_pa_per_s` (the actuator's rate limit).
+    ///
+    /// # Panics
+    /// If the rate is not a positive finite number (the configuration validates it).
+    pub fn with_rate_limit(mut self, rate_pa_per_s: f64) -> Self {
+        assert!(
+            rate_pa_per_s.is_finite() && rate_pa_per_s > 0.0,
+            "the ramp rate must be positive and finite, got {rate_pa_per_s}"
+        );
+        self.rate_limit_pa_per_s = rate_pa_per_s;
+        self
+    }
+
+    /// The ramp rate of the transitions, Pa/s.
+    pub fn rate_limit(&self) -> f64 {
+        self.rate_limit_pa_per_s
+    }
+
+    /// Whether the last write was on a ramp that has not reached its target (a stopping
+    /// process writes the safe pressures until it has).
+    pub fn ramping(&self) -> bool {
+        self.ramping
+    }
+
+    /// `target` as far as the ramp reaches from the last written pressures by `now_ns`
+    /// (`r * dt` per chamber), and whether that falls short of it.
+    fn slew(&self, target: [f64; CHAMBERS], now_ns: u64) -> ([f64; CHAMBERS], bool) {
+        let Some((last, t)) = self.last_written else {
+            return (target, false);
+        };
+        let max_step = self.rate_limit_pa_per_s * now_ns.saturating_sub(t) as f64 * 1e-9;
+        let mut out = target;
+        let mut short = false;
+        for ((o, &want), &from) in out.iter_mut().zip(&target).zip(&last) {
+            let d = want - from;
+            if d.abs() > max_step {
+                *o = from + max_step.copysign(d);
+                short = true;
+            }
+        }
+        (out, short)
     }
 
     /// The command timeout (the deadline a real-time driver attaches to the command
@@ -185,14 +256,27 @@ impl<V: Valves> PressureIoNode<V> {
         if self.valves.poll_fault(now_ns) {
             return (self.go_safe(now_ns), false);
         }
-        let mut pressures = c.pressures_pa;
-        let clamped = clamp(&mut pressures, self.p_min, self.p_max);
+        let mut target = c.pressures_pa;
+        let clamped = clamp(&mut target, self.p_min, self.p_max);
         self.clamps += u64::from(clamped);
+        // Out of the safe state (and until a command is reached): ramped.
+        let (pressures, short) = if self.safe || self.ramping {
+            self.slew(target, now_ns)
+        } else {
+            (target, false)
+        };
+        if self.safe {
+            tracing::info!("commands written again (ramped from the safe pressures)");
+        }
         self.last_valid = Some(pressures);
         self.safe = false;
+        self.ramping = short;
         let mut flags = 0;
         if clamped > 0 {
             flags |= AppliedPressure::FLAG_CLAMPED;
+        }
+        if short {
+            flags |= AppliedPressure::FLAG_RAMP;
         }
         let a = self.publish(AppliedPressure {
             seq: self.seq,
@@ -209,24 +293,30 @@ impl<V: Valves> PressureIoNode<V> {
         (Some(a), true)
     }
 
-    /// Writes the safe pressures at `now_ns` (nothing if holding and no command was written
-    /// yet).
+    /// Writes the safe pressures at `now_ns`, ramped from the last written ones (nothing if
+    /// holding and no command was written yet).
     pub fn go_safe(&mut self, now_ns: u64) -> Option<AppliedPressure> {
-        let pressures = match (self.safe_pressure, self.last_valid) {
+        let target = match (self.safe_pressure, self.last_valid) {
             (SafePressure::Fixed(p), _) => [p.clamp(self.p_min, self.p_max); CHAMBERS],
             (SafePressure::Hold, Some(last)) => last,
             (SafePressure::Hold, None) => return None,
         };
         if !self.safe {
-            tracing::info!(?pressures, "safe pressures written");
+            tracing::info!(pressures = ?target, "safe pressures written");
         }
+        let (pressures, short) = self.slew(target, now_ns);
         self.safe = true;
+        self.ramping = short;
+        let mut flags = AppliedPressure::FLAG_SAFE_STATE;
+        if short {
+            flags |= AppliedPressure::FLAG_RAMP;
+        }
         Some(self.publish(AppliedPressure {
             seq: self.seq,
             t_ns: now_ns,
             t_written_ns: now_ns,
             pressures_pa: pressures,
-            flags: AppliedPressure::FLAG_SAFE_STATE,
+            flags,
             ..AppliedPressure::default()
         }))
     }
@@ -234,6 +324,7 @@ impl<V: Valves> PressureIoNode<V> {
     fn publish(&mut self, mut a: AppliedPressure) -> AppliedPressure {
         let safe = a.flags & AppliedPressure::FLAG_SAFE_STATE != 0;
         let r = self.valves.write(&a.pressures_pa, safe, a.t_written_ns);
+        self.last_written = Some((a.pressures_pa, a.t_written_ns));
         a.measured_pa = r.measured_pa;
         if r.device_fault {
             a.flags |= AppliedPressure::FLAG_DEVICE_FAULT;
@@ -510,5 +601,224 @@ mod node_tests {
         assert_eq!("hold".parse::<SafePressure>(), Ok(SafePressure::Hold));
         assert_eq!("1e5".parse::<SafePressure>(), Ok(SafePressure::Fixed(1e5)));
         assert!("nan".parse::<SafePressure>().is_err());
+    }
+}
+
+#[cfg(test)]
+mod bumpless_tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    /// The arm's actuator rate limit (launch/arm.toml), Pa/s.
+    const RATE: f64 = 1.0e7;
+
+    fn command(seq: u64, t_ns: u64, p: [f64; CHAMBERS]) -> PressureCommand {
+        PressureCommand {
+            seq,
+            t_ns,
+            t_tick_ns: t_ns,
+            pressures_pa: p,
+            ..PressureCommand::default()
+        }
+    }
+
+    /// Records every write and checks the rate law between consecutive ones: no chamber moves
+    /// by more than `RATE * dt` (plus rounding) unless `free` (a good command in normal
+    /// operation, which the node writes as it comes).
+    #[derive(Default)]
+    struct Writes {
+        last: Option<([f64; CHAMBERS], u64)>,
+        worst_rate: f64,
+    }
+
+    impl Writes {
+        fn take(&mut self, a: &AppliedPressure, free: bool) {
+            if let Some((p, t)) = self.last {
+                let dt = (a.t_written_ns - t) as f64 * 1e-9;
+                for (x, y) in a.pressures_pa.iter().zip(&p) {
+                    let step = (x - y).abs();
+                    if !free {
+                        assert!(
+                            step <= RATE * dt * (1.0 + 1e-12) + 1e-6,
+                            "step {step} Pa in {dt} s at {} ns (flags {:#x})",
+                            a.t_written_ns,
+                            a.flags
+                        );
+                        if dt > 0.0 {
+                            self.worst_rate = self.worst_rate.max(step / dt);
+                        }
+                    }
+                }
+            }
+            self.last = Some((a.pressures_pa, a.t_written_ns));
+        }
+    }
+
+    /// Issue 14, "bumpless": a 1 kHz command stream at 0.6 MPa, an outage (the command
+    /// deadline every 10 ms, as the real-time driver fires it; refused stale and safe commands
+    /// at 1 kHz in between), then good commands at 1.0 MPa again. Every write of the outage and
+    /// the recovery moves at most `rate_limit * dt` from the one before; the fixed safe
+    /// pressure (0.1 MPa) is reached within (0.6 - 0.1) MPa / 10 MPa/s = 50 ms plus one
+    /// deadline period; the commands are reached within (1.0 - 0.1) / 10 = 90 ms plus one
+    /// command period, and are then written as they come.
+    #[test]
+    fn safe_state_transitions_are_rate_limited_and_reach_their_targets() {
+        let mut n = PressureIoNode::new(
+            SimValves,
+            0.0,
+            1.2e6,
+            SafePressure::Fixed(1e5),
+            DEFAULT_COMMAND_TIMEOUT,
+        )
+        .with_rate_limit(RATE);
+        let mut w = Writes::default();
+        let mut seq = 0;
+        // Normal operation: a step of the commands is written as it comes.
+        for k in 0..100 {
+            let p = if k < 50 { 2e5 } else { 6e5 };
+            let (a, written) = n.on_command(&command(seq, k * MS, [p; CHAMBERS]), k * MS);
+            seq += 1;
+            let a = a.expect("written");
+            assert!(written && a.flags == 0, "{:#x}", a.flags);
+            w.take(&a, true);
+        }
+        assert_eq!(w.last.map(|l| l.0), Some([6e5; CHAMBERS]));
+        // The outage begins after the command of 99 ms: deadlines every 10 ms from 109 ms,
+        // with a stale and a safe command of the smc between them.
+        let outage_start = 99 * MS;
+        let mut safe_reached = None;
+        for j in 0..30u64 {
+            let t = 109 * MS + j * 10 * MS;
+            let a = n
+                .on_deadline(t)
+                .expect("the deadline writes the safe pressures");
+            assert_ne!(a.flags & AppliedPressure::FLAG_SAFE_STATE, 0);
+            w.take(&a, false);
+            if a.pressures_pa == [1e5; CHAMBERS] && safe_reached.is_none() {
+                assert_eq!(a.flags & AppliedPressure::FLAG_RAMP, 0);
+                safe_reached = Some(t);
+            } else if safe_reached.is_none() {
+                assert_ne!(a.flags & AppliedPressure::FLAG_RAMP, 0, "a ramp is flagged");
+            }
+            let stale = command(seq, t + MS - 50 * MS, [9e5; CHAMBERS]);
+            let (a, written) = n.on_command(&stale, t + MS);
+            seq += 1;
+            assert!(!written);
+            w.take(&a.expect("safe write"), false);
+            let safe = PressureCommand {
+                flags: PressureCommand::FLAG_SAFE,
+                ..command(seq, t + 2 * MS, [9e5; CHAMBERS])
+            };
+            let (a, written) = n.on_command(&safe, t + 2 * MS);
+            seq += 1;
+            assert!(!written);
+            w.take(&a.expect("safe write"), false);
+        }
+        let reached = safe_reached.expect("the safe pressures are reached");
+        assert!(
+            reached - outage_start <= 50 * MS + DEFAULT_COMMAND_TIMEOUT.as_nanos() as u64,
+            "safe after {} ms",
+            (reached - outage_start) / MS
+        );
+        // Recovery: good commands at 1 kHz, 1.0 MPa, ramped up from the safe pressures.
+        let back = 409 * MS;
+        let mut caught_up = None;
+        for k in 0..200u64 {
+            let t = back + k * MS;
+            let (a, written) = n.on_command(&command(seq, t, [1e6; CHAMBERS]), t);
+            seq += 1;
+            let a = a.expect("written");
+            assert!(written);
+            assert_eq!(a.flags & AppliedPressure::FLAG_SAFE_STATE, 0);
+            let free = caught_up.is_some();
+            w.take(&a, free);
+            if a.pressures_pa == [1e6; CHAMBERS] {
+                assert_eq!(a.flags & AppliedPressure::FLAG_RAMP, 0);
+                caught_up.get_or_insert(t);
+            } else {
+                assert!(
+                    caught_up.is_none(),
+                    "once reached, commands are written as they come"
+                );
+                assert_ne!(a.flags & AppliedPressure::FLAG_RAMP, 0);
+            }
+        }
+        let caught_up = caught_up.expect("the commands are reached");
+        assert!(
+            caught_up - back <= 91 * MS,
+            "commands reached after {} ms",
+            (caught_up - back) / MS
+        );
+        // The ramps run at the rate limit, not slower.
+        assert!(w.worst_rate > 0.99 * RATE, "{}", w.worst_rate);
+        // After the ramp, a step of the commands is written at once again.
+        let t = back + 200 * MS;
+        let (a, _) = n.on_command(&command(seq, t, [3e5; CHAMBERS]), t);
+        assert_eq!(a.expect("written").pressures_pa, [3e5; CHAMBERS]);
+    }
+
+    /// With `hold` the outage moves nothing (the safe pressures are the last written ones),
+    /// and the recovery to a command far from them is ramped; an outage in the middle of the
+    /// recovery ramp holds where the ramp was.
+    #[test]
+    fn hold_moves_nothing_and_the_recovery_is_ramped() {
+        let mut n = PressureIoNode::new(
+            SimValves,
+            0.0,
+            1.2e6,
+            SafePressure::Hold,
+            DEFAULT_COMMAND_TIMEOUT,
+        )
+        .with_rate_limit(RATE);
+        let mut w = Writes::default();
+        let (a, _) = n.on_command(&command(0, 0, [8e5; CHAMBERS]), 0);
+        w.take(&a.expect("written"), true);
+        for t in [11 * MS, 21 * MS, 31 * MS] {
+            let a = n.on_deadline(t).expect("held");
+            assert_eq!(a.pressures_pa, [8e5; CHAMBERS]);
+            assert_eq!(a.flags, AppliedPressure::FLAG_SAFE_STATE);
+            w.take(&a, false);
+        }
+        // Back, to 0.2 MPa: five commands a millisecond apart, ramped 10 kPa each (the first
+        // 1 ms after the last hold), then an outage again.
+        for k in 0..5u64 {
+            let t = 32 * MS + k * MS;
+            let (a, _) = n.on_command(&command(1 + k, t, [2e5; CHAMBERS]), t);
+            w.take(&a.expect("written"), false);
+        }
+        let ramped = w.last.expect("writes").0;
+        assert!(
+            ramped.iter().all(|p| (*p - 7.5e5).abs() < 1.0),
+            "{ramped:?}"
+        );
+        let a = n.on_deadline(50 * MS).expect("held");
+        assert_eq!(a.pressures_pa, ramped, "holds where the ramp was");
+        w.take(&a, false);
+    }
+
+    /// A stopping process finishes the ramp: `go_safe` again and again reaches the fixed
+    /// safe pressure, at the rate limit, and then reports no ramp.
+    #[test]
+    fn repeated_go_safe_finishes_the_ramp() {
+        let mut n = PressureIoNode::new(
+            SimValves,
+            0.0,
+            1.2e6,
+            SafePressure::Fixed(0.0),
+            DEFAULT_COMMAND_TIMEOUT,
+        )
+        .with_rate_limit(RATE);
+        let mut w = Writes::default();
+        let (a, _) = n.on_command(&command(0, 0, [1.2e6; CHAMBERS]), 0);
+        w.take(&a.expect("written"), true);
+        let mut t = 0;
+        while {
+            t += MS;
+            let a = n.go_safe(t).expect("fixed");
+            w.take(&a, false);
+            n.ramping()
+        } {}
+        assert_eq!(w.last.map(|l| l.0), Some([0.0; CHAMBERS]));
+        assert_eq!(t, 120 * MS, "1.2 MPa at 10 MPa/s");
     }
 }
