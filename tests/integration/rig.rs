@@ -14,7 +14,10 @@ use std::time::{Duration, Instant};
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use nix::sys::termios;
 use softarm::msg::{AppliedPressure, MarkerSample, PressureCommand};
-use softarm::rig::serial::{self as proto, CMD_FLAG_SAFE, Frame, FrameDecoder, KIND_REPLY};
+use softarm::rig::serial::{
+    self as proto, CMD_FLAG_SAFE, Frame, FrameDecoder, KIND_REPLY, STATUS_CLAMPED,
+    STATUS_REGULATOR_FAULT,
+};
 use softarm::rig::udp::{self, Datagram};
 use softarm::services::{AppliedService, Bus, CommandService, MarkerService};
 
@@ -53,6 +56,10 @@ const ANSWER: u8 = 0;
 const NOISY: u8 = 1;
 /// Reads and never answers.
 const SILENT: u8 = 2;
+/// Answers with status bits 1 (regulator fault) and 2 (clamped) on every reply.
+const REGULATOR_FAULT: u8 = 3;
+/// Answers with a `seq` 1000 ahead of the command's (a reply for no command sent).
+const BAD_SEQ: u8 = 4;
 
 /// The measured pressure the fake device reports for a set-point: 10 hPa (1 kPa) below it.
 fn measured_of(setpoint_hpa: u16) -> u16 {
@@ -102,8 +109,16 @@ impl FakeDevice {
                     n_reply += 1;
                     let mut reply = proto::encode(&Frame {
                         kind: KIND_REPLY,
-                        flags: 0,
-                        seq: f.seq,
+                        flags: if mode == REGULATOR_FAULT {
+                            STATUS_REGULATOR_FAULT | STATUS_CLAMPED
+                        } else {
+                            0
+                        },
+                        seq: if mode == BAD_SEQ {
+                            f.seq.wrapping_add(1000)
+                        } else {
+                            f.seq
+                        },
                         pressures_hpa: f.pressures_hpa.map(measured_of),
                         extra: 0,
                     });
@@ -333,11 +348,11 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
             .all(|a| a.pressures_pa.iter().all(|p| p.is_finite())),
         "{got_nan:?}"
     );
+    // (ramped towards the safe pressures from the last written ones: bumpless, issue 14)
     assert!(
         got_nan
             .iter()
-            .any(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0
-                && a.pressures_pa == [100_000.0; 6]),
+            .any(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0),
         "{got_nan:?}"
     );
     assert!(
@@ -365,11 +380,17 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         &applied,
         Duration::from_secs(30),
         || {},
-        |a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0,
+        |a| {
+            a.flags & AppliedPressure::FLAG_SAFE_STATE != 0
+                && a.flags & AppliedPressure::FLAG_RAMP == 0
+        },
     );
     let safe = got
         .iter()
-        .find(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0)
+        .find(|a| {
+            a.flags & AppliedPressure::FLAG_SAFE_STATE != 0
+                && a.flags & AppliedPressure::FLAG_RAMP == 0
+        })
         .expect("safe");
     assert_eq!(safe.pressures_pa, [100_000.0; 6]);
     // The device thread may still be reading: wait (hang guard) for the safe frame.
@@ -382,7 +403,8 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         (CMD_FLAG_SAFE, [1000; 6])
     );
 
-    // The device stops answering: device fault, only safe pressures written, logged once.
+    // The device stops answering: device fault, only safe pressures written (ramped to from
+    // the commands' 500 kPa, issue 14), logged once.
     dev.set(SILENT);
     let got = command_until(&cmd, &applied, &mut seq, |a| {
         a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0
@@ -393,12 +415,25 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         .expect("fault");
     let after = drive(&cmd, &applied, &mut seq, 50, |_| [500_000.0; 6]);
     for a in got[fault..].iter().chain(&after) {
-        assert_eq!(
-            a.pressures_pa, [100_000.0; 6],
-            "only safe pressures in fault"
-        );
+        if a.flags & AppliedPressure::FLAG_RAMP == 0 {
+            assert_eq!(
+                a.pressures_pa, [100_000.0; 6],
+                "only safe pressures in fault"
+            );
+        } else {
+            assert!(
+                a.pressures_pa
+                    .iter()
+                    .all(|p| (100_000.0..500_000.0).contains(p))
+            );
+        }
         assert!(a.flags & AppliedPressure::FLAG_SAFE_STATE != 0);
     }
+    assert_eq!(
+        after.last().map(|a| a.pressures_pa),
+        Some([100_000.0; 6]),
+        "the safe pressures are reached"
+    );
     // Once in fault, only safe frames go to the device. Frame `seq` counts writes as the
     // applied `seq` counts publications (one frame per applied sample), so the frames from
     // the first faulted sample on are known; wait (hang guard) for 20 of them.
@@ -410,7 +445,8 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         frames
             .iter()
             .filter(|f| f.seq >= from)
-            .all(|f| f.flags & CMD_FLAG_SAFE != 0 && f.pressures_hpa == [1000; 6]),
+            .all(|f| f.flags & CMD_FLAG_SAFE != 0
+                && f.pressures_hpa.iter().all(|p| (1000..5000).contains(p))),
         "a non-safe frame in fault"
     );
 
@@ -420,6 +456,25 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0 && a.pressures_pa == [500_000.0; 6]
     });
     assert!(!got.is_empty());
+
+    // Issue 15, item 5: a regulator fault on every reply: a device fault (safe pressures,
+    // flagged, logged once), until replies come without it.
+    dev.set(REGULATOR_FAULT);
+    let got = command_until(&cmd, &applied, &mut seq, |a| {
+        a.flags & AppliedPressure::FLAG_DEVICE_FAULT != 0
+            && a.flags & AppliedPressure::FLAG_SAFE_STATE != 0
+    });
+    assert!(!got.is_empty());
+    dev.set(ANSWER);
+    let got = command_until(&cmd, &applied, &mut seq, |a| {
+        a.flags & AppliedPressure::FLAG_DEVICE_FAULT == 0 && a.pressures_pa == [500_000.0; 6]
+    });
+    assert!(!got.is_empty());
+    // Replies for commands never sent: counted.
+    dev.set(BAD_SEQ);
+    drive(&cmd, &applied, &mut seq, 20, |_| [500_000.0; 6]);
+    dev.set(ANSWER);
+    drive(&cmd, &applied, &mut seq, 20, |_| [500_000.0; 6]);
 
     let status = run.terminate("pressure-io");
     let err = strip_ansi(&run.stderr("pressure-io"));
@@ -439,6 +494,25 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
         "{stats}"
     );
     assert!(stats.contains(" faults=1 "), "{stats}");
+    assert_eq!(
+        err.matches("a regulator reports a fault").count(),
+        1,
+        "logged once:\n{err}"
+    );
+    assert!(err.contains("regulator fault cleared"), "{err}");
+    let count = |key: &str| -> u64 {
+        stats
+            .split(&format!(" {key}="))
+            .nth(1)
+            .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            .unwrap_or_else(|| panic!("no {key} in {stats}"))
+    };
+    assert!(count("regulator_fault_replies") >= 1, "{stats}");
+    assert!(count("clamped_replies") >= 1, "{stats}");
+    assert_eq!(count("fallback_replies"), 0, "{stats}");
+    // The BAD_SEQ replies, and no others (the noisy phase's lost and corrupted replies are
+    // skipped or refused by their CRC, not mistaken).
+    assert!((1..=20).contains(&count("seq_errors")), "{stats}");
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -9,6 +9,16 @@
 //! valid replies come back. A write that would block (the device does not read) loses that
 //! frame (counted) instead of stalling the control loop. The firmware's own deadline
 //! (`device_fallback_ms`, sent in every frame) covers a host that stops writing.
+//!
+//! Status and sequence (issue 15, item 5). Every reply's status bits are counted (fallback,
+//! regulator fault, clamped by the device) and each rising edge is logged once. A regulator
+//! fault is a device fault: only safe pressures are written while replies carry the bit. The
+//! fallback bit on the first reply is expected (the device powers up in its fallback and
+//! reports it in its first reply once 100 ms passed without a command) and logged at INFO;
+//! later ones are the device's deadline expiring (WARN). Each reply's `seq` must answer a
+//! command sent and come after the previous reply's (replies may skip lost commands): a
+//! duplicate, one going backwards or one for a command never sent is counted and logged
+//! (the first, then the count at exit).
 
 use std::fs::{File, OpenOptions};
 use std::io::{ErrorKind, Read, Write};
@@ -29,8 +39,11 @@ use softarm::pipeline::monotonic_ns;
 use softarm::rig::config::SerialSettings;
 use softarm::rig::serial::{
     self as proto, CMD_FLAG_SAFE, DecoderCounts, Frame, FrameDecoder, KIND_COMMAND, KIND_REPLY,
-    STATUS_FALLBACK,
+    STATUS_CLAMPED, STATUS_FALLBACK, STATUS_REGULATOR_FAULT,
 };
+
+/// How far a reply's `seq` may lag the last command sent (commands in flight), frames.
+const SEQ_WINDOW: u16 = 256;
 
 /// What the reader thread last learned from the device.
 #[derive(Debug, Clone, Copy, Default)]
@@ -47,6 +60,93 @@ struct LinkStatus {
     replies: u64,
     /// What the stream decoder skipped.
     decoder: DecoderCounts,
+    /// The `seq` of the last command sent (set before the frame is written).
+    sent_seq: Option<u16>,
+    /// The `seq` of the last reply.
+    reply_seq: Option<u16>,
+    /// Replies with the status bits set: fallback, regulator fault, clamped.
+    fallback_replies: u64,
+    regulator_fault_replies: u64,
+    clamped_replies: u64,
+    /// Replies whose `seq` is a duplicate, goes backwards or answers no command sent.
+    seq_errors: u64,
+}
+
+impl LinkStatus {
+    /// Takes one valid reply `f` received at `now_ns`: its measurement, status bits (counted,
+    /// rising edges logged) and sequence number (checked).
+    fn take_reply(&mut self, f: &Frame, now_ns: u64) {
+        let first = self.replies == 0;
+        self.last_reply_ns = Some(now_ns);
+        for (m, u) in self.measured_pa.iter_mut().zip(f.pressures_hpa) {
+            *m = proto::units_to_pa(u);
+        }
+        let rising = f.flags & !self.status;
+        if f.flags & STATUS_FALLBACK != 0 {
+            self.fallback_replies += 1;
+            if first {
+                tracing::info!(
+                    "valve controller: first reply reports its power-up fallback (expected)"
+                );
+            } else if rising & STATUS_FALLBACK != 0 {
+                tracing::warn!(
+                    "valve controller: its own deadline expired, fallback pressures were active"
+                );
+            }
+        }
+        if f.flags & STATUS_REGULATOR_FAULT != 0 {
+            self.regulator_fault_replies += 1;
+            if rising & STATUS_REGULATOR_FAULT != 0 {
+                tracing::error!(
+                    "valve controller: a regulator reports a fault: writing safe pressures"
+                );
+            }
+        } else if self.status & STATUS_REGULATOR_FAULT != 0 {
+            tracing::info!("valve controller: regulator fault cleared");
+        }
+        if f.flags & STATUS_CLAMPED != 0 {
+            self.clamped_replies += 1;
+            if rising & STATUS_CLAMPED != 0 {
+                tracing::warn!("valve controller: it clamped a set-point to its own limits");
+            }
+        }
+        // A bad reply's `seq` is not taken as the previous one: the next good reply is
+        // judged against the last good one.
+        if let Some(why) = seq_error(self.sent_seq, self.reply_seq, f.seq) {
+            self.seq_errors += 1;
+            if self.seq_errors == 1 {
+                tracing::warn!(
+                    seq = f.seq,
+                    sent = ?self.sent_seq,
+                    previous = ?self.reply_seq,
+                    "valve controller: reply {why} (counted; the first is logged)"
+                );
+            }
+        } else {
+            self.reply_seq = Some(f.seq);
+        }
+        self.status = f.flags;
+        self.device_bad_frames = f.extra;
+        self.replies += 1;
+    }
+}
+
+/// What is wrong with a reply's `seq` (modulo 2^16), given the last command sent and the
+/// previous reply: `None` if it answers a command sent within [`SEQ_WINDOW`] and comes after
+/// the previous reply.
+fn seq_error(sent: Option<u16>, previous: Option<u16>, seq: u16) -> Option<&'static str> {
+    let Some(sent) = sent else {
+        return Some("before any command was sent");
+    };
+    // How many commands back from the last sent one it answers.
+    if sent.wrapping_sub(seq) >= SEQ_WINDOW {
+        return Some("answers no command sent");
+    }
+    match previous {
+        Some(p) if seq == p => Some("repeats the previous reply's seq"),
+        Some(p) if seq.wrapping_sub(p) >= SEQ_WINDOW => Some("goes backwards"),
+        _ => None,
+    }
 }
 
 /// The link's counters, logged at exit.
@@ -66,6 +166,14 @@ pub struct LinkStats {
     pub faults: u64,
     /// The device's own count of rejected frames.
     pub device_bad_frames: u16,
+    /// Replies reporting the device's fallback.
+    pub fallback_replies: u64,
+    /// Replies reporting a regulator fault.
+    pub regulator_fault_replies: u64,
+    /// Replies reporting a set-point clamped by the device.
+    pub clamped_replies: u64,
+    /// Replies with a bad `seq` (duplicate, backwards, for no command sent).
+    pub seq_errors: u64,
 }
 
 /// The serial link to the valve controller.
@@ -157,13 +265,7 @@ fn reader(mut port: File, status: Arc<Mutex<LinkStatus>>, stop: Arc<AtomicBool>)
         let now = monotonic_ns();
         let Ok(mut s) = status.lock() else { return };
         for f in frames.iter().filter(|f| f.kind == KIND_REPLY) {
-            s.last_reply_ns = Some(now);
-            for (m, u) in s.measured_pa.iter_mut().zip(f.pressures_hpa) {
-                *m = proto::units_to_pa(u);
-            }
-            s.status = f.flags;
-            s.device_bad_frames = f.extra;
-            s.replies += 1;
+            s.take_reply(f, now);
         }
         s.decoder = decoder.counts;
     }
@@ -200,8 +302,9 @@ impl SerialBackend {
 
     /// Updates and returns the fault state at `now_ns`: the device answers every frame, so it
     /// is silent if writes have gone unanswered for longer than the reply timeout (at least
-    /// two: one lost reply before a pause of the commands is a lost frame, not a fault). Logs
-    /// the change into and out of fault once each.
+    /// two: one lost reply before a pause of the commands is a lost frame, not a fault); and
+    /// it is in fault while its last reply reports a regulator fault. Logs the change into and
+    /// out of the silence once each (the reader logs the regulator's).
     pub fn poll_fault(&mut self, now_ns: u64) -> bool {
         let s = self.status.lock().map(|s| *s).unwrap_or_default();
         if let (Some(t0), Some(r)) = (self.unanswered_since_ns, s.last_reply_ns)
@@ -229,7 +332,11 @@ impl SerialBackend {
         self.stats.skipped_bytes = s.decoder.skipped_bytes;
         self.stats.bad_frames = s.decoder.bad_frames;
         self.stats.device_bad_frames = s.device_bad_frames;
-        silent
+        self.stats.fallback_replies = s.fallback_replies;
+        self.stats.regulator_fault_replies = s.regulator_fault_replies;
+        self.stats.clamped_replies = s.clamped_replies;
+        self.stats.seq_errors = s.seq_errors;
+        silent || s.status & STATUS_REGULATOR_FAULT != 0
     }
 
     /// Writes one set of pressures (already within limits; `safe` marks the host's safe
@@ -251,6 +358,10 @@ impl SerialBackend {
             pressures_hpa: hpa,
             extra: self.fallback_ms,
         });
+        // The reader checks each reply against the last command sent: set it before writing.
+        if let Ok(mut s) = self.status.lock() {
+            s.sent_seq = Some(self.seq);
+        }
         self.seq = self.seq.wrapping_add(1);
         let silent = self.poll_fault(now_ns);
         match self.port.write(&frame) {
@@ -294,6 +405,10 @@ impl Valves for SerialBackend {
             bad_frames = s.bad_frames,
             faults = s.faults,
             device_bad_frames = s.device_bad_frames,
+            fallback_replies = s.fallback_replies,
+            regulator_fault_replies = s.regulator_fault_replies,
+            clamped_replies = s.clamped_replies,
+            seq_errors = s.seq_errors,
             "serial link"
         );
     }
@@ -305,5 +420,75 @@ impl Drop for SerialBackend {
         if let Some(r) = self.reader.take() {
             let _ = r.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A reply must answer a command sent (within the window) and come after the previous
+    /// reply, modulo 2^16; replies may skip commands (lost frames).
+    #[test]
+    fn reply_sequence_numbers_are_checked_across_the_wrap() {
+        assert_eq!(seq_error(Some(10), None, 10), None);
+        assert_eq!(
+            seq_error(Some(10), Some(7), 9),
+            None,
+            "a skipped reply is fine"
+        );
+        assert!(seq_error(None, None, 0).is_some(), "nothing sent yet");
+        assert!(seq_error(Some(10), Some(9), 9).is_some(), "duplicate");
+        assert!(seq_error(Some(10), Some(9), 8).is_some(), "backwards");
+        assert!(
+            seq_error(Some(10), Some(9), 11).is_some(),
+            "ahead of the last sent"
+        );
+        assert!(
+            seq_error(Some(10), None, 10u16.wrapping_sub(SEQ_WINDOW)).is_some(),
+            "too old"
+        );
+        // Across the wrap.
+        assert_eq!(seq_error(Some(2), Some(u16::MAX), 1), None);
+        assert_eq!(seq_error(Some(0), Some(u16::MAX - 1), u16::MAX), None);
+        assert!(
+            seq_error(Some(2), Some(1), u16::MAX).is_some(),
+            "backwards across the wrap"
+        );
+    }
+
+    fn reply(seq: u16, flags: u8) -> Frame {
+        Frame {
+            kind: KIND_REPLY,
+            flags,
+            seq,
+            pressures_hpa: [5000; CHAMBERS],
+            extra: 3,
+        }
+    }
+
+    /// Every reply's status bits are counted, a bad `seq` too; the measurement and the
+    /// device's bad-frame count are kept.
+    #[test]
+    fn status_bits_and_bad_sequence_numbers_are_counted() {
+        let mut s = LinkStatus::default();
+        s.sent_seq = Some(0);
+        s.take_reply(&reply(0, STATUS_FALLBACK), 1);
+        for k in 1..=10u16 {
+            s.sent_seq = Some(k);
+            s.take_reply(
+                &reply(k, STATUS_REGULATOR_FAULT | STATUS_CLAMPED),
+                u64::from(k),
+            );
+        }
+        s.take_reply(&reply(10, 0), 20);
+        assert_eq!(s.fallback_replies, 1);
+        assert_eq!(s.regulator_fault_replies, 10);
+        assert_eq!(s.clamped_replies, 10);
+        assert_eq!(s.seq_errors, 1, "the repeated seq 10");
+        assert_eq!(s.replies, 12);
+        assert_eq!(s.measured_pa, [5e5; CHAMBERS]);
+        assert_eq!(s.device_bad_frames, 3);
+        assert_eq!(s.status, 0);
     }
 }
