@@ -145,8 +145,7 @@ fn spawn(
     for (k, v) in env {
         cmd.env(k, v);
     }
-    let mut child = cmd
-        .spawn()
+    let mut child = signals::unblocked_for_child(|| cmd.spawn())
         .with_context(|| format!("starting {name} ({})", program.display()))?;
     affinity::place_child(&mut child, cpus).with_context(|| format!("placing {name} (--cpus)"))?;
     let stdout = child.stdout.take().context("the stage's stdout")?;
@@ -213,7 +212,9 @@ fn stop(stage: &mut Stage, heartbeat: &mut Heartbeat) {
 }
 
 fn main() -> ExitCode {
-    // Before any thread starts (they inherit the blocked signals): see signals.rs.
+    // iceoryx2's handler first (it takes SIGINT and SIGTERM while a stage is started), then
+    // the signals blocked before any thread starts (threads inherit the mask): signals.rs.
+    pipeline::install_signal_handler();
     if let Err(e) = signals::block() {
         eprintln!("softarm-launch: error: {e:#}");
         return ExitCode::FAILURE;

@@ -5,9 +5,10 @@
 //! SIGINT before the supervision loop had read it (the run went on to its end in 3 of 4
 //! tries). So the launcher blocks SIGINT, SIGTERM and SIGHUP in every thread (first thing in
 //! `main`, before any thread exists: threads inherit the mask) and reads them from a signalfd,
-//! where each one stays pending until read; each wait of the launcher polls it. The children
-//! do not inherit the mask (the standard library empties it in a spawned child). SIGHUP (a
-//! closed terminal, a lost ssh session) stops the run as SIGTERM does.
+//! where each one stays pending until read; each wait of the launcher polls it. A child
+//! inherits the mask of the thread that starts it, so SIGINT and SIGTERM are unblocked while
+//! a stage is started ([`unblocked_for_child`]). SIGHUP (a closed terminal, a lost ssh
+//! session) stops the run as SIGTERM does.
 //!
 //! Heartbeat. In a real-time run the launcher publishes a `LauncherHeartbeat` on
 //! `softarm/heartbeat` every [`LauncherHeartbeat::PERIOD_MS`] ms from every wait of its main
@@ -46,6 +47,21 @@ pub fn block() -> anyhow::Result<()> {
         .context("opening a signalfd for SIGINT, SIGTERM and SIGHUP")?;
     let _ = FD.set(fd);
     Ok(())
+}
+
+/// Runs `f` (starting a child) with SIGINT and SIGTERM unblocked in this thread: a child
+/// inherits the signal mask of the thread that starts it, and a stage with SIGTERM blocked
+/// would never see the launcher's stop. SIGHUP stays blocked (a stage runs in its own process
+/// group: no terminal hang-up reaches it). A stop signal arriving meanwhile goes to iceoryx2's
+/// handler, whose latch [`stop_requested`] also reads.
+pub fn unblocked_for_child<T>(f: impl FnOnce() -> T) -> T {
+    let mut set = SigSet::empty();
+    set.add(Signal::SIGINT);
+    set.add(Signal::SIGTERM);
+    let _ = set.thread_unblock();
+    let r = f();
+    let _ = set.thread_block();
+    r
 }
 
 /// Reads every pending stop signal (the first one is kept, see

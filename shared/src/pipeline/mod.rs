@@ -582,11 +582,7 @@ pub fn main_with<E: std::fmt::Display>(
     crate::telemetry::init(name);
     let result = body();
     // The body's node and ports are gone: with the launcher dead, the last stage cleans up.
-    supervision::cleanup_if_last(if name == Stage::Recorder.name() {
-        supervision::LAST_STAGE_WAIT
-    } else {
-        Duration::ZERO
-    });
+    supervision::cleanup_if_last();
     crate::telemetry::flush();
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

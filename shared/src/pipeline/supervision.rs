@@ -14,13 +14,11 @@
 //! With the launcher dead nobody removes the run's files, so an orphaned stage, once its own
 //! ports and node are gone, removes them if no live node of the run is left
 //! ([`cleanup_if_last`]). The recorder, stopped last by the launcher, also stays last here: it
-//! records until pressure-io's final (safe) write has come, and waits up to
-//! [`LAST_STAGE_WAIT`] for the others to be gone before it cleans up.
+//! records until pressure-io's final (safe) write has come.
 //!
 //! A stage run by hand has no [`LAUNCHER_PID_ENV`]: none of this applies to it.
 
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
 
 use nix::sys::signal::Signal;
 use nix::unistd::{Pid, getppid};
@@ -80,28 +78,17 @@ pub fn orphaned() -> bool {
     launcher_pid().is_some_and(|pid| getppid() != Pid::from_raw(pid))
 }
 
-/// How long the recorder, the last stage of the stop order, waits for the other stages to
-/// be gone before it removes the run's files itself.
-pub const LAST_STAGE_WAIT: Duration = Duration::from_secs(2);
-
-/// With the launcher gone: removes the run's files (`cleanup_prefix`) once no live node of the
-/// run is left, waiting up to `wait` for that; returns how many files were removed (0 when
-/// another stage still runs, which then does it). Call it after this process's own node is
-/// dropped.
-pub fn cleanup_if_last(wait: Duration) -> usize {
+/// With the launcher gone: removes the run's files (`cleanup_prefix`) if no live node of the
+/// run is left; returns how many files were removed (0 when another stage still runs, which
+/// then does it). Call it after this process's own node is dropped.
+pub fn cleanup_if_last() -> usize {
     if !orphaned() {
         return 0;
     }
     let Ok(run) = RunConfig::from_env() else {
         return 0;
     };
-    let until = Instant::now() + wait;
-    let mut alive = live_nodes(&run);
-    while alive.as_ref().is_ok_and(|n| *n > 0) && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(5));
-        alive = live_nodes(&run);
-    }
-    match alive {
+    match live_nodes(&run) {
         Ok(0) => match cleanup_prefix(run.prefix()) {
             Ok(n) => {
                 eprintln!(
@@ -131,7 +118,7 @@ pub struct HeartbeatWatch {
 
 impl HeartbeatWatch {
     /// A watch started at `now_ns` that is lost after `timeout` of silence.
-    pub fn new(timeout: Duration, now_ns: u64) -> Self {
+    pub fn new(timeout: std::time::Duration, now_ns: u64) -> Self {
         Self {
             timeout_ns: u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX),
             last_ns: now_ns,
@@ -164,6 +151,7 @@ impl HeartbeatWatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
 
     const MS: u64 = 1_000_000;
 
@@ -196,7 +184,7 @@ mod tests {
             assert_eq!(launcher_pid(), None);
             assert!(!orphaned());
             assert_eq!(watch_launcher(), Watch::NoLauncher);
-            assert_eq!(cleanup_if_last(Duration::ZERO), 0);
+            assert_eq!(cleanup_if_last(), 0);
         }
     }
 }
