@@ -304,7 +304,6 @@ fn run() -> anyhow::Result<bool> {
         &common,
         &log,
         cli.lockstep,
-        signals::HEARTBEAT_TIMEOUT_MS,
     )?;
     if cli.rig.dry_run {
         print!("{}", profile::dry_run(&order, &env, &cli.cpus));

@@ -71,7 +71,6 @@ pub fn stages(
     common: &[String],
     log: &Path,
     lockstep: bool,
-    heartbeat_timeout_ms: u64,
 ) -> anyhow::Result<Vec<StagePlan>> {
     let settings = RigSettings::load_or_default(rig.rig_config.as_deref())
         .context("loading the rig settings")?;
@@ -124,7 +123,7 @@ pub fn stages(
     } else {
         vec![
             "--launcher-heartbeat-ms".into(),
-            heartbeat_timeout_ms.to_string(),
+            crate::signals::HEARTBEAT_TIMEOUT_MS.to_string(),
         ]
     };
     let mut out = vec![stage(
@@ -227,7 +226,6 @@ mod tests {
             &["--prefix".into(), "p_".into()],
             Path::new("run.log"),
             lockstep,
-            100,
         )
     }
 

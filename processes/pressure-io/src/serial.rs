@@ -471,8 +471,10 @@ mod tests {
     /// device's bad-frame count are kept.
     #[test]
     fn status_bits_and_bad_sequence_numbers_are_counted() {
-        let mut s = LinkStatus::default();
-        s.sent_seq = Some(0);
+        let mut s = LinkStatus {
+            sent_seq: Some(0),
+            ..LinkStatus::default()
+        };
         s.take_reply(&reply(0, STATUS_FALLBACK), 1);
         for k in 1..=10u16 {
             s.sent_seq = Some(k);
