@@ -320,8 +320,15 @@ fn serial_backend_survives_a_bad_device_and_goes_safe() {
     for f in &frames[..first_command] {
         assert_eq!(f.pressures_hpa, [1000; 6], "{f:?}");
     }
-    let frames = frames.split_off(first_command);
-    assert!(frames.len() >= 250, "device got {} frames", frames.len());
+    // Out of the safe state the pressures are ramped (bumpless, issue 14: 1.1 MPa at
+    // 10 MPa/s, about 110 frames); from the first frame at the target on, every frame is it.
+    let target = [12000, 0, 12000, 1500, 12000, 0];
+    let frames: Vec<Frame> = frames
+        .split_off(first_command)
+        .into_iter()
+        .skip_while(|f| f.pressures_hpa != target)
+        .collect();
+    assert!(frames.len() >= 100, "device got {} frames", frames.len());
     for f in &frames {
         assert_eq!(f.pressures_hpa, [12000, 0, 12000, 1500, 12000, 0], "{f:?}");
         assert_eq!(f.extra, 100, "the device deadline travels in every frame");

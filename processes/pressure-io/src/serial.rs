@@ -144,7 +144,9 @@ fn seq_error(sent: Option<u16>, previous: Option<u16>, seq: u16) -> Option<&'sta
     }
     match previous {
         Some(p) if seq == p => Some("repeats the previous reply's seq"),
-        Some(p) if seq.wrapping_sub(p) >= SEQ_WINDOW => Some("goes backwards"),
+        // Behind the previous one (within half the range; a jump forward over commands whose
+        // replies were lost, e.g. after the device was silent, is fine).
+        Some(p) if p.wrapping_sub(seq) < 0x8000 => Some("goes backwards"),
         _ => None,
     }
 }
