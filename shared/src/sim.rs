@@ -331,7 +331,8 @@ pub fn run_traced(spec: &RunSpec, keep_trace: bool) -> Result<(RunResult, Trace)
         params.arm.p_max_pa,
         SafePressure::Hold,
         timeouts.command,
-    );
+    )
+    .with_rate_limit(params.actuator.rate_limit_pa_per_s);
     let mut trace = Trace::default();
     let mut ticks = Vec::with_capacity((plan.last_tick + 1 - plan.preroll) as usize);
     // Setpoints computed ahead, by tick, and the estimate of the tick.

@@ -14,4 +14,5 @@ mod pipeline;
 mod python;
 mod report;
 mod rig;
+mod supervision;
 mod timing;
