@@ -283,6 +283,18 @@ pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
     run_traced(spec, false).map(|(r, _)| r)
 }
 
+/// A hook between the smc node's command and pressure-io, for measurements that break the loop
+/// there (`softarm margins`, [`crate::margins`]): pressure-io (and so the plant) receives what
+/// [`CommandHook::on_command`] returns in place of the smc's command. The smc's own command is
+/// what the run records and traces. Without a hook ([`run_traced`]) the run is unchanged.
+pub trait CommandHook {
+    /// The command pressure-io receives at tick `k` (tick 0 starts the pre-roll) in place of
+    /// `cmd`, the smc node's.
+    fn on_command(&mut self, k: u64, cmd: &PressureCommand) -> PressureCommand;
+    /// What pressure-io wrote at tick `k` (after its clamp and safe state).
+    fn on_applied(&mut self, k: u64, applied: &AppliedPressure);
+}
+
 /// Runs one scenario in process through the pipeline's nodes ([`crate::node`]), wired
 /// through in-memory queues in simulated time, in the order of a lockstep run of the
 /// processes: per tick k the rig publishes its state at `t_k`; the feedforward keeps the
@@ -293,6 +305,15 @@ pub fn run(spec: &RunSpec) -> Result<RunResult, SimError> {
 /// written. The hops between stages take no simulated time, as in lockstep. With
 /// `keep_trace` every sample is kept ([`Trace`]).
 pub fn run_traced(spec: &RunSpec, keep_trace: bool) -> Result<(RunResult, Trace), SimError> {
+    run_hooked(spec, keep_trace, None)
+}
+
+/// [`run_traced`] with an optional [`CommandHook`] between the smc and pressure-io.
+pub fn run_hooked(
+    spec: &RunSpec,
+    keep_trace: bool,
+    mut hook: Option<&mut dyn CommandHook>,
+) -> Result<(RunResult, Trace), SimError> {
     let params = spec.scenario.params(&spec.params);
     let sc = &spec.scenario;
     let plan = TickPlan::new(spec.control.rate_hz, sc.duration_s);
@@ -377,7 +398,15 @@ pub fn run_traced(spec: &RunSpec, keep_trace: bool) -> Result<(RunResult, Trace)
             .tick(t_k, 0)
             .map_err(node_error)?
             .ok_or(SimError::Stalled(k))?;
-        let (applied, _) = pio.on_tick_command(&cmd, cmd.t_tick_ns);
+        let (applied, _) = match hook.as_deref_mut() {
+            None => pio.on_tick_command(&cmd, cmd.t_tick_ns),
+            Some(h) => {
+                let sent = h.on_command(k, &cmd);
+                let out = pio.on_tick_command(&sent, sent.t_tick_ns);
+                h.on_applied(k, &out.0);
+                out
+            }
+        };
         rig.on_applied(&applied);
         while ahead.front().is_some_and(|sp| sp.t_setpoint_ns < t_k) {
             ahead.pop_front();
