@@ -10,6 +10,7 @@ mod latency;
 mod launch;
 mod launcher;
 mod logs;
+mod margins;
 mod pipeline;
 mod python;
 mod report;

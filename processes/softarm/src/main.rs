@@ -5,6 +5,7 @@ mod bench;
 mod bench_chain;
 mod bench_pipeline;
 mod export;
+mod margins;
 mod plant_cmd;
 mod report;
 mod report_table;
@@ -47,6 +48,10 @@ enum Command {
     /// Run a scenario closed-loop in one process (plant, actuator, camera, estimator,
     /// feedforward, controller) and print its error table beside the paper's.
     Simulate(simulate::SimulateArgs),
+    /// Measure the closed loop's gain and phase margins in simulation, one direction of tip
+    /// force at a time, by a stepped-sine injection at the command, at the final poses of
+    /// scenarios, on both plants; print them against >= 6 dB and >= 30 deg (exit 0 either way).
+    Margins(margins::MarginsArgs),
     /// Measure the pipeline's critical-path latency in real time beside a bare iceoryx2 chain
     /// and a Unix domain socket chain of the same shape, the lockstep throughput, the cost of
     /// tracing spans, and the cost of the model's computations (medians and p99).
@@ -92,6 +97,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(args) => bench::run(&params, &args),
         Command::BenchHop(args) => bench_chain::hop(&args),
         Command::Simulate(args) => simulate::run(&params, &args),
+        Command::Margins(args) => margins::run(&params, &args),
         Command::Report(args) => report::run(&params, &args),
         Command::Export(args) => export::run(&args),
         Command::ReportTable(args) => report_table::run(&args),
