@@ -616,7 +616,7 @@ pub fn hold_scenario(source: &Scenario, params: &Params) -> Result<Scenario> {
     sc.controller = source.controller;
     sc.camera = source.camera.clone();
     sc.actuator = source.actuator.clone();
-    sc.paper = source.paper.clone();
+    sc.paper = source.paper;
     sc.check_reachable(&sc.params(params))?;
     Ok(sc)
 }
