@@ -1070,8 +1070,9 @@ mod tests {
     }
 
     /// `L(s) = (w_c / s) e^{-sT}`: gain crossover at `w_c` with PM `90 - w_c T` deg; phase
-    /// crossovers at `w = (2m + 1) pi / (2T)`, the first with GM `20 log10(w / w_c)`; found
-    /// through the unwrapping of the delay's phase (several turns in range).
+    /// crossovers where `90 + w T = (2m + 1) 180 deg`, at `w = (4m + 1) pi / (2T)`, each with GM
+    /// `20 log10(w / w_c)`; found through the unwrapping of the delay's phase (several turns in
+    /// range).
     #[test]
     fn margins_of_a_delayed_integrator_match_the_analytic_ones() {
         let (wc, t) = (TAU * 2.0, 0.05);
@@ -1087,9 +1088,10 @@ mod tests {
             (p.margin - (90.0 - (wc * t).to_degrees())).abs() < 0.1,
             "{p:?}"
         );
-        let w1 = PI / (2.0 * t);
-        let expected: Vec<f64> = (0..3).map(|m| (2 * m + 1) as f64 * w1 / TAU).collect();
-        assert!(m.gain.len() >= 3, "{m:?}");
+        let expected: Vec<f64> = (0..2)
+            .map(|m| (4 * m + 1) as f64 * PI / (2.0 * t) / TAU)
+            .collect();
+        assert_eq!(m.gain.len(), 2, "{m:?}");
         for (g, f) in m.gain.iter().zip(&expected) {
             assert!((g.freq_hz / f - 1.0).abs() < 1e-3, "{g:?} vs {f}");
             assert!(
