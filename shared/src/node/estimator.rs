@@ -39,7 +39,10 @@ pub const DEFAULT_FRAME_TIMEOUT: Duration = Duration::from_millis(12);
 /// How long after the last good frame the estimator predicts across a gap of frames before it
 /// flags the estimate stale: 50 ms, six frames at 120 Hz and three at 60 Hz. Over 50 ms a tip
 /// moving at 0.2 m/s with a velocity error of 0.02 m/s drifts 1 mm from the constant-velocity
-/// prediction; longer gaps are outages (shared/docs/model.md, section 2.9).
+/// prediction; longer gaps are outages (shared/docs/model.md, section 2.9). The prediction
+/// starts when the frame watchdog trips (4.5 frame periods: 37.5 ms at 120 Hz,
+/// [`crate::node::watchdog::Timeouts::for_rates`]); below 90 Hz that is after 50 ms, and the
+/// estimate goes from fresh to stale at the timeout.
 pub const MAX_PREDICTION: Duration = Duration::from_millis(50);
 
 /// How long after a frame a real-time driver waits before the deferred work

@@ -27,8 +27,6 @@ use crate::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate};
 use crate::scenario::ControllerMode;
 use crate::time::{Clock, TickPlan};
 
-/// The state timeout of the smc by default: 12 ms (frames come every 8.3 ms at 120 Hz).
-pub const DEFAULT_STATE_TIMEOUT: Duration = Duration::from_millis(12);
 
 /// The smc node (see the module docs).
 #[derive(Debug, Clone)]
