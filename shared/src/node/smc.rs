@@ -27,7 +27,6 @@ use crate::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate};
 use crate::scenario::ControllerMode;
 use crate::time::{Clock, TickPlan};
 
-
 /// The smc node (see the module docs).
 #[derive(Debug, Clone)]
 pub struct SmcNode {
