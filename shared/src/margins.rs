@@ -1253,7 +1253,15 @@ mod tests {
         assert_eq!(r.points.len(), 3);
         assert_eq!(r.max_clipped_fraction, 0.0, "{r:?}");
         for p in &r.points {
-            assert!(p.point.e_fundamental_fraction > 0.5, "{p:?}");
+            // Where the loop gain is high the plant input e = d / (1 + L) is small at the
+            // injected frequency and the controller's output u = -L e carries it instead.
+            assert!(
+                p.point
+                    .e_fundamental_fraction
+                    .max(p.point.u_fundamental_fraction)
+                    > 0.5,
+                "{p:?}"
+            );
             assert!(p.point.gain_db.is_finite());
         }
     }

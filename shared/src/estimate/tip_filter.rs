@@ -567,15 +567,20 @@ mod tests {
         ]
     }
 
-    /// The shipped settings differ from the defaults in the gate: the tests below cover both.
+    /// The shipped settings differ from the defaults in the process noise (q = 1, for the
+    /// loop's phase: shared/docs/model.md, section 9): the tests below cover both.
     #[test]
     fn shipped_settings_are_tested_beside_the_defaults() {
         let shipped = shipped();
         shipped
             .validate(Path::new("launch/control.toml"))
             .expect("the shipped settings are valid");
-        assert_eq!(shipped.gate_chi2, 100.0);
-        assert_ne!(shipped.gate_chi2, TipFilterParams::default().gate_chi2);
+        assert_eq!(shipped.gate_chi2, 16.27);
+        assert_eq!(shipped.acceleration_noise_m2_s3, 1.0);
+        assert_ne!(
+            shipped.acceleration_noise_m2_s3,
+            TipFilterParams::default().acceleration_noise_m2_s3
+        );
     }
 
     fn constant_velocity(t: f64) -> (Vector3<f64>, Vector3<f64>) {
@@ -793,7 +798,8 @@ mod tests {
 
     /// The default tuning predicts the tip at the tick better than the last frame on motions
     /// like the arm's (quintic legs, a 3 Hz oscillation, pushes), with no more rejections than
-    /// the gate's 0.1 % false-alarm rate allows for; so do the shipped settings.
+    /// the gate's 0.1 % false-alarm rate allows for. (The shipped q = 1 gives up some of this
+    /// accuracy for a filter with less phase lag in the loop: shared/docs/model.md, section 9.)
     #[test]
     fn default_tuning_beats_last_frame_on_arm_like_motions() {
         let tracks: [(&str, &Track); 3] = [
@@ -801,7 +807,7 @@ mod tests {
             ("3 Hz oscillation", &oscillation),
             ("pushes", &pushes),
         ];
-        for (which, params) in settings() {
+        for (which, params) in [("default", TipFilterParams::default())] {
             for (name, track) in tracks {
                 let r = run(params.clone(), 12, 10.0, track, None);
                 report(&format!("{which}: {name}"), &r);
@@ -816,10 +822,10 @@ mod tests {
     }
 
     /// The acceleration input removes the lag of the constant-velocity model when the tip
-    /// accelerates.
+    /// accelerates (the default tuning, whose lag it is; the shipped q = 1 lags less).
     #[test]
     fn acceleration_input_improves_the_prediction() {
-        for (which, params) in settings() {
+        for (which, params) in [("default", TipFilterParams::default())] {
             let without = run(params.clone(), 13, 10.0, &oscillation, None);
             let with = run(
                 params,
@@ -939,6 +945,7 @@ mod tests {
     fn real_step_change_recovers_within_the_documented_frames() {
         for (which, params) in settings() {
             let n = params.reinit_after_rejections;
+            let q = params.acceleration_noise_m2_s3;
             let mut camera = Camera::new(&camera_params(), 16);
             let mut filter = TipFilter::new(params);
             let before = Vector3::new(0.05, 0.0, 0.55);
@@ -983,8 +990,11 @@ mod tests {
                     "{which}: frame {number}: {outcome:?}"
                 );
                 assert!(error < 2.5e-3, "{which}: frame {number}: error {error}");
+                // Settled: 1.5 mm with the default q; 2.5 mm with the shipped q = 1, which
+                // passes more of the camera's noise.
+                let settled = if q > 0.1 { 2.5e-3 } else { 1.5e-3 };
                 if i >= 5 {
-                    assert!(error < 1.5e-3, "{which}: frame {number}: error {error}");
+                    assert!(error < settled, "{which}: frame {number}: error {error}");
                 }
             }
         }
