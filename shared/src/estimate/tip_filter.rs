@@ -807,7 +807,7 @@ mod tests {
             ("3 Hz oscillation", &oscillation),
             ("pushes", &pushes),
         ];
-        for (which, params) in [("default", TipFilterParams::default())] {
+        for (which, params) in std::iter::once(("default", TipFilterParams::default())) {
             for (name, track) in tracks {
                 let r = run(params.clone(), 12, 10.0, track, None);
                 report(&format!("{which}: {name}"), &r);
@@ -825,7 +825,7 @@ mod tests {
     /// accelerates (the default tuning, whose lag it is; the shipped q = 1 lags less).
     #[test]
     fn acceleration_input_improves_the_prediction() {
-        for (which, params) in [("default", TipFilterParams::default())] {
+        for (which, params) in std::iter::once(("default", TipFilterParams::default())) {
             let without = run(params.clone(), 13, 10.0, &oscillation, None);
             let with = run(
                 params,
