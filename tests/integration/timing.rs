@@ -89,10 +89,13 @@ fn mocap_rates_run_without_outage_and_a_silent_camera_still_trips() {
         let trace = reach_at(hz, (first..first + n).collect());
         let (episodes, ticks) = safe_episodes(&trace);
         assert_eq!(episodes, 1, "{hz} Hz with the camera silent for 200 ms");
-        // In the safe state from the frame timeout after the last good frame until the next
-        // good frame: about 200 ms + one period - the timeout.
-        let expected_ms =
-            200.0 + 1e3 / hz - Timeouts::for_rates(hz, 1000.0).frame.as_secs_f64() * 1e3;
+        // In the safe state from the later of the frame timeout and the estimator's 50 ms
+        // prediction limit after the last good frame until the next good frame: about
+        // 200 ms + one period - that.
+        let outage_after = Timeouts::for_rates(hz, 1000.0)
+            .frame
+            .max(softarm::node::estimator::MAX_PREDICTION);
+        let expected_ms = 200.0 + 1e3 / hz - outage_after.as_secs_f64() * 1e3;
         assert!(
             (ticks as f64 - expected_ms).abs() <= 3.0,
             "{hz} Hz: {ticks} safe ticks, expected about {expected_ms:.1}"
