@@ -209,6 +209,209 @@ pub struct PaperReference {
     pub condition: PaperCondition,
 }
 
+/// Number of chambers an open-loop pattern holds (3 per section, 2 sections).
+pub const OPEN_LOOP_CHAMBERS: usize = 6;
+
+/// One segment of an open-loop pressure schedule ([`OpenLoop`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PressureSegment {
+    /// A linear ramp from the previous pattern to `pressures_pa` over `ramp_s`, then a hold
+    /// there to the end of `duration_s` (which includes the ramp). A settled hold of the
+    /// statics, or with a short ramp a step of the dynamics.
+    Hold {
+        /// The six chamber pressures, Pa, in `[p_min_pa, p_max_pa]` of the arm.
+        pressures_pa: [f64; OPEN_LOOP_CHAMBERS],
+        /// Length of the ramp, s (>= 0, <= duration_s).
+        ramp_s: f64,
+        /// Length of the segment, ramp included, s (> 0).
+        duration_s: f64,
+    },
+    /// A linear chirp about the previous pattern: chamber j gets
+    /// `amplitude_pa[j] * w(t) * sin(2 pi (f0 t + (f1 - f0) t^2 / (2 T)))`, with `w` a taper
+    /// that rises from 0 over the first and falls to 0 over the last `taper_s` (so the segment
+    /// starts and ends at the previous pattern). Chamber groups that take no part have amplitude 0.
+    Chirp {
+        /// Amplitude per chamber, Pa (>= 0; the pattern +- amplitude within the arm's limits).
+        amplitude_pa: [f64; OPEN_LOOP_CHAMBERS],
+        /// Start frequency, Hz (> 0).
+        f0_hz: f64,
+        /// End frequency, Hz (> 0).
+        f1_hz: f64,
+        /// Length T of the segment, s (> 2 taper_s).
+        duration_s: f64,
+        /// Length of the taper at each end, s (>= 0).
+        taper_s: f64,
+    },
+}
+
+impl PressureSegment {
+    fn duration_s(&self) -> f64 {
+        match self {
+            PressureSegment::Hold { duration_s, .. }
+            | PressureSegment::Chirp { duration_s, .. } => *duration_s,
+        }
+    }
+}
+
+/// An open-loop pressure schedule (the `[open_loop]` table, shared/docs/scenarios.md): the
+/// chamber pressures are commanded directly, no feedback and no static feedforward (an
+/// excitation run for `softarm identify`). It starts from the start point's feedforward
+/// pressures (where the plant rests at t = 0) and holds the last pattern after its end. Only with
+/// `controller.mode = "feedforward_only"`: the feedforward node publishes these pressures as the
+/// setpoint's `p_ff` and the controller passes them on (allocated within the limits), so the
+/// simulator and the launcher run it alike.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OpenLoop {
+    /// The segments, in order.
+    pub segments: Vec<PressureSegment>,
+}
+
+impl OpenLoop {
+    /// Total length of the schedule, s.
+    pub fn duration_s(&self) -> f64 {
+        self.segments.iter().map(PressureSegment::duration_s).sum()
+    }
+
+    /// The pressures at run time `t_s` (s) for a schedule that starts at `start_pa`, Pa.
+    pub fn pressures_at(
+        &self,
+        t_s: f64,
+        start_pa: &[f64; OPEN_LOOP_CHAMBERS],
+    ) -> [f64; OPEN_LOOP_CHAMBERS] {
+        let mut base = *start_pa;
+        let mut t0 = 0.0;
+        for seg in &self.segments {
+            let d = seg.duration_s();
+            let local = t_s - t0;
+            match seg {
+                PressureSegment::Hold {
+                    pressures_pa,
+                    ramp_s,
+                    ..
+                } => {
+                    if local < d {
+                        if local <= 0.0 {
+                            return base;
+                        }
+                        let f = if *ramp_s > 0.0 {
+                            (local / ramp_s).min(1.0)
+                        } else {
+                            1.0
+                        };
+                        let mut out = base;
+                        for (o, p) in out.iter_mut().zip(pressures_pa) {
+                            *o += (p - *o) * f;
+                        }
+                        return out;
+                    }
+                    base = *pressures_pa;
+                }
+                PressureSegment::Chirp {
+                    amplitude_pa,
+                    f0_hz,
+                    f1_hz,
+                    taper_s,
+                    ..
+                } => {
+                    if local < d {
+                        if local <= 0.0 {
+                            return base;
+                        }
+                        let w = if *taper_s > 0.0 {
+                            (local / taper_s).min((d - local) / taper_s).clamp(0.0, 1.0)
+                        } else {
+                            1.0
+                        };
+                        let phase = std::f64::consts::TAU
+                            * (f0_hz * local + (f1_hz - f0_hz) * local * local / (2.0 * d));
+                        let s = w * phase.sin();
+                        let mut out = base;
+                        for (o, a) in out.iter_mut().zip(amplitude_pa) {
+                            *o += a * s;
+                        }
+                        return out;
+                    }
+                }
+            }
+            t0 += d;
+        }
+        base
+    }
+
+    /// Validates the schedule against the pressure limits `[p_min, p_max]` of the arm (`v`
+    /// names the file and the `open_loop` table).
+    fn validate(
+        &self,
+        v: &Validator,
+        p_min: f64,
+        p_max: f64,
+    ) -> std::result::Result<(), ConfigError> {
+        v.require(
+            "segments",
+            !self.segments.is_empty(),
+            "[]",
+            "at least one segment",
+        )?;
+        let in_limits = |p: &f64| p.is_finite() && *p >= p_min && *p <= p_max;
+        let mut base: Option<[f64; OPEN_LOOP_CHAMBERS]> = None;
+        for (i, seg) in self.segments.iter().enumerate() {
+            let key = |k: &str| format!("segments[{i}].{k}");
+            match seg {
+                PressureSegment::Hold {
+                    pressures_pa,
+                    ramp_s,
+                    duration_s,
+                } => {
+                    v.require(
+                        &key("pressures_pa"),
+                        pressures_pa.iter().all(in_limits),
+                        format!("{pressures_pa:?}"),
+                        &format!("six pressures in [{p_min}, {p_max}] Pa"),
+                    )?;
+                    v.positive(&key("duration_s"), *duration_s)?;
+                    v.within(&key("ramp_s"), *ramp_s, 0.0, *duration_s)?;
+                    base = Some(*pressures_pa);
+                }
+                PressureSegment::Chirp {
+                    amplitude_pa,
+                    f0_hz,
+                    f1_hz,
+                    duration_s,
+                    taper_s,
+                } => {
+                    let Some(b) = base else {
+                        v.require(
+                            &key("kind"),
+                            false,
+                            "\"chirp\"",
+                            "a chirp after a hold (its base pattern)",
+                        )?;
+                        continue;
+                    };
+                    v.require(
+                        &key("amplitude_pa"),
+                        amplitude_pa
+                            .iter()
+                            .zip(&b)
+                            .all(|(a, p)| *a >= 0.0 && in_limits(&(p - a)) && in_limits(&(p + a))),
+                        format!("{amplitude_pa:?}"),
+                        &format!(
+                            "amplitudes >= 0 with the previous hold's pattern +- amplitude in [{p_min}, {p_max}] Pa"
+                        ),
+                    )?;
+                    v.positive(&key("f0_hz"), *f0_hz)?;
+                    v.positive(&key("f1_hz"), *f1_hz)?;
+                    v.positive(&key("duration_s"), *duration_s)?;
+                    v.within(&key("taper_s"), *taper_s, 0.0, 0.5 * duration_s)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The file as written: optional keys not yet resolved.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -231,6 +434,8 @@ struct ScenarioFile {
     actuator: Option<ActuatorParams>,
     #[serde(default)]
     settled_from_s: Option<f64>,
+    #[serde(default)]
+    open_loop: Option<OpenLoop>,
     paper: PaperReference,
 }
 
@@ -263,6 +468,9 @@ pub struct Scenario {
     pub settled_from_s: f64,
     /// The paper's reported errors for this run.
     pub paper: PaperReference,
+    /// An open-loop pressure schedule in place of the feedforward's pressures, if given
+    /// (excitation runs for `softarm identify`; only with `controller.mode = "feedforward_only"`).
+    pub open_loop: Option<OpenLoop>,
     /// The file it was read from (for a compiled-in scenario, its path in the repository).
     pub source: PathBuf,
     trajectory: Trajectory,
@@ -552,6 +760,24 @@ impl Scenario {
             )?;
         }
 
+        if let Some(ol) = &f.open_loop {
+            let v = Validator::new(path, "open_loop");
+            let arm = Params::default_arm().arm;
+            ol.validate(&v, arm.p_min_pa, arm.p_max_pa)?;
+            v.require(
+                "segments",
+                ol.duration_s() <= duration_s,
+                format!("{} s in all", ol.duration_s()),
+                &format!("at most duration_s = {duration_s} s"),
+            )?;
+            Validator::new(path, "controller").require(
+                "mode",
+                f.controller.mode == ControllerMode::FeedforwardOnly,
+                "\"smc\"",
+                "\"feedforward_only\" with an [open_loop] schedule (no feedback acts on it)",
+            )?;
+        }
+
         // The overrides are whole tables of the parameter file: validate them as there (the key
         // of an error, e.g. `camera.rate_hz`, is the same in both files).
         if f.camera.is_some() || f.actuator.is_some() {
@@ -578,6 +804,7 @@ impl Scenario {
             actuator: f.actuator,
             settled_from_s,
             paper: f.paper,
+            open_loop: f.open_loop,
             source: path.to_path_buf(),
             trajectory,
         })

@@ -6,7 +6,7 @@ use super::{Result, convert};
 use crate::config::Params;
 use crate::control::feedforward::{Feedforward, Setpoint as StageSetpoint};
 use crate::msg::Setpoint;
-use crate::scenario::Scenario;
+use crate::scenario::{OPEN_LOOP_CHAMBERS, OpenLoop, Scenario};
 use crate::time::TickPlan;
 use crate::trajectory::Trajectory;
 
@@ -21,6 +21,8 @@ pub struct FeedforwardNode {
     trajectory: Trajectory,
     plan: TickPlan,
     next: u64,
+    /// The scenario's open-loop schedule and the start pressures it begins from.
+    open_loop: Option<(OpenLoop, [f64; OPEN_LOOP_CHAMBERS])>,
 }
 
 impl FeedforwardNode {
@@ -36,8 +38,15 @@ impl FeedforwardNode {
             trajectory: scenario.trajectory().clone(),
             plan,
             next: 0,
+            open_loop: None,
         };
-        node.start_setpoint();
+        let start = node.start_setpoint();
+        if let (Some(ol), Ok(p0)) = (
+            &scenario.open_loop,
+            <[f64; OPEN_LOOP_CHAMBERS]>::try_from(start.p_ff_pa.as_slice()),
+        ) {
+            node.open_loop = Some((ol.clone(), p0));
+        }
         node
     }
 
@@ -69,7 +78,12 @@ impl FeedforwardNode {
         while self.next <= upto {
             let k = self.next;
             let t_run = self.plan.t_run_s(k);
-            let sp = self.ff.setpoint(t_run, &self.trajectory.sample(t_run));
+            let mut sp = self.ff.setpoint(t_run, &self.trajectory.sample(t_run));
+            // An open-loop run: the schedule's pressures in place of the feedforward's.
+            if let Some((ol, p0)) = &self.open_loop {
+                let p = ol.pressures_at(t_run, p0);
+                sp.p_ff_pa.iter_mut().zip(p).for_each(|(d, s)| *d = s);
+            }
             out.push(convert::setpoint(k, t_ns, tick_ns(k), &sp)?);
             self.next += 1;
         }

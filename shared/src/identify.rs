@@ -1,0 +1,1144 @@
+//! Identification of the arm from its own runs (`softarm identify`; README, "A new arm").
+//!
+//! Two nonlinear least-squares fits, each solved by the `levenberg-marquardt` crate (the
+//! Jacobian by central differences):
+//!
+//! * **Statics.** The settled holds of the runs ([`find_holds`]: a command held constant for at
+//!   least [`HOLD_MIN_S`], the tip at rest over its last [`SETTLE_WINDOW_S`]) pair measured chamber
+//!   pressures with a measured tip. The model is the forward equilibrium `A p = N(q)` of
+//!   [`crate::model::statics::solve_equilibrium`] on the discretisation of
+//!   [`ModelStructure`], the unknowns the elastic modulus `E` (with the bending inertia fixed: the
+//!   bending stiffness `k_b = E I / l0`), the chamber wall's solid area `A_s` (the axial
+//!   stiffness `k_a = 3 E A_s / l0`), the chamber area `A_d` and the three chamber angles
+//!   `beta_j`. The arm's total mass is given (`--mass-kg`): scaling `E`, `A_d`, `A_s` and the mass
+//!   together changes no static pose, so one of them must be known. The residuals are the tip
+//!   errors of the fitted holds; every [`HOLDOUT_EVERY`]-th hold is kept out of the fit and
+//!   predicted.
+//! * **Actuator.** The recorded command and chamber pressures of every tick: the chambers are
+//!   replayed through [`crate::actuator::Actuator`] under the recorded commands, the unknowns the
+//!   lag, the rate limit and the hysteresis band.
+//!
+//! Each parameter is reported with a 95 % interval from the Jacobian at the optimum,
+//! `cov = s^2 (J^T J)^-1` with `s^2 = RSS / (m - n)`, `+- 1.96 sigma`. A parameter is not
+//! identifiable when `J` is rank-deficient in its direction (a singular value below
+//! [`RANK_TOLERANCE`] of the largest, the parameters named by that singular vector) or when its
+//! interval is wider than the parameter itself: for the statics and the lag that is an error
+//! ([`IdentifyError::NotIdentifiable`], never a silent guess); the rate limit and the hysteresis
+//! are then kept at the given configuration's values and reported as kept.
+//!
+//! Not identified by this version (kept from the given configuration and listed in the
+//! report): the plant's damping, the mass distribution along the arm, per-section moduli and
+//! static pressure offsets (the parameter file has one modulus and no offsets).
+
+use std::cell::RefCell;
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use lm_nalgebra::{DMatrix as LmMatrix, DVector as LmVector, Dyn, Owned};
+use nalgebra::{DVector, Vector3};
+use serde::Serialize;
+
+use crate::actuator::Actuator;
+use crate::config::{ArmParams, Params};
+use crate::model::actuation::chamber_matrix;
+use crate::model::arm::{ArmModel, Statics};
+use crate::model::statics::solve_equilibrium;
+use crate::sim::TickRecord;
+
+/// Shortest constant command that counts as a hold, s.
+pub const HOLD_MIN_S: f64 = 2.0;
+/// The end of a hold averaged as its settled statics, s.
+pub const SETTLE_WINDOW_S: f64 = 0.8;
+/// Largest tip motion (standard deviation of any axis over the window) of a settled hold, m.
+pub const SETTLED_TIP_STD_M: f64 = 1.0e-3;
+/// Commands equal within this count as one constant command, Pa.
+pub const PATTERN_TOL_PA: f64 = 1.0;
+/// Every this-many-th hold (the 4th, 8th, ...) is held out of the fit and predicted.
+pub const HOLDOUT_EVERY: usize = 4;
+/// Fewest fitted holds.
+pub const MIN_FITTED_HOLDS: usize = 4;
+/// A singular value of the scaled Jacobian below this fraction of the largest: rank-deficient.
+pub const RANK_TOLERANCE: f64 = 1.0e-6;
+/// Two holds of the same pressures (within 1 kPa) in different logs whose tips lie further
+/// apart than this are of different arms, m.
+pub const SAME_ARM_TIP_M: f64 = 3.0e-3;
+
+/// Errors of an identification.
+#[derive(Debug, thiserror::Error)]
+pub enum IdentifyError {
+    /// The logs cannot be used as given.
+    #[error("{0}")]
+    Input(String),
+    /// The logs do not excite some parameters.
+    #[error(
+        "too little excitation: {} not identifiable from these logs ({why}); run the excitation scenario launch/scenarios/identify.toml",
+        params.join(", ")
+    )]
+    NotIdentifiable {
+        /// The parameters.
+        params: Vec<String>,
+        /// Why, in words.
+        why: String,
+    },
+    /// The logs are of different arms.
+    #[error("the logs are not of one arm: {0}")]
+    MixedArms(String),
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, IdentifyError>;
+
+/// The discretisation the statics are fitted on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelStructure {
+    /// The controller's model (one segment per section, the mass lumped at the segment tips):
+    /// the parameters that make the controller's own statics predict the arm (effective
+    /// values: they absorb what the coarse model lacks).
+    Controller,
+    /// The plant's discretisation of `[plant]` (segments per section, mass points): the
+    /// physical parameters of an arm of that model family.
+    Plant,
+}
+
+/// One settled hold of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Hold {
+    /// Index of the log among the inputs.
+    pub log: usize,
+    /// Start and end of the averaged window, s of the run.
+    pub window_s: (f64, f64),
+    /// The constant command, Pa.
+    pub command_pa: [f64; 6],
+    /// Mean measured chamber pressures over the window, Pa.
+    pub pressures_pa: [f64; 6],
+    /// Mean measured tip over the window, m.
+    pub tip_m: [f64; 3],
+    /// Largest standard deviation of a tip coordinate over the window, m.
+    pub tip_std_m: f64,
+}
+
+/// The settled holds of one run's ticks and the number of holds that had not settled.
+pub fn find_holds(log: usize, ticks: &[TickRecord]) -> (Vec<Hold>, usize) {
+    let mut holds = Vec::new();
+    let mut unsettled = 0;
+    let same = |a: &[f64; 6], b: &[f64; 6]| {
+        a.iter()
+            .zip(b)
+            .all(|(x, y)| (x - y).abs() <= PATTERN_TOL_PA)
+    };
+    let mut start = 0;
+    while start < ticks.len() {
+        let mut end = start + 1;
+        while end < ticks.len() && same(&ticks[end].command_pa, &ticks[start].command_pa) {
+            end += 1;
+        }
+        let run = &ticks[start..end];
+        let (t0, t1) = (run[0].t_s, run[run.len() - 1].t_s);
+        if t1 - t0 >= HOLD_MIN_S - 1e-9 {
+            let from = t1 - SETTLE_WINDOW_S;
+            let window: Vec<&TickRecord> = run.iter().filter(|t| t.t_s >= from).collect();
+            let n = window.len() as f64;
+            let mut p = [0.0; 6];
+            let mut tip = [0.0; 3];
+            for t in &window {
+                for j in 0..6 {
+                    p[j] += t.chamber_pa[j] / n;
+                }
+                for a in 0..3 {
+                    tip[a] += t.tip_m[a] / n;
+                }
+            }
+            let std = (0..3)
+                .map(|a| {
+                    (window
+                        .iter()
+                        .map(|t| (t.tip_m[a] - tip[a]).powi(2))
+                        .sum::<f64>()
+                        / n)
+                        .sqrt()
+                })
+                .fold(0.0, f64::max);
+            let finite = p.iter().chain(&tip).all(|v| v.is_finite());
+            if finite && std <= SETTLED_TIP_STD_M {
+                holds.push(Hold {
+                    log,
+                    window_s: (from, t1),
+                    command_pa: run[0].command_pa,
+                    pressures_pa: p,
+                    tip_m: tip,
+                    tip_std_m: std,
+                });
+            } else {
+                unsettled += 1;
+            }
+        }
+        start = end;
+    }
+    (holds, unsettled)
+}
+
+/// Refuses holds of the same pressures in different logs at tips further apart than
+/// [`SAME_ARM_TIP_M`] (logs of different arms, or an arm that changed between runs).
+pub fn check_one_arm(holds: &[Hold], names: &[String]) -> Result<()> {
+    for (i, a) in holds.iter().enumerate() {
+        for b in &holds[i + 1..] {
+            if a.log == b.log {
+                continue;
+            }
+            let same = a
+                .command_pa
+                .iter()
+                .zip(&b.command_pa)
+                .all(|(x, y)| (x - y).abs() <= 1.0e3);
+            let d = (Vector3::from(a.tip_m) - Vector3::from(b.tip_m)).norm();
+            if same && d > SAME_ARM_TIP_M + 3.0 * (a.tip_std_m + b.tip_std_m) {
+                let name = |k: usize| names.get(k).map_or("?", String::as_str);
+                return Err(IdentifyError::MixedArms(format!(
+                    "{} (t = {:.1}-{:.1} s) and {} (t = {:.1}-{:.1} s) hold the same pressures with tips {:.1} mm apart (at most {:.1} mm for one arm)",
+                    name(a.log),
+                    a.window_s.0,
+                    a.window_s.1,
+                    name(b.log),
+                    b.window_s.0,
+                    b.window_s.1,
+                    d * 1e3,
+                    SAME_ARM_TIP_M * 1e3
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One identified parameter.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Estimate {
+    /// Its key in the parameter file (e.g. `arm.elastic_modulus_pa`).
+    pub key: String,
+    /// The given configuration's value.
+    pub nominal: f64,
+    /// The identified value (the nominal one if kept).
+    pub value: f64,
+    /// Half-width of the 95 % interval, same unit (NaN if kept).
+    pub ci95: f64,
+    /// False if the logs do not determine it and the nominal value was kept.
+    pub identified: bool,
+}
+
+/// The fit of a least-squares problem: parameters, the residuals and the Jacobian at the
+/// optimum.
+struct Solved {
+    x: Vec<f64>,
+    residuals: Vec<f64>,
+    jacobian: DMatrix64,
+    evaluations: usize,
+}
+
+type DMatrix64 = nalgebra::DMatrix<f64>;
+
+/// A least-squares problem for the solver: residuals of a parameter vector (None: the model
+/// cannot be evaluated there).
+trait Residuals {
+    fn residuals(&self, x: &[f64]) -> Option<Vec<f64>>;
+    fn step(&self, i: usize) -> f64;
+}
+
+struct Problem<'a, R: Residuals> {
+    r: &'a R,
+    x: LmVector<f64>,
+}
+
+impl<R: Residuals> Problem<'_, R> {
+    fn jac(&self, x: &[f64]) -> Option<DMatrix64> {
+        let r0 = self.r.residuals(x)?;
+        let mut j = DMatrix64::zeros(r0.len(), x.len());
+        for i in 0..x.len() {
+            let h = self.r.step(i);
+            let mut xp = x.to_vec();
+            let mut xm = x.to_vec();
+            xp[i] += h;
+            xm[i] -= h;
+            let rp = self.r.residuals(&xp)?;
+            let rm = self.r.residuals(&xm)?;
+            for k in 0..r0.len() {
+                j[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
+            }
+        }
+        Some(j)
+    }
+}
+
+impl<R: Residuals> LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_, R> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, x: &LmVector<f64>) {
+        self.x.copy_from(x);
+    }
+
+    fn params(&self) -> LmVector<f64> {
+        self.x.clone()
+    }
+
+    fn residuals(&self) -> Option<LmVector<f64>> {
+        self.r.residuals(self.x.as_slice()).map(LmVector::from_vec)
+    }
+
+    fn jacobian(&self) -> Option<LmMatrix<f64>> {
+        let j = self.jac(self.x.as_slice())?;
+        Some(LmMatrix::from_column_slice(
+            j.nrows(),
+            j.ncols(),
+            j.as_slice(),
+        ))
+    }
+}
+
+fn solve<R: Residuals>(r: &R, x0: &[f64]) -> Result<Solved> {
+    let problem = Problem {
+        r,
+        x: LmVector::from_column_slice(x0),
+    };
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_patience(200)
+        .minimize(problem);
+    if report.termination.was_usage_issue() {
+        return Err(IdentifyError::Input(format!(
+            "the solver refused the problem: {:?}",
+            report.termination
+        )));
+    }
+    let x = problem.x.as_slice().to_vec();
+    let residuals = r.residuals(&x).ok_or_else(|| {
+        IdentifyError::Input("the model cannot be evaluated at the fit's optimum".into())
+    })?;
+    let jacobian = problem.jac(&x).ok_or_else(|| {
+        IdentifyError::Input("the model cannot be differentiated at the fit's optimum".into())
+    })?;
+    Ok(Solved {
+        x,
+        residuals,
+        jacobian,
+        evaluations: report.number_of_evaluations,
+    })
+}
+
+/// The rank check and the 95 % half-widths (in the solver's coordinates) of a solved problem:
+/// `Err(names)` lists the parameters in rank-deficient directions.
+fn intervals(s: &Solved, names: &[String]) -> std::result::Result<(Vec<f64>, f64), Vec<String>> {
+    let (m, n) = s.jacobian.shape();
+    let svd = s.jacobian.clone().svd(false, true);
+    let sv = &svd.singular_values;
+    let smax = sv.max();
+    let smin = sv.min();
+    let cond = if smin > 0.0 {
+        smax / smin
+    } else {
+        f64::INFINITY
+    };
+    let mut bad = Vec::new();
+    if let Some(vt) = &svd.v_t {
+        for (k, &sigma) in sv.iter().enumerate() {
+            if !(sigma > RANK_TOLERANCE * smax) {
+                let row = vt.row(k);
+                let peak = row.amax();
+                for i in 0..n {
+                    if row[i].abs() >= 0.3 * peak && !bad.contains(&names[i]) {
+                        bad.push(names[i].clone());
+                    }
+                }
+            }
+        }
+    }
+    if smax == 0.0 || !smax.is_finite() {
+        return Err(names.to_vec());
+    }
+    if !bad.is_empty() {
+        return Err(bad);
+    }
+    let rss: f64 = s.residuals.iter().map(|r| r * r).sum();
+    let s2 = if m > n {
+        rss / (m - n) as f64
+    } else {
+        f64::NAN
+    };
+    let jtj = s.jacobian.transpose() * &s.jacobian;
+    let Some(inv) = jtj.try_inverse() else {
+        return Err(names.to_vec());
+    };
+    Ok((
+        (0..n).map(|i| 1.96 * (s2 * inv[(i, i)]).sqrt()).collect(),
+        cond,
+    ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Statics.
+
+/// Names of the static parameters, in the order of the solver's vector.
+pub const STATIC_KEYS: [&str; 6] = [
+    "arm.elastic_modulus_pa",
+    "arm.solid_area_m2",
+    "arm.chamber_area_m2",
+    "arm.chamber_angles_deg[0]",
+    "arm.chamber_angles_deg[1]",
+    "arm.chamber_angles_deg[2]",
+];
+
+/// The static model of a given configuration: `x` = (ln E/E0, ln A_s/A_s0, ln A_d/A_d0,
+/// beta_j - beta_j0 in rad).
+pub struct StaticModel {
+    base: Params,
+    structure: ModelStructure,
+    warm: RefCell<Vec<Option<DVector<f64>>>>,
+}
+
+impl StaticModel {
+    /// The model of `base` (its mass already the given one) on `structure`.
+    pub fn new(base: &Params, structure: ModelStructure) -> Self {
+        Self {
+            base: base.clone(),
+            structure,
+            warm: RefCell::new(Vec::new()),
+        }
+    }
+
+    /// The arm of parameter vector `x`.
+    pub fn arm_of(&self, x: &[f64]) -> ArmParams {
+        let mut arm = self.base.arm.clone();
+        arm.elastic_modulus_pa *= x[0].exp();
+        arm.solid_area_m2 *= x[1].exp();
+        arm.chamber_area_m2 *= x[2].exp();
+        for j in 0..3 {
+            arm.chamber_angles_deg[j] += x[3 + j].to_degrees();
+        }
+        arm
+    }
+
+    /// The predicted settled tips of `holds` on `arm` (None: a degenerate arm or a solve that
+    /// did not converge).
+    pub fn predict(&self, arm: &ArmParams, holds: &[Hold]) -> Option<Vec<Vector3<f64>>> {
+        let b = chamber_matrix(arm.chamber_radius_m, arm.beta_rad());
+        let finite = [
+            arm.elastic_modulus_pa,
+            arm.solid_area_m2,
+            arm.chamber_area_m2,
+        ]
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0);
+        if !finite || b.determinant().abs() / arm.chamber_radius_m.powi(2) <= 1e-3 {
+            return None;
+        }
+        let model = match self.structure {
+            ModelStructure::Controller => ArmModel::controller(arm),
+            ModelStructure::Plant => ArmModel::plant(arm, &self.base.plant),
+        };
+        let straight = model.straight(arm.work_length_m);
+        let mut st = Statics::new(model);
+        let mut warm = self.warm.borrow_mut();
+        warm.resize(holds.len(), None);
+        let mut out = Vec::with_capacity(holds.len());
+        for (h, w) in holds.iter().zip(warm.iter_mut()) {
+            let q0 = w.clone().unwrap_or_else(|| straight.clone());
+            let mut eq = solve_equilibrium(&mut st, &h.pressures_pa, &q0, 1e-9, 200);
+            if !eq.converged {
+                eq = solve_equilibrium(&mut st, &h.pressures_pa, &straight, 1e-9, 400);
+                if !eq.converged {
+                    return None;
+                }
+            }
+            st.update(&eq.q);
+            out.push(st.tip());
+            *w = Some(eq.q);
+        }
+        Some(out)
+    }
+}
+
+struct StaticResiduals<'a> {
+    model: &'a StaticModel,
+    holds: &'a [Hold],
+}
+
+impl Residuals for StaticResiduals<'_> {
+    /// Tip errors in mm.
+    fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
+        let tips = self.model.predict(&self.model.arm_of(x), self.holds)?;
+        Some(
+            tips.iter()
+                .zip(self.holds)
+                .flat_map(|(p, h)| (0..3).map(move |a| (p[a] - h.tip_m[a]) * 1e3))
+                .collect(),
+        )
+    }
+
+    fn step(&self, _i: usize) -> f64 {
+        1e-5
+    }
+}
+
+/// The prediction of one hold.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HoldPrediction {
+    /// The hold.
+    pub hold: Hold,
+    /// Whether it was fitted (false: held out).
+    pub fitted: bool,
+    /// The identified model's tip, m.
+    pub predicted_m: [f64; 3],
+    /// The given configuration's tip, m.
+    pub nominal_m: [f64; 3],
+}
+
+impl HoldPrediction {
+    /// |predicted - measured|, m.
+    pub fn error_m(&self) -> f64 {
+        (Vector3::from(self.predicted_m) - Vector3::from(self.hold.tip_m)).norm()
+    }
+
+    /// |nominal - measured|, m.
+    pub fn nominal_error_m(&self) -> f64 {
+        (Vector3::from(self.nominal_m) - Vector3::from(self.hold.tip_m)).norm()
+    }
+}
+
+/// RMS and max of tip errors, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TipErrors {
+    /// Root mean square of |error|, m.
+    pub rms_m: f64,
+    /// Largest |error|, m.
+    pub max_m: f64,
+}
+
+impl TipErrors {
+    fn of(e: impl Iterator<Item = f64>) -> Self {
+        let v: Vec<f64> = e.collect();
+        let n = v.len().max(1) as f64;
+        Self {
+            rms_m: (v.iter().map(|x| x * x).sum::<f64>() / n).sqrt(),
+            max_m: v.iter().copied().fold(0.0, f64::max),
+        }
+    }
+}
+
+/// The static fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StaticFit {
+    /// The parameters ([`STATIC_KEYS`]).
+    pub params: Vec<Estimate>,
+    /// Every hold, fitted or held out, with its predictions.
+    pub holds: Vec<HoldPrediction>,
+    /// Tip errors of the fitted holds: identified model, given configuration.
+    pub fitted: (TipErrors, TipErrors),
+    /// Tip errors of the held-out holds: identified model, given configuration.
+    pub held_out: (TipErrors, TipErrors),
+    /// Condition number of the Jacobian at the optimum.
+    pub condition: f64,
+    /// Residual evaluations of the solver.
+    pub evaluations: usize,
+}
+
+/// Fits the statics of `holds` (every [`HOLDOUT_EVERY`]-th held out) on `base`'s arm.
+pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> Result<StaticFit> {
+    let fitted: Vec<Hold> = holds
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| (i + 1) % HOLDOUT_EVERY != 0)
+        .map(|(_, h)| h.clone())
+        .collect();
+    if fitted.len() < MIN_FITTED_HOLDS {
+        return Err(IdentifyError::NotIdentifiable {
+            params: STATIC_KEYS.iter().map(|s| s.to_string()).collect(),
+            why: format!(
+                "{} settled holds ({} fitted, every {HOLDOUT_EVERY}th held out); at least {} are needed",
+                holds.len(),
+                fitted.len(),
+                MIN_FITTED_HOLDS + MIN_FITTED_HOLDS / (HOLDOUT_EVERY - 1) + 1
+            ),
+        });
+    }
+    let model = StaticModel::new(base, structure);
+    let names: Vec<String> = STATIC_KEYS.iter().map(|s| s.to_string()).collect();
+    let res = StaticResiduals {
+        model: &model,
+        holds: &fitted,
+    };
+    let solved = solve(&res, &[0.0; 6])?;
+    let (ci, condition) =
+        intervals(&solved, &names).map_err(|params| IdentifyError::NotIdentifiable {
+            params,
+            why: "the settled tips do not change in these directions of the parameters (rank-deficient Jacobian)".into(),
+        })?;
+    // Relative intervals beyond 50 % (or 10 deg for an angle): not determined either.
+    let vague: Vec<String> = (0..6)
+        .filter(|&i| !(ci[i] < if i < 3 { 0.5 } else { 10f64.to_radians() }))
+        .map(|i| names[i].clone())
+        .collect();
+    if !vague.is_empty() {
+        return Err(IdentifyError::NotIdentifiable {
+            params: vague,
+            why: "their 95 % intervals are wider than 50 % (10 deg for an angle)".into(),
+        });
+    }
+    let arm = model.arm_of(&solved.x);
+    let nominal = &base.arm;
+    let params = vec![
+        estimate(
+            &names[0],
+            nominal.elastic_modulus_pa,
+            arm.elastic_modulus_pa,
+            ci[0] * arm.elastic_modulus_pa,
+        ),
+        estimate(
+            &names[1],
+            nominal.solid_area_m2,
+            arm.solid_area_m2,
+            ci[1] * arm.solid_area_m2,
+        ),
+        estimate(
+            &names[2],
+            nominal.chamber_area_m2,
+            arm.chamber_area_m2,
+            ci[2] * arm.chamber_area_m2,
+        ),
+        estimate(
+            &names[3],
+            nominal.chamber_angles_deg[0],
+            arm.chamber_angles_deg[0],
+            ci[3].to_degrees(),
+        ),
+        estimate(
+            &names[4],
+            nominal.chamber_angles_deg[1],
+            arm.chamber_angles_deg[1],
+            ci[4].to_degrees(),
+        ),
+        estimate(
+            &names[5],
+            nominal.chamber_angles_deg[2],
+            arm.chamber_angles_deg[2],
+            ci[5].to_degrees(),
+        ),
+    ];
+    let fresh = StaticModel::new(base, structure);
+    let predicted = fresh.predict(&arm, holds).ok_or_else(|| {
+        IdentifyError::Input("the identified model has no equilibrium at some hold".into())
+    })?;
+    let nominal_model = StaticModel::new(base, structure);
+    let nominal_tips = nominal_model.predict(&base.arm, holds).ok_or_else(|| {
+        IdentifyError::Input("the given configuration has no equilibrium at some hold".into())
+    })?;
+    let preds: Vec<HoldPrediction> = holds
+        .iter()
+        .enumerate()
+        .map(|(i, h)| HoldPrediction {
+            hold: h.clone(),
+            fitted: (i + 1) % HOLDOUT_EVERY != 0,
+            predicted_m: predicted[i].into(),
+            nominal_m: nominal_tips[i].into(),
+        })
+        .collect();
+    let errs = |fitted: bool| {
+        let sel = || preds.iter().filter(move |p| p.fitted == fitted);
+        (
+            TipErrors::of(sel().map(HoldPrediction::error_m)),
+            TipErrors::of(sel().map(HoldPrediction::nominal_error_m)),
+        )
+    };
+    Ok(StaticFit {
+        params,
+        fitted: errs(true),
+        held_out: errs(false),
+        holds: preds,
+        condition,
+        evaluations: solved.evaluations,
+    })
+}
+
+fn estimate(key: &str, nominal: f64, value: f64, ci95: f64) -> Estimate {
+    Estimate {
+        key: key.to_string(),
+        nominal,
+        value,
+        ci95,
+        identified: true,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The actuator.
+
+/// The command and chamber pressures of one run's ticks, for the actuator's fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PressureTrace {
+    /// Tick period, s.
+    pub dt_s: f64,
+    /// The commands, Pa.
+    pub command_pa: Vec<[f64; 6]>,
+    /// The measured chamber pressures, Pa.
+    pub chamber_pa: Vec<[f64; 6]>,
+}
+
+impl PressureTrace {
+    /// The trace of `ticks` (a constant tick period is required).
+    pub fn of(ticks: &[TickRecord]) -> Result<Self> {
+        if ticks.len() < 3 {
+            return Err(IdentifyError::Input(format!(
+                "{} ticks: too short a run",
+                ticks.len()
+            )));
+        }
+        let dt = ticks[1].t_s - ticks[0].t_s;
+        let even = ticks
+            .windows(2)
+            .all(|w| ((w[1].t_s - w[0].t_s) - dt).abs() <= 1e-6 * dt.abs().max(1e-9));
+        if !(dt > 0.0 && even) {
+            return Err(IdentifyError::Input(
+                "the ticks are not evenly spaced in time (a gap: a log cut or damaged inside)"
+                    .into(),
+            ));
+        }
+        Ok(Self {
+            dt_s: dt,
+            command_pa: ticks.iter().map(|t| t.command_pa).collect(),
+            chamber_pa: ticks.iter().map(|t| t.chamber_pa).collect(),
+        })
+    }
+}
+
+/// Names of the actuator parameters.
+pub const ACTUATOR_KEYS: [&str; 3] = [
+    "actuator.lag_s",
+    "actuator.rate_limit_pa_per_s",
+    "actuator.hysteresis_pa",
+];
+
+/// Every this-many-th tick is a residual of the actuator's fit.
+const ACTUATOR_RESIDUAL_EVERY: usize = 2;
+
+struct ActuatorResiduals<'a> {
+    base: &'a Params,
+    traces: &'a [PressureTrace],
+    /// Which of the three parameters are free (the others at the nominal value).
+    free: [bool; 3],
+}
+
+impl ActuatorResiduals<'_> {
+    /// The full parameter vector (ln lag/lag0, ln rate/rate0, hysteresis / 10 kPa) of the free
+    /// ones.
+    fn full(&self, x: &[f64]) -> [f64; 3] {
+        let mut out = [0.0, 0.0, self.base.actuator.hysteresis_pa / 1e4];
+        let mut it = x.iter();
+        for (o, f) in out.iter_mut().zip(self.free) {
+            if f && let Some(v) = it.next() {
+                *o = *v;
+            }
+        }
+        out
+    }
+
+    fn params_of(&self, x: &[f64]) -> crate::config::ActuatorParams {
+        let f = self.full(x);
+        crate::config::ActuatorParams {
+            lag_s: self.base.actuator.lag_s.max(1e-4) * f[0].exp(),
+            rate_limit_pa_per_s: self.base.actuator.rate_limit_pa_per_s * f[1].exp(),
+            hysteresis_pa: (f[2] * 1e4).max(0.0),
+        }
+    }
+}
+
+impl Residuals for ActuatorResiduals<'_> {
+    /// Chamber pressure errors in kPa.
+    fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
+        let p = self.params_of(x);
+        if !(p.lag_s.is_finite()
+            && p.rate_limit_pa_per_s.is_finite()
+            && p.rate_limit_pa_per_s > 0.0)
+        {
+            return None;
+        }
+        let (lo, hi) = (self.base.arm.p_min_pa, self.base.arm.p_max_pa);
+        let mut out = Vec::new();
+        for tr in self.traces {
+            let mut act = Actuator::new(&p, lo, hi, tr.chamber_pa[0]);
+            for k in 1..tr.chamber_pa.len() {
+                let sim = act.step(tr.command_pa[k - 1], tr.dt_s);
+                if k % ACTUATOR_RESIDUAL_EVERY == 0 {
+                    out.extend((0..6).map(|j| (sim[j] - tr.chamber_pa[k][j]) * 1e-3));
+                }
+            }
+        }
+        Some(out)
+    }
+
+    fn step(&self, i: usize) -> f64 {
+        let free_index: Vec<usize> = (0..3).filter(|&k| self.free[k]).collect();
+        match free_index.get(i) {
+            Some(2) => 1e-3,
+            _ => 1e-4,
+        }
+    }
+}
+
+/// The actuator fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ActuatorFit {
+    /// The parameters ([`ACTUATOR_KEYS`]).
+    pub params: Vec<Estimate>,
+    /// RMS of the chamber pressure residuals: identified, given configuration, Pa.
+    pub rms_pa: (f64, f64),
+}
+
+/// Fits the actuator's lag, rate limit and hysteresis to `traces` (lag required; the other two
+/// kept at `base`'s if the traces do not determine them).
+pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorFit> {
+    let mut free = [true; 3];
+    loop {
+        let res = ActuatorResiduals { base, traces, free };
+        let names: Vec<String> = (0..3)
+            .filter(|&k| free[k])
+            .map(|k| ACTUATOR_KEYS[k].to_string())
+            .collect();
+        let x0: Vec<f64> = (0..3)
+            .filter(|&k| free[k])
+            .map(|k| res.full(&[])[k])
+            .collect();
+        let solved = solve(&res, &x0)?;
+        let checked = intervals(&solved, &names).and_then(|(ci, _)| {
+            // Half-widths beyond 50 % (ln scale) or 10 kPa: not determined.
+            let vague: Vec<String> = names
+                .iter()
+                .zip(&ci)
+                .filter(|(_, c)| !(**c < 0.5))
+                .map(|(n, _)| n.clone())
+                .collect();
+            if vague.is_empty() { Ok(ci) } else { Err(vague) }
+        });
+        match checked {
+            Ok(ci) => {
+                let p = res.params_of(&solved.x);
+                let f = res.full(&solved.x);
+                let nominal = &base.actuator;
+                let mut it = ci.iter();
+                let mut ci_of = |k: usize| if free[k] { it.next().copied() } else { None };
+                let c = [ci_of(0), ci_of(1), ci_of(2)];
+                let est = |k: usize, nom: f64, val: f64, scale: f64| Estimate {
+                    key: ACTUATOR_KEYS[k].to_string(),
+                    nominal: nom,
+                    value: if free[k] { val } else { nom },
+                    ci95: c[k].map_or(f64::NAN, |c| c * scale),
+                    identified: free[k],
+                };
+                let _ = f;
+                let rms = |r: Option<Vec<f64>>| {
+                    r.map_or(f64::NAN, |r| {
+                        (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt() * 1e3
+                    })
+                };
+                let nominal_res = ActuatorResiduals {
+                    base,
+                    traces,
+                    free: [false; 3],
+                };
+                return Ok(ActuatorFit {
+                    params: vec![
+                        est(0, nominal.lag_s, p.lag_s, p.lag_s),
+                        est(
+                            1,
+                            nominal.rate_limit_pa_per_s,
+                            p.rate_limit_pa_per_s,
+                            p.rate_limit_pa_per_s,
+                        ),
+                        est(2, nominal.hysteresis_pa, p.hysteresis_pa, 1e4),
+                    ],
+                    rms_pa: (
+                        rms(Some(solved.residuals.clone())),
+                        rms(nominal_res.residuals(&[])),
+                    ),
+                });
+            }
+            Err(bad) => {
+                if bad.iter().any(|n| n == ACTUATOR_KEYS[0]) {
+                    return Err(IdentifyError::NotIdentifiable {
+                        params: vec![ACTUATOR_KEYS[0].to_string()],
+                        why: "the chamber pressures never follow a change of the command (no steps or chirps)".into(),
+                    });
+                }
+                // Keep the undetermined ones at the nominal values and fit again.
+                for (k, name) in ACTUATOR_KEYS.iter().enumerate() {
+                    if bad.iter().any(|n| n == name) {
+                        free[k] = false;
+                    }
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The whole identification.
+
+/// The result of [`identify`].
+#[derive(Debug, Clone, Serialize)]
+pub struct Identification {
+    /// The discretisation of the static fit.
+    pub structure: ModelStructure,
+    /// The given total mass, kg.
+    pub mass_kg: f64,
+    /// Holds that had not settled (skipped).
+    pub unsettled_holds: usize,
+    /// The static fit.
+    pub statics: StaticFit,
+    /// The actuator fit.
+    pub actuator: ActuatorFit,
+    /// What this identification did not determine and kept from the given configuration.
+    pub kept: Vec<String>,
+    /// The identified parameters: the given configuration with the identified values.
+    pub params: Params,
+}
+
+/// Identifies the arm from the ticks of its runs (`runs`: per log its name and ticks) on the
+/// given configuration `base` with total mass `mass_kg`.
+pub fn identify(
+    base: &Params,
+    mass_kg: f64,
+    structure: ModelStructure,
+    runs: &[(String, Vec<TickRecord>)],
+) -> Result<Identification> {
+    if !(mass_kg.is_finite() && mass_kg > 0.0) {
+        return Err(IdentifyError::Input(format!(
+            "--mass-kg {mass_kg}: give the arm's weighed mass, a finite number > 0 kg"
+        )));
+    }
+    let mut base = base.clone();
+    base.plant_config = None;
+    base.arm.mass_kg = mass_kg;
+    let mut holds = Vec::new();
+    let mut unsettled = 0;
+    let mut traces = Vec::new();
+    for (i, (name, ticks)) in runs.iter().enumerate() {
+        let (h, u) = find_holds(i, ticks);
+        holds.extend(h);
+        unsettled += u;
+        traces.push(
+            PressureTrace::of(ticks).map_err(|e| IdentifyError::Input(format!("{name}: {e}")))?,
+        );
+    }
+    let names: Vec<String> = runs.iter().map(|(n, _)| n.clone()).collect();
+    check_one_arm(&holds, &names)?;
+    let statics = fit_statics(&base, structure, &holds)?;
+    let actuator = fit_actuator(&base, &traces)?;
+    let mut params = base.clone();
+    let v = |fit: &[Estimate], k: usize| fit[k].value;
+    params.arm.elastic_modulus_pa = v(&statics.params, 0);
+    params.arm.solid_area_m2 = v(&statics.params, 1);
+    params.arm.chamber_area_m2 = v(&statics.params, 2);
+    for j in 0..3 {
+        params.arm.chamber_angles_deg[j] = v(&statics.params, 3 + j);
+    }
+    params.actuator.lag_s = v(&actuator.params, 0);
+    params.actuator.rate_limit_pa_per_s = v(&actuator.params, 1);
+    params.actuator.hysteresis_pa = v(&actuator.params, 2);
+    let mut kept: Vec<String> = actuator
+        .params
+        .iter()
+        .filter(|e| !e.identified)
+        .map(|e| format!("{} (not excited: the chambers never showed it)", e.key))
+        .collect();
+    kept.extend(
+        [
+            "plant.damping_* (the damping: not fitted by this version)",
+            "the mass distribution (as [plant] and the model lay it out; the total is --mass-kg)",
+            "per-section moduli and static pressure offsets (the parameter file has one modulus and no offsets)",
+        ]
+        .map(String::from),
+    );
+    Ok(Identification {
+        structure,
+        mass_kg,
+        unsettled_holds: unsettled,
+        statics,
+        actuator,
+        kept,
+        params,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng as _;
+    use rand_distr::{Distribution as _, Normal};
+
+    /// A grid of pressure patterns about 150 kPa: common mode, one chamber up per section,
+    /// two chambers up, both sections.
+    fn patterns() -> Vec<[f64; 6]> {
+        let mut out = vec![[50e3; 6], [300e3; 6]];
+        for s in 0..2 {
+            for j in 0..3 {
+                let mut p = [150e3; 6];
+                p[3 * s + j] = 350e3;
+                out.push(p);
+                let mut p = [150e3; 6];
+                p[3 * s + j] = 300e3;
+                p[3 * s + (j + 1) % 3] = 300e3;
+                out.push(p);
+            }
+        }
+        for j in 0..3 {
+            let mut p = [150e3; 6];
+            p[j] = 300e3;
+            p[3 + j] = 300e3;
+            out.push(p);
+        }
+        out
+    }
+
+    /// Holds of `arm` on `structure` at the patterns, with Gaussian tip noise `sigma_m`.
+    fn synthetic(
+        base: &Params,
+        arm: &ArmParams,
+        structure: ModelStructure,
+        sigma_m: f64,
+    ) -> Vec<Hold> {
+        let pats = patterns();
+        let proto: Vec<Hold> = pats
+            .iter()
+            .map(|p| Hold {
+                log: 0,
+                window_s: (0.0, 1.0),
+                command_pa: *p,
+                pressures_pa: *p,
+                tip_m: [0.0; 3],
+                tip_std_m: 0.0,
+            })
+            .collect();
+        let tips = StaticModel::new(base, structure)
+            .predict(arm, &proto)
+            .expect("the true arm has equilibria");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let noise = Normal::new(0.0, sigma_m.max(1e-300)).expect("sigma");
+        proto
+            .into_iter()
+            .zip(tips)
+            .map(|(mut h, t)| {
+                for a in 0..3 {
+                    h.tip_m[a] = t[a]
+                        + if sigma_m > 0.0 {
+                            noise.sample(&mut rng)
+                        } else {
+                            0.0
+                        };
+                }
+                h
+            })
+            .collect()
+    }
+
+    fn true_arm(base: &Params) -> ArmParams {
+        let mut arm = base.arm.clone();
+        arm.elastic_modulus_pa *= 1.15;
+        arm.solid_area_m2 *= 0.9;
+        arm.chamber_area_m2 *= 0.92;
+        arm.chamber_angles_deg = [93.0, 208.0, 334.0];
+        arm
+    }
+
+    #[test]
+    fn noiseless_statics_are_recovered_exactly() {
+        let base = Params::default_arm();
+        let arm = true_arm(&base);
+        let holds = synthetic(&base, &arm, ModelStructure::Plant, 0.0);
+        let fit = fit_statics(&base, ModelStructure::Plant, &holds).expect("fit");
+        let truth = [
+            arm.elastic_modulus_pa,
+            arm.solid_area_m2,
+            arm.chamber_area_m2,
+            arm.chamber_angles_deg[0],
+            arm.chamber_angles_deg[1],
+            arm.chamber_angles_deg[2],
+        ];
+        for (e, t) in fit.params.iter().zip(truth) {
+            assert!(
+                ((e.value - t) / t).abs() < 1e-6,
+                "{}: {} against the truth {t}",
+                e.key,
+                e.value
+            );
+        }
+        assert!(fit.held_out.0.max_m < 1e-7, "{:?}", fit.held_out);
+        // The nominal model misses by centimetres; the held-out holds are predicted.
+        assert!(fit.held_out.1.max_m > 0.01, "{:?}", fit.held_out);
+    }
+
+    #[test]
+    fn intervals_cover_the_truth_with_noise() {
+        let base = Params::default_arm();
+        let arm = true_arm(&base);
+        let sigma = 0.5e-3;
+        let holds = synthetic(&base, &arm, ModelStructure::Plant, sigma);
+        let fit = fit_statics(&base, ModelStructure::Plant, &holds).expect("fit");
+        let truth = [
+            arm.elastic_modulus_pa,
+            arm.solid_area_m2,
+            arm.chamber_area_m2,
+            arm.chamber_angles_deg[0],
+            arm.chamber_angles_deg[1],
+            arm.chamber_angles_deg[2],
+        ];
+        for (e, t) in fit.params.iter().zip(truth) {
+            // 95 % intervals of six parameters: all six cover with probability ~0.74; the
+            // seed is fixed, and a 1.5x widened interval must cover (it fails with a wrong
+            // covariance scale, e.g. a missing s^2).
+            assert!(
+                (e.value - t).abs() <= 1.5 * e.ci95,
+                "{}: {} +- {} does not cover the truth {t}",
+                e.key,
+                e.value,
+                e.ci95
+            );
+            assert!(
+                e.ci95 > 0.0 && e.ci95 < 0.1 * t.abs(),
+                "{}: {}",
+                e.key,
+                e.ci95
+            );
+        }
+        // The residuals are the noise: RMS |error| of 3 axes ~ sqrt(3) sigma.
+        let rms = fit.fitted.0.rms_m;
+        assert!(rms > 0.5 * sigma && rms < 3.0 * sigma, "fit rms {rms}");
+    }
+
+    #[test]
+    fn equal_pressures_alone_leave_the_chamber_angles_unidentifiable() {
+        let base = Params::default_arm();
+        let mut holds = Vec::new();
+        for (i, p) in [50e3, 100e3, 150e3, 200e3, 250e3, 300e3, 350e3]
+            .iter()
+            .enumerate()
+        {
+            let mut h = synthetic(&base, &base.arm, ModelStructure::Plant, 0.0)[0].clone();
+            h.command_pa = [*p; 6];
+            h.pressures_pa = [*p; 6];
+            h.window_s = (i as f64, i as f64 + 1.0);
+            holds.push(h);
+        }
+        let tips = StaticModel::new(&base, ModelStructure::Plant)
+            .predict(&base.arm, &holds)
+            .expect("tips");
+        for (h, t) in holds.iter_mut().zip(tips) {
+            h.tip_m = t.into();
+        }
+        match fit_statics(&base, ModelStructure::Plant, &holds) {
+            Err(IdentifyError::NotIdentifiable { params, .. }) => {
+                assert!(
+                    params.iter().any(|p| p.contains("chamber_angles")),
+                    "{params:?}"
+                );
+            }
+            other => panic!("expected not identifiable, got {other:?}"),
+        }
+    }
+}
