@@ -536,6 +536,8 @@ pub struct StaticFit {
     pub held_out: (TipErrors, TipErrors),
     /// Condition number of the Jacobian at the optimum.
     pub condition: f64,
+    /// Parameters determined only poorly (95 % interval beyond 10 %, or 1 deg for an angle).
+    pub poorly_determined: Vec<String>,
     /// Residual evaluations of the solver.
     pub evaluations: usize,
 }
@@ -571,17 +573,26 @@ pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> 
             params,
             why: "the settled tips do not change in these directions of the parameters (rank-deficient Jacobian)".into(),
         })?;
-    // Relative intervals beyond 50 % (or 10 deg for an angle): not determined either.
+    // Intervals wider than the parameter itself (a factor e either way, or 30 deg for an
+    // angle): not determined either. Beyond 10 % (1 deg): determined, but poorly (reported).
+    let wider = |i: usize, f: f64| !(ci[i] < if i < 3 { f } else { (30.0 * f).to_radians() });
     let vague: Vec<String> = (0..6)
-        .filter(|&i| !(ci[i] < if i < 3 { 0.5 } else { 10f64.to_radians() }))
+        .filter(|&i| wider(i, 1.0))
         .map(|i| names[i].clone())
         .collect();
     if !vague.is_empty() {
         return Err(IdentifyError::NotIdentifiable {
             params: vague,
-            why: "their 95 % intervals are wider than 50 % (10 deg for an angle)".into(),
+            why: format!(
+                "their 95 % intervals are wider than the parameters (a factor e either way; 30 deg for an angle): at {:?} (ln E/E0, ln A_s/A_s0, ln A_d/A_d0, angle offsets in rad) +- {:?}",
+                solved.x, ci
+            ),
         });
     }
+    let poorly: Vec<String> = (0..6)
+        .filter(|&i| wider(i, 0.1))
+        .map(|i| names[i].clone())
+        .collect();
     let arm = model.arm_of(&solved.x);
     let nominal = &base.arm;
     let params = vec![
@@ -653,6 +664,7 @@ pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> 
         held_out: errs(false),
         holds: preds,
         condition,
+        poorly_determined: poorly,
         evaluations: solved.evaluations,
     })
 }

@@ -5,6 +5,7 @@ mod bench;
 mod bench_chain;
 mod bench_pipeline;
 mod export;
+mod identify;
 mod margins;
 mod plant_cmd;
 mod report;
@@ -73,6 +74,11 @@ enum Command {
     /// controller's nominal settings, and report the error percentiles and the failures
     /// (divergence, safe-state outage, saturation); shards for batch schedulers.
     Robustness(robustness::RobustnessArgs),
+    /// Fit the arm's parameters (modulus, solid and chamber areas, chamber angles, the
+    /// actuator's lag, rate limit and hysteresis) to the settled holds and pressure traces of
+    /// its runs, with 95 % intervals and held-out predictions; write them as a parameter file
+    /// for --config (README, "A new arm").
+    Identify(identify::IdentifyArgs),
     /// Remove the shared-memory and iceoryx2 files a run with the given prefix left behind.
     Cleanup(report_table::CleanupArgs),
 }
@@ -109,6 +115,7 @@ fn main() -> std::process::ExitCode {
         Command::ReportTable(args) => report_table::run(&args),
         Command::Cleanup(args) => report_table::cleanup(&args),
         Command::Robustness(args) => robustness::run(&params, &args),
+        Command::Identify(args) => identify::run(&params, &args),
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
