@@ -141,11 +141,11 @@ pub fn find_holds(log: usize, ticks: &[TickRecord]) -> (Vec<Hold>, usize) {
             let mut p = [0.0; 6];
             let mut tip = [0.0; 3];
             for t in &window {
-                for j in 0..6 {
-                    p[j] += t.chamber_pa[j] / n;
+                for (pj, c) in p.iter_mut().zip(&t.chamber_pa) {
+                    *pj += c / n;
                 }
-                for a in 0..3 {
-                    tip[a] += t.tip_m[a] / n;
+                for (ta, m) in tip.iter_mut().zip(&t.tip_m) {
+                    *ta += m / n;
                 }
             }
             let std = (0..3)
@@ -260,8 +260,8 @@ impl<R: Residuals> Problem<'_, R> {
             xm[i] -= h;
             let rp = self.r.residuals(&xp)?;
             let rm = self.r.residuals(&xm)?;
-            for k in 0..r0.len() {
-                j[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
+            for (k, (p, m)) in rp.iter().zip(&rm).enumerate() {
+                j[(k, i)] = (p - m) / (2.0 * h);
             }
         }
         Some(j)
@@ -340,12 +340,12 @@ fn intervals(s: &Solved, names: &[String]) -> std::result::Result<(Vec<f64>, f64
     let mut bad = Vec::new();
     if let Some(vt) = &svd.v_t {
         for (k, &sigma) in sv.iter().enumerate() {
-            if !(sigma > RANK_TOLERANCE * smax) {
+            if sigma.is_nan() || sigma <= RANK_TOLERANCE * smax {
                 let row = vt.row(k);
                 let peak = row.amax();
-                for i in 0..n {
-                    if row[i].abs() >= 0.3 * peak && !bad.contains(&names[i]) {
-                        bad.push(names[i].clone());
+                for (r, name) in row.iter().zip(names) {
+                    if r.abs() >= 0.3 * peak && !bad.contains(name) {
+                        bad.push(name.clone());
                     }
                 }
             }
@@ -410,8 +410,8 @@ impl StaticModel {
         arm.elastic_modulus_pa *= x[0].exp();
         arm.solid_area_m2 *= x[1].exp();
         arm.chamber_area_m2 *= x[2].exp();
-        for j in 0..3 {
-            arm.chamber_angles_deg[j] += x[3 + j].to_degrees();
+        for (b, dx) in arm.chamber_angles_deg.iter_mut().zip(&x[3..6]) {
+            *b += dx.to_degrees();
         }
         arm
     }
@@ -575,7 +575,10 @@ pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> 
         })?;
     // Intervals wider than the parameter itself (a factor e either way, or 30 deg for an
     // angle): not determined either. Beyond 10 % (1 deg): determined, but poorly (reported).
-    let wider = |i: usize, f: f64| !(ci[i] < if i < 3 { f } else { (30.0 * f).to_radians() });
+    let wider = |i: usize, f: f64| {
+        let limit = if i < 3 { f } else { (30.0 * f).to_radians() };
+        ci[i].is_nan() || ci[i] >= limit
+    };
     let vague: Vec<String> = (0..6)
         .filter(|&i| wider(i, 1.0))
         .map(|i| names[i].clone())
@@ -823,7 +826,7 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
             let vague: Vec<String> = names
                 .iter()
                 .zip(&ci)
-                .filter(|(_, c)| !(**c < 0.5))
+                .filter(|(_, c)| c.is_nan() || **c >= 0.5)
                 .map(|(n, _)| n.clone())
                 .collect();
             if vague.is_empty() { Ok(ci) } else { Err(vague) }
@@ -831,7 +834,6 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
         match checked {
             Ok(ci) => {
                 let p = res.params_of(&solved.x);
-                let f = res.full(&solved.x);
                 let nominal = &base.actuator;
                 let mut it = ci.iter();
                 let mut ci_of = |k: usize| if free[k] { it.next().copied() } else { None };
@@ -843,7 +845,6 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
                     ci95: c[k].map_or(f64::NAN, |c| c * scale),
                     identified: free[k],
                 };
-                let _ = f;
                 let rms = |r: Option<Vec<f64>>| {
                     r.map_or(f64::NAN, |r| {
                         (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt() * 1e3
@@ -947,8 +948,8 @@ pub fn identify(
     params.arm.elastic_modulus_pa = v(&statics.params, 0);
     params.arm.solid_area_m2 = v(&statics.params, 1);
     params.arm.chamber_area_m2 = v(&statics.params, 2);
-    for j in 0..3 {
-        params.arm.chamber_angles_deg[j] = v(&statics.params, 3 + j);
+    for (j, b) in params.arm.chamber_angles_deg.iter_mut().enumerate() {
+        *b = v(&statics.params, 3 + j);
     }
     params.actuator.lag_s = v(&actuator.params, 0);
     params.actuator.rate_limit_pa_per_s = v(&actuator.params, 1);
@@ -1036,8 +1037,8 @@ mod tests {
             .into_iter()
             .zip(tips)
             .map(|(mut h, t)| {
-                for a in 0..3 {
-                    h.tip_m[a] = t[a]
+                for (ha, ta) in h.tip_m.iter_mut().zip(t.iter()) {
+                    *ha = ta
                         + if sigma_m > 0.0 {
                             noise.sample(&mut rng)
                         } else {

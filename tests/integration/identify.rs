@@ -1,0 +1,226 @@
+//! `softarm identify` as a lab runs it: an excitation run on a plant whose parameters differ
+//! from the configuration, the fit, and the identified file back in `--config`; and its errors.
+
+use std::path::{Path, PathBuf};
+
+use crate::harness::{softarm, softarm_ok, workspace_root};
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("softarm-identify-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// launch/arm.toml with the modulus +15 %, the chamber area -10 %, the chamber angles moved by
+/// +3, -2 and +3 deg and the lag 30 ms -> 45 ms: the "real" arm.
+fn mismatched_plant(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(workspace_root().join("launch/arm.toml")).expect("arm.toml");
+    let mut out = text.clone();
+    for (from, to) in [
+        ("elastic_modulus_pa = 0.6e6", "elastic_modulus_pa = 0.69e6"),
+        ("chamber_area_m2 = 3.14e-4", "chamber_area_m2 = 2.826e-4"),
+        (
+            "chamber_angles_deg = [90.0, 210.0, 330.0]",
+            "chamber_angles_deg = [93.0, 208.0, 333.0]",
+        ),
+        ("lag_s = 0.03 ", "lag_s = 0.045 "),
+    ] {
+        assert!(out.contains(from), "launch/arm.toml has no `{from}`");
+        out = out.replace(from, to);
+    }
+    let path = dir.join("real-arm.toml");
+    std::fs::write(&path, out).expect("write plant config");
+    path
+}
+
+fn short_scenario() -> String {
+    s(&workspace_root().join("launch/scenarios/identify-short.toml"))
+}
+
+/// The excitation run's log on the plant of `plant_config` (None: the nominal arm).
+fn excite(dir: &Path, name: &str, plant_config: Option<&Path>) -> PathBuf {
+    let log = dir.join(name);
+    let mut args = vec![
+        "simulate".to_string(),
+        "--scenario".into(),
+        short_scenario(),
+    ];
+    if let Some(p) = plant_config {
+        args.extend(["--plant-config".into(), s(p)]);
+    }
+    args.extend(["--log".into(), s(&log)]);
+    softarm_ok(&args);
+    log
+}
+
+fn value(v: &serde_json::Value, table: &str, key: &str) -> f64 {
+    v[table]["params"]
+        .as_array()
+        .expect("params")
+        .iter()
+        .find(|e| e["key"] == key)
+        .and_then(|e| e["value"].as_f64())
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+/// The tip where `softarm plant` settles under `pressures` on the arm of `config`, m.
+fn settled_tip(config: &Path, pressures: &str) -> [f64; 3] {
+    let out = softarm_ok([
+        "--config",
+        &s(config),
+        "plant",
+        "--pressures",
+        pressures,
+        "--duration",
+        "8",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let t = v["tip"].as_array().expect("tip");
+    [0, 1, 2].map(|a| t[a].as_f64().expect("coordinate"))
+}
+
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+}
+
+/// simulate -> identify -> the file: on the PCC plant with a known mismatch the fit recovers
+/// the modulus, the chamber area and the lag within 5 % and the chamber angles within 1 deg;
+/// the file loads with --config, and its arm settles where the real one does under a pattern
+/// that was not in the excitation.
+#[test]
+fn identify_recovers_a_mismatched_pcc_arm_and_the_file_plugs_into_config() {
+    let dir = temp_dir("recover");
+    let real = mismatched_plant(&dir);
+    let log = excite(&dir, "excite.log", Some(&real));
+    let out_toml = dir.join("identified.toml");
+    let json = dir.join("identified.json");
+    let report = dir.join("report");
+    let out = softarm_ok([
+        "identify",
+        &s(&log),
+        "--out",
+        &s(&out_toml),
+        "--json",
+        &s(&json),
+        "--report",
+        &s(&report),
+        "--mass-kg",
+        "2.5",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("95 % interval"), "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let rel = |got: f64, truth: f64| ((got - truth) / truth).abs();
+    let e = value(&v, "statics", "arm.elastic_modulus_pa");
+    let a = value(&v, "statics", "arm.chamber_area_m2");
+    let lag = value(&v, "actuator", "actuator.lag_s");
+    assert!(rel(e, 0.69e6) < 0.05, "modulus {e}");
+    assert!(rel(a, 2.826e-4) < 0.05, "chamber area {a}");
+    assert!(rel(lag, 0.045) < 0.05, "lag {lag}");
+    for (j, truth) in [93.0, 208.0, 333.0].iter().enumerate() {
+        let b = value(&v, "statics", &format!("arm.chamber_angles_deg[{j}]"));
+        assert!(
+            (b - truth).abs() < 1.0,
+            "angle {j}: {b} deg against {truth}"
+        );
+    }
+    // Held-out holds: predicted within 5 mm, where the given configuration misses by > 1 cm.
+    let held = &v["statics"]["held_out"];
+    assert!(held[0]["max_m"].as_f64().expect("max") < 5e-3, "{held}");
+    assert!(held[1]["max_m"].as_f64().expect("max") > 1e-2, "{held}");
+    for png in ["identify-tips.png", "identify-residuals.png"] {
+        let len = std::fs::metadata(report.join(png))
+            .map(|m| m.len())
+            .unwrap_or(0);
+        assert!(len > 1000, "{png}: {len} bytes");
+    }
+    // The file plugs into --config: a pattern outside the excitation's grid settles within
+    // 2 mm of the real arm on the identified file, not on the nominal one.
+    let pattern = "120000,260000,180000,220000,100000,240000";
+    let truth = settled_tip(&real, pattern);
+    let identified = settled_tip(&out_toml, pattern);
+    let nominal = settled_tip(&workspace_root().join("launch/arm.toml"), pattern);
+    assert!(
+        distance(identified, truth) < 2e-3,
+        "{identified:?} vs {truth:?}"
+    );
+    assert!(distance(nominal, truth) > 1e-2, "{nominal:?} vs {truth:?}");
+    // And the closed loop runs on it.
+    softarm_ok([
+        "--config",
+        &s(&out_toml),
+        "--plant-config",
+        &s(&real),
+        "simulate",
+        "--scenario",
+        "reach",
+    ]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn refused(args: &[String], needle: &str) {
+    let out = softarm(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {args:?}");
+    assert!(
+        err.contains(needle),
+        "{args:?}: expected `{needle}` in: {err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Bad input: a cut log, logs of two different arms, a run without excitation, a mass of 0.
+#[test]
+fn identify_refuses_cut_mixed_and_unexciting_logs() {
+    let dir = temp_dir("bad");
+    let real = mismatched_plant(&dir);
+    let nominal_log = excite(&dir, "nominal.log", None);
+    let real_log = excite(&dir, "real.log", Some(&real));
+    let out = s(&dir.join("out.toml"));
+    // Cut: the last record loses its end.
+    let bytes = std::fs::read(&nominal_log).expect("log");
+    let cut = dir.join("cut.log");
+    std::fs::write(&cut, &bytes[..bytes.len() - 100]).expect("write");
+    refused(
+        &["identify".into(), s(&cut), "--out".into(), out.clone()],
+        "cut short",
+    );
+    // Mixed arms.
+    refused(
+        &[
+            "identify".into(),
+            s(&nominal_log),
+            s(&real_log),
+            "--out".into(),
+            out.clone(),
+        ],
+        "not of one arm",
+    );
+    // No excitation: the feedforward's reach, one hold.
+    let ff = dir.join("reach-ff.log");
+    softarm_ok(["simulate", "--scenario", "reach-ff", "--log", &s(&ff)]);
+    refused(
+        &["identify".into(), s(&ff), "--out".into(), out.clone()],
+        "too little excitation",
+    );
+    refused(
+        &[
+            "identify".into(),
+            s(&real_log),
+            "--out".into(),
+            out.clone(),
+            "--mass-kg".into(),
+            "0".into(),
+        ],
+        "--mass-kg",
+    );
+    assert!(!Path::new(&out).exists(), "a refused identify wrote {out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
