@@ -29,4 +29,5 @@ pub mod services;
 pub mod sim;
 pub mod telemetry;
 pub mod time;
+pub mod topics;
 pub mod trajectory;

@@ -1,4 +1,5 @@
-//! `softarm export`: every tick of a run log as CSV, for MATLAB, Python or a spreadsheet.
+//! `softarm export`: every tick of a run log as CSV, for MATLAB, Python or a spreadsheet, and
+//! (`--mcap`, [`crate::mcap_export`]) the samples of a recorder's log as MCAP.
 //!
 //! One row per tick, in the order of the log, after one header row that names each column with
 //! its unit. A log of `softarm simulate --log` holds its ticks; of a recorder's log (a pipeline
@@ -127,8 +128,13 @@ pub struct ExportArgs {
     #[arg(value_name = "LOG")]
     log: PathBuf,
     /// Output CSV file, or `-` for standard output.
+    #[arg(long, value_name = "FILE", required_unless_present = "mcap")]
+    csv: Option<PathBuf>,
+    /// Output MCAP file (Foxglove, PlotJuggler) of a recorder's log: a channel per service, a
+    /// JSON schema per sample type, every recorded sample JSON-encoded with its stamp `t_ns`
+    /// as log time (see `softarm::topics` and shared/docs/wire-format.md).
     #[arg(long, value_name = "FILE")]
-    csv: PathBuf,
+    mcap: Option<PathBuf>,
 }
 
 /// The names of the CSV columns, with their units, for a log of `segments` plant segments.
@@ -277,20 +283,25 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let log = load(&args.log)?;
     // Standard output may be the CSV: the summary goes to standard error.
     eprintln!("{}", read_summary(&args.log, &log));
-    let rows = rows(&log)?;
-    if let Some(n) = rows.incomplete {
-        eprintln!(
-            "rebuilt {} ticks from the recorder's samples ({n} incomplete: a sample missing)",
-            rows.ticks.len()
-        );
+    if let Some(csv) = &args.csv {
+        let rows = rows(&log)?;
+        if let Some(n) = rows.incomplete {
+            eprintln!(
+                "rebuilt {} ticks from the recorder's samples ({n} incomplete: a sample missing)",
+                rows.ticks.len()
+            );
+        }
+        let mut w = softarm::record::create_output(csv, false)
+            .with_context(|| format!("creating {}", csv.display()))?;
+        let segments = log.header.plant_segments;
+        let written = write_rows(&mut w, segments, &rows)
+            .with_context(|| format!("writing {}", csv.display()))?;
+        if !softarm::record::is_stdout(csv) {
+            eprintln!("wrote {written} rows to {}", csv.display());
+        }
     }
-    let mut w = softarm::record::create_output(&args.csv, false)
-        .with_context(|| format!("creating {}", args.csv.display()))?;
-    let segments = log.header.plant_segments;
-    let written = write_rows(&mut w, segments, &rows)
-        .with_context(|| format!("writing {}", args.csv.display()))?;
-    if !softarm::record::is_stdout(&args.csv) {
-        eprintln!("wrote {written} rows to {}", args.csv.display());
+    if let Some(mcap) = &args.mcap {
+        crate::mcap_export::export(&log, mcap)?;
     }
     Ok(())
 }

@@ -6,11 +6,14 @@ mod bench_chain;
 mod bench_pipeline;
 mod export;
 mod margins;
+mod mcap_export;
 mod plant_cmd;
 mod report;
 mod report_table;
 mod robustness;
 mod simulate;
+mod top;
+mod topics;
 
 use std::path::PathBuf;
 
@@ -63,8 +66,21 @@ enum Command {
     /// Plot a run log like the paper's figures (arm shape, curvature, tip, error, pressures;
     /// PNG and SVG) and write its metrics as markdown (report.md).
     Report(report::ReportArgs),
-    /// Write every tick of a run log as CSV, one header row naming each column with its unit.
+    /// Write every tick of a run log as CSV, one header row naming each column with its unit
+    /// (--csv), and/or a recorder's samples as MCAP for Foxglove and PlotJuggler (--mcap).
     Export(export::ExportArgs),
+    /// List the services of a running pipeline with their publishers and subscribers (node
+    /// names and pids).
+    List(topics::ListArgs),
+    /// Print the samples of a running pipeline's service as they arrive, decoded (`field:
+    /// value` blocks, or one JSON object a line with --json).
+    Echo(topics::EchoArgs),
+    /// Print the rate and lost samples of a running pipeline's service, one line per window.
+    Hz(topics::HzArgs),
+    /// A live view of a running pipeline: stages (state, pid, CPU %), services (rate, lost),
+    /// latency per hop, tip error, pressures with their limits, safe state, scenario progress;
+    /// --once prints one frame as plain text.
+    Top(top::TopArgs),
     /// Print the error table (as `softarm simulate` does) and the latency summary of a run
     /// log, e.g. the pipeline recorder's.
     ReportTable(report_table::ReportTableArgs),
@@ -106,6 +122,10 @@ fn main() -> std::process::ExitCode {
         Command::Margins(args) => margins::run(&params, &args),
         Command::Report(args) => report::run(&params, &args),
         Command::Export(args) => export::run(&args),
+        Command::List(args) => topics::list(&args),
+        Command::Echo(args) => topics::echo(&args),
+        Command::Hz(args) => topics::hz(&args),
+        Command::Top(args) => top::run(&params, &args),
         Command::ReportTable(args) => report_table::run(&args),
         Command::Cleanup(args) => report_table::cleanup(&args),
         Command::Robustness(args) => robustness::run(&params, &args),
