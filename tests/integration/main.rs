@@ -11,6 +11,7 @@ mod launch;
 mod launcher;
 mod logs;
 mod margins;
+mod operator;
 mod pipeline;
 mod python;
 mod report;

@@ -24,10 +24,10 @@
 //!   stamp, against the pre-roll plus the duration, both read from a stage's command line and
 //!   environment (`--scenario`, `--duration`, `SOFTARM_EPOCH_NS`).
 //!
-//! top reads the services with subscribers of its own, drained at every refresh (it waits on
-//! its node or on the terminal's input for the refresh interval: no busy poll, and the
-//! pipeline's publishers never wake it). The interval is at most 0.5 s, so that the 1024-sample
-//! buffers of the 1 kHz services do not overflow between two refreshes.
+//! top reads the services with subscribers of its own, drained every 50 ms (it waits on its
+//! node or on the terminal's input in between: no busy poll, and the pipeline's publishers
+//! never wake it), so that their buffers (256 samples of `softarm/marker`) do not overflow
+//! even in a lockstep run at several times real time; lost samples are then the pipeline's.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
@@ -62,7 +62,7 @@ pub struct TopArgs {
     /// of the live view.
     #[arg(long)]
     once: bool,
-    /// Refresh interval, s, 0.05 to 0.5.
+    /// Refresh interval of the view (and the time `--once` collects samples), s, 0.1 to 5.
     #[arg(long, value_name = "S", default_value_t = 0.5)]
     interval: f64,
     /// Width of the `--once` frame, columns.
@@ -229,6 +229,10 @@ fn cpu_ticks(pid: i32) -> Option<u64> {
     Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
 }
 
+/// How often the subscribers are drained between two frames: at most 200 samples of a 1 kHz
+/// service at 4 times real time (a lockstep run), within the smallest buffer (256).
+const DRAIN: Duration = Duration::from_millis(50);
+
 /// Linux's USER_HZ (the unit of `/proc/<pid>/stat` times): 100 on every Linux ABI.
 const USER_HZ: f64 = 100.0;
 
@@ -315,9 +319,10 @@ impl Monitor {
     }
 
     /// Takes every sample that came since the last refresh and makes the frame's snapshot.
-    fn refresh(&mut self) -> anyhow::Result<Snapshot> {
-        let dt_s = self.last_refresh.elapsed().as_secs_f64();
-        self.last_refresh = Instant::now();
+    /// Takes every sample that came since the last drain (every [`DRAIN`], so that no
+    /// subscriber's buffer overflows, also in a lockstep run several times faster than real
+    /// time).
+    fn drain(&mut self) -> anyhow::Result<()> {
         if let Some(t) = &mut self.setpoint {
             let mut got = Vec::new();
             t.drain(|s| got.push((s.t_setpoint_ns, s.x_d_m)))?;
@@ -328,18 +333,13 @@ impl Monitor {
             }
         }
         let mut tips: Vec<(u64, [f64; 3])> = Vec::new();
-        let tip_source;
         if let Some(t) = &mut self.rig {
             t.drain(|r| tips.push((r.t_ns, r.tip_position_m)))?;
-            tip_source = "rig (truth)";
             if let Some(t) = &mut self.state {
                 t.drain(|_| {})?;
             }
-        } else {
-            tip_source = "estimate";
-            if let Some(t) = &mut self.state {
-                t.drain(|s| tips.push((s.t_state_ns, s.tip_position_m)))?;
-            }
+        } else if let Some(t) = &mut self.state {
+            t.drain(|s| tips.push((s.t_state_ns, s.tip_position_m)))?;
         }
         for (t, tip) in tips {
             self.score(t, tip);
@@ -360,6 +360,19 @@ impl Monitor {
             t.drain(|_| {})?;
         }
 
+        Ok(())
+    }
+
+    /// Drains, and makes the frame's snapshot (rates over the time since the last snapshot).
+    fn refresh(&mut self) -> anyhow::Result<Snapshot> {
+        self.drain()?;
+        let tip_source = if self.rig.is_some() {
+            "rig (truth)"
+        } else {
+            "estimate"
+        };
+        let dt_s = self.last_refresh.elapsed().as_secs_f64();
+        self.last_refresh = Instant::now();
         let mut services = Vec::new();
         macro_rules! each_tap {
             ($($field:ident: $topic:expr),*) => {
@@ -705,8 +718,8 @@ pub fn buffer_text(buf: &ratatui::buffer::Buffer, area: Rect) -> String {
 
 /// `softarm top`.
 pub fn run(params: &Params, args: &TopArgs) -> anyhow::Result<()> {
-    if !(args.interval.is_finite() && (0.05..=0.5).contains(&args.interval)) {
-        bail!("--interval must be 0.05 to 0.5 s, not {}", args.interval);
+    if !(args.interval.is_finite() && (0.1..=5.0).contains(&args.interval)) {
+        bail!("--interval must be 0.1 to 5 s, not {}", args.interval);
     }
     if args.prefix.prefix.is_none() && std::env::var_os(softarm::services::PREFIX_ENV).is_none() {
         let running = running_prefixes();
@@ -727,8 +740,13 @@ pub fn run(params: &Params, args: &TopArgs) -> anyhow::Result<()> {
     if args.once {
         // Two refreshes: the first starts the CPU counters and the rates' window.
         m.refresh()?;
-        if m.bus.node().wait(interval).is_err() {
-            return Ok(());
+        let until = Instant::now() + interval;
+        while Instant::now() < until {
+            let left = until.saturating_duration_since(Instant::now());
+            if m.bus.node().wait(left.min(DRAIN)).is_err() {
+                return Ok(());
+            }
+            m.drain()?;
         }
         let s = m.refresh()?;
         print!("{}", plain(&s, args.width)?);
@@ -755,8 +773,10 @@ fn live(
             if left.is_zero() {
                 break;
             }
-            // Waits on the terminal's input for the rest of the interval.
-            if event::poll(left)?
+            // Waits on the terminal's input, draining the subscribers every DRAIN.
+            let ready = event::poll(left.min(DRAIN))?;
+            m.drain()?;
+            if ready
                 && let Event::Key(k) = event::read()?
                 && (matches!(k.code, KeyCode::Char('q') | KeyCode::Esc)
                     || (k.code == KeyCode::Char('c')

@@ -121,7 +121,8 @@ pub fn live_nodes(cfg: &RunConfig) -> anyhow::Result<BTreeMap<u128, LiveNode>> {
 }
 
 /// The prefixes of the runs with a live node on this machine, sorted (found by the files under
-/// iceoryx2's node directory, `/tmp/iceoryx2/nodes/<id>/<prefix>...`, each checked alive).
+/// iceoryx2's node directory, `/tmp/iceoryx2/nodes/<id>/<prefix>node.details`, each checked
+/// alive).
 pub fn running_prefixes() -> Vec<String> {
     let root = Path::new("/tmp/iceoryx2/nodes");
     let mut candidates: Vec<String> = Vec::new();
@@ -132,13 +133,11 @@ pub fn running_prefixes() -> Vec<String> {
             .flatten()
         {
             let name = f.file_name().to_string_lossy().into_owned();
-            // `<prefix><node id>.details`: the prefix ends where the node's id (the
-            // directory's name) begins.
-            let id = dir.file_name().to_string_lossy().into_owned();
-            if let Some(at) = name.find(&id)
-                && at > 0
+            // A node's description is `<prefix>node.details`.
+            if let Some(prefix) = name.strip_suffix("node.details")
+                && !prefix.is_empty()
             {
-                candidates.push(name[..at].to_string());
+                candidates.push(prefix.to_string());
             }
         }
     }
