@@ -610,7 +610,7 @@ pub fn lines(s: &Snapshot) -> Vec<Line<'static>> {
         Some(l) => {
             out.push(Line::from(Span::styled(
                 format!(
-                    "{:<44} {:>9} {:>9}   (pressure-io summary {}, {} commands)",
+                    "{:<44} {:>9} {:>9}  (summary {}, {} commands)",
                     "latency", "p50 us", "p99 us", l.seq, l.count
                 ),
                 bold,
