@@ -110,6 +110,24 @@ struct Cli {
     /// CPU lists (e.g. `3:0-2`, kernel list syntax), in real time and lockstep.
     #[arg(long, default_value = "auto", value_name = "auto|off|CRITICAL:REST")]
     cpus: CpuPlan,
+    /// Real-time scheduling of a real-time run: camera, estimator, smc, pressure-io (and
+    /// rig-sim) on SCHED_FIFO (priorities pressure-io 49, smc 47, estimator 45, camera 43,
+    /// rig-sim 41; the recorder, the feedforward and the launcher stay normal) with their
+    /// memory locked (mlockall), on the CPUs of --cpus. Where the system refuses it (no
+    /// CAP_SYS_NICE, `ulimit -r` 0) the stage warns with the error and what to do and runs on
+    /// without it; the launcher prints each stage's policy. `--realtime` alone is `on`.
+    /// Default: on with --profile rig, off with --profile sim. Not with --lockstep.
+    #[arg(long, value_enum, value_name = "on|off", num_args = 0..=1, default_missing_value = "on")]
+    realtime: Option<OnOff>,
+}
+
+/// A switch flag's value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum OnOff {
+    /// On.
+    On,
+    /// Off.
+    Off,
 }
 
 /// A supervised stage.
@@ -126,15 +144,16 @@ struct Stage {
 /// Time a stage gets to exit after SIGTERM before SIGKILL.
 const STOP_GRACE: Duration = Duration::from_secs(5);
 
-/// Starts `program`, places it on `cpus` (if given: before it opens anything, all its
-/// threads, so the ones it starts later inherit the placement) and waits for its READY line;
+/// Starts `program` (with its `--realtime` SCHED_FIFO priority, if any), places it on `cpus`
+/// (if given: before it opens anything, all its threads, so the ones it starts later inherit
+/// the placement) and waits for its READY line;
 /// forwards its later stdout to ours.
 fn spawn(
     program: &Path,
     args: &[String],
     env: &[(String, String)],
     name: &str,
-    cpus: Option<&CpuList>,
+    (cpus, realtime): (Option<&CpuList>, Option<u8>),
     timeout: Duration,
     heartbeat: &mut Heartbeat,
 ) -> anyhow::Result<Child> {
@@ -148,6 +167,10 @@ fn spawn(
         .process_group(0);
     for (k, v) in env {
         cmd.env(k, v);
+    }
+    // `--realtime`: the stage locks its memory and takes SCHED_FIFO first thing.
+    if let Some(p) = realtime {
+        cmd.env(affinity::REALTIME_ENV, p.to_string());
     }
     let mut child = signals::unblocked_for_child(|| cmd.spawn())
         .with_context(|| format!("starting {name} ({})", program.display()))?;
@@ -170,7 +193,12 @@ fn spawn(
     loop {
         heartbeat.beat();
         match rx.recv_timeout(Duration::from_millis(LauncherHeartbeat::PERIOD_MS / 2)) {
-            Ok(()) => return Ok(child),
+            Ok(()) => {
+                if realtime.is_some() {
+                    report_realtime(name, &child);
+                }
+                return Ok(child);
+            }
             Err(mpsc::RecvTimeoutError::Disconnected) => {
                 let status = child.wait()?;
                 bail!("{name} exited before it was ready ({status})");
@@ -185,6 +213,19 @@ fn spawn(
             }
             bail!("{name} printed no READY line within {timeout:?}");
         }
+    }
+}
+
+/// Prints the scheduling the kernel reports for a `--realtime` stage once it is ready (it set
+/// it before its READY line, or warned why not).
+fn report_realtime(name: &str, child: &Child) {
+    match affinity::scheduling_of(child.id()) {
+        Some(s) if s.policy == 1 => println!("softarm-launch: real time: {name} {s}"),
+        Some(s) => println!(
+            "softarm-launch: real time refused for {name} ({s}): see its warning; it runs on \
+             without it"
+        ),
+        None => {}
     }
 }
 
@@ -245,6 +286,22 @@ fn main() -> ExitCode {
 fn run() -> anyhow::Result<bool> {
     let mut cli = Cli::parse();
     cli.cpus = cli.cpus.resolve(!cli.lockstep);
+    let realtime = match (cli.realtime, cli.profile) {
+        (Some(OnOff::On), _) if cli.lockstep => bail!(
+            "--realtime is for real-time runs: a lockstep run computes flat out, and on \
+             SCHED_FIFO it would take the CPUs from everything else"
+        ),
+        (Some(v), _) => v == OnOff::On,
+        (None, Profile::Rig) => !cli.lockstep,
+        (None, Profile::Sim) => false,
+    };
+    let rt_priority = |name: &str| {
+        if realtime {
+            affinity::realtime_priority(name)
+        } else {
+            None
+        }
+    };
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
         None => pipeline::bin_dir()?,
@@ -311,7 +368,7 @@ fn run() -> anyhow::Result<bool> {
         cli.lockstep,
     )?;
     if cli.rig.dry_run {
-        print!("{}", profile::dry_run(&order, &env, &cli.cpus));
+        print!("{}", profile::dry_run(&order, &env, &cli.cpus, realtime));
         return Ok(true);
     }
     if let Some(dir) = &span_dir {
@@ -322,6 +379,8 @@ fn run() -> anyhow::Result<bool> {
         "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}, CPUs {}",
         if cli.lockstep {
             "lockstep"
+        } else if realtime {
+            "real-time (--realtime: SCHED_FIFO, memory locked)"
         } else {
             "real-time"
         },
@@ -355,7 +414,7 @@ fn run() -> anyhow::Result<bool> {
             &args,
             &env,
             name,
-            cli.cpus.for_stage(name),
+            (cli.cpus.for_stage(name), rt_priority(name)),
             timeout,
             &mut heartbeat,
         ) {
@@ -408,7 +467,7 @@ fn run() -> anyhow::Result<bool> {
                     &s.args,
                     &env,
                     s.name,
-                    cli.cpus.for_stage(s.name),
+                    (cli.cpus.for_stage(s.name), rt_priority(s.name)),
                     timeout,
                     &mut heartbeat,
                 ) {

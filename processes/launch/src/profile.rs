@@ -175,7 +175,12 @@ fn quote(s: &str) -> String {
 
 /// The `--dry-run` listing: the environment, then one line per stage in start order, each a
 /// command line that can be pasted into a shell (a missing executable is marked).
-pub fn dry_run(stages: &[StagePlan], env: &[(String, String)], cpus: &CpuPlan) -> String {
+pub fn dry_run(
+    stages: &[StagePlan],
+    env: &[(String, String)],
+    cpus: &CpuPlan,
+    realtime: bool,
+) -> String {
     let mut out = String::from("softarm-launch: dry run; would start, in this order:\n");
     let env_line: Vec<String> = env
         .iter()
@@ -187,8 +192,14 @@ pub fn dry_run(stages: &[StagePlan], env: &[(String, String)], cpus: &CpuPlan) -
         let place = cpus
             .for_stage(s.name)
             .map_or(String::new(), |l| format!("taskset -c {l} "));
+        let rt = realtime
+            .then(|| softarm::pipeline::affinity::realtime_priority(s.name))
+            .flatten()
+            .map_or(String::new(), |p| {
+                format!("{}={p} ", softarm::pipeline::affinity::REALTIME_ENV)
+            });
         out.push_str(&format!(
-            "  {}. {}: {place}{} {}{}{}\n",
+            "  {}. {}: {rt}{place}{} {}{}{}\n",
             i + 1,
             s.name,
             quote(&s.program.display().to_string()),
@@ -327,11 +338,11 @@ mod tests {
     fn dry_run_lists_every_stage_as_a_command_line() {
         let s = plan(Profile::Sim, None, no_rig(), false).expect("plan");
         let env = [("SOFTARM_IOX2_PREFIX".into(), "p_".into())];
-        let text = dry_run(&s, &env, &CpuPlan::Off);
+        let text = dry_run(&s, &env, &CpuPlan::Off, false);
         assert!(text.contains("SOFTARM_IOX2_PREFIX=p_"));
         assert!(text.contains("7. camera: /bin-dir/camera-sim --prefix p_  (restarted on a crash)  [executable not found]"), "{text}");
         // A placement shows as the taskset(1) line that does the same.
-        let placed = dry_run(&s, &env, &"3:0-2".parse().expect("plan"));
+        let placed = dry_run(&s, &env, &"3:0-2".parse().expect("plan"), false);
         assert!(
             placed.contains("7. camera: taskset -c 3 /bin-dir/camera-sim"),
             "{placed}"

@@ -27,6 +27,8 @@ use tracing_subscriber::Layer as _;
 
 #[path = "bench_closed_loop.rs"]
 pub mod closed_loop;
+#[path = "bench_load.rs"]
+pub mod load;
 
 /// A part of `softarm bench` that runs on its own (`--only`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -34,6 +36,10 @@ pub enum BenchPart {
     /// The closed-loop simulation's speed on both plants (`closed_loop_realtime_factor`): a
     /// camera run of `track` per plant, three times each; a few seconds.
     ClosedLoop,
+    /// The real-time pipeline under a CPU hog on every CPU (issue 15): three launcher runs of
+    /// `reach` of `--seconds` each (unloaded; loaded; loaded with `--realtime`), their missed
+    /// deadlines, safe-state outages, control-period jitter and tracking error.
+    Load,
 }
 
 /// Arguments of `softarm bench`.
@@ -55,6 +61,9 @@ pub struct BenchArgs {
     /// Run only this part and report only its figures (`--json`: the `machine` and that key).
     #[arg(long, value_enum, value_name = "PART")]
     only: Option<BenchPart>,
+    /// With `--only load`: each run's seconds after the 3 s pre-roll, > 0.
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
+    seconds: f64,
 }
 
 /// Median and tail of one measured operation, microseconds per call.
@@ -411,6 +420,21 @@ fn machine() -> String {
 
 /// Runs `softarm bench`.
 pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
+    if args.only == Some(BenchPart::Load) {
+        let report = load::measure(machine(), args.seconds)?;
+        let json = serde_json::to_string_pretty(&report)?;
+        match &args.json {
+            Some(path) if softarm::record::is_stdout(path) => println!("{json}"),
+            other => {
+                println!("machine: {}\n\n{}", report.machine, load::table(&report));
+                if let Some(path) = other {
+                    std::fs::write(path, json)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                }
+            }
+        }
+        return Ok(());
+    }
     if args.only == Some(BenchPart::ClosedLoop) {
         let report = ClosedLoopReport {
             machine: machine(),

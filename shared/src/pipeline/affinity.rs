@@ -1,4 +1,5 @@
-//! CPU placement of a pipeline process (`--cpus LIST`).
+//! CPU placement of a pipeline process (`--cpus LIST`), and its real-time scheduling
+//! (`softarm-launch --realtime`: [`realtime_priority`], [`apply_realtime`]).
 //!
 //! On a small host the wake-up of the next stage is most of the critical path's latency, and
 //! where it lands matters more than anything the stages compute: waking a process on the other
@@ -314,6 +315,231 @@ impl fmt::Display for CpuPlan {
     }
 }
 
+/// Environment variable in which the launcher (`softarm-launch --realtime`) hands a stage its
+/// SCHED_FIFO priority ([`realtime_priority`]); the stage applies it first thing
+/// ([`apply_realtime`], from [`super::supervision::watch_launcher`]).
+pub const REALTIME_ENV: &str = "SOFTARM_REALTIME_PRIORITY";
+
+/// The SCHED_FIFO priority (1-99) of stage `name` in a `--realtime` run, `None` for a stage
+/// that stays at the normal priority (the recorder, the feedforward; the launcher itself).
+/// The last stage of the chain highest, so that a command once computed is written before a
+/// new frame is processed: pressure-io 49, smc 47, estimator 45, the camera 43, rig-sim 41
+/// (the simulated plant, below the chain it feeds). All below 50, the priority of the kernel's
+/// threaded interrupts. Every stage waits on events or a timer (no busy poll): a SCHED_FIFO
+/// stage that spun would take its core from everything else.
+pub fn realtime_priority(name: &str) -> Option<u8> {
+    match Stage::from_name(name)? {
+        Stage::PressureIo => Some(49),
+        Stage::Smc => Some(47),
+        Stage::Estimator => Some(45),
+        Stage::Camera(_) => Some(43),
+        Stage::RigSim => Some(41),
+        Stage::Recorder | Stage::Feedforward => None,
+    }
+}
+
+/// The priority of [`REALTIME_ENV`], if set (1-99).
+pub fn realtime_priority_from_env() -> Option<u8> {
+    std::env::var(REALTIME_ENV)
+        .ok()?
+        .trim()
+        .parse::<u8>()
+        .ok()
+        .filter(|p| (1..=99).contains(p))
+}
+
+/// What to do where the system refuses a real-time priority.
+const RTPRIO_ADVICE: &str = "allow real-time priorities for the user that starts the launcher \
+     (`ulimit -r 99` in its shell, `<user> - rtprio 99` in /etc/security/limits.conf, or \
+     CAP_SYS_NICE: `sudo setcap cap_sys_nice+ep` on the stage binaries; in a container, \
+     `--cap-add SYS_NICE` and real-time CPU time for its cgroup), or run without --realtime";
+
+/// Makes the calling process a real-time one: its memory locked (`mlockall`, current and
+/// future pages: no page fault in the control loop) and its thread on SCHED_FIFO at
+/// `priority` (threads it starts later inherit the policy). Call it before the process starts
+/// any thread. What the system refuses is skipped, and returned as a warning naming the
+/// error and what to do; the process runs on without it.
+pub fn apply_realtime(priority: u8) -> Vec<String> {
+    use iceoryx2_bb_posix::memory_lock::{LockMode, MemoryLock, MemoryLockAllError};
+    use iceoryx2_bb_posix::process::{Process, ProcessGetSchedulerError, ProcessSetSchedulerError};
+    use iceoryx2_bb_posix::scheduler::Scheduler;
+    let mut warnings = Vec::new();
+    // With a limit on locked memory, MCL_FUTURE would make every later mapping past it fail
+    // (an iceoryx2 port, a thread's stack): lock only when nothing limits it.
+    match memlock_limit() {
+        MemlockLimit::Unlimited => {
+            let locked = MemoryLock::lock_all(LockMode::LockAllPagesCurrentlyMapped)
+                .and_then(|()| MemoryLock::lock_all(LockMode::LockAllPagesThatBecomeMapped));
+            if let Err(e) = locked {
+                let errno = match e {
+                    MemoryLockAllError::UnableToLock => "EAGAIN (not all pages could be locked)",
+                    MemoryLockAllError::WouldExceedMainMemory => "ENOMEM (not enough memory)",
+                    MemoryLockAllError::InsufficientPermissions => "EPERM (not permitted)",
+                    MemoryLockAllError::UnknownError(_) => "an unknown error",
+                };
+                warnings.push(format!(
+                    "--realtime: mlockall refused: {errno}; running on with pageable memory \
+                     (`ulimit -l unlimited`, `<user> - memlock unlimited` in \
+                     /etc/security/limits.conf, or CAP_IPC_LOCK)"
+                ));
+            }
+        }
+        MemlockLimit::Bytes(n) => warnings.push(format!(
+            "--realtime: memory not locked: locked memory is limited to {} kB here \
+             (`ulimit -l unlimited`, `<user> - memlock unlimited` in /etc/security/limits.conf, \
+             or CAP_IPC_LOCK); running on with pageable memory",
+            n / 1024
+        )),
+    }
+    let mut me = Process::from_self();
+    match me.set_scheduler(Scheduler::Fifo) {
+        Ok(_) => {
+            // iceoryx2 scales priorities to 0..=255 over the policy's range (1..=99 for
+            // SCHED_FIFO): the first value of the scale that lands on `priority`.
+            let scaled = (0..=u8::MAX)
+                .find(|&s| fifo_priority_of_scaled(s) == i32::from(priority))
+                .unwrap_or(u8::MAX);
+            if let Err(e) = me.set_priority(scaled) {
+                let errno = match e {
+                    ProcessGetSchedulerError::InsufficientPermissions => "EPERM (not permitted)",
+                    _ => "an error",
+                };
+                warnings.push(format!(
+                    "--realtime: SCHED_FIFO priority {priority} refused: {errno}; running at \
+                     SCHED_FIFO's lowest priority ({RTPRIO_ADVICE})"
+                ));
+            }
+        }
+        Err(e) => {
+            let errno = match e {
+                ProcessSetSchedulerError::InsufficientPermissions => {
+                    "EPERM (operation not permitted)"
+                }
+                ProcessSetSchedulerError::UnknownProcessId => "ESRCH",
+                _ => "an unknown error",
+            };
+            warnings.push(format!(
+                "--realtime: SCHED_FIFO priority {priority} refused: {errno}; running on at \
+                 the normal priority ({RTPRIO_ADVICE})"
+            ));
+        }
+    }
+    warnings
+}
+
+/// iceoryx2-bb-posix's mapping of its 0..=255 scale onto SCHED_FIFO's 1..=99
+/// (`Scheduler::policy_specific_priority`, crate-private: repeated here).
+fn fifo_priority_of_scaled(scaled: u8) -> i32 {
+    let relative = f32::from(scaled) / f32::from(u8::MAX);
+    (98.0 * relative) as i32 + 1
+}
+
+/// The locked-memory limit of this process.
+enum MemlockLimit {
+    Unlimited,
+    Bytes(u64),
+}
+
+/// RLIMIT_MEMLOCK (`Max locked memory` of /proc/self/limits), unlimited with CAP_IPC_LOCK
+/// (which ignores it).
+fn memlock_limit() -> MemlockLimit {
+    let cap_ipc_lock = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            let hex = s
+                .lines()
+                .find_map(|l| l.strip_prefix("CapEff:"))?
+                .trim()
+                .to_string();
+            u64::from_str_radix(&hex, 16).ok()
+        })
+        .is_some_and(|caps| caps & (1 << 14) != 0);
+    if cap_ipc_lock {
+        return MemlockLimit::Unlimited;
+    }
+    let soft = std::fs::read_to_string("/proc/self/limits")
+        .ok()
+        .and_then(|s| {
+            let line = s.lines().find(|l| l.starts_with("Max locked memory"))?;
+            line.trim_start_matches("Max locked memory")
+                .split_whitespace()
+                .next()
+                .map(str::to_string)
+        });
+    match soft.as_deref() {
+        Some("unlimited") => MemlockLimit::Unlimited,
+        Some(n) => MemlockLimit::Bytes(n.parse().unwrap_or(0)),
+        None => MemlockLimit::Bytes(0),
+    }
+}
+
+/// A process's scheduling as the kernel reports it (`/proc/PID/stat`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Scheduling {
+    /// The policy number (0 SCHED_OTHER, 1 SCHED_FIFO, 2 SCHED_RR, 3 SCHED_BATCH, 5
+    /// SCHED_IDLE, 6 SCHED_DEADLINE).
+    pub policy: u32,
+    /// The real-time priority (0 outside the real-time policies).
+    pub rt_priority: u32,
+    /// Locked memory, kB (`VmLck` of /proc/PID/status).
+    pub locked_kb: u64,
+}
+
+impl Scheduling {
+    /// The policy's name (`SCHED_FIFO`, ...).
+    pub fn policy_name(&self) -> &'static str {
+        match self.policy {
+            0 => "SCHED_OTHER",
+            1 => "SCHED_FIFO",
+            2 => "SCHED_RR",
+            3 => "SCHED_BATCH",
+            5 => "SCHED_IDLE",
+            6 => "SCHED_DEADLINE",
+            _ => "an unknown policy",
+        }
+    }
+}
+
+impl fmt::Display for Scheduling {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.policy {
+            1 | 2 => write!(f, "{} {}", self.policy_name(), self.rt_priority)?,
+            _ => f.write_str(self.policy_name())?,
+        }
+        if self.locked_kb > 0 {
+            write!(f, ", {} kB locked", self.locked_kb)
+        } else {
+            f.write_str(", memory not locked")
+        }
+    }
+}
+
+/// The scheduling of process `pid` (its main thread), `None` if it is gone.
+pub fn scheduling_of(pid: u32) -> Option<Scheduling> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // `pid (comm) S ...`: field 3 (the state) follows the last `)`; rt_priority is field 40,
+    // policy field 41 (proc(5)).
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let rt_priority = fields.get(40 - 3)?.parse().ok()?;
+    let policy = fields.get(41 - 3)?.parse().ok()?;
+    let locked_kb = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmLck:"))?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .unwrap_or(0);
+    Some(Scheduling {
+        policy,
+        rt_priority,
+        locked_kb,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -451,5 +677,38 @@ mod tests {
             prop_assert_eq!(back.cpus(), l.cpus());
             prop_assert!(cpus.iter().copied().eq(l.cpus().iter().copied()));
         }
+    }
+
+    /// The priorities of issue 15: the chain's last stage highest, the recorder, the
+    /// feedforward normal; the iceoryx2 scale reaches every SCHED_FIFO priority.
+    #[test]
+    fn realtime_priorities_fall_along_the_chain() {
+        let p = |n| realtime_priority(n);
+        assert!(p("pressure-io") > p("smc"));
+        assert!(p("smc") > p("estimator"));
+        assert!(p("estimator") > p("camera"));
+        assert!(p("camera") > p("rig-sim"));
+        assert_eq!(p("camera-udp"), p("camera"));
+        assert_eq!(p("recorder"), None);
+        assert_eq!(p("feedforward"), None);
+        for prio in 1..=99 {
+            assert!(
+                (0..=u8::MAX).any(|s| fifo_priority_of_scaled(s) == prio),
+                "{prio}"
+            );
+        }
+        assert_eq!(fifo_priority_of_scaled(0), 1);
+        assert_eq!(fifo_priority_of_scaled(u8::MAX), 99);
+    }
+
+    /// This test process runs at the normal policy, read back from /proc.
+    #[test]
+    fn scheduling_is_read_from_proc() {
+        let s = scheduling_of(std::process::id()).expect("this process");
+        if s.policy == 0 {
+            assert_eq!(s.rt_priority, 0);
+            assert!(s.to_string().starts_with("SCHED_OTHER"));
+        }
+        assert_eq!(scheduling_of(u32::MAX), None);
     }
 }

@@ -51,13 +51,20 @@ pub enum Watch {
     LauncherGone,
 }
 
-/// Under a launcher ([`LAUNCHER_PID_ENV`] set): requests SIGTERM at the launcher's death and
-/// checks that it is still alive; if it is not, requests the stop at once (see the module
+/// Under a launcher ([`LAUNCHER_PID_ENV`] set): applies the real-time scheduling the launcher
+/// asked for (`--realtime`: [`super::affinity::REALTIME_ENV`]), requests SIGTERM at the
+/// launcher's death and checks that it is still alive; if it is not, requests the stop at once (see the module
 /// docs). Call it first thing in `main`, after the signal handler is installed.
 pub fn watch_launcher() -> Watch {
     let Some(pid) = launcher_pid() else {
         return Watch::NoLauncher;
     };
+    // `--realtime`: memory locked and SCHED_FIFO before any thread starts (they inherit it).
+    if let Some(priority) = super::affinity::realtime_priority_from_env() {
+        for w in super::affinity::apply_realtime(priority) {
+            eprintln!("warning: {w}");
+        }
+    }
     if let Err(e) = nix::sys::prctl::set_pdeathsig(Signal::SIGTERM) {
         // Cannot happen on Linux with a valid signal; the heartbeat still covers pressure-io.
         eprintln!("warning: cannot set the parent-death signal: {e}");
@@ -78,9 +85,16 @@ pub fn orphaned() -> bool {
     launcher_pid().is_some_and(|pid| getppid() != Pid::from_raw(pid))
 }
 
-/// With the launcher gone: removes the run's files (`cleanup_prefix`) if no live node of the
-/// run is left; returns how many files were removed (0 when another stage still runs, which
-/// then does it). Call it after this process's own node is dropped.
+/// How long an orphaned stage waits, after its own node is gone, for the other stages' nodes
+/// to go, so that it can remove the run's files.
+pub const ORPHAN_CLEANUP_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// With the launcher gone: waits up to [`ORPHAN_CLEANUP_WAIT`] until no live node of the run
+/// is left, then removes the run's files (`cleanup_prefix`); returns how many files were
+/// removed (0 when a stage still runs after the wait, or another stage removed them first).
+/// Every stage waits: the parent-death signal stops them all at once, and two stages that
+/// each checked once, while the other's node was still there, left every file behind. Call
+/// it after this process's own node is dropped.
 pub fn cleanup_if_last() -> usize {
     if !orphaned() {
         return 0;
@@ -88,8 +102,14 @@ pub fn cleanup_if_last() -> usize {
     let Ok(run) = RunConfig::from_env() else {
         return 0;
     };
+    let end = std::time::Instant::now() + ORPHAN_CLEANUP_WAIT;
+    while !matches!(live_nodes(&run), Ok(0)) && std::time::Instant::now() < end {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
     match live_nodes(&run) {
         Ok(0) => match cleanup_prefix(run.prefix()) {
+            // Another stage removed them first.
+            Ok(0) => 0,
             Ok(n) => {
                 eprintln!(
                     "the launcher is gone: removed the run's {n} shared-memory files (prefix {})",
