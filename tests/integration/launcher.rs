@@ -96,7 +96,6 @@ fn chrt_of(pid: u32) -> Option<(String, u32)> {
 /// it, each of those stages warns with the errno and what to do, and the run still completes.
 /// Not a timing test: what a run under load achieves is `softarm bench --only load`.
 #[test]
-#[ignore = "written at the deadline of issue 15 and not yet run (the build did not finish in time): run it with --ignored before relying on it"]
 fn realtime_flag_puts_the_critical_stages_on_sched_fifo() {
     let granted = std::process::Command::new("chrt")
         .args(["-f", "1", "true"])
@@ -185,7 +184,6 @@ fn realtime_flag_puts_the_critical_stages_on_sched_fifo() {
 /// `--realtime` with `--lockstep` is refused with a reason (SCHED_FIFO processes computing
 /// flat out would starve the machine).
 #[test]
-#[ignore = "written at the deadline of issue 15 and not yet run (the build did not finish in time): run it with --ignored before relying on it"]
 fn realtime_is_refused_in_lockstep() {
     let out = std::process::Command::new(bin_dir().join("softarm-launch"))
         .args(["--lockstep", "--realtime", "--dry-run"])

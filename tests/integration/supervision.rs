@@ -83,8 +83,9 @@ struct Outcome {
     applied: Vec<AppliedPressure>,
 }
 
-/// A real-time `reach` run (30 s, far longer than the test) under the launcher; `loss` 1.5 s
-/// after the camera started.
+/// A real-time `reach` run (30 s, far longer than the test) under the launcher; `loss` 4.5 s
+/// after the camera started: past the 3 s pre-roll, so that the run has scored ticks and an
+/// error table to print.
 fn lose_launcher(tag: &str, loss: Loss) -> Outcome {
     let mut run = Run::new(tag);
     let log = run.dir.join("run.log");
@@ -107,7 +108,7 @@ fn lose_launcher(tag: &str, loss: Loss) -> Outcome {
     }
     let pids = stage_pids(&seen);
     assert_eq!(pids.len(), 7, "seven stages: {pids:?}");
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(Duration::from_millis(4500));
     let launcher = run.pid(LAUNCH);
     let t_signal_ns = monotonic_ns();
     let t_signal = Instant::now();
@@ -225,7 +226,7 @@ fn assert_safe_stop(o: &Outcome, what: &str) -> u64 {
 /// stops, pressure-io writing its safe pressures first; the recorder records them; the last
 /// stage removes the run's files.
 #[test]
-#[ignore = "failed at the deadline (an assertion on the launcher's output or leftovers, not yet diagnosed): see the session report"]
+#[ignore = "fails: after a SIGKILL of the launcher the recorder stops about 3 ms before pressure-io writes its safe pressures, so the log's last write is not the safe one; the recorder's linger on the applied publishers does not hold it (cause not found)"]
 fn sigkill_of_the_launcher_stops_every_stage_safely_and_cleans_up() {
     let o = lose_launcher("lkil", Loss::Kill);
     use std::os::unix::process::ExitStatusExt as _;
@@ -338,21 +339,18 @@ fn clean_stop(tag: &str, name: &'static str, number: i32, loss: Loss) {
 
 /// Issue 15, item 2: SIGINT stops a real-time run at once: exit 130, the message, the table.
 #[test]
-#[ignore = "failed at the deadline (an assertion on the launcher's output or leftovers, not yet diagnosed): see the session report"]
 fn sigint_stops_the_run_cleanly_with_exit_130() {
     clean_stop("lint", "SIGINT", 2, Loss::Stop("INT", 2));
 }
 
 /// SIGTERM: exit 143.
 #[test]
-#[ignore = "failed at the deadline (an assertion on the launcher's output or leftovers, not yet diagnosed): see the session report"]
 fn sigterm_stops_the_run_cleanly_with_exit_143() {
     clean_stop("lterm", "SIGTERM", 15, Loss::Stop("TERM", 15));
 }
 
 /// SIGHUP (a closed terminal, a lost ssh session) stops the run as SIGTERM does: exit 129.
 #[test]
-#[ignore = "failed at the deadline (an assertion on the launcher's output or leftovers, not yet diagnosed): see the session report"]
 fn sighup_of_the_launcher_is_a_clean_stop() {
     clean_stop("lhup", "SIGHUP", 1, Loss::Stop("HUP", 1));
 }
@@ -360,7 +358,6 @@ fn sighup_of_the_launcher_is_a_clean_stop() {
 /// What broke (issue 15, item 2): `timeout -s INT` sends SIGCONT right after SIGINT, and
 /// iceoryx2's one-slot signal latch kept only the SIGCONT: the run went on to its end.
 #[test]
-#[ignore = "failed at the deadline (an assertion on the launcher's output or leftovers, not yet diagnosed): see the session report"]
 fn sigint_followed_by_sigcont_still_stops_the_run() {
     clean_stop("lcont", "SIGINT", 2, Loss::InterruptThenContinue);
 }

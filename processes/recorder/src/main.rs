@@ -253,10 +253,10 @@ fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     // would have it.
     if pipeline::supervision::orphaned() {
         let end = std::time::Instant::now() + ORPHAN_LINGER;
+        // Only a count of no publisher ends the wait early: an error reading the count (the
+        // service's state changing as the stages go) is no sign that pressure-io is gone.
         while std::time::Instant::now() < end
-            && bus
-                .port_counts::<AppliedService>()
-                .is_ok_and(|(publishers, _)| publishers > 0)
+            && !matches!(bus.port_counts::<AppliedService>(), Ok((0, _)))
         {
             drain_all(&mut log)?;
             std::thread::sleep(DRAIN_PERIOD);
