@@ -226,7 +226,6 @@ fn assert_safe_stop(o: &Outcome, what: &str) -> u64 {
 /// stops, pressure-io writing its safe pressures first; the recorder records them; the last
 /// stage removes the run's files.
 #[test]
-#[ignore = "fails: after a SIGKILL of the launcher the recorder stops about 3 ms before pressure-io writes its safe pressures, so the log's last write is not the safe one; the recorder's linger on the applied publishers does not hold it (cause not found)"]
 fn sigkill_of_the_launcher_stops_every_stage_safely_and_cleans_up() {
     let o = lose_launcher("lkil", Loss::Kill);
     use std::os::unix::process::ExitStatusExt as _;

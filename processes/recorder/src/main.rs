@@ -251,12 +251,18 @@ fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     // The launcher gone (its death sent every stage SIGTERM at once): keep recording until
     // pressure-io has written its safe pressures and gone, as the launcher's stop order
     // would have it.
-    if pipeline::supervision::orphaned() {
+    //
+    // Not `supervision::orphaned()`: the parent-death signal comes when the launcher's thread
+    // that started this process exits, and while the rest of a SIGKILLed launcher is being torn
+    // down this process is still its child (`getppid` unchanged; measured: the check said "not
+    // orphaned" and the safe write was lost). In the launcher's ordered stop pressure-io is
+    // gone before the recorder's turn, so the wait ends at once there.
+    if !setup.clock.is_lockstep() && pipeline::supervision::launcher_pid().is_some() {
         let end = std::time::Instant::now() + ORPHAN_LINGER;
-        // Only a count of no publisher ends the wait early: an error reading the count (the
-        // service's state changing as the stages go) is no sign that pressure-io is gone.
         while std::time::Instant::now() < end
-            && !matches!(bus.port_counts::<AppliedService>(), Ok((0, _)))
+            && bus
+                .port_counts::<AppliedService>()
+                .is_ok_and(|(publishers, _)| publishers > 0)
         {
             drain_all(&mut log)?;
             std::thread::sleep(DRAIN_PERIOD);
