@@ -70,7 +70,10 @@ pub fn score(log: &LogContents) -> anyhow::Result<Scored> {
         (log.ticks().cloned().collect(), 0)
     };
     if ticks.is_empty() {
-        bail!("the log holds no complete tick");
+        bail!(
+            "the log holds no complete tick of its scenario, so there are no errors to score \
+             (a run stopped during its pre-roll, before the scenario's first tick, has none)"
+        );
     }
     let settled_window_s = log.header.settled_window_s;
     let metrics = sim::metrics(&ticks, settled_window_s);
