@@ -252,15 +252,14 @@ fn draw_tips(id: &Identification, path: &Path) -> DrawResult {
             .legend(|(x, y)| Cross::new((x, y), 5, RGBColor(214, 39, 40)));
         chart
             .draw_series(id.statics.holds.iter().map(|h| {
-                let c = if h.fitted {
-                    RGBColor(31, 119, 180)
-                } else {
-                    RGBColor(44, 160, 44)
-                };
-                Circle::new((h.hold.tip_m[axis], h.predicted_m[axis]), 4, c.filled())
+                Circle::new(
+                    (h.hold.tip_m[axis], h.predicted_m[axis]),
+                    4,
+                    hold_colour(h.fitted).filled(),
+                )
             }))?
             .label("identified (blue fitted, green held out)")
-            .legend(|(x, y)| Circle::new((x, y), 4, RGBColor(31, 119, 180).filled()));
+            .legend(|(x, y)| Circle::new((x, y), 4, FITTED.filled()));
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
@@ -309,15 +308,14 @@ fn draw_residuals(id: &Identification, path: &Path) -> DrawResult {
         .legend(|(x, y)| Cross::new((x, y), 5, RGBColor(214, 39, 40)));
     chart
         .draw_series(id.statics.holds.iter().enumerate().map(|(i, h)| {
-            let c = if h.fitted {
-                RGBColor(31, 119, 180)
-            } else {
-                RGBColor(44, 160, 44)
-            };
-            Circle::new((i as f64, (h.error_m() * 1e3).max(1e-4)), 4, c.filled())
+            Circle::new(
+                (i as f64, (h.error_m() * 1e3).max(1e-4)),
+                4,
+                hold_colour(h.fitted).filled(),
+            )
         }))?
         .label("identified (blue fitted, green held out)")
-        .legend(|(x, y)| Circle::new((x, y), 4, RGBColor(31, 119, 180).filled()));
+        .legend(|(x, y)| Circle::new((x, y), 4, FITTED.filled()));
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
@@ -326,4 +324,16 @@ fn draw_residuals(id: &Identification, path: &Path) -> DrawResult {
         .draw()?;
     root.present()?;
     Ok(())
+}
+
+/// The colour of a fitted hold in the plots.
+const FITTED: RGBColor = RGBColor(31, 119, 180);
+
+/// A hold's colour in the plots: blue fitted, green held out.
+fn hold_colour(fitted: bool) -> RGBColor {
+    if fitted {
+        FITTED
+    } else {
+        RGBColor(44, 160, 44)
+    }
 }
