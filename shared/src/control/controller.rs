@@ -18,6 +18,7 @@ use super::ControlConfig;
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
+use super::shaping::LoopShaping;
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
 use crate::config::Params;
 use crate::model::actuation::allocate;
@@ -169,7 +170,13 @@ impl Controller {
                 h.reversal_pa,
             )
         });
-        Ok(Self::new(params, gains, mode)
+        let shaping = control
+            .loop_shaping
+            .as_ref()
+            .map(|l| LoopShaping::new(l, params.actuator.lag_s, 1.0 / control.rate_hz));
+        let mut ctrl = Self::new(params, gains, mode);
+        ctrl.smc = ctrl.smc.with_shaping(shaping);
+        Ok(ctrl
             .with_contact_gains(contact_gains)
             .with_authority_schedule(schedule, blocked_gains)
             .with_hysteresis_compensation(hysteresis))

@@ -5,6 +5,7 @@ pub mod controller;
 pub mod feedforward;
 pub mod hysteresis;
 pub mod schedule;
+pub mod shaping;
 pub mod smc;
 
 use std::collections::BTreeMap;
@@ -15,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{ConfigError, Validator, parse_toml};
 use crate::estimate::TipFilterParams;
 use schedule::AuthorityScheduleParams;
+use shaping::LoopShapingParams;
 use smc::SmcGains;
 
 /// Everything `launch/control.toml` holds.
@@ -37,6 +39,10 @@ pub struct ControlConfig {
     /// applied with the `paper` preset.
     #[serde(default)]
     pub hysteresis_compensation: Option<HysteresisCompensationParams>,
+    /// Loop shaping of the feedback pressures (a lead on the valves' lag, a notch,
+    /// [`shaping`]); none: no shaping. Never applied with the `paper` preset.
+    #[serde(default)]
+    pub loop_shaping: Option<LoopShapingParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -99,6 +105,9 @@ impl ControlConfig {
                 0.0,
                 50e3,
             )?;
+        }
+        if let Some(l) = &c.loop_shaping {
+            l.validate(path)?;
         }
         c.tip_filter.validate(path)?;
         Ok(c)

@@ -24,6 +24,7 @@ use crate::config::{Result as ConfigResult, Validator};
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
 use crate::model::kinematics::{BackbonePoint, Kinematics};
+use super::shaping::LoopShaping;
 
 /// Gains of the sliding mode controller. Units: the sliding variable s is in m/s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -57,6 +58,12 @@ pub struct SmcGains {
     /// phase cost at the loop's crossover; 0 disables it (the paper).
     #[serde(default)]
     pub feedback_filter_s: f64,
+    /// True: the feedback pressures pass through the loop shaping of `[loop_shaping]`
+    /// (`control::shaping`) after the low-pass; false (the default, and the paper): they do
+    /// not. Switching it on starts the shaping at the steady state of the feedback, so there
+    /// is no step.
+    #[serde(default)]
+    pub loop_shaping: bool,
 }
 
 impl SmcGains {
@@ -175,6 +182,8 @@ pub struct SlidingModeController {
     static_force: Vector3<f64>,
     /// The low-passed feedback pressures (`feedback_filter_s`), once a tick has run.
     filtered_feedback: Option<DVector<f64>>,
+    /// Loop shaping of the feedback pressures after the low-pass, if any.
+    shaping: Option<LoopShaping>,
 }
 
 impl SlidingModeController {
@@ -192,7 +201,15 @@ impl SlidingModeController {
             integral: Vector3::zeros(),
             static_force: Vector3::zeros(),
             filtered_feedback: None,
+            shaping: None,
         }
+    }
+
+    /// Shapes the feedback pressures with `shaping` (after the low-pass, before the
+    /// allocation; none or an inactive one: no shaping).
+    pub fn with_shaping(mut self, shaping: Option<LoopShaping>) -> Self {
+        self.shaping = shaping.filter(LoopShaping::is_active);
+        self
     }
 
     /// The gains.
@@ -210,6 +227,9 @@ impl SlidingModeController {
         self.integral = Vector3::zeros();
         self.static_force = Vector3::zeros();
         self.filtered_feedback = None;
+        if let Some(s) = &mut self.shaping {
+            s.reset();
+        }
     }
 
     /// The static integral's force f_s, N.
@@ -293,6 +313,13 @@ impl SlidingModeController {
             }
             self.filtered_feedback = Some(feedback.clone());
         }
+        if let Some(shaping) = &mut self.shaping {
+            if g.loop_shaping {
+                shaping.apply(&mut feedback);
+            } else {
+                shaping.reset();
+            }
+        }
         let out = self.allocate_output(sp.feedforward_pa, feedback.as_slice(), f, s, false);
         // Conditional integration: only while the command is not saturated.
         if g.integral_per_s2 > 0.0 && !out.saturated {
@@ -361,6 +388,7 @@ mod tests {
             static_integral_per_s: 0.0,
             static_integral_limit_n: 0.0,
             feedback_filter_s: 0.0,
+            loop_shaping: false,
         }
     }
 
@@ -550,6 +578,7 @@ mod tests {
             static_integral_per_s: w,
             static_integral_limit_n: 50.0,
             feedback_filter_s: 0.0,
+            loop_shaping: false,
         };
         let target = Vector3::new(0.16, 0.0, 0.53);
         for miss in [Vector3::new(0.004, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.004)] {
@@ -597,6 +626,85 @@ mod tests {
                 e.norm()
             );
         }
+    }
+
+    /// The loop shaping acts on the feedback only where a preset asks for it: with a constant
+    /// error the shaped feedback equals the unshaped one from the first tick (no step when it
+    /// starts) and stays equal (a gain of 1 at DC); a step of the error passes through the lead
+    /// (the first tick's feedback change is larger than the unshaped one's, by at most the
+    /// ratio) and settles to the unshaped value; without `loop_shaping` in the gains the
+    /// output is that of a controller without shaping, bit for bit.
+    #[test]
+    fn loop_shaping_changes_the_feedback_only_in_its_band_and_where_asked() {
+        use crate::control::shaping::{LoopShaping, LoopShapingParams};
+        let (_, model, q, p_ff) = setup();
+        let x0 = crate::model::kinematics::tip_position(&q);
+        let gains = SmcGains {
+            boundary_layer_m_s: 1.0,
+            disturbance_bound_n: 0.0,
+            k_per_s: 4.0,
+            ..paper_gains()
+        };
+        let shaping = LoopShaping::new(
+            &LoopShapingParams {
+                lag_lead_ratio: 2.5,
+                notch_hz: 6.0,
+                notch_zeta_zero: 0.3,
+                notch_zeta_pole: 0.8,
+            },
+            0.03,
+            1e-3,
+        );
+        let shaped_gains = SmcGains {
+            loop_shaping: true,
+            ..gains.clone()
+        };
+        let zero = DVector::zeros(6);
+        let run = |g: &SmcGains, with: bool| {
+            let mut smc = SlidingModeController::new(model.clone(), g.clone())
+                .with_shaping(with.then(|| shaping.clone()));
+            let mut out = Vec::new();
+            for i in 0..3000 {
+                // 2 mm off in x, 3 mm from tick 1000 on.
+                let off = if i < 1000 { 0.002 } else { 0.003 };
+                let state = SmcState {
+                    tip_m: x0 + Vector3::new(off, 0.0, 0.0),
+                    tip_velocity_m_s: Vector3::zeros(),
+                    q: &q,
+                    qd: &zero,
+                    compliance: None,
+                };
+                let sp = SmcSetpoint {
+                    position_m: x0,
+                    velocity_m_s: Vector3::zeros(),
+                    acceleration_m_s2: Vector3::zeros(),
+                    feedforward_pa: p_ff.as_slice(),
+                };
+                out.push(smc.step(&state, &sp, 1e-3).feedback_pa);
+            }
+            out
+        };
+        let plain = run(&gains, false);
+        let shaped = run(&shaped_gains, true);
+        assert_eq!(run(&gains, true), plain, "shaping present but not asked for");
+        let diff = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max)
+        };
+        let size = plain[999].iter().map(|v| v.abs()).fold(0.0, f64::max);
+        assert!(size > 300.0, "the error asks for feedback: {size} Pa");
+        for i in [0, 1, 10, 999] {
+            assert!(diff(&shaped[i], &plain[i]) < 1e-6 * size, "tick {i}");
+        }
+        let step_plain = diff(&plain[1000], &plain[999]);
+        let step_shaped = diff(&shaped[1000], &shaped[999]);
+        assert!(
+            step_shaped > 1.5 * step_plain && step_shaped <= 2.5 * step_plain * 1.001,
+            "{step_shaped} against {step_plain}"
+        );
+        assert!(diff(&shaped[2999], &plain[2999]) < 1e-3 * size);
     }
 
     #[test]
