@@ -1265,4 +1265,38 @@ mod tests {
             assert!(p.point.gain_db.is_finite());
         }
     }
+
+    /// Issue 14's margins target on an arm that is not the controller's model: the default
+    /// controller (its loop shaping included) with the camera, on the Cosserat rod at the
+    /// track pose, along y and z, the two loops with the least margins of `softarm margins`
+    /// (7.1 dB / 31.5 deg and 11.1 dB / 31.1 deg; before the loop shaping 4.8 dB / 7.7 deg and
+    /// 1.9 dB / 7.0 deg): the same sweep as the command's (24 points, 0.2-20 Hz, 10 kPa, 6 s
+    /// windows) holds >= 6 dB and >= 30 deg.
+    #[test]
+    fn the_default_controller_holds_the_margins_on_the_rod() {
+        let params = Params::default_arm();
+        let control = ControlConfig::default_control();
+        let track = Scenario::load_named("track").expect("track");
+        let loops: Vec<LoopSetup> = [Direction::Y, Direction::Z]
+            .into_iter()
+            .map(|d| {
+                LoopSetup::new(
+                    &params,
+                    PlantModel::Cosserat,
+                    &track,
+                    d,
+                    &control,
+                    "default",
+                    Sensing::Camera,
+                    None,
+                )
+                .expect("setup")
+            })
+            .collect();
+        let r = measure_loops(&loops, &SweepSettings::default(), 2).expect("measured");
+        for l in &r {
+            assert!(l.pass, "{:?}: {:?}", l.direction, l.margins);
+            assert_eq!(l.max_clipped_fraction, 0.0, "{:?}", l.direction);
+        }
+    }
 }

@@ -20,11 +20,11 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::shaping::LoopShaping;
 use crate::config::{Result as ConfigResult, Validator};
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
 use crate::model::kinematics::{BackbonePoint, Kinematics};
-use super::shaping::LoopShaping;
 
 /// Gains of the sliding mode controller. Units: the sliding variable s is in m/s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -686,7 +686,11 @@ mod tests {
         };
         let plain = run(&gains, false);
         let shaped = run(&shaped_gains, true);
-        assert_eq!(run(&gains, true), plain, "shaping present but not asked for");
+        assert_eq!(
+            run(&gains, true),
+            plain,
+            "shaping present but not asked for"
+        );
         let diff = |a: &[f64], b: &[f64]| {
             a.iter()
                 .zip(b)
