@@ -32,6 +32,12 @@ pub const CONTROLLER_COORDS: usize = 6;
 /// Number of coordinates of the simulated plant: 4 segments x (l, ux, uy).
 pub const PLANT_COORDS: usize = 12;
 
+/// The `frame_seq` of a sample with no camera frame behind it: the lockstep "no frame" marker,
+/// an estimate before the first accepted frame, a command computed from such an estimate or a
+/// safe command, and a safe-state applied sample. Not 0, which is a real frame's number (the
+/// cameras count their frames from 0). A sample's [`Default`] carries it.
+pub const NO_FRAME: u64 = u64::MAX;
+
 /// Common access to the sequence number and time stamp every payload carries.
 pub trait Stamped {
     /// Sequence number of this sample on its service, incremented by one per published sample.
@@ -114,7 +120,9 @@ impl LossCounter {
 }
 
 /// Tip marker measured by the camera (service `softarm/marker`, camera -> estimator).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+///
+/// Its [`Default`] is all zero but `frame_seq` = [`NO_FRAME`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("MarkerSample")]
 pub struct MarkerSample {
@@ -137,6 +145,21 @@ pub struct MarkerSample {
     pub _pad: [u8; 4],
 }
 
+impl Default for MarkerSample {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            t_ns: 0,
+            frame_seq: NO_FRAME,
+            t_capture_ns: 0,
+            position_m: [0.0; 3],
+            velocity_m_s: [0.0; 3],
+            flags: 0,
+            _pad: [0; 4],
+        }
+    }
+}
+
 impl MarkerSample {
     /// Flag bit 0: the marker was found in the frame and `position_m` is a measurement.
     pub const FLAG_VALID: u32 = 1 << 0;
@@ -145,7 +168,7 @@ impl MarkerSample {
     /// Flag bit 2 (lockstep runs only): the last marker sample of the control tick at `t_ns`.
     /// In lockstep the camera publishes exactly one sample per tick carrying this flag: either
     /// the last of the frames delivered in that tick (valid), or, if none was delivered, a
-    /// "no frame" sample with only this flag set (not valid, `frame_seq` 0). The estimator
+    /// "no frame" sample with only this flag set (not valid, `frame_seq` [`NO_FRAME`]). The estimator
     /// publishes its estimate of the tick when it sees this flag. Never set in real time.
     pub const FLAG_TICK_COMPLETE: u32 = 1 << 2;
 
@@ -200,7 +223,9 @@ impl MarkerSample {
 }
 
 /// Estimated state of the arm (service `softarm/state`, estimator -> smc).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+///
+/// Its [`Default`] is all zero but `frame_seq` = [`NO_FRAME`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("StateEstimate")]
 pub struct StateEstimate {
@@ -208,7 +233,8 @@ pub struct StateEstimate {
     pub seq: u64,
     /// Time the sample was published, ns.
     pub t_ns: u64,
-    /// Camera frame of the last measurement fused into this estimate.
+    /// Camera frame of the last measurement fused into this estimate ([`NO_FRAME`] before the
+    /// first).
     pub frame_seq: u64,
     /// Capture time of that frame, ns.
     pub t_capture_ns: u64,
@@ -235,6 +261,28 @@ pub struct StateEstimate {
     pub flags: u32,
     /// Explicit padding, always zero.
     pub _pad: [u8; 4],
+}
+
+impl Default for StateEstimate {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            t_ns: 0,
+            frame_seq: NO_FRAME,
+            t_capture_ns: 0,
+            t_camera_publish_ns: 0,
+            t_estimator_receive_ns: 0,
+            t_estimator_publish_ns: 0,
+            t_state_ns: 0,
+            tip_position_m: [0.0; 3],
+            tip_velocity_m_s: [0.0; 3],
+            q: [0.0; CONTROLLER_COORDS],
+            qd: [0.0; CONTROLLER_COORDS],
+            innovation_m: 0.0,
+            flags: 0,
+            _pad: [0; 4],
+        }
+    }
 }
 
 impl StateEstimate {
@@ -329,7 +377,9 @@ impl Setpoint {
 
 /// Chamber pressure command of the sliding mode controller (service `softarm/command`,
 /// smc -> pressure-io).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+///
+/// Its [`Default`] is all zero but `frame_seq` = [`NO_FRAME`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("PressureCommand")]
 pub struct PressureCommand {
@@ -364,6 +414,27 @@ pub struct PressureCommand {
     pub _pad: [u8; 4],
 }
 
+impl Default for PressureCommand {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            t_ns: 0,
+            frame_seq: NO_FRAME,
+            t_tick_ns: 0,
+            t_capture_ns: 0,
+            t_camera_publish_ns: 0,
+            t_estimator_receive_ns: 0,
+            t_estimator_publish_ns: 0,
+            t_smc_receive_ns: 0,
+            t_smc_publish_ns: 0,
+            setpoint_seq: 0,
+            pressures_pa: [0.0; CHAMBERS],
+            flags: 0,
+            _pad: [0; 4],
+        }
+    }
+}
+
 impl PressureCommand {
     /// Flag bit 0: the controller output was saturated at a pressure limit.
     pub const FLAG_SATURATED: u32 = 1 << 0;
@@ -387,7 +458,10 @@ impl PressureCommand {
 
 /// Pressures written to the actuator backend (service `softarm/applied`,
 /// pressure-io -> rig-sim and recorder).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+///
+/// Its [`Default`] is all zero but `command_seq` = [`AppliedPressure::NO_COMMAND`] and
+/// `frame_seq` = [`NO_FRAME`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("AppliedPressure")]
 pub struct AppliedPressure {
@@ -395,7 +469,7 @@ pub struct AppliedPressure {
     pub seq: u64,
     /// Time the sample was published, ns.
     pub t_ns: u64,
-    /// Sequence number of the command applied.
+    /// Sequence number of the command applied ([`Self::NO_COMMAND`] in the safe state).
     pub command_seq: u64,
     /// Camera frame behind that command.
     pub frame_seq: u64,
@@ -415,7 +489,27 @@ pub struct AppliedPressure {
     pub clamp_count: u32,
 }
 
+impl Default for AppliedPressure {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            t_ns: 0,
+            command_seq: Self::NO_COMMAND,
+            frame_seq: NO_FRAME,
+            t_capture_ns: 0,
+            t_written_ns: 0,
+            pressures_pa: [0.0; CHAMBERS],
+            measured_pa: [0.0; CHAMBERS],
+            flags: 0,
+            clamp_count: 0,
+        }
+    }
+}
+
 impl AppliedPressure {
+    /// The `command_seq` of a sample that applies no command of the smc: a safe-state sample
+    /// (the safe pressures, whatever the command was). Not 0, the first command's number.
+    pub const NO_COMMAND: u64 = u64::MAX;
     /// Flag bit 0: the backend is in its safe state.
     pub const FLAG_SAFE_STATE: u32 = 1 << 0;
     /// Flag bit 1: at least one pressure was clamped to a limit.
@@ -911,11 +1005,26 @@ mod tests {
         assert_eq!((c.lost(), c.restarts(), c.last()), (3, 1, Some(2)));
     }
 
+    /// A default payload is zero but for its sentinels: no frame and, on `applied`, no command
+    /// (a zero there would name frame 0 and the first command).
     #[test]
-    fn default_payloads_are_zero() {
+    fn default_payloads_are_zero_but_for_the_sentinels() {
         let m = MarkerSample::default();
         assert_eq!((m.seq, m.flags, m.position_m), (0, 0, [0.0; 3]));
         assert!(!m.is_valid() && m.velocity().is_none());
+        assert_eq!(m.frame_seq, NO_FRAME);
+        assert_eq!(StateEstimate::default().frame_seq, NO_FRAME);
+        let c = PressureCommand::default();
+        assert_eq!(
+            (c.frame_seq, c.setpoint_seq, c.t_capture_ns),
+            (NO_FRAME, 0, 0)
+        );
+        let a = AppliedPressure::default();
+        assert_eq!((a.command_seq, a.frame_seq), (u64::MAX, u64::MAX));
+        assert_eq!(
+            (a.seq, a.t_capture_ns, a.flags, a.clamp_count),
+            (0, 0, 0, 0)
+        );
         let l = LatencySummary::default();
         assert_eq!(l.stage_ns, [[0; 4]; 8]);
     }

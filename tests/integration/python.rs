@@ -78,7 +78,10 @@ fn python_client_reads_markers_and_commands_as_the_recorder_does() {
                 let m = markers.get(&seq).expect("the recorder has this marker");
                 let want: Vec<u64> = m.position_m.iter().map(|x| x.to_bits()).collect();
                 assert_eq!(bits(&v["position_bits"]), want, "marker {seq}");
-                assert_eq!(v["frame_seq"].as_u64(), Some(m.frame_seq), "marker {seq}");
+                // The "no frame" sentinel reads as null; a real frame (0 included) as its number.
+                let frame = (m.frame_seq != softarm::msg::NO_FRAME).then_some(m.frame_seq);
+                assert_eq!(v["frame_seq"].as_u64(), frame, "marker {seq}");
+                assert_eq!(v["frame_seq"].is_null(), frame.is_none(), "marker {seq}");
                 assert_eq!(
                     v["flags"].as_u64(),
                     Some(u64::from(m.flags)),

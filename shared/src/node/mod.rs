@@ -62,3 +62,61 @@ pub enum NodeError {
 
 /// Result alias of the nodes.
 pub type Result<T> = std::result::Result<T, NodeError>;
+
+/// The "no frame" sentinel through the chain: what a client reads in `frame_seq` of a sample
+/// with no camera frame behind it (`msg::NO_FRAME`, never 0, which is a real frame's number).
+#[cfg(test)]
+mod sentinel_tests {
+    use nalgebra::Vector3;
+
+    use super::estimator::DEFAULT_FRAME_TIMEOUT;
+    use super::*;
+    use crate::config::Params;
+    use crate::control::ControlConfig;
+    use crate::control::controller::TipState;
+    use crate::msg::{MarkerSample, NO_FRAME, PressureCommand};
+    use crate::time::{Clock, TickPlan};
+
+    const MS: u64 = 1_000_000;
+
+    /// The lockstep "no frame" marker, the estimates before the first accepted frame and the
+    /// smc's safe command carry `NO_FRAME`; the estimate fusing frame 0 carries 0.
+    #[test]
+    fn samples_without_a_frame_carry_the_no_frame_sentinel() {
+        assert_eq!(NO_FRAME, u64::MAX);
+        let none = MarkerSample::no_frame(0, 0);
+        assert_eq!(none.frame_seq, NO_FRAME);
+        let clock = Clock::Lockstep(TickPlan::new(1000.0, 1.0));
+        let start = TipState {
+            t_s: 0.0,
+            position_m: Vector3::new(0.0, 0.0, 0.56),
+            velocity_m_s: Vector3::zeros(),
+        };
+        let mut est = EstimatorNode::new(
+            &Params::default_arm(),
+            &ControlConfig::default_control(),
+            start,
+            DEFAULT_FRAME_TIMEOUT,
+            clock,
+        );
+        let before = est.on_marker(&none, 0).expect("one estimate per tick");
+        assert!(before.is_stale());
+        assert_eq!(before.frame_seq, NO_FRAME);
+        assert_eq!(
+            (
+                before.t_capture_ns,
+                before.t_camera_publish_ns,
+                before.t_estimator_receive_ns
+            ),
+            (0, 0, 0),
+            "no frame, no frame stamps"
+        );
+        let mut frame0 = MarkerSample::new(1, 10 * MS, 0, 2 * MS, [0.0, 0.0, 0.56]);
+        frame0.flags |= MarkerSample::FLAG_TICK_COMPLETE;
+        let after = est.on_marker(&frame0, 10 * MS).expect("estimate");
+        assert_eq!(after.frame_seq, 0, "frame 0 is a real frame");
+        let safe = smc::safe_command(0, 20 * MS, None);
+        assert_ne!(safe.flags & PressureCommand::FLAG_SAFE, 0);
+        assert_eq!(safe.frame_seq, NO_FRAME);
+    }
+}

@@ -31,7 +31,7 @@
 use std::time::Duration;
 
 use super::watchdog::{self, Cause, Watchdog};
-use crate::msg::{AppliedPressure, CHAMBERS, PressureCommand};
+use crate::msg::{AppliedPressure, CHAMBERS, NO_FRAME, PressureCommand};
 
 /// The command timeout of pressure-io by default: 10 ms (also the largest age of a command
 /// written).
@@ -232,6 +232,8 @@ impl<V: Valves> PressureIoNode<V> {
                 seq: self.seq,
                 t_ns: now_ns,
                 t_written_ns: now_ns,
+                command_seq: AppliedPressure::NO_COMMAND,
+                frame_seq: NO_FRAME,
                 flags: AppliedPressure::FLAG_SAFE_STATE | AppliedPressure::FLAG_HELD,
                 ..AppliedPressure::default()
             };
@@ -314,6 +316,10 @@ impl<V: Valves> PressureIoNode<V> {
         Some(self.publish(AppliedPressure {
             seq: self.seq,
             t_ns: now_ns,
+            // The safe pressures apply no command and no frame.
+            command_seq: AppliedPressure::NO_COMMAND,
+            frame_seq: NO_FRAME,
+            t_capture_ns: 0,
             t_written_ns: now_ns,
             pressures_pa: pressures,
             flags,
@@ -590,6 +596,32 @@ mod node_tests {
         assert_eq!(a.seq, 3, "one sample per command");
         // Silence after the last good command: the deadline writes the safe pressures.
         assert!(n.on_deadline(20 * MS).is_some());
+    }
+
+    /// A client tells a safe-state sample from the one applying the smc's first command (seq
+    /// 0, frame 0) by its `command_seq` and `frame_seq`: the sentinels, never 0.
+    #[test]
+    fn safe_state_samples_carry_the_no_command_and_no_frame_sentinels() {
+        let mut n = node(SafePressure::Fixed(1e5));
+        let start = n.start(0).expect("a fixed safe pressure is written");
+        let mut first = command(0, MS, 2e5, 0);
+        first.frame_seq = 0;
+        let (a, written) = n.on_tick_command(&first, MS);
+        assert!(written);
+        assert_eq!((a.command_seq, a.frame_seq), (0, 0), "the first command");
+        let (safe, _) =
+            n.on_tick_command(&command(1, 2 * MS, 2e5, PressureCommand::FLAG_SAFE), 2 * MS);
+        let silent = n
+            .on_deadline(40 * MS)
+            .expect("the safe pressures after silence");
+        let mut held = node(SafePressure::Hold);
+        let (nothing, _) = held.on_tick_command(&command(0, 0, 2e5, PressureCommand::FLAG_SAFE), 0);
+        for s in [start, safe, silent, nothing] {
+            assert_ne!(s.flags & AppliedPressure::FLAG_SAFE_STATE, 0);
+            assert_eq!(s.command_seq, u64::MAX, "{s:?}");
+            assert_eq!(s.frame_seq, u64::MAX, "{s:?}");
+            assert_eq!(s.t_capture_ns, 0, "{s:?}");
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 """Reads softarm/marker and softarm/command with the iceoryx2 PyPI package, using only the
 layouts of shared/docs/wire-format.md; prints `READY python` once subscribed, then one JSON
-line per received sample, and exits after 3 s without a new sample (or 120 s in all).
+line per received sample, and exits after 3 s without a new sample (or 120 s in all). A
+marker of no frame (frame_seq = NO_FRAME, lockstep only) is printed with "frame_seq": null.
 
 Usage: SOFTARM_IOX2_PREFIX=<prefix> python3 read_services.py
 """
@@ -13,6 +14,9 @@ import sys
 import time
 
 import iceoryx2 as iox2
+
+# frame_seq of a sample with no camera frame behind it (wire-format.md, "Sentinels").
+NO_FRAME = 2**64 - 1
 
 
 class MarkerSample(ctypes.Structure):
@@ -96,7 +100,7 @@ def main():
                 got = True
                 p = sample.payload().contents
                 if kind == "marker":
-                    rec = {"kind": kind, "seq": p.seq, "frame_seq": p.frame_seq,
+                    rec = {"kind": kind, "seq": p.seq, "frame_seq": None if p.frame_seq == NO_FRAME else p.frame_seq,
                            "position_bits": bits(p.position_m), "flags": p.flags}
                 else:
                     rec = {"kind": kind, "seq": p.seq, "t_tick_ns": p.t_tick_ns,
