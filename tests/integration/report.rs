@@ -141,6 +141,10 @@ fn report_of_a_simulated_run_writes_figures_and_the_numbers_of_report_table() {
     same_errors_as_report_table(&log, &md);
     assert!(md.contains("the paper's Fig. 11"), "{md}");
     assert!(md.contains("## The y oscillation"), "{md}");
+    assert!(
+        md.contains("the arm's second bending mode") && md.contains("model.md, section 9.4"),
+        "{md}"
+    );
     assert!(!md.contains("## Pipeline run"), "{md}");
     let _ = std::fs::remove_dir_all(&dir);
 }
