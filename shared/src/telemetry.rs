@@ -1,7 +1,7 @@
 //! Process-wide logging: `tracing` with `tracing-subscriber`'s `EnvFilter`, to stderr.
 //!
 //! `RUST_LOG` selects what is printed (default `info`), e.g. `RUST_LOG=softarm=debug` or
-//! `RUST_LOG=debug`. iceoryx2's own log is routed into `tracing` (feature `tracing` of the
+//! `RUST_LOG=debug`. Colours only on a terminal ([`colour_stderr`]). iceoryx2's own log is routed into `tracing` (feature `tracing` of the
 //! crate, target `iceoryx2_bb_loggers::tracing`); iceoryx2 filters by its own level before
 //! that, so [`init`] sets it to the most verbose level the filter lets through. That is how
 //! iceoryx2's debug-level reasons (e.g. why a service's types are incompatible) become visible
@@ -36,6 +36,14 @@ pub const TRACE_DIR_ENV: &str = "SOFTARM_TRACE_DIR";
 /// The span trace of this process, if [`init`] installed one.
 static TRACE: OnceLock<spans::TraceHandle> = OnceLock::new();
 
+/// Whether the log on standard error is coloured: only on a terminal, and not with `NO_COLOR`
+/// set (to anything but the empty string; <https://no-color.org>). A log piped to a file or
+/// captured by the launcher has no escape sequences.
+pub fn colour_stderr() -> bool {
+    use std::io::IsTerminal as _;
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
+}
+
 /// Installs the global subscriber for the process `name`; later calls do nothing (safe in
 /// tests, where every test may call it). Returns whether this call installed it.
 pub fn init(name: &str) -> bool {
@@ -48,6 +56,7 @@ pub fn init(name: &str) -> bool {
         iceoryx2::prelude::set_log_level(iceoryx_level(filter.max_level_hint()));
         let fmt = tracing_subscriber::fmt::layer()
             .with_writer(std::io::stderr)
+            .with_ansi(colour_stderr())
             .with_filter(filter);
         let mut trace_error = None;
         let trace = std::env::var_os(TRACE_DIR_ENV).and_then(|dir| {

@@ -11,7 +11,7 @@ fn temp_dir(tag: &str) -> PathBuf {
     d
 }
 
-/// `softarm plant --json` settles the straight holding pressures near the start pose.
+/// `softarm plant --json -` settles the straight holding pressures near the start pose.
 #[test]
 fn plant_command_settles_and_prints_json() {
     let out = softarm_ok([
@@ -21,6 +21,7 @@ fn plant_command_settles_and_prints_json() {
         "--duration",
         "8",
         "--json",
+        "-",
     ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let tip = v["tip"].as_array().expect("tip");
@@ -50,9 +51,9 @@ fn plant_command_refuses_bad_input() {
     )
     .expect("write");
     let out = softarm([
+        "plant",
         "--config",
         cfg.to_str().unwrap_or_default(),
-        "plant",
         "--pressures",
         "0,0,0,0,0,0",
     ]);

@@ -71,14 +71,15 @@ fn value(v: &serde_json::Value, table: &str, key: &str) -> f64 {
 /// The tip where `softarm plant` settles under `pressures` on the arm of `config`, m.
 fn settled_tip(config: &Path, pressures: &str) -> [f64; 3] {
     let out = softarm_ok([
+        "plant",
         "--config",
         &s(config),
-        "plant",
         "--pressures",
         pressures,
         "--duration",
         "8",
         "--json",
+        "-",
     ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let t = v["tip"].as_array().expect("tip");
@@ -154,11 +155,11 @@ fn identify_recovers_a_mismatched_pcc_arm_and_the_file_plugs_into_config() {
     assert!(distance(nominal, truth) > 1e-2, "{nominal:?} vs {truth:?}");
     // And the closed loop runs on it.
     softarm_ok([
+        "simulate",
         "--config",
         &s(&out_toml),
         "--plant-config",
         &s(&real),
-        "simulate",
         "--scenario",
         "reach",
     ]);

@@ -4,6 +4,7 @@
 //! builds the process binaries of the same profile once; see `harness.rs`).
 
 mod cli;
+mod consistency;
 mod faults;
 mod harness;
 mod identify;

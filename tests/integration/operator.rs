@@ -201,6 +201,7 @@ fn topic_tools_top_and_mcap_on_a_running_pipeline() {
         "--count",
         "5",
         "--json",
+        "-",
         "--prefix",
         &prefix,
     ]));

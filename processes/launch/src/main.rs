@@ -42,6 +42,10 @@ use signals::Heartbeat;
 /// writing its safe pressures first, and the last stage removes the run's shared-memory
 /// files; in real time pressure-io also stops when the launcher's heartbeat is missing for
 /// 100 ms (a launcher that is stopped or hung).
+///
+/// Logging: the launcher and every stage log to standard error as RUST_LOG selects (tracing's
+/// env-filter syntax, default `info`; the stages inherit it), coloured only when standard error
+/// is a terminal and NO_COLOR is unset.
 #[derive(Debug, Parser)]
 #[command(name = "softarm-launch", version, about, long_about)]
 struct Cli {
@@ -79,6 +83,10 @@ struct Cli {
     /// Seed of the camera (default: the scenario's).
     #[arg(long)]
     seed: Option<u64>,
+    /// Gain preset of the controller settings, handed to every process: "default" or "paper"
+    /// (the presets the controller switches to by itself are not accepted).
+    #[arg(long, default_value = "default", value_name = "default|paper")]
+    preset: String,
     /// Parameter file handed to every process.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -337,7 +345,7 @@ fn run() -> anyhow::Result<bool> {
             pipeline::ClockMode::Realtime
         },
         seed: cli.seed,
-        preset: "default".into(),
+        preset: cli.preset.clone(),
         camera_rate: cli.camera_rate,
         cpus: None,
     };
@@ -369,6 +377,15 @@ fn run() -> anyhow::Result<bool> {
     )?;
     if cli.rig.dry_run {
         print!("{}", profile::dry_run(&order, &env, &cli.cpus, realtime));
+        print!(
+            "{}",
+            profile::settings_listing(
+                cli.profile,
+                cli.camera.as_deref(),
+                &cli.rig,
+                &setup.params.plant_params().camera,
+            )?
+        );
         return Ok(true);
     }
     if let Some(dir) = &span_dir {

@@ -74,11 +74,7 @@ pub fn stages(
 ) -> anyhow::Result<Vec<StagePlan>> {
     let settings = RigSettings::load_or_default(rig.rig_config.as_deref())
         .context("loading the rig settings")?;
-    let camera = match (camera, profile) {
-        (Some(c), _) => c.to_string(),
-        (None, Profile::Sim) => "sim".to_string(),
-        (None, Profile::Rig) => settings.launch.camera.clone(),
-    };
+    let camera = camera_name(profile, camera, &settings);
     if profile == Profile::Rig && lockstep {
         bail!("profile `rig` runs in real time only: the real arm has no simulated clock");
     }
@@ -158,6 +154,74 @@ pub fn stages(
         camera_program(&camera, bin_dir),
         camera_args,
     ));
+    Ok(out)
+}
+
+/// The camera a run starts: `--camera`, else `sim` in the sim profile and the rig file's
+/// `[launch] camera` in the rig profile.
+fn camera_name(profile: Profile, camera: Option<&str>, settings: &RigSettings) -> String {
+    match (camera, profile) {
+        (Some(c), _) => c.to_string(),
+        (None, Profile::Sim) => "sim".to_string(),
+        (None, Profile::Rig) => settings.launch.camera.clone(),
+    }
+}
+
+/// A settings table as TOML lines indented by four spaces.
+fn table<T: serde::Serialize>(t: &T) -> anyhow::Result<String> {
+    let text = toml::to_string(t).context("encoding settings")?;
+    Ok(text.lines().map(|l| format!("    {l}\n")).collect())
+}
+
+/// The `--dry-run` listing of the settings the camera and the valves' link will use: the
+/// camera by name with its table (the simulated camera's `[camera]` of the plant's parameters,
+/// `--camera-rate` applied; `[camera_udp]` or `[camera_v4l]` of the rig file), and in the rig
+/// profile the `[serial]` table pressure-io opens the valve controller with.
+pub fn settings_listing(
+    profile: Profile,
+    camera: Option<&str>,
+    rig: &RigArgs,
+    sim_camera: &softarm::config::CameraParams,
+) -> anyhow::Result<String> {
+    let settings = RigSettings::load_or_default(rig.rig_config.as_deref())
+        .context("loading the rig settings")?;
+    let rig_file = rig.rig_config.as_ref().map_or_else(
+        || "launch/rig.toml (compiled in)".to_string(),
+        |p| p.display().to_string(),
+    );
+    let camera = camera_name(profile, camera, &settings);
+    let mut out = String::from("softarm-launch: dry run; settings:\n");
+    match camera.as_str() {
+        "sim" => {
+            out.push_str("  camera sim: [camera] of the plant's parameters\n");
+            out.push_str(&table(sim_camera)?);
+        }
+        "udp" => {
+            out.push_str(&format!("  camera udp: [camera_udp] of {rig_file}\n"));
+            out.push_str(&table(&settings.camera_udp)?);
+        }
+        "v4l" => {
+            out.push_str(&format!("  camera v4l: [camera_v4l] of {rig_file}\n"));
+            out.push_str(&table(&settings.camera_v4l)?);
+        }
+        "replay" => {
+            let file = rig.replay.as_ref().map_or_else(
+                || "(no --replay FILE)".to_string(),
+                |p| p.display().to_string(),
+            );
+            out.push_str(&format!("  camera replay: the markers of {file}\n"));
+        }
+        path => out.push_str(&format!(
+            "  camera {path}: an executable with its own settings\n"
+        )),
+    }
+    match profile {
+        Profile::Sim => out.push_str("  valves: simulated (rig-sim's actuator); no serial link\n"),
+        Profile::Rig => {
+            out.push_str(&format!("  valves: serial, [serial] of {rig_file}\n"));
+            out.push_str(&table(&settings.serial)?);
+        }
+    }
     Ok(out)
 }
 
@@ -350,6 +414,39 @@ mod tests {
         assert!(
             placed.contains("2. rig-sim: taskset -c 0-2 /bin-dir/rig-sim"),
             "{placed}"
+        );
+    }
+
+    /// `--dry-run` names the camera and valve settings a run will use, with their values: the
+    /// simulated camera's rate and the rig file's `[camera_udp]` and `[serial]` tables.
+    #[test]
+    fn dry_run_lists_the_camera_and_serial_settings() {
+        let params = softarm::config::Params::default_arm();
+        let mut camera = params.camera.clone();
+        camera.rate_hz = 60.0;
+        let sim = settings_listing(Profile::Sim, None, &no_rig(), &camera).expect("sim");
+        assert!(
+            sim.contains("  camera sim: [camera] of the plant's parameters\n"),
+            "{sim}"
+        );
+        assert!(sim.contains("    rate_hz = 60.0\n"), "{sim}");
+        assert!(sim.contains("no serial link"), "{sim}");
+        let rig = settings_listing(Profile::Rig, None, &no_rig(), &camera).expect("rig");
+        let file = RigSettings::load_or_default(None).expect("rig.toml");
+        for want in [
+            "  camera udp: [camera_udp] of launch/rig.toml (compiled in)\n".to_string(),
+            format!("    bind = \"{}\"\n", file.camera_udp.bind),
+            "  valves: serial, [serial] of launch/rig.toml (compiled in)\n".to_string(),
+            format!("    device = \"{}\"\n", file.serial.device),
+            format!("    baud = {}\n", file.serial.baud),
+        ] {
+            assert!(rig.contains(&want), "{want:?} missing in\n{rig}");
+        }
+        assert!(!rig.contains("rate_hz"), "{rig}");
+        let v4l = settings_listing(Profile::Rig, Some("v4l"), &no_rig(), &camera).expect("v4l");
+        assert!(
+            v4l.contains(&format!("    device = \"{}\"\n", file.camera_v4l.device)),
+            "{v4l}"
         );
     }
 }

@@ -40,6 +40,9 @@ pub enum BenchPart {
     /// `reach` of `--seconds` each (unloaded; loaded; loaded with `--realtime`), their missed
     /// deadlines, safe-state outages, control-period jitter and tracking error.
     Load,
+    /// The lockstep pipeline's speed (`lockstep_realtime_factor`): simulated s per wall s of
+    /// one run of `reach` through the processes, 10 s after the pre-roll (1 s with `--quick`).
+    Lockstep,
 }
 
 /// Arguments of `softarm bench`.
@@ -331,6 +334,16 @@ struct Report {
     closed_loop_realtime_factor: closed_loop::ClosedLoopFactor,
 }
 
+/// The report of `softarm bench --only lockstep`.
+#[derive(Debug, Serialize)]
+struct LockstepReport {
+    machine: String,
+    /// Simulated s after the pre-roll.
+    lockstep_s: f64,
+    /// Simulated s (pre-roll included) per wall s.
+    lockstep_realtime_factor: f64,
+}
+
 /// The report of `softarm bench --only closed-loop`.
 #[derive(Debug, Serialize)]
 struct ClosedLoopReport {
@@ -429,6 +442,37 @@ pub fn run(params: &Params, args: &BenchArgs) -> anyhow::Result<()> {
                 println!("machine: {}\n\n{}", report.machine, load::table(&report));
                 if let Some(path) = other {
                     std::fs::write(path, json)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                }
+            }
+        }
+        return Ok(());
+    }
+    if args.only == Some(BenchPart::Lockstep) {
+        let lockstep_s = if args.quick { 1.0 } else { 10.0 };
+        eprintln!("softarm bench: the pipeline in lockstep ({lockstep_s} s after the pre-roll)");
+        let (simulated_s, wall_s) =
+            crate::bench_pipeline::lockstep(lockstep_s, &args.cpus.resolve(false))?;
+        let report = LockstepReport {
+            machine: machine(),
+            lockstep_s,
+            lockstep_realtime_factor: simulated_s / wall_s.max(1e-9),
+        };
+        let text = format!(
+            "machine: {}
+
+lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
+             in {wall_s:.1} s)",
+            report.machine, report.lockstep_realtime_factor
+        );
+        match &args.json {
+            Some(path) if softarm::record::is_stdout(path) => {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            }
+            other => {
+                println!("{text}");
+                if let Some(path) = other {
+                    std::fs::write(path, serde_json::to_string_pretty(&report)?)
                         .with_context(|| format!("writing {}", path.display()))?;
                 }
             }

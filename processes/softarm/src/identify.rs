@@ -126,10 +126,11 @@ pub fn run(params: &Params, args: &IdentifyArgs) -> anyhow::Result<()> {
     std::fs::write(&args.out, &text).with_context(|| format!("writing {}", args.out.display()))?;
     print_summary(&id, &args.out);
     if let Some(j) = &args.json {
-        let mut f =
-            std::fs::File::create(j).with_context(|| format!("creating {}", j.display()))?;
+        let mut f = softarm::record::create_output(j, false)
+            .with_context(|| format!("creating {}", j.display()))?;
         serde_json::to_writer_pretty(&mut f, &id).context("writing the JSON report")?;
         writeln!(f)?;
+        f.flush()?;
     }
     if let Some(dir) = &args.report {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

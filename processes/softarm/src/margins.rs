@@ -37,8 +37,9 @@ pub struct MarginsArgs {
     /// The directions of tip force whose loops are measured, one at a time, comma separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "x,y,z")]
     directions: Vec<Direction>,
-    /// Gain preset of the controller settings.
-    #[arg(long, default_value = "default")]
+    /// Gain preset of the controller settings: "default" or "paper" (not the ones the controller
+    /// switches to by itself).
+    #[arg(long, default_value = "default", value_name = "default|paper")]
     preset: String,
     /// Sensing condition.
     #[arg(long, value_enum, default_value = "camera")]
@@ -140,7 +141,7 @@ pub fn run(params: &Params, args: &MarginsArgs) -> anyhow::Result<()> {
         Some(p) => ControlConfig::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => ControlConfig::default_control(),
     };
-    control.preset(&args.preset).map_err(anyhow::Error::msg)?;
+    softarm::pipeline::check_run_preset(&control, &args.preset).map_err(anyhow::Error::msg)?;
     if args.plants.is_empty() || args.poses.is_empty() || args.directions.is_empty() {
         bail!("--plants, --poses and --directions each need at least one value");
     }

@@ -33,9 +33,10 @@ pub struct PlantArgs {
     /// as CSV, `-` for standard output (the summary then goes to standard error).
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
-    /// Print the result as JSON: {"tip": [x, y, z], "pressures_pa": [...], "settled": bool}.
-    #[arg(long)]
-    json: bool,
+    /// Write the result as JSON, {"tip": [x, y, z], "pressures_pa": [...], "settled": bool},
+    /// to FILE, `-` for standard output (instead of the summary).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -74,8 +75,9 @@ pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
     let zero = vec![params.arm.p_min_pa; params.arm.chambers()];
     let mut plant = plant::start(params, &zero).context("finding the hanging rest pose")?;
     let csv_to_stdout = args.csv.as_deref().is_some_and(softarm::record::is_stdout);
-    if csv_to_stdout && args.json {
-        bail!("--csv - and --json both write to standard output: give --csv a file");
+    let json_to_stdout = args.json.as_deref().is_some_and(softarm::record::is_stdout);
+    if csv_to_stdout && json_to_stdout {
+        bail!("--csv - and --json - both write to standard output: give one of them a file");
     }
     let mut csv = match &args.csv {
         Some(path) => {
@@ -116,9 +118,14 @@ pub fn run(params: &Params, args: &PlantArgs) -> anyhow::Result<()> {
         pressures_pa: s.chamber_pa.clone(),
         settled: s.tip_velocity_m_s.norm() < SETTLED_SPEED_M_S,
     };
-    if args.json {
-        println!("{}", serde_json::to_string(&result)?);
-    } else {
+    if let Some(path) = &args.json {
+        let mut w = softarm::record::create_output(path, false)
+            .with_context(|| format!("creating {}", path.display()))?;
+        writeln!(w, "{}", serde_json::to_string(&result)?)?;
+        w.flush()
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if !json_to_stdout {
         let p: Vec<String> = result
             .pressures_pa
             .iter()

@@ -33,8 +33,10 @@ pub struct SimulateArgs {
     /// Sensing condition.
     #[arg(long, value_enum, default_value = "ideal")]
     sensing: SensingArg,
-    /// Gain preset of launch/control.toml: "default" (ours) or "paper" (Table 1, sgn(s)).
-    #[arg(long, default_value = "default")]
+    /// Gain preset of launch/control.toml: "default" (ours) or "paper" (Table 1, sgn(s)); the
+    /// presets the controller switches to by itself (on contact, on lost authority) are not
+    /// accepted.
+    #[arg(long, default_value = "default", value_name = "default|paper")]
     preset: String,
     /// Seed of the camera noise and drops (default: the scenario's seed).
     #[arg(long)]
@@ -263,7 +265,7 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         Some(p) => ControlConfig::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => ControlConfig::default_control(),
     };
-    control.preset(&args.preset).map_err(anyhow::Error::msg)?;
+    softarm::pipeline::check_run_preset(&control, &args.preset).map_err(anyhow::Error::msg)?;
     let sensing = match args.sensing {
         SensingArg::Ideal => Sensing::Ideal,
         SensingArg::Camera => Sensing::Camera,

@@ -54,10 +54,11 @@ pub struct EchoArgs {
     /// Stop after N samples (default: run until Ctrl-C or the end of the run).
     #[arg(long, value_name = "N")]
     count: Option<u64>,
-    /// One JSON object a line (the payload's fields by name, as in wire-format.md) instead of
-    /// a block of `field: value` lines per sample.
-    #[arg(long)]
-    json: bool,
+    /// Write one JSON object a line (the payload's fields by name, as in wire-format.md) to
+    /// FILE, `-` for standard output, instead of a block of `field: value` lines per sample on
+    /// standard output.
+    #[arg(long, value_name = "FILE")]
+    json: Option<std::path::PathBuf>,
     #[command(flatten)]
     prefix: PrefixArgs,
 }
@@ -363,18 +364,28 @@ pub fn human(topic: Topic, debug: &str) -> String {
             _ => {}
         }
         if c == ',' && depth == 0 {
-            out.push_str(field.trim());
-            out.push('\n');
+            push_field(&mut out, field.trim());
             field.clear();
         } else {
             field.push(c);
         }
     }
     if !field.trim().is_empty() {
-        out.push_str(field.trim());
-        out.push('\n');
+        push_field(&mut out, field.trim());
     }
     out
+}
+
+/// Appends one `field: value` line, naming the sentinels of `frame_seq` and `command_seq`.
+fn push_field(out: &mut String, field: &str) {
+    out.push_str(field);
+    let sentinel = u64::MAX.to_string();
+    match field.split_once(": ") {
+        Some(("frame_seq", v)) if v == sentinel => out.push_str(" (no frame)"),
+        Some(("command_seq", v)) if v == sentinel => out.push_str(" (no command: safe state)"),
+        _ => {}
+    }
+    out.push('\n');
 }
 
 struct Echo<'a> {
@@ -391,7 +402,11 @@ impl TopicVisitor for Echo<'_> {
     {
         let bus = Bus::new("softarm-echo", self.cfg)?;
         let rx = bus.open_receiver::<S>()?;
-        let mut stdout = std::io::stdout().lock();
+        let mut out: Box<dyn std::io::Write> = match &self.args.json {
+            Some(path) => softarm::record::create_output(path, false)
+                .with_context(|| format!("creating {}", path.display()))?,
+            None => Box::new(std::io::stdout().lock()),
+        };
         let mut printed = 0u64;
         if self.args.count == Some(0) {
             return Ok(());
@@ -399,23 +414,23 @@ impl TopicVisitor for Echo<'_> {
         loop {
             let woke = rx.wait(WAKE)?;
             while let Some(p) = rx.try_receive()? {
-                let text = if self.args.json {
+                let text = if self.args.json.is_some() {
                     let v = serde_json::to_string(&p).context("encoding a sample as JSON")?;
                     format!("{v}\n")
                 } else {
                     human(self.topic, &format!("{p:?}"))
                 };
-                if stdout.write_all(text.as_bytes()).is_err() {
+                if out.write_all(text.as_bytes()).is_err() {
                     // A closed pipe (`| head`): done.
                     return Ok(());
                 }
                 printed += 1;
                 if self.args.count.is_some_and(|n| printed >= n) {
-                    let _ = stdout.flush();
+                    let _ = out.flush();
                     return Ok(());
                 }
             }
-            let _ = stdout.flush();
+            let _ = out.flush();
             if !woke && should_stop(&bus, self.cfg) {
                 eprintln!(
                     "softarm echo: the run `{}` ended or was interrupted after {printed} samples",
@@ -626,5 +641,26 @@ mod tests {
              position_m: [0.5, -1.0, 2.0]\nvelocity_m_s: [0.0, 0.0, 0.0]\nflags: 1\n\
              _pad: [0, 0, 0, 0]\n"
         );
+    }
+
+    #[test]
+    fn human_names_the_no_frame_and_no_command_sentinels() {
+        let m = softarm::msg::MarkerSample::no_frame(3, 4);
+        let text = human(Topic::Marker, &format!("{m:?}"));
+        assert!(
+            text.contains("\nframe_seq: 18446744073709551615 (no frame)\n"),
+            "{text}"
+        );
+        let a = softarm::msg::AppliedPressure::default();
+        let text = human(Topic::Applied, &format!("{a:?}"));
+        assert!(
+            text.contains("\ncommand_seq: 18446744073709551615 (no command: safe state)\n"),
+            "{text}"
+        );
+        let mut a = a;
+        a.command_seq = 0;
+        a.frame_seq = 0;
+        let text = human(Topic::Applied, &format!("{a:?}"));
+        assert!(text.contains("\ncommand_seq: 0\nframe_seq: 0\n"), "{text}");
     }
 }

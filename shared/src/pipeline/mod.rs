@@ -149,8 +149,9 @@ pub struct CommonArgs {
     /// Seed of the camera noise and drops (default: the scenario's seed).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Gain preset of the controller settings ("default" or "paper").
-    #[arg(long, default_value = "default")]
+    /// Gain preset of the controller settings: "default" or "paper" (the presets the
+    /// controller switches to by itself are not accepted).
+    #[arg(long, default_value = "default", value_name = "default|paper")]
     pub preset: String,
     /// The camera's frame rate, Hz, 1..=1000, overriding `[camera] rate_hz` of --config and
     /// --plant-config (and of the scenario): the camera runs at it and every watchdog of the
@@ -300,6 +301,44 @@ impl CommonArgs {
     }
 }
 
+/// The gain presets a run may be started with (`--preset`): every preset of `control` but the
+/// ones the controller switches to by itself (`contact_preset`, `[authority_schedule]
+/// preset`), which are internal; `default` is always a run preset.
+pub fn run_presets(control: &ControlConfig) -> Vec<&str> {
+    let internal = |name: &str| {
+        name != "default"
+            && (control.contact_preset.as_deref() == Some(name)
+                || control
+                    .authority_schedule
+                    .as_ref()
+                    .is_some_and(|a| a.preset == name))
+    };
+    control
+        .presets
+        .keys()
+        .map(String::as_str)
+        .filter(|n| !internal(n))
+        .collect()
+}
+
+/// Checks `--preset name` against [`run_presets`]: an unknown or internal preset is refused,
+/// naming the run presets.
+pub fn check_run_preset(control: &ControlConfig, name: &str) -> std::result::Result<(), String> {
+    let run = run_presets(control);
+    if run.contains(&name) {
+        return Ok(());
+    }
+    let why = if control.presets.contains_key(name) {
+        format!(
+            "preset `{name}` is internal (the controller switches to it by itself, on contact or \
+             on lost authority)"
+        )
+    } else {
+        format!("unknown preset `{name}`")
+    };
+    Err(format!("{why}: the run presets are {}", run.join(", ")))
+}
+
 /// Loads a scenario by compiled-in name or file path.
 pub fn load_scenario(name: &str) -> Result<Scenario> {
     if SCENARIO_NAMES.contains(&name) {
@@ -358,9 +397,7 @@ impl RunSetup {
             Some(p) => ControlConfig::load(p)?,
             None => ControlConfig::default_control(),
         };
-        control
-            .preset(&args.preset)
-            .map_err(|e| PipelineError::Invalid(e.to_string()))?;
+        check_run_preset(&control, &args.preset).map_err(PipelineError::Invalid)?;
         let mut scenario = load_scenario(&args.scenario)?;
         if let Some(d) = args.duration {
             if !(d.is_finite() && d > 0.0) {
@@ -747,6 +784,31 @@ mod tests {
     struct Cli {
         #[command(flatten)]
         common: CommonArgs,
+    }
+
+    /// The presets the controller schedules by itself are refused on the command line, with
+    /// the run presets named; the two run presets are accepted.
+    #[test]
+    fn internal_presets_are_not_run_presets() {
+        let c = ControlConfig::default_control();
+        assert_eq!(c.contact_preset.as_deref(), Some("contact"));
+        assert_eq!(run_presets(&c), ["default", "paper"]);
+        for ok in ["default", "paper"] {
+            assert_eq!(check_run_preset(&c, ok), Ok(()));
+        }
+        for internal in ["contact", "blocked"] {
+            let e = check_run_preset(&c, internal).expect_err("internal");
+            assert!(
+                e.contains(&format!("preset `{internal}` is internal"))
+                    && e.ends_with("the run presets are default, paper"),
+                "{e}"
+            );
+        }
+        let e = check_run_preset(&c, "fast").expect_err("unknown");
+        assert!(
+            e.starts_with("unknown preset `fast`: the run presets"),
+            "{e}"
+        );
     }
 
     /// `to_args` is the inverse of parsing: every flag survives the round trip.
