@@ -414,6 +414,56 @@ impl ActuatorParams {
     }
 }
 
+/// The rig's start sequence from vented valves (`[start]`; [`crate::node::start`]): the
+/// pressure ramp to the start pose's feedforward, the settle criterion on the camera's tip and
+/// the time the whole start may take. Used when a run starts vented (`--vented-start`: always
+/// on the rig, where the valve controller powers up vented).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartParams {
+    /// Largest rate of the start ramp, Pa/s, in (0, the actuator's rate limit] (5e5 =
+    /// 0.5 MPa/s: the start pose's 150-250 kPa in 0.3-0.5 s).
+    pub ramp_rate_pa_per_s: f64,
+    /// The tip counts as settled when its speed, the slope of a least-squares line through the
+    /// tip estimates of the last `settle_window_s`, is at most this, m/s, in (0, 1] (0.005).
+    pub settle_speed_m_s: f64,
+    /// The window of the settle criterion, s, in [0.05, 1] (0.5: several periods of the arm's
+    /// lowest modes; it starts when the ramp has reached the feedforward).
+    pub settle_window_s: f64,
+    /// The start fails (safe pressures, an error naming the tip's speed) if the loop has not
+    /// closed this long after the first command, s, in [0.5, 2.5] (2.5: the trajectory begins
+    /// at the end of the 3 s pre-roll, so at least 0.5 s of closed-loop hold remain).
+    pub timeout_s: f64,
+}
+
+impl Default for StartParams {
+    fn default() -> Self {
+        Self {
+            ramp_rate_pa_per_s: 5.0e5,
+            settle_speed_m_s: 0.005,
+            settle_window_s: 0.5,
+            timeout_s: 2.5,
+        }
+    }
+}
+
+impl StartParams {
+    fn validate(&self, path: &Path, actuator: &ActuatorParams) -> Result<()> {
+        let v = Validator::new(path, "start");
+        v.positive("ramp_rate_pa_per_s", self.ramp_rate_pa_per_s)?;
+        v.within(
+            "ramp_rate_pa_per_s",
+            self.ramp_rate_pa_per_s,
+            0.0,
+            actuator.rate_limit_pa_per_s,
+        )?;
+        v.within("settle_speed_m_s", self.settle_speed_m_s, 1e-6, 1.0)?;
+        v.within("settle_window_s", self.settle_window_s, 0.05, 1.0)?;
+        v.within("timeout_s", self.timeout_s, 0.5, 2.5)?;
+        Ok(())
+    }
+}
+
 /// The camera that tracks the tip marker (shared/docs/model.md, section 2.10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -511,6 +561,9 @@ pub struct Params {
     pub camera: CameraParams,
     /// The static feedforward solver.
     pub feedforward: FeedforwardParams,
+    /// The start sequence from vented valves (optional table; defaults otherwise).
+    #[serde(default)]
+    pub start: StartParams,
     /// The plant's own parameters when they differ from these (`--plant-config`: a real arm
     /// never matches its model). Read only by the plant's constructor
     /// ([`crate::plant::start`]); never by the controller, estimator or feedforward.
@@ -586,6 +639,7 @@ impl Params {
         self.actuator.validate(path)?;
         self.camera.validate(path)?;
         self.feedforward.validate(path, &self.arm)?;
+        self.start.validate(path, &self.actuator)?;
         Ok(())
     }
 }

@@ -665,6 +665,7 @@ impl LoopSetup {
                 control: control.clone(),
                 preset: preset.to_string(),
                 sensing,
+                vented_start: false,
             },
         })
     }

@@ -358,7 +358,7 @@ pub struct PressureCommand {
     /// Commanded chamber pressures, chamber order 1..6, Pa.
     pub pressures_pa: [f64; CHAMBERS],
     /// Bit 0 [`Self::FLAG_SATURATED`], bit 1 [`Self::FLAG_SAFE`], bit 2
-    /// [`Self::FLAG_TIMER_TICK`].
+    /// [`Self::FLAG_TIMER_TICK`], bit 3 [`Self::FLAG_START`].
     pub flags: u32,
     /// Explicit padding, always zero.
     pub _pad: [u8; 4],
@@ -373,6 +373,10 @@ impl PressureCommand {
     /// taken a new estimate that arrived with it); its `t_tick_ns` measures the period
     /// jitter. A tick started by a new estimate alone does not have it.
     pub const FLAG_TIMER_TICK: u32 = 1 << 2;
+    /// Flag bit 3: a command of the start sequence from vented valves (the ramp to the start
+    /// pose's feedforward, then its hold until the tip has settled), not of the control law
+    /// ([`crate::node::start`]).
+    pub const FLAG_START: u32 = 1 << 3;
 
     /// Copies the hop stamps of the state estimate `s` this command is computed from.
     pub fn trace_from(&mut self, s: &StateEstimate, t_smc_receive_ns: u64) {

@@ -182,10 +182,19 @@ pub struct RunSpec {
     pub sensing: Sensing,
     /// Seed of every random draw (the scenario's seed unless overridden).
     pub seed: u64,
+    /// Start from vented valves, the arm hanging, through the start sequence
+    /// ([`crate::node::start`]) instead of at rest at the start pose.
+    pub vented_start: bool,
 }
 
-/// The plant of a run at its start: at rest in the equilibrium under the start point's
-/// feedforward `p_start`, with the scenario's obstacles and disturbance (its times shifted by
+/// The pressures of vented valves: `p_min` in every chamber (the valve controller's power-up
+/// state).
+pub fn vented_pressures(params: &Params) -> Vec<f64> {
+    vec![params.arm.p_min_pa; params.arm.chambers()]
+}
+
+/// The plant of a run at its start: at rest in the equilibrium under `p_start` (the start
+/// point's feedforward, or [`vented_pressures`] for a vented start), with the scenario's obstacles and disturbance (its times shifted by
 /// the pre-roll). The plant runs on its own parameters ([`Params::plant_params`], with the
 /// scenario's overrides) and is of the kind they name ([`crate::plant::start`]). The `rig-sim`
 /// process starts from the same.
@@ -320,11 +329,12 @@ pub fn run_hooked(
     let plan = TickPlan::new(spec.control.rate_hz, sc.duration_s);
     let clock = Clock::Lockstep(plan);
     let sp0 = FeedforwardNode::start_of(&params, sc);
-    let mut rig = RigNode::new(
-        start_plant(&params, sc, sp0.p_ff_pa.as_slice())?,
-        plan.dt_s,
-        true,
-    );
+    let p_start = if spec.vented_start {
+        vented_pressures(params.plant_params())
+    } else {
+        sp0.p_ff_pa.as_slice().to_vec()
+    };
+    let mut rig = RigNode::new(start_plant(&params, sc, &p_start)?, plan.dt_s, true);
     // Before the first frame the controller holds the start pose's true tip at rest.
     let start = TipState {
         t_s: 0.0,
@@ -346,6 +356,9 @@ pub fn run_hooked(
         clock,
     )
     .map_err(node_error)?;
+    if spec.vented_start {
+        smc = smc.with_start(params.start.clone(), params.arm.p_min_pa);
+    }
     let mut pio = PressureIoNode::new(
         SimValves,
         params.arm.p_min_pa,
@@ -533,6 +546,7 @@ pub fn default_spec(scenario: Scenario, sensing: Sensing, preset: &str) -> RunSp
         preset: preset.to_string(),
         sensing,
         seed,
+        vented_start: false,
     }
 }
 
@@ -703,6 +717,134 @@ mod tests {
                 assert_eq!(safe, 0, "{name} {seed}: safe commands");
             }
         }
+    }
+
+    /// The wiring guide's vented hanging tip: the PCC plant under vented valves (p_min in
+    /// every chamber) hangs straight down with its tip within 3 mm of z = 0.468 m, 9 cm short
+    /// of the start pose (z = 0.56 m).
+    #[test]
+    fn the_vented_plant_hangs_at_the_wiring_guides_tip() {
+        let params = Params::default_arm();
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let mut plant = start_plant(&params, &sc, &vented_pressures(&params)).expect("plant");
+        let tip = plant.state().tip_m;
+        assert!(tip.x.abs() < 1e-6 && tip.y.abs() < 1e-6, "{tip:?}");
+        assert!((tip.z - 0.468).abs() < 0.003, "vented tip z = {} m", tip.z);
+    }
+
+    fn vented_reach(seed: u64, cosserat: bool) -> (RunSpec, RunResult, Trace) {
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let mut spec = default_spec(sc, Sensing::Camera, "default");
+        if cosserat {
+            use crate::config::PlantModel;
+            spec.params = spec.params.with_plant(None, Some(PlantModel::Cosserat));
+        }
+        spec.vented_start = true;
+        spec.seed = seed;
+        let (r, trace) = run_traced(&spec, true).expect("run");
+        (spec, r, trace)
+    }
+
+    /// The start from vented valves (issue 15 item 4), with the camera: the arm starts hanging
+    /// (z = 0.468 m); the start commands (flagged START) come first and ramp what pressure-io
+    /// writes from vented without a step beyond the configured rate; the loop closes before
+    /// the trajectory starts, with the true tip then at rest near the start pose; no frame is
+    /// rejected by the tip filter's gate, nothing goes safe, and the reach meets the targets
+    /// of a start at rest at the start pose (PCC plant seeds 1-3, Cosserat plant seed 1).
+    #[test]
+    fn a_vented_start_ramps_settles_and_closes_the_loop() {
+        for (seed, cosserat) in [(1, false), (2, false), (3, false), (1, true)] {
+            let (spec, r, trace) = vented_reach(seed, cosserat);
+            let plan = TickPlan::new(spec.control.rate_hz, spec.scenario.duration_s);
+            let rate = spec.params.start.ramp_rate_pa_per_s;
+            assert!(
+                (trace.rig[0].tip_position_m[2] - 0.468).abs() < 0.003,
+                "{:?}",
+                trace.rig[0].tip_position_m
+            );
+            let is_start = |c: &PressureCommand| c.flags & PressureCommand::FLAG_START != 0;
+            let closed = trace
+                .commands
+                .iter()
+                .position(|c| !is_start(c))
+                .expect("the loop closes");
+            assert!(closed > 0 && trace.commands[..closed].iter().all(is_start));
+            assert!(!trace.commands[closed..].iter().any(is_start), "{seed}");
+            assert!(
+                (closed as u64) < plan.preroll,
+                "{seed}: closed at tick {closed}, after the pre-roll"
+            );
+            assert_eq!(trace.applied[0].pressures_pa, [0.0; 6], "vented first");
+            for (k, w) in trace.applied[..closed].windows(2).enumerate() {
+                for (a, b) in w[1].pressures_pa.iter().zip(&w[0].pressures_pa) {
+                    assert!(
+                        (a - b).abs() <= rate * plan.dt_s * (1.0 + 1e-9),
+                        "{seed}: tick {k}: {b} -> {a} Pa beyond {rate} Pa/s"
+                    );
+                }
+            }
+            // The ramp reached the start feedforward; the arm then at rest at the start pose.
+            let at = &trace.rig[closed];
+            let v = Vector3::from(at.tip_velocity_m_s).norm();
+            let x0 = Vector3::from(trace.setpoints[0].x_d_m);
+            let e = (Vector3::from(at.tip_position_m) - x0).norm();
+            assert!(
+                v < 0.02 && e < 0.01,
+                "{seed}: at the close v {v} m/s, e {e} m"
+            );
+            let rejected = trace
+                .states
+                .iter()
+                .filter(|s| s.flags & StateEstimate::FLAG_REJECTED != 0)
+                .count();
+            assert_eq!(rejected, 0, "{seed}: rejected frames");
+            assert!(
+                !trace
+                    .commands
+                    .iter()
+                    .any(|c| c.flags & PressureCommand::FLAG_SAFE != 0)
+            );
+            assert!(
+                !trace
+                    .applied
+                    .iter()
+                    .any(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0)
+            );
+            let m = &r.metrics;
+            assert!(
+                m.whole.x.mean_abs <= 0.0024 && m.whole.z.mean_abs <= 0.0054,
+                "{seed}: {m:?}"
+            );
+            assert!(m.whole.x.peak_abs <= 0.0064 && m.whole.z.peak_abs <= 0.0081);
+        }
+    }
+
+    /// A start that cannot settle in time (a settle speed no camera can show) fails at its
+    /// timeout: the smc sends safe commands from then on, pressure-io writes its safe
+    /// pressures, and the law never runs.
+    #[test]
+    fn a_start_that_does_not_settle_fails_to_safe_pressures() {
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let mut spec = default_spec(sc, Sensing::Camera, "default");
+        spec.vented_start = true;
+        spec.scenario.duration_s = 0.5;
+        spec.params.start.settle_speed_m_s = 1e-6;
+        let (_, trace) = run_traced(&spec, true).expect("run");
+        let timeout_ticks = (spec.params.start.timeout_s * spec.control.rate_hz) as usize;
+        let safe = |c: &PressureCommand| c.flags & PressureCommand::FLAG_SAFE != 0;
+        let first_safe = trace.commands.iter().position(safe).expect("safe commands");
+        assert_eq!(first_safe, timeout_ticks + 1);
+        assert!(trace.commands[first_safe..].iter().all(safe));
+        assert!(
+            trace.commands[..first_safe]
+                .iter()
+                .all(|c| c.flags & PressureCommand::FLAG_START != 0)
+        );
+        assert!(
+            trace.applied[first_safe..]
+                .iter()
+                .all(|a| a.flags & AppliedPressure::FLAG_SAFE_STATE != 0)
+        );
     }
 
     #[test]

@@ -119,6 +119,15 @@ struct Cli {
     /// Default: on with --profile rig, off with --profile sim. Not with --lockstep.
     #[arg(long, value_enum, value_name = "on|off", num_args = 0..=1, default_missing_value = "on")]
     realtime: Option<OnOff>,
+    /// Start from vented valves (how the valve controller powers up: the arm hanging) through
+    /// the start sequence of `[start]` in the parameter file: the smc ramps the pressures to the
+    /// start pose's feedforward (at most `ramp_rate_pa_per_s`), waits until the camera's tip
+    /// has settled, then closes the loop; a start that has not closed within `timeout_s` fails
+    /// with an error and safe pressures. In the sim profile rig-sim's arm then starts vented
+    /// too. `--vented-start` alone is `on`. Default: on with --profile rig, off with --profile
+    /// sim (the arm at rest at the start pose).
+    #[arg(long, value_enum, value_name = "on|off", num_args = 0..=1, default_missing_value = "on")]
+    vented_start: Option<OnOff>,
 }
 
 /// A switch flag's value.
@@ -322,6 +331,11 @@ fn run() -> anyhow::Result<bool> {
             );
         }
     }
+    let vented_start = match (cli.vented_start, cli.profile) {
+        (Some(v), _) => v == OnOff::On,
+        (None, Profile::Rig) => true,
+        (None, Profile::Sim) => false,
+    };
     // The flags every stage gets, and the run's duration (to stop a real-time run).
     let setup_args = pipeline::CommonArgs {
         config: cli.config.clone(),
@@ -340,6 +354,7 @@ fn run() -> anyhow::Result<bool> {
         preset: "default".into(),
         camera_rate: cli.camera_rate,
         cpus: None,
+        vented_start,
     };
     let common = setup_args.to_args();
     let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
@@ -392,6 +407,18 @@ fn run() -> anyhow::Result<bool> {
                 format!("{critical} (camera, estimator, smc, pressure-io) and {rest} (the rest)"),
         }
     );
+    if vented_start {
+        let st = &setup.params.start;
+        println!(
+            "softarm-launch: vented start: ramp to the start pose's feedforward at {:.2} MPa/s, \
+             then the loop closes once the tip moves at most {:.1} mm/s over {} s (else the \
+             start fails after {} s)",
+            st.ramp_rate_pa_per_s * 1e-6,
+            st.settle_speed_m_s * 1e3,
+            st.settle_window_s,
+            st.timeout_s
+        );
+    }
     let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
     let mut monitor = latency::LatencyMonitor::open(&run_cfg)
         .context("opening softarm/latency for the latency table")?;

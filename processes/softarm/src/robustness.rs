@@ -471,6 +471,7 @@ pub fn run_case(
         preset: "default".into(),
         sensing: Sensing::Camera,
         seed: draw.camera_seed,
+        vented_start: false,
     };
     let (result, trace) = match sim::run_traced(&spec, true) {
         Ok(r) => r,

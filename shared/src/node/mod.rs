@@ -30,6 +30,7 @@ pub mod feedforward;
 pub mod pressure_io;
 pub mod rig;
 pub mod smc;
+pub mod start;
 pub mod watchdog;
 
 pub use camera::CameraNode;

@@ -14,13 +14,19 @@
 //! command (`FLAG_SAFE`, the setpoint's feedforward pressures for information) at every tick
 //! instead of its law, and pressure-io goes to its safe pressures. The next fresh estimate ends
 //! the trip. Setpoints that fail [`watchdog::check_setpoint`] are dropped and counted.
+//!
+//! A run that starts vented ([`SmcNode::with_start`]) runs the start sequence of
+//! [`super::start`] before the law: the ramp from vented to the setpoint's feedforward, the
+//! hold until the camera's tip has settled, then the loop closes; a start that times out sends
+//! safe commands for the rest of the run.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use super::start::{StartSequence, StartStep};
 use super::watchdog::{self, Cause, Watchdog};
 use super::{NodeError, Result, convert};
-use crate::config::Params;
+use crate::config::{Params, StartParams};
 use crate::control::ControlConfig;
 use crate::control::controller::Controller;
 use crate::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate};
@@ -40,6 +46,8 @@ pub struct SmcNode {
     latest: Option<(StateEstimate, u64)>,
     last_tick_ns: Option<u64>,
     seq: u64,
+    /// The start sequence of a vented start, until the loop closes.
+    start: Option<StartSequence>,
 }
 
 impl SmcNode {
@@ -64,7 +72,20 @@ impl SmcNode {
             latest: None,
             last_tick_ns: None,
             seq: 0,
+            start: None,
         })
+    }
+
+    /// This node starting from vented valves at `vented_pa` with the start sequence of
+    /// `settings` ([`super::start`]) before its law.
+    pub fn with_start(mut self, settings: StartParams, vented_pa: f64) -> Self {
+        self.start = Some(StartSequence::new(settings, vented_pa));
+        self
+    }
+
+    /// The start sequence, if the run starts vented.
+    pub fn start_sequence(&self) -> Option<&StartSequence> {
+        self.start.as_ref()
     }
 
     /// The state timeout (the deadline a real-time driver attaches to the state listener).
@@ -110,6 +131,43 @@ impl SmcNode {
             let c = safe_command(self.seq, now_ns, sp.as_ref());
             self.seq += 1;
             return Ok(Some(c));
+        }
+        if let Some(start) = self.start.as_mut().filter(|s| !s.is_closed()) {
+            let Some(sp) = sp else {
+                return Ok(None);
+            };
+            if let Some((est, _)) = self
+                .latest
+                .filter(|(e, _)| !e.is_stale() && !e.is_predicted())
+            {
+                let tip = convert::tip_state(&est, &self.clock);
+                start.on_tip(est.frame_seq, tip.t_s, tip.position_m);
+            }
+            match start.step(now_ns, &sp.p_ff_pa) {
+                StartStep::Command(pressures_pa) => {
+                    let mut c = PressureCommand {
+                        seq: self.seq,
+                        t_ns: now_ns,
+                        t_tick_ns: now_ns,
+                        t_smc_publish_ns: now_ns,
+                        setpoint_seq: sp.seq,
+                        pressures_pa,
+                        flags: flags | PressureCommand::FLAG_START,
+                        ..PressureCommand::default()
+                    };
+                    if let Some((est, received_ns)) = self.latest {
+                        c.trace_from(&est, received_ns);
+                    }
+                    self.seq += 1;
+                    return Ok(Some(c));
+                }
+                StartStep::Failed => {
+                    let c = safe_command(self.seq, now_ns, Some(&sp));
+                    self.seq += 1;
+                    return Ok(Some(c));
+                }
+                StartStep::Closed => {}
+            }
         }
         let (Some((est, received_ns)), Some(sp)) = (self.latest, sp) else {
             return Ok(None);
@@ -160,7 +218,7 @@ impl SmcNode {
 
     /// Whether the node is in its safe state (sending safe commands).
     pub fn is_tripped(&self) -> bool {
-        self.watch.is_tripped()
+        self.watch.is_tripped() || self.start.as_ref().is_some_and(StartSequence::has_failed)
     }
 
     /// Logs the node's counters (at stop).

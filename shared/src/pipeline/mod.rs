@@ -161,6 +161,12 @@ pub struct CommonArgs {
     /// scheduler puts it. The launcher's `--cpus` sets it per process.
     #[arg(long, value_name = "LIST")]
     pub cpus: Option<affinity::CpuList>,
+    /// Start from vented valves (how the rig's valve controller powers up: the arm hanging)
+    /// through the start sequence of `[start]` in --config: the smc ramps the pressures to the
+    /// start pose's feedforward, waits until the camera's tip has settled and closes the loop;
+    /// rig-sim's plant starts vented. Without it the arm starts at rest at the start pose.
+    #[arg(long)]
+    pub vented_start: bool,
 }
 
 /// The range of `--camera-rate`, Hz.
@@ -296,6 +302,9 @@ impl CommonArgs {
         if let Some(c) = &self.cpus {
             a.extend(["--cpus".into(), c.to_string()]);
         }
+        if self.vented_start {
+            a.push("--vented-start".into());
+        }
         a
     }
 }
@@ -339,6 +348,8 @@ pub struct RunSetup {
     pub clock: Clock,
     /// `CLOCK_MONOTONIC` ns of the run's start: the epoch if given, else this process's start.
     pub run_start_ns: u64,
+    /// The run starts from vented valves through the start sequence (`--vented-start`).
+    pub vented_start: bool,
 }
 
 impl RunSetup {
@@ -407,6 +418,7 @@ impl RunSetup {
             plan,
             clock,
             run_start_ns: epoch.unwrap_or_else(monotonic_ns),
+            vented_start: args.vented_start,
         })
     }
 
@@ -415,19 +427,27 @@ impl RunSetup {
         Ok(Bus::new(self.name, &self.run)?)
     }
 
-    /// The plant at its start: at rest under the start point's feedforward
-    /// ([`crate::sim::start_plant`]).
+    /// The plant at its start: at rest under the start point's feedforward, or hanging under
+    /// vented valves with `--vented-start` ([`crate::sim::start_plant`]).
     pub fn start_plant(&self) -> Result<Box<dyn Plant>> {
-        let sp0 = FeedforwardNode::start_of(&self.params, &self.scenario);
+        let p_start = if self.vented_start {
+            crate::sim::vented_pressures(self.params.plant_params())
+        } else {
+            FeedforwardNode::start_of(&self.params, &self.scenario)
+                .p_ff_pa
+                .as_slice()
+                .to_vec()
+        };
         Ok(crate::sim::start_plant(
             &self.params,
             &self.scenario,
-            sp0.p_ff_pa.as_slice(),
+            &p_start,
         )?)
     }
 
-    /// The estimate the controller holds before the first camera frame: the start pose's true
-    /// tip, at rest, at time 0 (as in the simulation).
+    /// The estimate the controller holds before the first camera frame: the true tip of the
+    /// plant at its start ([`RunSetup::start_plant`]), at rest, at time 0 (as in the
+    /// simulation).
     pub fn start_estimate(&self) -> Result<TipState> {
         let state = self.start_plant()?.state();
         Ok(TipState {
@@ -474,9 +494,10 @@ impl RunSetup {
         FeedforwardNode::new(&self.params, &self.scenario, self.plan)
     }
 
-    /// The smc node of the run, its state watchdog tripping after `state_timeout`.
+    /// The smc node of the run, its state watchdog tripping after `state_timeout` (with the
+    /// start sequence of `[start]` if the run starts vented).
     pub fn smc_node(&self, state_timeout: Duration) -> Result<SmcNode> {
-        Ok(SmcNode::new(
+        let smc = SmcNode::new(
             &self.params,
             &self.control,
             &self.preset,
@@ -484,7 +505,12 @@ impl RunSetup {
             self.plan,
             state_timeout,
             self.clock,
-        )?)
+        )?;
+        Ok(if self.vented_start {
+            smc.with_start(self.params.start.clone(), self.params.arm.p_min_pa)
+        } else {
+            smc
+        })
     }
 
     /// The pressure-io node of the run over `valves`.
