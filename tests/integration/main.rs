@@ -17,5 +17,6 @@ mod pipeline;
 mod python;
 mod report;
 mod rig;
+mod start;
 mod supervision;
 mod timing;

@@ -61,7 +61,7 @@ fn same_samples<T: Debug>(service: &str, piped: &[T], in_process: &[T]) {
 }
 
 /// The recorder's log of a lockstep run holds exactly the samples of the in-process run.
-fn same_trace(piped: &Samples, trace: &Trace) {
+pub fn same_trace(piped: &Samples, trace: &Trace) {
     same_samples("softarm/rig", &piped.rig, &trace.rig);
     same_samples("softarm/setpoint", &piped.setpoints, &trace.setpoints);
     same_samples("softarm/marker", &piped.markers, &trace.markers);

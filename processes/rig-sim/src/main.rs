@@ -11,7 +11,8 @@ use softarm::pipeline::driver::Driver;
 use softarm::pipeline::{self, CommonArgs, RunSetup};
 
 /// The simulated rig: the plant (arm, actuator, contact, disturbance of the scenario) from rest
-/// at the start pose, stepped under the applied pressures; publishes softarm/rig.
+/// at the start pose (with --vented-start: hanging at rest under vented valves), stepped under
+/// the applied pressures; publishes softarm/rig.
 ///
 /// Lockstep: waits until every stage is connected, then for k = 0..=last publishes the state at
 /// t_k and waits for the applied pressure of tick k before stepping 1/rate; exits after the

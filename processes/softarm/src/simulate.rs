@@ -153,6 +153,7 @@ pub fn run_one(
         preset: preset.to_string(),
         sensing,
         seed,
+        vented_start: false,
     };
     let result = sim::run(&spec).with_context(|| format!("simulating {}", scenario.name))?;
     Ok((
