@@ -9,7 +9,7 @@ use std::time::Duration;
 use softarm::config::Params;
 use softarm::msg::{AppliedPressure, PressureCommand, StateEstimate};
 use softarm::pipeline::replay::Samples;
-use softarm::record::read_log;
+use softarm::record::{LogContents, read_log};
 use softarm::scenario::Scenario;
 use softarm::sim::{self, PREROLL_S, Sensing};
 
@@ -113,31 +113,27 @@ fn check_vented_start(s: &Samples, strict_timing: bool) -> usize {
     closed
 }
 
+/// Runs the launcher with a vented start (sim profile, reach, plus `extra`) under the prefix
+/// `name`, checks that it announced the start, and returns the run and its recorder's log.
+fn vented_launch(name: &str, extra: &[&str], timeout_s: u64) -> (Run, LogContents) {
+    let mut run = Run::new(name);
+    let log = run.dir.join("run.log");
+    let mut flags = vec!["--profile", "sim", "--scenario", "reach", "--vented-start"];
+    flags.extend_from_slice(extra);
+    let args = launcher_args(&run, &log, &flags);
+    spawn_launcher(&mut run, &args);
+    let out = launcher_output(&mut run, Duration::from_secs(timeout_s));
+    assert!(out.contains("vented start: ramp"), "{out}");
+    let contents = read_log(&log).expect("the recorder's log");
+    (run, contents)
+}
+
 /// Lockstep: the checks of a vented start on the launcher's log, and every sample of the log
 /// is that of the in-process simulation's vented start (`softarm::sim` with `vented_start`):
 /// the same nodes run the start in both.
 #[test]
 fn a_vented_lockstep_launch_ramps_settles_and_closes_the_loop() {
-    let mut run = Run::new("vls");
-    let log = run.dir.join("run.log");
-    let args = launcher_args(
-        &run,
-        &log,
-        &[
-            "--profile",
-            "sim",
-            "--scenario",
-            "reach",
-            "--duration",
-            "2",
-            "--lockstep",
-            "--vented-start",
-        ],
-    );
-    spawn_launcher(&mut run, &args);
-    let out = launcher_output(&mut run, Duration::from_secs(300));
-    assert!(out.contains("vented start: ramp"), "{out}");
-    let contents = read_log(&log).expect("the recorder's log");
+    let (run, contents) = vented_launch("vls", &["--duration", "2", "--lockstep"], 300);
     let s = Samples::of(&contents);
     check_vented_start(&s, true);
     drop(run);
@@ -157,25 +153,7 @@ fn a_vented_lockstep_launch_ramps_settles_and_closes_the_loop() {
 /// command watchdog whatever the start does).
 #[test]
 fn a_vented_real_time_launch_ramps_settles_and_closes_the_loop() {
-    let mut run = Run::new("vrt");
-    let log = run.dir.join("run.log");
-    let args = launcher_args(
-        &run,
-        &log,
-        &[
-            "--profile",
-            "sim",
-            "--scenario",
-            "reach",
-            "--duration",
-            "1",
-            "--vented-start",
-        ],
-    );
-    spawn_launcher(&mut run, &args);
-    let out = launcher_output(&mut run, Duration::from_secs(120));
-    assert!(out.contains("vented start: ramp"), "{out}");
-    let contents = read_log(&log).expect("the recorder's log");
+    let (_run, contents) = vented_launch("vrt", &["--duration", "1"], 120);
     let strict = std::env::var_os("SOFTARM_STRICT_TIMING").is_some();
     check_vented_start(&Samples::of(&contents), strict);
 }

@@ -145,20 +145,12 @@ impl SmcNode {
             }
             match start.step(now_ns, &sp.p_ff_pa) {
                 StartStep::Command(pressures_pa) => {
-                    let mut c = PressureCommand {
-                        seq: self.seq,
-                        t_ns: now_ns,
-                        t_tick_ns: now_ns,
-                        t_smc_publish_ns: now_ns,
-                        setpoint_seq: sp.seq,
+                    let c = self.next_command(
+                        now_ns,
+                        sp.seq,
                         pressures_pa,
-                        flags: flags | PressureCommand::FLAG_START,
-                        ..PressureCommand::default()
-                    };
-                    if let Some((est, received_ns)) = self.latest {
-                        c.trace_from(&est, received_ns);
-                    }
-                    self.seq += 1;
+                        flags | PressureCommand::FLAG_START,
+                    );
                     return Ok(Some(c));
                 }
                 StartStep::Failed => {
@@ -169,7 +161,7 @@ impl SmcNode {
                 StartStep::Closed => {}
             }
         }
-        let (Some((est, received_ns)), Some(sp)) = (self.latest, sp) else {
+        let (Some((est, _)), Some(sp)) = (self.latest, sp) else {
             return Ok(None);
         };
         let dt_s = match (self.clock, self.last_tick_ns) {
@@ -190,25 +182,40 @@ impl SmcNode {
                     holds: CHAMBERS,
                 }
             })?;
+        let saturated = if out.saturated {
+            PressureCommand::FLAG_SATURATED
+        } else {
+            0
+        };
+        let c = self.next_command(now_ns, sp.seq, pressures_pa, flags | saturated);
+        self.last_tick_ns = Some(now_ns);
+        Ok(Some(c))
+    }
+
+    /// The next command (its sequence number taken), stamped at `now_ns`, with the hop stamps
+    /// of the latest estimate when there is one.
+    fn next_command(
+        &mut self,
+        now_ns: u64,
+        setpoint_seq: u64,
+        pressures_pa: [f64; CHAMBERS],
+        flags: u32,
+    ) -> PressureCommand {
         let mut c = PressureCommand {
             seq: self.seq,
             t_ns: now_ns,
             t_tick_ns: now_ns,
             t_smc_publish_ns: now_ns,
-            setpoint_seq: sp.seq,
+            setpoint_seq,
             pressures_pa,
-            flags: flags
-                | if out.saturated {
-                    PressureCommand::FLAG_SATURATED
-                } else {
-                    0
-                },
+            flags,
             ..PressureCommand::default()
         };
-        c.trace_from(&est, received_ns);
+        if let Some((est, received_ns)) = self.latest {
+            c.trace_from(&est, received_ns);
+        }
         self.seq += 1;
-        self.last_tick_ns = Some(now_ns);
-        Ok(Some(c))
+        c
     }
 
     /// The camera frame of the latest usable estimate (0 before one), for the tick's span.
