@@ -179,12 +179,22 @@ impl LoopShaping {
                 })
                 .collect();
         }
+        let mut poisoned = false;
         for (x, chain) in feedback.iter_mut().zip(self.filters.iter_mut()) {
             let mut y = *x;
             for f in chain.iter_mut() {
                 y = f.run(y);
             }
-            *x = if y.is_finite() { y } else { *x };
+            if y.is_finite() {
+                *x = y;
+            } else {
+                poisoned = true;
+            }
+        }
+        // A non-finite input would stay in the sections' state for ever: pass this tick's
+        // input through and start again from the next one.
+        if poisoned {
+            self.reset();
         }
     }
 }
@@ -284,6 +294,25 @@ mod tests {
         let mut z = x.clone() * 2.0;
         shaping.apply(&mut z);
         assert_eq!(z, x * 2.0);
+    }
+
+    /// A non-finite feedback passes through unfiltered and does not poison the ticks after it.
+    #[test]
+    fn a_non_finite_input_does_not_stay_in_the_filter() {
+        let mut shaping = LoopShaping::new(&params(), 0.03, 1e-3);
+        let mut x = DVector::from_vec(vec![1.0e4, 2.0e4]);
+        shaping.apply(&mut x);
+        let mut bad = DVector::from_vec(vec![f64::NAN, 2.0e4]);
+        shaping.apply(&mut bad);
+        assert!(bad[0].is_nan());
+        for _ in 0..10 {
+            let mut y = DVector::from_vec(vec![1.0e4, 2.0e4]);
+            shaping.apply(&mut y);
+            assert!(
+                (y[0] - 1.0e4).abs() < 1e-6 && (y[1] - 2.0e4).abs() < 1e-6,
+                "{y}"
+            );
+        }
     }
 
     #[test]
