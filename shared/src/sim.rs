@@ -720,6 +720,38 @@ mod tests {
         }
     }
 
+    /// The feedforward adaptation (shared/src/control/adapt.rs) takes up a modulus the
+    /// controller does not know: on PCC plants 10 % softer and 10 % stiffer than the
+    /// controller's model, `track` with the camera. Measured: without it x 3.4 / 3.2 mm mean
+    /// (z settled 4.2 mm on the stiffer arm, the static integral at its bound), with it 1.2 /
+    /// 1.1 mm. Asserted: at most half the unadapted error in x and at most 2 mm in every axis.
+    #[test]
+    fn the_feedforward_adaptation_takes_up_a_wrong_modulus() {
+        for factor in [0.9, 1.1] {
+            let mut plant = Params::default_arm();
+            plant.arm.elastic_modulus_pa *= factor;
+            let run = |adapt: bool| {
+                let sc = Scenario::load_named("track").expect("scenario");
+                let mut spec = default_spec(sc, Sensing::Camera, "default");
+                spec.params = spec.params.with_plant(Some(plant.clone()), None);
+                if !adapt {
+                    spec.control.feedforward_adaptation = None;
+                }
+                run_traced(&spec, false).expect("run").0.metrics
+            };
+            let (fixed, adapted) = (run(false), run(true));
+            assert!(
+                adapted.whole.x.mean_abs <= 0.5 * fixed.whole.x.mean_abs,
+                "E x{factor}: adapted {:?} vs fixed {:?}",
+                adapted.whole,
+                fixed.whole
+            );
+            for a in [&adapted.whole.x, &adapted.whole.y, &adapted.whole.z] {
+                assert!(a.mean_abs <= 0.002, "E x{factor}: {:?}", adapted.whole);
+            }
+        }
+    }
+
     /// The wiring guide's vented hanging tip: the PCC plant under vented valves (p_min in
     /// every chamber) hangs straight down with its tip within 3 mm of z = 0.468 m, 9 cm short
     /// of the start pose (z = 0.56 m).

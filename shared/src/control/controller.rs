@@ -15,6 +15,7 @@
 use nalgebra::{DVector, Matrix3, Vector3};
 
 use super::ControlConfig;
+use super::adapt::FeedforwardAdaptation;
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
@@ -115,6 +116,7 @@ pub struct Controller {
     compliance: Option<Matrix3<f64>>,
     compliance_due: u32,
     hysteresis: Option<HysteresisCompensator>,
+    adaptation: Option<FeedforwardAdaptation>,
     p_min: f64,
     p_max: f64,
 }
@@ -136,6 +138,7 @@ impl Controller {
             compliance: None,
             compliance_due: 0,
             hysteresis: None,
+            adaptation: None,
             p_min: params.arm.p_min_pa,
             p_max: params.arm.p_max_pa,
         }
@@ -176,6 +179,11 @@ impl Controller {
             .map(|l| LoopShaping::new(l, params.actuator.lag_s, 1.0 / control.rate_hz));
         let mut ctrl = Self::new(params, gains, mode);
         ctrl.smc = ctrl.smc.with_shaping(shaping);
+        ctrl.adaptation = control
+            .feedforward_adaptation
+            .as_ref()
+            .filter(|a| a.gain_ratio > 0.0)
+            .map(|a| FeedforwardAdaptation::new(a.clone(), params.arm.sections));
         Ok(ctrl
             .with_contact_gains(contact_gains)
             .with_authority_schedule(schedule, blocked_gains)
@@ -297,18 +305,29 @@ impl Controller {
             qd: &qd,
             compliance: self.compliance.as_ref(),
         };
+        let feedforward = match &mut self.adaptation {
+            Some(a) => a.apply(&sp.p_ff_pa),
+            None => sp.p_ff_pa.clone(),
+        };
         let setpoint = SmcSetpoint {
             position_m: sp.position_m,
             velocity_m_s: sp.velocity_m_s,
             acceleration_m_s2: sp.acceleration_m_s2,
-            feedforward_pa: sp.p_ff_pa.as_slice(),
+            feedforward_pa: feedforward.as_slice(),
         };
         let SmcOutput {
             pressures_pa,
             saturated,
             sliding_m_s,
+            static_step_pa,
             ..
         } = self.smc.step(&state, &setpoint, dt_s);
+        if let Some(a) = &mut self.adaptation
+            && which == 0
+            && a.learns_at((tip - sp.position_m).norm(), sp.velocity_m_s.norm())
+        {
+            a.learn(&sp.p_ff_pa, &static_step_pa);
+        }
         let pressures_pa = match &mut self.hysteresis {
             Some(h) => h.command(&pressures_pa, self.p_min, self.p_max),
             None => pressures_pa,

@@ -1,6 +1,7 @@
 //! Control stages: the feedforward and the sliding mode controller, and their settings
 //! (`launch/control.toml`).
 
+pub mod adapt;
 pub mod controller;
 pub mod feedforward;
 pub mod hysteresis;
@@ -15,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, Validator, parse_toml};
 use crate::estimate::TipFilterParams;
+use adapt::FeedforwardAdaptationParams;
 use schedule::AuthorityScheduleParams;
 use shaping::LoopShapingParams;
 use smc::SmcGains;
@@ -43,6 +45,10 @@ pub struct ControlConfig {
     /// [`shaping`]); none: no shaping. Never applied with the `paper` preset.
     #[serde(default)]
     pub loop_shaping: Option<LoopShapingParams>,
+    /// Adaptation of the static feedforward's gain to the arm ([`adapt`]); none: the model's
+    /// feedforward as it is. Never applied with the `paper` preset.
+    #[serde(default)]
+    pub feedforward_adaptation: Option<FeedforwardAdaptationParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -108,6 +114,9 @@ impl ControlConfig {
         }
         if let Some(l) = &c.loop_shaping {
             l.validate(path)?;
+        }
+        if let Some(a) = &c.feedforward_adaptation {
+            a.validate(path)?;
         }
         c.tip_filter.validate(path)?;
         Ok(c)

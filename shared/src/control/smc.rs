@@ -136,6 +136,9 @@ pub struct SmcOutput {
     pub pressures_pa: Vec<f64>,
     /// Feedback part (before allocation) added to p_ff, Pa.
     pub feedback_pa: Vec<f64>,
+    /// The pressures of this tick's step of the static integral (the change of f_s mapped
+    /// through J^T and f_gp's inverse), Pa; zeros while it does not integrate.
+    pub static_step_pa: Vec<f64>,
     /// Operational-space force f, N.
     pub force_n: Vector3<f64>,
     /// Sliding variable s, m/s.
@@ -320,7 +323,7 @@ impl SlidingModeController {
                 shaping.reset();
             }
         }
-        let out = self.allocate_output(sp.feedforward_pa, feedback.as_slice(), f, s, false);
+        let mut out = self.allocate_output(sp.feedforward_pa, feedback.as_slice(), f, s, false);
         // Conditional integration: only while the command is not saturated.
         if g.integral_per_s2 > 0.0 && !out.saturated {
             let lim = g.integral_limit_m_s;
@@ -335,7 +338,10 @@ impl SlidingModeController {
             let next = self.static_force - k_op * e * (g.static_integral_per_s * dt);
             let lim = g.static_integral_limit_n;
             let n = next.norm();
-            self.static_force = if n > lim { next * (lim / n) } else { next };
+            let next = if n > lim { next * (lim / n) } else { next };
+            let step = os.jacobian.transpose() * (next - self.static_force);
+            out.static_step_pa = self.model.holding_pressures(&step).as_slice().to_vec();
+            self.static_force = next;
         }
         out
     }
@@ -361,6 +367,7 @@ impl SlidingModeController {
         SmcOutput {
             pressures_pa: pressures,
             feedback_pa: fb.to_vec(),
+            static_step_pa: vec![0.0; self.model.chambers()],
             force_n: f,
             sliding_m_s: s,
             saturated,
