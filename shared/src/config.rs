@@ -167,6 +167,64 @@ pub struct ArmParams {
     pub p_min_pa: f64,
     /// Highest chamber gauge pressure p_max, Pa (1.2e6).
     pub p_max_pa: f64,
+    /// Optional `[arm.controller_model]`: effective parameters of the controller's own n = 2
+    /// model (shared/docs/model.md, "The controller's model's own parameters"); the plants
+    /// ignore it. Absent: the controller's model is built from the keys above.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_model: Option<ControllerModelParams>,
+}
+
+/// Effective parameters of the controller's model (one segment per section, point masses at
+/// the section tips), as `softarm identify` fits them: that coarse model cannot match a real
+/// arm with the physical values, so it gets its own. Every key is optional, one value per
+/// section; an absent key keeps the value the `[arm]` keys give. The plants never read them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerModelParams {
+    /// Elastic modulus of each section's model segment, Pa (default: `elastic_modulus_pa`
+    /// for each): its bending stiffness `E_i I / l0` and, with `solid_area_m2`, its axial one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elastic_modulus_pa: Option<Vec<f64>>,
+    /// Solid chamber-wall area of each section's model segment, m^2 (default: `solid_area_m2`
+    /// for each): its axial stiffness `3 E_i A_s,i / l0`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solid_area_m2: Option<Vec<f64>>,
+    /// Fraction of `mass_kg` lumped at each section's tip (default: equal, `1 / sections`
+    /// each, the paper's eq. 8); each > 0, summing to 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_fractions: Option<Vec<f64>>,
+}
+
+impl ControllerModelParams {
+    fn validate(&self, path: &Path, sections: usize) -> Result<()> {
+        let v = Validator::new(path, "arm.controller_model");
+        for (key, values) in [
+            ("elastic_modulus_pa", &self.elastic_modulus_pa),
+            ("solid_area_m2", &self.solid_area_m2),
+            ("mass_fractions", &self.mass_fractions),
+        ] {
+            let Some(values) = values else { continue };
+            v.require(
+                key,
+                values.len() == sections,
+                format!("{} values", values.len()),
+                &format!("one value per section ({sections})"),
+            )?;
+            for (i, x) in values.iter().enumerate() {
+                v.positive(&format!("{key}[{i}]"), *x)?;
+            }
+        }
+        if let Some(f) = &self.mass_fractions {
+            let sum: f64 = f.iter().sum();
+            v.require(
+                "mass_fractions",
+                (sum - 1.0).abs() <= 1e-9,
+                format!("{f:?} (sum {sum})"),
+                "fractions summing to 1 (the total is arm.mass_kg)",
+            )?;
+        }
+        Ok(())
+    }
 }
 
 impl ArmParams {
@@ -209,6 +267,9 @@ impl ArmParams {
             self.p_max_pa,
             "a finite number > p_min_pa",
         )?;
+        if let Some(c) = &self.controller_model {
+            c.validate(path, self.sections)?;
+        }
         Ok(())
     }
 

@@ -683,6 +683,337 @@ fn estimate(key: &str, nominal: f64, value: f64, ci95: f64) -> Estimate {
 }
 
 // ---------------------------------------------------------------------------------------------
+// The controller's model.
+
+/// The keys of the controller model's effective parameters of `sections` sections, in the
+/// order of [`ControllerModelFit::params`]: per section the modulus, the solid area and the
+/// mass fraction.
+pub fn controller_model_keys(sections: usize) -> Vec<String> {
+    let mut keys = Vec::new();
+    for name in ["elastic_modulus_pa", "solid_area_m2", "mass_fractions"] {
+        for s in 0..sections {
+            keys.push(format!("arm.controller_model.{name}[{s}]"));
+        }
+    }
+    keys
+}
+
+/// The controller model's effective parameters of a base arm (its `[arm.controller_model]`
+/// where given, else the values the `[arm]` keys give): per section modulus, solid area, mass
+/// fraction.
+fn controller_start(arm: &ArmParams) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = arm.sections;
+    let own = arm.controller_model.as_ref();
+    let pick = |v: Option<&Vec<f64>>, default: f64| {
+        v.filter(|v| v.len() == n)
+            .cloned()
+            .unwrap_or_else(|| vec![default; n])
+    };
+    (
+        pick(
+            own.and_then(|c| c.elastic_modulus_pa.as_ref()),
+            arm.elastic_modulus_pa,
+        ),
+        pick(
+            own.and_then(|c| c.solid_area_m2.as_ref()),
+            arm.solid_area_m2,
+        ),
+        pick(own.and_then(|c| c.mass_fractions.as_ref()), 1.0 / n as f64),
+    )
+}
+
+/// The controller's model with a parameter vector: `x` = (ln E_i/E_i0 per section, ln
+/// A_s,i/A_s,i0 per section, f_i - f_i0 for the first `sections - 1` mass fractions; the last
+/// fraction is 1 minus the others), of the free entries of [`controller_model_keys`] (the
+/// others at the start).
+struct ControllerResiduals<'a> {
+    model: &'a StaticModel,
+    holds: &'a [Hold],
+    start: (Vec<f64>, Vec<f64>, Vec<f64>),
+    /// Which of the `3 sections - 1` coordinates are free.
+    free: Vec<bool>,
+}
+
+impl ControllerResiduals<'_> {
+    fn sections(&self) -> usize {
+        self.start.0.len()
+    }
+
+    /// The full coordinate vector of the free ones.
+    fn full(&self, x: &[f64]) -> Vec<f64> {
+        let mut it = x.iter();
+        self.free
+            .iter()
+            .map(|&f| {
+                if f {
+                    it.next().copied().unwrap_or(0.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+
+    /// Per section modulus, solid area and mass fraction of the free coordinates `x`.
+    fn values(&self, x: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let n = self.sections();
+        let f = self.full(x);
+        let e: Vec<f64> = (0..n).map(|s| self.start.0[s] * f[s].exp()).collect();
+        let a: Vec<f64> = (0..n).map(|s| self.start.1[s] * f[n + s].exp()).collect();
+        let mut m: Vec<f64> = (0..n - 1).map(|s| self.start.2[s] + f[2 * n + s]).collect();
+        m.push(1.0 - m.iter().sum::<f64>());
+        (e, a, m)
+    }
+
+    fn arm_of(&self, x: &[f64]) -> ArmParams {
+        let (e, a, m) = self.values(x);
+        let mut arm = self.model.base.arm.clone();
+        arm.controller_model = Some(crate::config::ControllerModelParams {
+            elastic_modulus_pa: Some(e),
+            solid_area_m2: Some(a),
+            mass_fractions: Some(m),
+        });
+        arm
+    }
+}
+
+impl Residuals for ControllerResiduals<'_> {
+    /// Tip errors in mm.
+    fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
+        let (_, _, m) = self.values(x);
+        if m.iter().any(|f| !(*f > 0.0)) {
+            return None;
+        }
+        let tips = self.model.predict(&self.arm_of(x), self.holds)?;
+        Some(
+            tips.iter()
+                .zip(self.holds)
+                .flat_map(|(p, h)| (0..3).map(move |a| (p[a] - h.tip_m[a]) * 1e3))
+                .collect(),
+        )
+    }
+
+    fn step(&self, _i: usize) -> f64 {
+        1e-5
+    }
+}
+
+/// The fit of the controller model's effective parameters.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ControllerModelFit {
+    /// The parameters ([`controller_model_keys`]); one the holds cannot determine is kept at
+    /// its start and marked not identified.
+    pub params: Vec<Estimate>,
+    /// Every hold, fitted or held out, with the controller model's predictions (identified;
+    /// `nominal_m`: the controller's model of the physical fit alone, before this one).
+    pub holds: Vec<HoldPrediction>,
+    /// Tip errors of the fitted holds: identified, the physical values alone.
+    pub fitted: (TipErrors, TipErrors),
+    /// Tip errors of the held-out holds: identified, the physical values alone.
+    pub held_out: (TipErrors, TipErrors),
+    /// Why the parameters not identified were not (empty if all were).
+    pub not_identifiable: Vec<String>,
+}
+
+/// Fits the controller model's effective parameters (per section modulus and solid area, the
+/// split of the given total mass between the section tips) to the tips of `holds` (every
+/// [`HOLDOUT_EVERY`]-th held out), on `base`'s arm otherwise (its chamber area and angles:
+/// the physical fit's). A coordinate the holds do not determine (rank-deficient, or a 95 %
+/// interval wider than a factor e, or than 0.5 of a mass fraction) is kept at its start and
+/// reported, and the rest fitted again.
+pub fn fit_controller_model(base: &Params, holds: &[Hold]) -> Result<ControllerModelFit> {
+    let fitted: Vec<Hold> = holds
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| (i + 1) % HOLDOUT_EVERY != 0)
+        .map(|(_, h)| h.clone())
+        .collect();
+    let n = base.arm.sections;
+    let keys = controller_model_keys(n);
+    // The solver's coordinates: the last mass fraction is not one.
+    let coords: Vec<String> = keys[..3 * n - 1].to_vec();
+    let model = StaticModel::new(base, ModelStructure::Controller);
+    let start = controller_start(&base.arm);
+    let mut free = vec![true; coords.len()];
+    let mut why = Vec::new();
+    let (solved, ci) = loop {
+        let res = ControllerResiduals {
+            model: &model,
+            holds: &fitted,
+            start: start.clone(),
+            free: free.clone(),
+        };
+        let names: Vec<String> = coords
+            .iter()
+            .zip(&free)
+            .filter(|(_, f)| **f)
+            .map(|(k, _)| k.clone())
+            .collect();
+        if names.is_empty() || fitted.len() < MIN_FITTED_HOLDS {
+            break (None, Vec::new());
+        }
+        let solved = solve(&res, &vec![0.0; names.len()])?;
+        let checked = intervals(&solved, &names).and_then(|(ci, _)| {
+            let vague: Vec<String> = names
+                .iter()
+                .zip(&ci)
+                .filter(|(k, c)| {
+                    c.is_nan()
+                        || **c
+                            >= if k.contains("mass_fractions") {
+                                0.5
+                            } else {
+                                1.0
+                            }
+                })
+                .map(|(k, _)| k.clone())
+                .collect();
+            if vague.is_empty() { Ok(ci) } else { Err(vague) }
+        });
+        match checked {
+            Ok(ci) => break (Some((res.full(&solved.x), solved)), ci),
+            Err(bad) => {
+                why.push(format!(
+                    "{}: the settled tips do not determine them (kept at the start)",
+                    bad.join(", ")
+                ));
+                for (k, f) in coords.iter().zip(free.iter_mut()) {
+                    if bad.contains(k) {
+                        *f = false;
+                    }
+                }
+            }
+        }
+    };
+    if fitted.len() < MIN_FITTED_HOLDS {
+        why.push(format!(
+            "every controller-model parameter: {} fitted holds, at least {MIN_FITTED_HOLDS} needed",
+            fitted.len()
+        ));
+    }
+    let full = solved
+        .as_ref()
+        .map_or(vec![0.0; coords.len()], |(f, _)| f.clone());
+    let all = ControllerResiduals {
+        model: &model,
+        holds: &fitted,
+        start: start.clone(),
+        free: vec![true; coords.len()],
+    };
+    let arm = all.arm_of(&full);
+    let (e, a, m) = all.values(&full);
+    // 95 % half-widths of the free coordinates, in the parameters' units; the last mass
+    // fraction's from the covariance of the others (it is 1 minus their sum).
+    let mut half = vec![f64::NAN; coords.len()];
+    let mut it = ci.iter();
+    for (h, f) in half.iter_mut().zip(&free) {
+        if *f && let Some(c) = it.next() {
+            *h = *c;
+        }
+    }
+    let last_fraction_ci = solved.as_ref().and_then(|(_, s)| {
+        let mass_cols: Vec<usize> = coords
+            .iter()
+            .zip(&free)
+            .filter(|(_, f)| **f)
+            .enumerate()
+            .filter(|(_, (k, _))| k.contains("mass_fractions"))
+            .map(|(i, _)| i)
+            .collect();
+        if mass_cols.is_empty() {
+            return None;
+        }
+        let (rows, cols) = s.jacobian.shape();
+        let rss: f64 = s.residuals.iter().map(|r| r * r).sum();
+        let s2 = rss / (rows.saturating_sub(cols)).max(1) as f64;
+        let inv = (s.jacobian.transpose() * &s.jacobian).try_inverse()?;
+        let inv = &inv;
+        let var: f64 = mass_cols
+            .iter()
+            .flat_map(|&i| mass_cols.iter().map(move |&j| inv[(i, j)]))
+            .sum::<f64>()
+            * s2;
+        Some(1.96 * var.sqrt())
+    });
+    let mut params = Vec::with_capacity(keys.len());
+    for s in 0..n {
+        params.push(Estimate {
+            key: keys[s].clone(),
+            nominal: start.0[s],
+            value: e[s],
+            ci95: half[s] * e[s],
+            identified: free[s] && solved.is_some(),
+        });
+    }
+    for s in 0..n {
+        params.push(Estimate {
+            key: keys[n + s].clone(),
+            nominal: start.1[s],
+            value: a[s],
+            ci95: half[n + s] * a[s],
+            identified: free[n + s] && solved.is_some(),
+        });
+    }
+    for s in 0..n {
+        let last = s == n - 1;
+        let identified = solved.is_some()
+            && if last {
+                free[2 * n..].iter().any(|f| *f)
+            } else {
+                free[2 * n + s]
+            };
+        params.push(Estimate {
+            key: keys[2 * n + s].clone(),
+            nominal: start.2[s],
+            value: m[s],
+            ci95: if last {
+                last_fraction_ci.unwrap_or(f64::NAN)
+            } else {
+                half[2 * n + s]
+            },
+            identified,
+        });
+    }
+    let fresh = StaticModel::new(base, ModelStructure::Controller);
+    let predicted = fresh.predict(&arm, holds).ok_or_else(|| {
+        IdentifyError::Input(
+            "the identified controller model has no equilibrium at some hold".into(),
+        )
+    })?;
+    let before = StaticModel::new(base, ModelStructure::Controller)
+        .predict(&base.arm, holds)
+        .ok_or_else(|| {
+            IdentifyError::Input(
+                "the controller's model of the physical fit has no equilibrium at some hold".into(),
+            )
+        })?;
+    let preds: Vec<HoldPrediction> = holds
+        .iter()
+        .enumerate()
+        .map(|(i, h)| HoldPrediction {
+            hold: h.clone(),
+            fitted: (i + 1) % HOLDOUT_EVERY != 0,
+            predicted_m: predicted[i].into(),
+            nominal_m: before[i].into(),
+        })
+        .collect();
+    let errs = |fitted: bool| {
+        let sel = || preds.iter().filter(move |p| p.fitted == fitted);
+        (
+            TipErrors::of(sel().map(HoldPrediction::error_m)),
+            TipErrors::of(sel().map(HoldPrediction::nominal_error_m)),
+        )
+    };
+    Ok(ControllerModelFit {
+        params,
+        fitted: errs(true),
+        held_out: errs(false),
+        holds: preds,
+        not_identifiable: why,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
 // The actuator.
 
 /// The command and chamber pressures of one run's ticks, for the actuator's fit.
@@ -906,6 +1237,9 @@ pub struct Identification {
     pub statics: StaticFit,
     /// The actuator fit.
     pub actuator: ActuatorFit,
+    /// The controller model's effective parameters (`[arm.controller_model]`), fitted after
+    /// the statics on their chamber area and angles.
+    pub controller_model: ControllerModelFit,
     /// What this identification did not determine and kept from the given configuration.
     pub kept: Vec<String>,
     /// The identified parameters: the given configuration with the identified values.
@@ -954,6 +1288,19 @@ pub fn identify(
     params.actuator.lag_s = v(&actuator.params, 0);
     params.actuator.rate_limit_pa_per_s = v(&actuator.params, 1);
     params.actuator.hysteresis_pa = v(&actuator.params, 2);
+    let controller_model = fit_controller_model(&params, &holds)?;
+    let values = |from: usize| -> Vec<f64> {
+        controller_model.params[from..from + params.arm.sections]
+            .iter()
+            .map(|e| e.value)
+            .collect()
+    };
+    let sections = params.arm.sections;
+    params.arm.controller_model = Some(crate::config::ControllerModelParams {
+        elastic_modulus_pa: Some(values(0)),
+        solid_area_m2: Some(values(sections)),
+        mass_fractions: Some(values(2 * sections)),
+    });
     let mut kept: Vec<String> = actuator
         .params
         .iter()
@@ -961,10 +1308,16 @@ pub fn identify(
         .map(|e| format!("{} (not excited: the chambers never showed it)", e.key))
         .collect();
     kept.extend(
+        controller_model
+            .not_identifiable
+            .iter()
+            .map(|w| format!("{w} (the controller's model)")),
+    );
+    kept.extend(
         [
-            "plant.damping_* (the damping: not fitted by this version)",
-            "the mass distribution (as [plant] and the model lay it out; the total is --mass-kg)",
-            "per-section moduli and static pressure offsets (the parameter file has one modulus and no offsets)",
+            "plant.damping_* (the damping: settled holds do not show it, and this version fits no dynamics of the motion)",
+            "the plant's mass distribution (as [plant] lays it out; the total is --mass-kg; the controller's lumped split is fitted)",
+            "static pressure offsets per chamber (not in the model: taken as 0)",
         ]
         .map(String::from),
     );
@@ -974,6 +1327,7 @@ pub fn identify(
         unsettled_holds: unsettled,
         statics,
         actuator,
+        controller_model,
         kept,
         params,
     })

@@ -57,17 +57,57 @@ impl ArmModel {
     fn build(arm: &ArmParams, per_section: usize, mass_points_per_segment: Option<usize>) -> Self {
         let segments = arm.sections * per_section;
         let l0 = arm.section_natural_length_m / per_section as f64;
-        let k_a = 3.0 * arm.elastic_modulus_pa * arm.solid_area_m2 / l0;
-        let k_b = arm.elastic_modulus_pa * arm.bending_inertia_m4 / l0;
+        // The controller's model (lumped masses) takes the effective values of
+        // `[arm.controller_model]` where given; the plant never does.
+        let own = mass_points_per_segment
+            .is_none()
+            .then_some(arm.controller_model.as_ref())
+            .flatten();
+        let per_section_value = |values: Option<&Vec<f64>>, default: f64, s: usize| {
+            values.and_then(|v| v.get(s)).copied().unwrap_or(default)
+        };
+        let section_of = |i: usize| i / per_section;
+        let modulus = |i: usize| {
+            per_section_value(
+                own.and_then(|c| c.elastic_modulus_pa.as_ref()),
+                arm.elastic_modulus_pa,
+                section_of(i),
+            )
+        };
+        let solid_area = |i: usize| {
+            per_section_value(
+                own.and_then(|c| c.solid_area_m2.as_ref()),
+                arm.solid_area_m2,
+                section_of(i),
+            )
+        };
+        let k_a: Vec<f64> = (0..segments)
+            .map(|i| 3.0 * modulus(i) * solid_area(i) / l0)
+            .collect();
+        let k_b: Vec<f64> = (0..segments)
+            .map(|i| modulus(i) * arm.bending_inertia_m4 / l0)
+            .collect();
         let mut mass_points = Vec::new();
         match mass_points_per_segment {
             // Paper eq. 8: m/n lumped at each segment's tip.
-            None => {
-                for i in 0..segments {
-                    mass_points
-                        .push((BackbonePoint::segment_tip(i), arm.mass_kg / segments as f64));
+            None => match own.and_then(|c| c.mass_fractions.as_ref()) {
+                None => {
+                    for i in 0..segments {
+                        mass_points
+                            .push((BackbonePoint::segment_tip(i), arm.mass_kg / segments as f64));
+                    }
                 }
-            }
+                // Section s's fraction of the mass, split evenly over its segments' tips.
+                Some(fractions) => {
+                    for i in 0..segments {
+                        let f = fractions.get(section_of(i)).copied().unwrap_or(0.0);
+                        mass_points.push((
+                            BackbonePoint::segment_tip(i),
+                            arm.mass_kg * f / per_section as f64,
+                        ));
+                    }
+                }
+            },
             // The plant (shared/docs/model.md, section 2.3): `count` points per segment at arc
             // fractions (k - 1/2)/count.
             Some(count) => {
@@ -94,8 +134,8 @@ impl ArmModel {
             segments_per_section: per_section,
             segment_section: (0..segments).map(|i| i / per_section).collect(),
             natural_length_m: vec![l0; segments],
-            axial_stiffness_n_per_m: vec![k_a; segments],
-            bending_stiffness_n_m_per_rad: vec![k_b; segments],
+            axial_stiffness_n_per_m: k_a,
+            bending_stiffness_n_m_per_rad: k_b,
             mass_points,
             gravity_m_s2: arm.gravity_m_s2,
             actuation,
