@@ -735,6 +735,37 @@ mod tests {
         Params::from_toml_str(&DEFAULT_ARM_TOML.replacen(from, to, 1), Path::new("t.toml"))
     }
 
+    /// `[arm.controller_model]`: one value per section, positive, mass fractions summing to
+    /// 1; a wrong file is refused naming the key.
+    #[test]
+    fn controller_model_table_is_validated() {
+        let ok = with_replaced(
+            "[plant]\n",
+            "[arm.controller_model]\nmass_fractions = [0.7, 0.3]\n\n[plant]\n",
+        )
+        .expect("a valid table loads");
+        let c = ok.arm.controller_model.expect("the table");
+        assert_eq!(c.mass_fractions, Some(vec![0.7, 0.3]));
+        assert_eq!(c.elastic_modulus_pa, None);
+        for (table, key) in [
+            ("mass_fractions = [0.7, 0.4]", "mass_fractions"),
+            ("mass_fractions = [1.0]", "mass_fractions"),
+            (
+                "elastic_modulus_pa = [0.6e6, -1.0]",
+                "elastic_modulus_pa[1]",
+            ),
+            ("solid_area_m2 = [3.9e-4, 3.9e-4, 3.9e-4]", "solid_area_m2"),
+            ("stiffness = [1.0, 1.0]", "stiffness"),
+        ] {
+            let e = with_replaced(
+                "[plant]\n",
+                &format!("[arm.controller_model]\n{table}\n\n[plant]\n"),
+            )
+            .expect_err(table);
+            assert!(e.to_string().contains(key), "{table}: {e}");
+        }
+    }
+
     #[test]
     fn unknown_key_is_refused_with_its_name() {
         let e = with_replaced("[arm]\n", "[arm]\nstiffnes = 3\n")

@@ -872,16 +872,22 @@ pub fn fit_controller_model(base: &Params, holds: &[Hold]) -> Result<ControllerM
         });
         match checked {
             Ok(ci) => break (Some((res.full(&solved.x), solved)), ci),
-            Err(bad) => {
-                why.push(format!(
-                    "{}: the settled tips do not determine them (kept at the start)",
-                    bad.join(", ")
-                ));
+            Err(mut bad) => {
                 for (k, f) in coords.iter().zip(free.iter_mut()) {
                     if bad.contains(k) {
                         *f = false;
                     }
                 }
+                // The last fraction is 1 minus the others: kept with them.
+                if bad.iter().any(|k| k.contains("mass_fractions"))
+                    && !free[2 * n..].contains(&true)
+                {
+                    bad.push(keys[3 * n - 1].clone());
+                }
+                why.push(format!(
+                    "{}: the settled tips do not determine them (kept at the start)",
+                    bad.join(", ")
+                ));
             }
         }
     };
@@ -1507,5 +1513,155 @@ mod tests {
             }
             other => panic!("expected not identifiable, got {other:?}"),
         }
+    }
+
+    fn controller_truth(base: &Params) -> ArmParams {
+        let mut arm = base.arm.clone();
+        arm.controller_model = Some(crate::config::ControllerModelParams {
+            elastic_modulus_pa: Some(vec![0.55e6, 0.68e6]),
+            solid_area_m2: Some(vec![4.3e-4, 3.7e-4]),
+            mass_fractions: Some(vec![0.8, 0.2]),
+        });
+        arm
+    }
+
+    /// The controller model's effective parameters (per-section moduli and solid areas, the
+    /// mass split) of a known controller model are recovered from its settled tips, with the
+    /// total mass given, and its held-out tips are then predicted; the model of the physical
+    /// values alone misses them by centimetres.
+    #[test]
+    fn controller_model_parameters_are_recovered_from_a_known_model() {
+        let base = Params::default_arm();
+        let truth_arm = controller_truth(&base);
+        let holds = synthetic(&base, &truth_arm, ModelStructure::Controller, 0.0);
+        let fit = fit_controller_model(&base, &holds).expect("fit");
+        let truth = [0.55e6, 0.68e6, 4.3e-4, 3.7e-4, 0.8, 0.2];
+        assert_eq!(fit.params.len(), truth.len());
+        for (e, t) in fit.params.iter().zip(truth) {
+            assert!(e.identified, "{}", e.key);
+            assert!(
+                ((e.value - t) / t).abs() < 1e-6,
+                "{}: {} against the truth {t}",
+                e.key,
+                e.value
+            );
+            assert!(e.ci95.is_finite(), "{}: {}", e.key, e.ci95);
+        }
+        assert!(
+            fit.not_identifiable.is_empty(),
+            "{:?}",
+            fit.not_identifiable
+        );
+        assert!(fit.held_out.0.max_m < 1e-7, "{:?}", fit.held_out);
+        assert!(fit.held_out.1.max_m > 0.01, "{:?}", fit.held_out);
+    }
+
+    /// With noise on the tips, the 95 % intervals of the new parameters cover the truth (a
+    /// 1.5x widened interval, as for the physical fit) and are not vacuous.
+    #[test]
+    fn controller_model_intervals_cover_the_truth_with_noise() {
+        let base = Params::default_arm();
+        let truth_arm = controller_truth(&base);
+        let holds = synthetic(&base, &truth_arm, ModelStructure::Controller, 0.5e-3);
+        let fit = fit_controller_model(&base, &holds).expect("fit");
+        let truth = [0.55e6, 0.68e6, 4.3e-4, 3.7e-4, 0.8, 0.2];
+        for (e, t) in fit.params.iter().zip(truth) {
+            assert!(
+                (e.value - t).abs() <= 1.5 * e.ci95,
+                "{}: {} +- {} does not cover the truth {t}",
+                e.key,
+                e.value,
+                e.ci95
+            );
+            assert!(e.ci95 > 0.0 && e.ci95 < 0.2 * t, "{}: {}", e.key, e.ci95);
+        }
+    }
+
+    /// Holds that never bend the arm (equal pressures) cannot separate the bending stiffness
+    /// of a section from the mass split: the fit keeps what they do not determine at the start
+    /// and says so, never a silent guess.
+    #[test]
+    fn equal_pressures_leave_controller_parameters_not_identified_and_named() {
+        let base = Params::default_arm();
+        let truth_arm = controller_truth(&base);
+        let mut holds = Vec::new();
+        for (i, p) in [50e3, 100e3, 150e3, 200e3, 250e3, 300e3, 350e3]
+            .iter()
+            .enumerate()
+        {
+            let mut h = synthetic(&base, &base.arm, ModelStructure::Controller, 0.0)[0].clone();
+            h.command_pa = [*p; 6];
+            h.pressures_pa = [*p; 6];
+            h.window_s = (i as f64, i as f64 + 1.0);
+            holds.push(h);
+        }
+        let tips = StaticModel::new(&base, ModelStructure::Controller)
+            .predict(&truth_arm, &holds)
+            .expect("tips");
+        for (h, t) in holds.iter_mut().zip(tips) {
+            h.tip_m = t.into();
+        }
+        let fit = fit_controller_model(&base, &holds).expect("fit");
+        assert!(!fit.not_identifiable.is_empty(), "{fit:?}");
+        let kept: Vec<&Estimate> = fit.params.iter().filter(|e| !e.identified).collect();
+        assert!(
+            kept.iter().any(|e| e.key.contains("elastic_modulus_pa")),
+            "{:?}",
+            fit.params
+        );
+        for e in kept {
+            assert_eq!(e.value, e.nominal, "{} kept at its start", e.key);
+            assert!(
+                fit.not_identifiable.iter().any(|w| w.contains(&e.key)),
+                "{} not named in {:?}",
+                e.key,
+                fit.not_identifiable
+            );
+        }
+    }
+
+    /// `[arm.controller_model]` at its neutral values (what the `[arm]` keys give) leaves the
+    /// controller's commands of a closed-loop run bit for bit as without it; other values
+    /// change them (the keys reach the controller), and the plants never read them.
+    #[test]
+    fn neutral_controller_model_table_changes_no_command() {
+        use crate::config::DEFAULT_ARM_TOML;
+        use crate::scenario::Scenario;
+        use crate::sim::{Sensing, default_spec, run};
+        let with = |table: &str| {
+            Params::from_toml_str(
+                &format!("{DEFAULT_ARM_TOML}\n[arm.controller_model]\n{table}\n"),
+                std::path::Path::new("t.toml"),
+            )
+            .expect("the file loads")
+        };
+        let neutral = with(
+            "elastic_modulus_pa = [0.6e6, 0.6e6]\nsolid_area_m2 = [3.93e-4, 3.93e-4]\nmass_fractions = [0.5, 0.5]",
+        );
+        let other = with("mass_fractions = [0.6, 0.4]");
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let ticks = |p: &Params| {
+            let mut spec = default_spec(sc.clone(), Sensing::Ideal, "default");
+            spec.params = p.clone();
+            run(&spec).expect("run").ticks
+        };
+        let plain = ticks(&Params::default_arm());
+        assert!(plain == ticks(&neutral), "a neutral table changed the run");
+        assert!(
+            plain != ticks(&other),
+            "the mass split did not reach the controller"
+        );
+        let plant = |p: &Params| {
+            let m = ArmModel::plant(&p.arm, &p.plant);
+            (
+                m.axial_stiffness_n_per_m,
+                m.bending_stiffness_n_m_per_rad,
+                m.mass_points
+                    .iter()
+                    .map(|(b, m)| (b.segment, b.fraction, *m))
+                    .collect::<Vec<_>>(),
+            )
+        };
+        assert_eq!(plant(&Params::default_arm()), plant(&other));
     }
 }

@@ -1088,6 +1088,140 @@ mod tests {
         }
     }
 
+    const IDENTIFY_SHORT: &str = include_str!("../../launch/scenarios/identify-short.toml");
+
+    /// identify-short.toml with its first `from` replaced by `to`.
+    fn open_loop_with(from: &str, to: &str) -> Result<Scenario> {
+        assert!(
+            IDENTIFY_SHORT.contains(from),
+            "fixture text `{from}` not found"
+        );
+        Scenario::from_toml_str(&IDENTIFY_SHORT.replacen(from, to, 1), Path::new("s.toml"))
+    }
+
+    /// `[open_loop]` schedules are validated at load: pressures beyond the arm's limits, a
+    /// ramp longer than its hold, a chirp without a hold before it or swinging beyond the
+    /// limits, a non-positive frequency or taper beyond half the chirp, an empty schedule, a
+    /// schedule longer than the run and the smc mode are refused, naming the key.
+    #[test]
+    fn open_loop_schedules_are_validated_naming_the_key() {
+        let ok = open_loop_with("seed = 17", "seed = 17").expect("identify-short loads");
+        assert!(ok.open_loop.is_some());
+        let first_hold = "pressures_pa = [50000, 50000, 50000, 50000, 50000, 50000]\nramp_s = 2.0";
+        for (from, to, needle) in [
+            (
+                first_hold,
+                "pressures_pa = [50000, 50000, 50000, 50000, 50000, 1300000]\nramp_s = 2.0",
+                "open_loop.segments[0].pressures_pa",
+            ),
+            (
+                first_hold,
+                "pressures_pa = [50000, 50000, 50000, -1, 50000, 50000]\nramp_s = 2.0",
+                "open_loop.segments[0].pressures_pa",
+            ),
+            (
+                first_hold,
+                "pressures_pa = [50000, 50000, 50000, 50000, 50000, 50000]\nramp_s = 6.0",
+                "open_loop.segments[0].ramp_s",
+            ),
+            (
+                "kind = \"hold\"\npressures_pa = [50000, 50000, 50000, 50000, 50000, 50000]\nramp_s = 2.0\nduration_s = 5.0",
+                "kind = \"chirp\"\namplitude_pa = [1000, 0, 0, 0, 0, 0]\nf0_hz = 0.3\nf1_hz = 6.0\nduration_s = 5.0\ntaper_s = 1.0",
+                "open_loop.segments[0].kind",
+            ),
+            ("f0_hz = 0.3", "f0_hz = 0.0", "f0_hz"),
+            (
+                "mode = \"feedforward_only\"",
+                "mode = \"smc\"",
+                "controller.mode",
+            ),
+            (
+                "duration_s = 5.0",
+                "duration_s = 500.0",
+                "open_loop.segments",
+            ),
+        ] {
+            let e = message(open_loop_with(from, to));
+            assert!(e.contains(needle), "`{to}`: expected `{needle}` in: {e}");
+        }
+        // A chirp whose swing leaves [p_min, p_max] about its hold's pattern.
+        let chirp = IDENTIFY_SHORT
+            .find("kind = \"chirp\"")
+            .expect("identify-short has a chirp");
+        let amp = IDENTIFY_SHORT[chirp..]
+            .lines()
+            .find(|l| l.starts_with("amplitude_pa"))
+            .expect("its amplitudes");
+        let e = message(open_loop_with(
+            amp,
+            "amplitude_pa = [1300000, 0, 0, 0, 0, 0]",
+        ));
+        assert!(e.contains("amplitude_pa"), "{e}");
+        let taper = IDENTIFY_SHORT[chirp..]
+            .lines()
+            .find(|l| l.starts_with("taper_s"))
+            .expect("its taper");
+        let e = message(open_loop_with(taper, "taper_s = 1000.0"));
+        assert!(e.contains("taper_s"), "{e}");
+        // No segment at all.
+        let cut = IDENTIFY_SHORT
+            .find("[[open_loop.segments]]")
+            .expect("segments");
+        let paper = IDENTIFY_SHORT.find("[paper]").expect("paper");
+        let e = message(Scenario::from_toml_str(
+            &format!(
+                "{}segments = []\n\n{}",
+                &IDENTIFY_SHORT[..cut],
+                &IDENTIFY_SHORT[paper..]
+            ),
+            Path::new("s.toml"),
+        ));
+        assert!(e.contains("open_loop.segments"), "{e}");
+    }
+
+    /// The schedule's pressures: a hold ramps linearly from the previous pattern and stays;
+    /// a chirp starts and ends at its hold's pattern (the taper) and stays within +- its
+    /// amplitude; after the end the last pattern holds.
+    #[test]
+    fn open_loop_pressures_follow_the_schedule() {
+        let ol = OpenLoop {
+            segments: vec![
+                PressureSegment::Hold {
+                    pressures_pa: [200e3; OPEN_LOOP_CHAMBERS],
+                    ramp_s: 2.0,
+                    duration_s: 4.0,
+                },
+                PressureSegment::Chirp {
+                    amplitude_pa: [50e3, 0.0, 0.0, 0.0, 0.0, 10e3],
+                    f0_hz: 0.5,
+                    f1_hz: 3.0,
+                    duration_s: 6.0,
+                    taper_s: 1.0,
+                },
+            ],
+        };
+        let start = [100e3; OPEN_LOOP_CHAMBERS];
+        assert_eq!(ol.duration_s(), 10.0);
+        assert_eq!(ol.pressures_at(0.0, &start), start);
+        let mid = ol.pressures_at(1.0, &start);
+        assert!(mid.iter().all(|p| (p - 150e3).abs() < 1e-6), "{mid:?}");
+        assert_eq!(ol.pressures_at(3.0, &start), [200e3; OPEN_LOOP_CHAMBERS]);
+        let mut peak: f64 = 0.0;
+        for k in 0..=600 {
+            let t = 4.0 + k as f64 * 0.01;
+            let p = ol.pressures_at(t, &start);
+            assert!(p[1..5].iter().all(|v| *v == 200e3), "{t}: {p:?}");
+            assert!((p[0] - 200e3).abs() <= 50e3 + 1e-6, "{t}: {p:?}");
+            assert!((p[5] - 200e3).abs() <= 10e3 + 1e-6, "{t}: {p:?}");
+            peak = peak.max((p[0] - 200e3).abs());
+        }
+        assert!(peak > 40e3, "the chirp swings: {peak}");
+        for t in [4.0, 4.001, 9.999, 10.0, 12.0] {
+            let p = ol.pressures_at(t, &start);
+            assert!((p[0] - 200e3).abs() < 1e3, "{t}: {p:?}");
+        }
+    }
+
     /// Every compiled-in scenario passes the load-time reachability check.
     #[test]
     fn compiled_in_scenarios_are_reachable() {

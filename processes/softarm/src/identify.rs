@@ -110,7 +110,7 @@ pub fn run(params: &Params, args: &IdentifyArgs) -> anyhow::Result<()> {
     }
     let id = softarm::identify::identify(params, mass, args.structure, &runs)?;
     let text = format!(
-        "# Identified by `softarm identify` from {} (structure {:?}, mass {} kg given);\n# the keys of launch/arm.toml. Fitted: arm.elastic_modulus_pa, arm.solid_area_m2,\n# arm.chamber_area_m2, arm.chamber_angles_deg, [actuator]; every other key is the given\n# configuration's.\n\n{}",
+        "# Identified by `softarm identify` from {} (structure {:?}, mass {} kg given);\n# the keys of launch/arm.toml. Fitted: arm.elastic_modulus_pa, arm.solid_area_m2,\n# arm.chamber_area_m2, arm.chamber_angles_deg, [arm.controller_model] (the controller's own\n# model: per-section modulus and solid area, the lumped mass split), [actuator]; every other\n# key is the given configuration's.\n\n{}",
         args.logs
             .iter()
             .map(|p| p.display().to_string())
@@ -182,6 +182,28 @@ fn print_summary(id: &Identification, out: &Path) {
         id.actuator.rms_pa.1 * 1e-3,
         s.condition,
         id.unsettled_holds
+    );
+    let c = &id.controller_model;
+    println!();
+    println!(
+        "the controller's model (n = {} segments, point masses at the section tips; [arm.controller_model]):",
+        id.params.arm.sections
+    );
+    println!("| parameter | start | identified | 95 % interval |");
+    println!("|---|---|---|---|");
+    for e in &c.params {
+        println!("{}", row(e));
+    }
+    println!(
+        "its tips (mm), identified | physical values alone: fitted holds rms {:.2} max {:.2} | rms {:.2} max {:.2}; held-out holds rms {:.2} max {:.2} | rms {:.2} max {:.2}",
+        mm(c.fitted.0.rms_m),
+        mm(c.fitted.0.max_m),
+        mm(c.fitted.1.rms_m),
+        mm(c.fitted.1.max_m),
+        mm(c.held_out.0.rms_m),
+        mm(c.held_out.0.max_m),
+        mm(c.held_out.1.rms_m),
+        mm(c.held_out.1.max_m),
     );
     if !s.poorly_determined.is_empty() {
         println!(

@@ -143,9 +143,10 @@ enum Command {
         args: robustness::RobustnessArgs,
     },
     /// Fit the arm's parameters (modulus, solid and chamber areas, chamber angles, the
-    /// actuator's lag, rate limit and hysteresis) to the settled holds and pressure traces of
-    /// its runs, with 95 % intervals and held-out predictions; write them as a parameter file
-    /// for --config (README, "A new arm").
+    /// controller model's per-section moduli, solid areas and mass split, the actuator's lag,
+    /// rate limit and hysteresis) to the settled holds and pressure traces of its runs, with
+    /// 95 % intervals and held-out predictions; write them as a parameter file for --config
+    /// (README, "A new arm").
     Identify {
         #[command(flatten)]
         params: ConfigArgs,
