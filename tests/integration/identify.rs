@@ -44,6 +44,11 @@ fn short_scenario() -> String {
 
 /// The excitation run's log on the plant of `plant_config` (None: the nominal arm).
 fn excite(dir: &Path, name: &str, plant_config: Option<&Path>) -> PathBuf {
+    excite_on(dir, name, plant_config, None)
+}
+
+/// [`excite`] on the plant model `plant` (None: the file's, "pcc").
+fn excite_on(dir: &Path, name: &str, plant_config: Option<&Path>, plant: Option<&str>) -> PathBuf {
     let log = dir.join(name);
     let mut args = vec![
         "simulate".to_string(),
@@ -52,6 +57,9 @@ fn excite(dir: &Path, name: &str, plant_config: Option<&Path>) -> PathBuf {
     ];
     if let Some(p) = plant_config {
         args.extend(["--plant-config".into(), s(p)]);
+    }
+    if let Some(p) = plant {
+        args.extend(["--plant".into(), p.into()]);
     }
     args.extend(["--log".into(), s(&log)]);
     softarm_ok(&args);
@@ -84,6 +92,72 @@ fn settled_tip(config: &Path, pressures: &str) -> [f64; 3] {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let t = v["tip"].as_array().expect("tip");
     [0, 1, 2].map(|a| t[a].as_f64().expect("coordinate"))
+}
+
+/// The reach-ff errors (`errors` of `simulate --json`: whole run and settled hold, m) on the
+/// plant of `real` (model `plant`) with the controller's file `config` (None: the nominal).
+fn reach_ff(config: Option<&Path>, real: &Path, plant: &str) -> serde_json::Value {
+    let mut args = vec!["simulate".to_string()];
+    if let Some(c) = config {
+        args.extend(["--config".into(), s(c)]);
+    }
+    args.extend(
+        [
+            "--plant-config",
+            &s(real),
+            "--plant",
+            plant,
+            "--scenario",
+            "reach-ff",
+            "--json",
+            "-",
+        ]
+        .map(String::from),
+    );
+    let out = softarm_ok(&args);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    v["errors"].clone()
+}
+
+fn error_m(e: &serde_json::Value, window: &str, axis: &str, stat: &str) -> f64 {
+    e[window][axis][stat]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{window}.{axis}.{stat} missing in {e}"))
+}
+
+/// The feedforward alone (reach-ff) with the identified file reaches within 10 mm: the mean
+/// |error| of x and z over the run and their peak over the final hold; the nominal file misses
+/// by more than 30 mm (mean x over the run).
+fn assert_reach_ff_within_10_mm(identified: &Path, real: &Path, plant: &str) {
+    let id = reach_ff(Some(identified), real, plant);
+    for axis in ["x", "z"] {
+        let mean = error_m(&id, "whole", axis, "mean_abs");
+        let peak = error_m(&id, "settled", axis, "peak_abs");
+        assert!(
+            mean <= 0.010,
+            "{plant}: reach-ff {axis} mean {mean} m: {id}"
+        );
+        assert!(
+            peak <= 0.010,
+            "{plant}: reach-ff {axis} settled peak {peak} m: {id}"
+        );
+    }
+    let nominal = reach_ff(None, real, plant);
+    let x = error_m(&nominal, "whole", "x", "mean_abs");
+    assert!(
+        x > 0.030,
+        "{plant}: the nominal file's reach-ff x mean {x} m: {nominal}"
+    );
+}
+
+/// The controller model's tip errors (`[fitted, held_out]`, each identified and the physical
+/// values alone) of an identify JSON report.
+fn controller_model_held_out(v: &serde_json::Value) -> (f64, f64) {
+    let h = &v["controller_model"]["held_out"];
+    (
+        h[0]["max_m"].as_f64().expect("max"),
+        h[1]["max_m"].as_f64().expect("max"),
+    )
 }
 
 fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -153,6 +227,15 @@ fn identify_recovers_a_mismatched_pcc_arm_and_the_file_plugs_into_config() {
         "{identified:?} vs {truth:?}"
     );
     assert!(distance(nominal, truth) > 1e-2, "{nominal:?} vs {truth:?}");
+    // The controller's own model (n = 2, lumped masses) with the fitted effective parameters
+    // predicts the held-out holds within 5 mm (with the physical values alone: centimetres),
+    // and its feedforward alone reaches within 10 mm.
+    let (id_max, physical_max) = controller_model_held_out(&v);
+    assert!(
+        id_max < 5e-3 && physical_max > 1e-2,
+        "{id_max} {physical_max}"
+    );
+    assert_reach_ff_within_10_mm(&out_toml, &real, "pcc");
     // And the closed loop runs on it.
     softarm_ok([
         "simulate",
@@ -163,6 +246,39 @@ fn identify_recovers_a_mismatched_pcc_arm_and_the_file_plugs_into_config() {
         "--scenario",
         "reach",
     ]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// On the independent rod (the Cosserat plant) with the same mismatch: the identified
+/// file's controller model predicts the held-out holds within 5 mm and reach-ff, the
+/// feedforward alone, misses by at most 10 mm (the nominal file: more than 30 mm).
+#[test]
+fn identified_file_brings_reach_ff_within_10_mm_on_the_rod() {
+    let dir = temp_dir("rod");
+    let real = mismatched_plant(&dir);
+    let log = excite_on(&dir, "excite.log", Some(&real), Some("cosserat"));
+    let out_toml = dir.join("identified.toml");
+    let json = dir.join("identified.json");
+    softarm_ok([
+        "identify",
+        &s(&log),
+        "--out",
+        &s(&out_toml),
+        "--json",
+        &s(&json),
+        "--mass-kg",
+        "2.5",
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let held = &v["statics"]["held_out"];
+    assert!(held[0]["max_m"].as_f64().expect("max") < 5e-3, "{held}");
+    let (id_max, physical_max) = controller_model_held_out(&v);
+    assert!(
+        id_max < 5e-3 && physical_max > 1e-2,
+        "{id_max} {physical_max}"
+    );
+    assert_reach_ff_within_10_mm(&out_toml, &real, "cosserat");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
