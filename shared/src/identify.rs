@@ -14,6 +14,11 @@
 //!   together changes no static pose, so one of them must be known. The residuals are the tip
 //!   errors of the fitted holds; every [`HOLDOUT_EVERY`]-th hold is kept out of the fit and
 //!   predicted.
+//! * **The controller's model** ([`fit_controller_model`]). The controller's own n = 2 model
+//!   with the mass lumped at the section tips cannot match an arm with its physical values; on
+//!   the same holds, with the chamber area and angles of the statics, it gets its own
+//!   per-section moduli and solid areas and the split of the given total mass between the tips
+//!   (`[arm.controller_model]`, shared/docs/model.md section 10).
 //! * **Actuator.** The recorded command and chamber pressures of every tick: the chambers are
 //!   replayed through [`crate::actuator::Actuator`] under the recorded commands, the unknowns the
 //!   lag, the rate limit and the hysteresis band.
@@ -23,12 +28,13 @@
 //! identifiable when `J` is rank-deficient in its direction (a singular value below
 //! [`RANK_TOLERANCE`] of the largest, the parameters named by that singular vector) or when its
 //! interval is wider than the parameter itself: for the statics and the lag that is an error
-//! ([`IdentifyError::NotIdentifiable`], never a silent guess); the rate limit and the hysteresis
-//! are then kept at the given configuration's values and reported as kept.
+//! ([`IdentifyError::NotIdentifiable`], never a silent guess); the rate limit, the hysteresis
+//! and the controller model's parameters are then kept at the given configuration's values and
+//! reported as kept.
 //!
 //! Not identified by this version (kept from the given configuration and listed in the
-//! report): the plant's damping, the mass distribution along the arm, per-section moduli and
-//! static pressure offsets (the parameter file has one modulus and no offsets).
+//! report): the plant's damping, the plants' own mass distribution and static pressure offsets
+//! (not in the model).
 
 use std::cell::RefCell;
 

@@ -36,9 +36,10 @@ pub struct IdentifyArgs {
     /// areas and mass (default: --config's `arm.mass_kg`).
     #[arg(long, value_name = "M")]
     mass_kg: Option<f64>,
-    /// The discretisation the statics are fitted on: "controller" (effective parameters for the
-    /// controller's own model, what its feedforward needs) or "plant" (the [plant] model's
-    /// discretisation: physical parameters of an arm of the PCC family).
+    /// The discretisation the physical statics are fitted on: "controller" (effective values of
+    /// the [arm] keys for the controller's own model) or "plant" (the [plant] model's
+    /// discretisation: physical parameters of an arm of the PCC family). The controller model's
+    /// own parameters, [arm.controller_model], are fitted after them either way.
     #[arg(long, value_enum, default_value = "plant")]
     structure: ModelStructure,
 }
