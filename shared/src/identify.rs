@@ -787,7 +787,7 @@ impl Residuals for ControllerResiduals<'_> {
     /// Tip errors in mm.
     fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
         let (_, _, m) = self.values(x);
-        if m.iter().any(|f| !(*f > 0.0)) {
+        if m.iter().any(|f| f.is_nan() || *f <= 0.0) {
             return None;
         }
         let tips = self.model.predict(&self.arm_of(x), self.holds)?;
