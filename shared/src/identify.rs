@@ -14,6 +14,11 @@
 //!   together changes no static pose, so one of them must be known. The residuals are the tip
 //!   errors of the fitted holds; every [`HOLDOUT_EVERY`]-th hold is kept out of the fit and
 //!   predicted.
+//! * **The controller's model** ([`fit_controller_model`]). The controller's own n = 2 model
+//!   with the mass lumped at the section tips cannot match an arm with its physical values; on
+//!   the same holds, with the chamber area and angles of the statics, it gets its own
+//!   per-section moduli and solid areas and the split of the given total mass between the tips
+//!   (`[arm.controller_model]`, shared/docs/model.md section 10).
 //! * **Actuator.** The recorded command and chamber pressures of every tick: the chambers are
 //!   replayed through [`crate::actuator::Actuator`] under the recorded commands, the unknowns the
 //!   lag, the rate limit and the hysteresis band.
@@ -23,12 +28,13 @@
 //! identifiable when `J` is rank-deficient in its direction (a singular value below
 //! [`RANK_TOLERANCE`] of the largest, the parameters named by that singular vector) or when its
 //! interval is wider than the parameter itself: for the statics and the lag that is an error
-//! ([`IdentifyError::NotIdentifiable`], never a silent guess); the rate limit and the hysteresis
-//! are then kept at the given configuration's values and reported as kept.
+//! ([`IdentifyError::NotIdentifiable`], never a silent guess); the rate limit, the hysteresis
+//! and the controller model's parameters are then kept at the given configuration's values and
+//! reported as kept.
 //!
 //! Not identified by this version (kept from the given configuration and listed in the
-//! report): the plant's damping, the mass distribution along the arm, per-section moduli and
-//! static pressure offsets (the parameter file has one modulus and no offsets).
+//! report): the plant's damping, the plants' own mass distribution and static pressure offsets
+//! (not in the model).
 
 use std::cell::RefCell;
 
@@ -683,6 +689,343 @@ fn estimate(key: &str, nominal: f64, value: f64, ci95: f64) -> Estimate {
 }
 
 // ---------------------------------------------------------------------------------------------
+// The controller's model.
+
+/// The keys of the controller model's effective parameters of `sections` sections, in the
+/// order of [`ControllerModelFit::params`]: per section the modulus, the solid area and the
+/// mass fraction.
+pub fn controller_model_keys(sections: usize) -> Vec<String> {
+    let mut keys = Vec::new();
+    for name in ["elastic_modulus_pa", "solid_area_m2", "mass_fractions"] {
+        for s in 0..sections {
+            keys.push(format!("arm.controller_model.{name}[{s}]"));
+        }
+    }
+    keys
+}
+
+/// The controller model's effective parameters of a base arm (its `[arm.controller_model]`
+/// where given, else the values the `[arm]` keys give): per section modulus, solid area, mass
+/// fraction.
+fn controller_start(arm: &ArmParams) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = arm.sections;
+    let own = arm.controller_model.as_ref();
+    let pick = |v: Option<&Vec<f64>>, default: f64| {
+        v.filter(|v| v.len() == n)
+            .cloned()
+            .unwrap_or_else(|| vec![default; n])
+    };
+    (
+        pick(
+            own.and_then(|c| c.elastic_modulus_pa.as_ref()),
+            arm.elastic_modulus_pa,
+        ),
+        pick(
+            own.and_then(|c| c.solid_area_m2.as_ref()),
+            arm.solid_area_m2,
+        ),
+        pick(own.and_then(|c| c.mass_fractions.as_ref()), 1.0 / n as f64),
+    )
+}
+
+/// The controller's model with a parameter vector: `x` = (ln E_i/E_i0 per section, ln
+/// A_s,i/A_s,i0 per section, f_i - f_i0 for the first `sections - 1` mass fractions; the last
+/// fraction is 1 minus the others), of the free entries of [`controller_model_keys`] (the
+/// others at the start).
+struct ControllerResiduals<'a> {
+    model: &'a StaticModel,
+    holds: &'a [Hold],
+    start: (Vec<f64>, Vec<f64>, Vec<f64>),
+    /// Which of the `3 sections - 1` coordinates are free.
+    free: Vec<bool>,
+}
+
+impl ControllerResiduals<'_> {
+    fn sections(&self) -> usize {
+        self.start.0.len()
+    }
+
+    /// The full coordinate vector of the free ones.
+    fn full(&self, x: &[f64]) -> Vec<f64> {
+        let mut it = x.iter();
+        self.free
+            .iter()
+            .map(|&f| {
+                if f {
+                    it.next().copied().unwrap_or(0.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+
+    /// Per section modulus, solid area and mass fraction of the free coordinates `x`.
+    fn values(&self, x: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let n = self.sections();
+        let f = self.full(x);
+        let e: Vec<f64> = (0..n).map(|s| self.start.0[s] * f[s].exp()).collect();
+        let a: Vec<f64> = (0..n).map(|s| self.start.1[s] * f[n + s].exp()).collect();
+        let mut m: Vec<f64> = (0..n - 1).map(|s| self.start.2[s] + f[2 * n + s]).collect();
+        m.push(1.0 - m.iter().sum::<f64>());
+        (e, a, m)
+    }
+
+    fn arm_of(&self, x: &[f64]) -> ArmParams {
+        let (e, a, m) = self.values(x);
+        let mut arm = self.model.base.arm.clone();
+        arm.controller_model = Some(crate::config::ControllerModelParams {
+            elastic_modulus_pa: Some(e),
+            solid_area_m2: Some(a),
+            mass_fractions: Some(m),
+        });
+        arm
+    }
+}
+
+impl Residuals for ControllerResiduals<'_> {
+    /// Tip errors in mm.
+    fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
+        let (_, _, m) = self.values(x);
+        if m.iter().any(|f| f.is_nan() || *f <= 0.0) {
+            return None;
+        }
+        let tips = self.model.predict(&self.arm_of(x), self.holds)?;
+        Some(
+            tips.iter()
+                .zip(self.holds)
+                .flat_map(|(p, h)| (0..3).map(move |a| (p[a] - h.tip_m[a]) * 1e3))
+                .collect(),
+        )
+    }
+
+    fn step(&self, _i: usize) -> f64 {
+        1e-5
+    }
+}
+
+/// The fit of the controller model's effective parameters.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ControllerModelFit {
+    /// The parameters ([`controller_model_keys`]); one the holds cannot determine is kept at
+    /// its start and marked not identified.
+    pub params: Vec<Estimate>,
+    /// Every hold, fitted or held out, with the controller model's predictions (identified;
+    /// `nominal_m`: the controller's model of the physical fit alone, before this one).
+    pub holds: Vec<HoldPrediction>,
+    /// Tip errors of the fitted holds: identified, the physical values alone.
+    pub fitted: (TipErrors, TipErrors),
+    /// Tip errors of the held-out holds: identified, the physical values alone.
+    pub held_out: (TipErrors, TipErrors),
+    /// Why the parameters not identified were not (empty if all were).
+    pub not_identifiable: Vec<String>,
+}
+
+/// Fits the controller model's effective parameters (per section modulus and solid area, the
+/// split of the given total mass between the section tips) to the tips of `holds` (every
+/// [`HOLDOUT_EVERY`]-th held out), on `base`'s arm otherwise (its chamber area and angles:
+/// the physical fit's). A coordinate the holds do not determine (rank-deficient, or a 95 %
+/// interval wider than a factor e, or than 0.5 of a mass fraction) is kept at its start and
+/// reported, and the rest fitted again.
+pub fn fit_controller_model(base: &Params, holds: &[Hold]) -> Result<ControllerModelFit> {
+    let fitted: Vec<Hold> = holds
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| (i + 1) % HOLDOUT_EVERY != 0)
+        .map(|(_, h)| h.clone())
+        .collect();
+    let n = base.arm.sections;
+    let keys = controller_model_keys(n);
+    // The solver's coordinates: the last mass fraction is not one.
+    let coords: Vec<String> = keys[..3 * n - 1].to_vec();
+    let model = StaticModel::new(base, ModelStructure::Controller);
+    let start = controller_start(&base.arm);
+    let mut free = vec![true; coords.len()];
+    let mut why = Vec::new();
+    let (solved, ci) = loop {
+        let res = ControllerResiduals {
+            model: &model,
+            holds: &fitted,
+            start: start.clone(),
+            free: free.clone(),
+        };
+        let names: Vec<String> = coords
+            .iter()
+            .zip(&free)
+            .filter(|(_, f)| **f)
+            .map(|(k, _)| k.clone())
+            .collect();
+        if names.is_empty() || fitted.len() < MIN_FITTED_HOLDS {
+            break (None, Vec::new());
+        }
+        let solved = solve(&res, &vec![0.0; names.len()])?;
+        let checked = intervals(&solved, &names).and_then(|(ci, _)| {
+            let vague: Vec<String> = names
+                .iter()
+                .zip(&ci)
+                .filter(|(k, c)| {
+                    c.is_nan()
+                        || **c
+                            >= if k.contains("mass_fractions") {
+                                0.5
+                            } else {
+                                1.0
+                            }
+                })
+                .map(|(k, _)| k.clone())
+                .collect();
+            if vague.is_empty() { Ok(ci) } else { Err(vague) }
+        });
+        match checked {
+            Ok(ci) => break (Some((res.full(&solved.x), solved)), ci),
+            Err(mut bad) => {
+                for (k, f) in coords.iter().zip(free.iter_mut()) {
+                    if bad.contains(k) {
+                        *f = false;
+                    }
+                }
+                // The last fraction is 1 minus the others: kept with them.
+                if bad.iter().any(|k| k.contains("mass_fractions"))
+                    && !free[2 * n..].contains(&true)
+                {
+                    bad.push(keys[3 * n - 1].clone());
+                }
+                why.push(format!(
+                    "{}: the settled tips do not determine them (kept at the start)",
+                    bad.join(", ")
+                ));
+            }
+        }
+    };
+    if fitted.len() < MIN_FITTED_HOLDS {
+        why.push(format!(
+            "every controller-model parameter: {} fitted holds, at least {MIN_FITTED_HOLDS} needed",
+            fitted.len()
+        ));
+    }
+    let full = solved
+        .as_ref()
+        .map_or(vec![0.0; coords.len()], |(f, _)| f.clone());
+    let all = ControllerResiduals {
+        model: &model,
+        holds: &fitted,
+        start: start.clone(),
+        free: vec![true; coords.len()],
+    };
+    let arm = all.arm_of(&full);
+    let (e, a, m) = all.values(&full);
+    // 95 % half-widths of the free coordinates, in the parameters' units; the last mass
+    // fraction's from the covariance of the others (it is 1 minus their sum).
+    let mut half = vec![f64::NAN; coords.len()];
+    let mut it = ci.iter();
+    for (h, f) in half.iter_mut().zip(&free) {
+        if *f && let Some(c) = it.next() {
+            *h = *c;
+        }
+    }
+    let last_fraction_ci = solved.as_ref().and_then(|(_, s)| {
+        let mass_cols: Vec<usize> = coords
+            .iter()
+            .zip(&free)
+            .filter(|(_, f)| **f)
+            .enumerate()
+            .filter(|(_, (k, _))| k.contains("mass_fractions"))
+            .map(|(i, _)| i)
+            .collect();
+        if mass_cols.is_empty() {
+            return None;
+        }
+        let (rows, cols) = s.jacobian.shape();
+        let rss: f64 = s.residuals.iter().map(|r| r * r).sum();
+        let s2 = rss / (rows.saturating_sub(cols)).max(1) as f64;
+        let inv = (s.jacobian.transpose() * &s.jacobian).try_inverse()?;
+        let inv = &inv;
+        let var: f64 = mass_cols
+            .iter()
+            .flat_map(|&i| mass_cols.iter().map(move |&j| inv[(i, j)]))
+            .sum::<f64>()
+            * s2;
+        Some(1.96 * var.sqrt())
+    });
+    let mut params = Vec::with_capacity(keys.len());
+    for s in 0..n {
+        params.push(Estimate {
+            key: keys[s].clone(),
+            nominal: start.0[s],
+            value: e[s],
+            ci95: half[s] * e[s],
+            identified: free[s] && solved.is_some(),
+        });
+    }
+    for s in 0..n {
+        params.push(Estimate {
+            key: keys[n + s].clone(),
+            nominal: start.1[s],
+            value: a[s],
+            ci95: half[n + s] * a[s],
+            identified: free[n + s] && solved.is_some(),
+        });
+    }
+    for s in 0..n {
+        let last = s == n - 1;
+        let identified = solved.is_some()
+            && if last {
+                free[2 * n..].iter().any(|f| *f)
+            } else {
+                free[2 * n + s]
+            };
+        params.push(Estimate {
+            key: keys[2 * n + s].clone(),
+            nominal: start.2[s],
+            value: m[s],
+            ci95: if last {
+                last_fraction_ci.unwrap_or(f64::NAN)
+            } else {
+                half[2 * n + s]
+            },
+            identified,
+        });
+    }
+    let fresh = StaticModel::new(base, ModelStructure::Controller);
+    let predicted = fresh.predict(&arm, holds).ok_or_else(|| {
+        IdentifyError::Input(
+            "the identified controller model has no equilibrium at some hold".into(),
+        )
+    })?;
+    let before = StaticModel::new(base, ModelStructure::Controller)
+        .predict(&base.arm, holds)
+        .ok_or_else(|| {
+            IdentifyError::Input(
+                "the controller's model of the physical fit has no equilibrium at some hold".into(),
+            )
+        })?;
+    let preds: Vec<HoldPrediction> = holds
+        .iter()
+        .enumerate()
+        .map(|(i, h)| HoldPrediction {
+            hold: h.clone(),
+            fitted: (i + 1) % HOLDOUT_EVERY != 0,
+            predicted_m: predicted[i].into(),
+            nominal_m: before[i].into(),
+        })
+        .collect();
+    let errs = |fitted: bool| {
+        let sel = || preds.iter().filter(move |p| p.fitted == fitted);
+        (
+            TipErrors::of(sel().map(HoldPrediction::error_m)),
+            TipErrors::of(sel().map(HoldPrediction::nominal_error_m)),
+        )
+    };
+    Ok(ControllerModelFit {
+        params,
+        fitted: errs(true),
+        held_out: errs(false),
+        holds: preds,
+        not_identifiable: why,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
 // The actuator.
 
 /// The command and chamber pressures of one run's ticks, for the actuator's fit.
@@ -906,6 +1249,9 @@ pub struct Identification {
     pub statics: StaticFit,
     /// The actuator fit.
     pub actuator: ActuatorFit,
+    /// The controller model's effective parameters (`[arm.controller_model]`), fitted after
+    /// the statics on their chamber area and angles.
+    pub controller_model: ControllerModelFit,
     /// What this identification did not determine and kept from the given configuration.
     pub kept: Vec<String>,
     /// The identified parameters: the given configuration with the identified values.
@@ -954,6 +1300,19 @@ pub fn identify(
     params.actuator.lag_s = v(&actuator.params, 0);
     params.actuator.rate_limit_pa_per_s = v(&actuator.params, 1);
     params.actuator.hysteresis_pa = v(&actuator.params, 2);
+    let controller_model = fit_controller_model(&params, &holds)?;
+    let values = |from: usize| -> Vec<f64> {
+        controller_model.params[from..from + params.arm.sections]
+            .iter()
+            .map(|e| e.value)
+            .collect()
+    };
+    let sections = params.arm.sections;
+    params.arm.controller_model = Some(crate::config::ControllerModelParams {
+        elastic_modulus_pa: Some(values(0)),
+        solid_area_m2: Some(values(sections)),
+        mass_fractions: Some(values(2 * sections)),
+    });
     let mut kept: Vec<String> = actuator
         .params
         .iter()
@@ -961,10 +1320,16 @@ pub fn identify(
         .map(|e| format!("{} (not excited: the chambers never showed it)", e.key))
         .collect();
     kept.extend(
+        controller_model
+            .not_identifiable
+            .iter()
+            .map(|w| format!("{w} (the controller's model)")),
+    );
+    kept.extend(
         [
-            "plant.damping_* (the damping: not fitted by this version)",
-            "the mass distribution (as [plant] and the model lay it out; the total is --mass-kg)",
-            "per-section moduli and static pressure offsets (the parameter file has one modulus and no offsets)",
+            "plant.damping_* (the damping: settled holds do not show it, and this version fits no dynamics of the motion)",
+            "the plant's mass distribution (as [plant] lays it out; the total is --mass-kg; the controller's lumped split is fitted)",
+            "static pressure offsets per chamber (not in the model: taken as 0)",
         ]
         .map(String::from),
     );
@@ -974,6 +1339,7 @@ pub fn identify(
         unsettled_holds: unsettled,
         statics,
         actuator,
+        controller_model,
         kept,
         params,
     })
@@ -1153,5 +1519,155 @@ mod tests {
             }
             other => panic!("expected not identifiable, got {other:?}"),
         }
+    }
+
+    fn controller_truth(base: &Params) -> ArmParams {
+        let mut arm = base.arm.clone();
+        arm.controller_model = Some(crate::config::ControllerModelParams {
+            elastic_modulus_pa: Some(vec![0.55e6, 0.68e6]),
+            solid_area_m2: Some(vec![4.3e-4, 3.7e-4]),
+            mass_fractions: Some(vec![0.8, 0.2]),
+        });
+        arm
+    }
+
+    /// The controller model's effective parameters (per-section moduli and solid areas, the
+    /// mass split) of a known controller model are recovered from its settled tips, with the
+    /// total mass given, and its held-out tips are then predicted; the model of the physical
+    /// values alone misses them by centimetres.
+    #[test]
+    fn controller_model_parameters_are_recovered_from_a_known_model() {
+        let base = Params::default_arm();
+        let truth_arm = controller_truth(&base);
+        let holds = synthetic(&base, &truth_arm, ModelStructure::Controller, 0.0);
+        let fit = fit_controller_model(&base, &holds).expect("fit");
+        let truth = [0.55e6, 0.68e6, 4.3e-4, 3.7e-4, 0.8, 0.2];
+        assert_eq!(fit.params.len(), truth.len());
+        for (e, t) in fit.params.iter().zip(truth) {
+            assert!(e.identified, "{}", e.key);
+            assert!(
+                ((e.value - t) / t).abs() < 1e-6,
+                "{}: {} against the truth {t}",
+                e.key,
+                e.value
+            );
+            assert!(e.ci95.is_finite(), "{}: {}", e.key, e.ci95);
+        }
+        assert!(
+            fit.not_identifiable.is_empty(),
+            "{:?}",
+            fit.not_identifiable
+        );
+        assert!(fit.held_out.0.max_m < 1e-7, "{:?}", fit.held_out);
+        assert!(fit.held_out.1.max_m > 0.01, "{:?}", fit.held_out);
+    }
+
+    /// With noise on the tips, the 95 % intervals of the new parameters cover the truth (a
+    /// 1.5x widened interval, as for the physical fit) and are not vacuous.
+    #[test]
+    fn controller_model_intervals_cover_the_truth_with_noise() {
+        let base = Params::default_arm();
+        let truth_arm = controller_truth(&base);
+        let holds = synthetic(&base, &truth_arm, ModelStructure::Controller, 0.5e-3);
+        let fit = fit_controller_model(&base, &holds).expect("fit");
+        let truth = [0.55e6, 0.68e6, 4.3e-4, 3.7e-4, 0.8, 0.2];
+        for (e, t) in fit.params.iter().zip(truth) {
+            assert!(
+                (e.value - t).abs() <= 1.5 * e.ci95,
+                "{}: {} +- {} does not cover the truth {t}",
+                e.key,
+                e.value,
+                e.ci95
+            );
+            assert!(e.ci95 > 0.0 && e.ci95 < 0.2 * t, "{}: {}", e.key, e.ci95);
+        }
+    }
+
+    /// Holds that never bend the arm (equal pressures) cannot separate the bending stiffness
+    /// of a section from the mass split: the fit keeps what they do not determine at the start
+    /// and says so, never a silent guess.
+    #[test]
+    fn equal_pressures_leave_controller_parameters_not_identified_and_named() {
+        let base = Params::default_arm();
+        let truth_arm = controller_truth(&base);
+        let mut holds = Vec::new();
+        for (i, p) in [50e3, 100e3, 150e3, 200e3, 250e3, 300e3, 350e3]
+            .iter()
+            .enumerate()
+        {
+            let mut h = synthetic(&base, &base.arm, ModelStructure::Controller, 0.0)[0].clone();
+            h.command_pa = [*p; 6];
+            h.pressures_pa = [*p; 6];
+            h.window_s = (i as f64, i as f64 + 1.0);
+            holds.push(h);
+        }
+        let tips = StaticModel::new(&base, ModelStructure::Controller)
+            .predict(&truth_arm, &holds)
+            .expect("tips");
+        for (h, t) in holds.iter_mut().zip(tips) {
+            h.tip_m = t.into();
+        }
+        let fit = fit_controller_model(&base, &holds).expect("fit");
+        assert!(!fit.not_identifiable.is_empty(), "{fit:?}");
+        let kept: Vec<&Estimate> = fit.params.iter().filter(|e| !e.identified).collect();
+        assert!(
+            kept.iter().any(|e| e.key.contains("elastic_modulus_pa")),
+            "{:?}",
+            fit.params
+        );
+        for e in kept {
+            assert_eq!(e.value, e.nominal, "{} kept at its start", e.key);
+            assert!(
+                fit.not_identifiable.iter().any(|w| w.contains(&e.key)),
+                "{} not named in {:?}",
+                e.key,
+                fit.not_identifiable
+            );
+        }
+    }
+
+    /// `[arm.controller_model]` at its neutral values (what the `[arm]` keys give) leaves the
+    /// controller's commands of a closed-loop run bit for bit as without it; other values
+    /// change them (the keys reach the controller), and the plants never read them.
+    #[test]
+    fn neutral_controller_model_table_changes_no_command() {
+        use crate::config::DEFAULT_ARM_TOML;
+        use crate::scenario::Scenario;
+        use crate::sim::{Sensing, default_spec, run};
+        let with = |table: &str| {
+            Params::from_toml_str(
+                &format!("{DEFAULT_ARM_TOML}\n[arm.controller_model]\n{table}\n"),
+                std::path::Path::new("t.toml"),
+            )
+            .expect("the file loads")
+        };
+        let neutral = with(
+            "elastic_modulus_pa = [0.6e6, 0.6e6]\nsolid_area_m2 = [3.93e-4, 3.93e-4]\nmass_fractions = [0.5, 0.5]",
+        );
+        let other = with("mass_fractions = [0.6, 0.4]");
+        let sc = Scenario::load_named("reach").expect("scenario");
+        let ticks = |p: &Params| {
+            let mut spec = default_spec(sc.clone(), Sensing::Ideal, "default");
+            spec.params = p.clone();
+            run(&spec).expect("run").ticks
+        };
+        let plain = ticks(&Params::default_arm());
+        assert!(plain == ticks(&neutral), "a neutral table changed the run");
+        assert!(
+            plain != ticks(&other),
+            "the mass split did not reach the controller"
+        );
+        let plant = |p: &Params| {
+            let m = ArmModel::plant(&p.arm, &p.plant);
+            (
+                m.axial_stiffness_n_per_m,
+                m.bending_stiffness_n_m_per_rad,
+                m.mass_points
+                    .iter()
+                    .map(|(b, m)| (b.segment, b.fraction, *m))
+                    .collect::<Vec<_>>(),
+            )
+        };
+        assert_eq!(plant(&Params::default_arm()), plant(&other));
     }
 }

@@ -36,9 +36,10 @@ pub struct IdentifyArgs {
     /// areas and mass (default: --config's `arm.mass_kg`).
     #[arg(long, value_name = "M")]
     mass_kg: Option<f64>,
-    /// The discretisation the statics are fitted on: "controller" (effective parameters for the
-    /// controller's own model, what its feedforward needs) or "plant" (the [plant] model's
-    /// discretisation: physical parameters of an arm of the PCC family).
+    /// The discretisation the physical statics are fitted on: "controller" (effective values of
+    /// the [arm] keys for the controller's own model) or "plant" (the [plant] model's
+    /// discretisation: physical parameters of an arm of the PCC family). The controller model's
+    /// own parameters, [arm.controller_model], are fitted after them either way.
     #[arg(long, value_enum, default_value = "plant")]
     structure: ModelStructure,
 }
@@ -110,7 +111,7 @@ pub fn run(params: &Params, args: &IdentifyArgs) -> anyhow::Result<()> {
     }
     let id = softarm::identify::identify(params, mass, args.structure, &runs)?;
     let text = format!(
-        "# Identified by `softarm identify` from {} (structure {:?}, mass {} kg given);\n# the keys of launch/arm.toml. Fitted: arm.elastic_modulus_pa, arm.solid_area_m2,\n# arm.chamber_area_m2, arm.chamber_angles_deg, [actuator]; every other key is the given\n# configuration's.\n\n{}",
+        "# Identified by `softarm identify` from {} (structure {:?}, mass {} kg given);\n# the keys of launch/arm.toml. Fitted: arm.elastic_modulus_pa, arm.solid_area_m2,\n# arm.chamber_area_m2, arm.chamber_angles_deg, [arm.controller_model] (the controller's own\n# model: per-section modulus and solid area, the lumped mass split), [actuator]; every other\n# key is the given configuration's.\n\n{}",
         args.logs
             .iter()
             .map(|p| p.display().to_string())
@@ -182,6 +183,28 @@ fn print_summary(id: &Identification, out: &Path) {
         id.actuator.rms_pa.1 * 1e-3,
         s.condition,
         id.unsettled_holds
+    );
+    let c = &id.controller_model;
+    println!();
+    println!(
+        "the controller's model (n = {} segments, point masses at the section tips; [arm.controller_model]):",
+        id.params.arm.sections
+    );
+    println!("| parameter | start | identified | 95 % interval |");
+    println!("|---|---|---|---|");
+    for e in &c.params {
+        println!("{}", row(e));
+    }
+    println!(
+        "its tips (mm), identified | physical values alone: fitted holds rms {:.2} max {:.2} | rms {:.2} max {:.2}; held-out holds rms {:.2} max {:.2} | rms {:.2} max {:.2}",
+        mm(c.fitted.0.rms_m),
+        mm(c.fitted.0.max_m),
+        mm(c.fitted.1.rms_m),
+        mm(c.fitted.1.max_m),
+        mm(c.held_out.0.rms_m),
+        mm(c.held_out.0.max_m),
+        mm(c.held_out.1.rms_m),
+        mm(c.held_out.1.max_m),
     );
     if !s.poorly_determined.is_empty() {
         println!(
