@@ -16,6 +16,7 @@ pub mod camera;
 pub mod config;
 pub mod control;
 pub mod estimate;
+pub mod goal;
 pub mod identify;
 pub mod margins;
 pub mod model;

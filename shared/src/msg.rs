@@ -599,6 +599,89 @@ impl LauncherHeartbeat {
     pub const PERIOD_MS: u64 = 10;
 }
 
+/// A target point for the tip from a client of an external run (service `softarm/goal`,
+/// client -> feedforward). The feedforward validates it ([`crate::goal::GoalValidator`]) and
+/// answers with a [`GoalStatus`] of the same `client_id` and `seq` on `softarm/goal-status`;
+/// an accepted goal is reached along a rate-limited minimum-jerk path that starts where the
+/// previous accepted goal ends (goals queue; a client sends a trajectory as a sequence).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("Goal")]
+pub struct Goal {
+    /// The client's sequence number of this goal (echoed in the status as `goal_seq`).
+    pub seq: u64,
+    /// Time the client sent it, ns (the client's `CLOCK_MONOTONIC`; informational).
+    pub t_ns: u64,
+    /// The client's own id, echoed in the status so that several clients can tell their
+    /// replies apart (0 is the id of the scenario's scripted goals: use another).
+    pub client_id: u64,
+    /// Target tip position, base frame, m.
+    pub target_m: [f64; 3],
+    /// Time to reach it from where the previous goal ends, s; 0: as fast as the run's speed
+    /// limit allows.
+    pub duration_s: f64,
+    /// Peak tip speed on the way, m/s; 0: the run's limit (a larger value is refused).
+    pub max_speed_m_s: f64,
+}
+
+/// The feedforward's answer to one [`Goal`] (service `softarm/goal-status`, feedforward ->
+/// clients): accepted with the times the path starts and arrives, or refused with a reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("GoalStatus")]
+pub struct GoalStatus {
+    /// Sequence number on `softarm/goal-status`.
+    pub seq: u64,
+    /// Time the status was published, ns.
+    pub t_ns: u64,
+    /// The goal's `client_id`.
+    pub client_id: u64,
+    /// The goal's `seq`.
+    pub goal_seq: u64,
+    /// Tick time the path to the goal starts, ns (0 if refused); same clock as
+    /// `Setpoint::t_setpoint_ns`.
+    pub t_start_ns: u64,
+    /// Tick time the setpoint arrives at the goal, ns (0 if refused).
+    pub t_arrival_ns: u64,
+    /// The goal's target, base frame, m.
+    pub target_m: [f64; 3],
+    /// [`Self::ACCEPTED`] or [`Self::REFUSED`].
+    pub status: u32,
+    /// Why it was refused: one of `GoalStatus::REASON_*` (0 when accepted).
+    pub reason: u32,
+}
+
+impl GoalStatus {
+    /// `status`: the goal is queued; the setpoint moves to it from `t_start_ns`.
+    pub const ACCEPTED: u32 = 1;
+    /// `status`: the goal is refused (`reason` says why); the setpoint does not move for it.
+    pub const REFUSED: u32 = 2;
+    /// `reason`: none (accepted).
+    pub const REASON_NONE: u32 = 0;
+    /// `reason`: a field is NaN or infinite, a duration or speed is negative, or the duration
+    /// is longer than an hour.
+    pub const REASON_MALFORMED: u32 = 1;
+    /// `reason`: the target is at or above the mount (z <= 0).
+    pub const REASON_ABOVE_MOUNT: u32 = 2;
+    /// `reason`: the target is farther from the mount than the arm reaches.
+    pub const REASON_OUTSIDE_WORKSPACE: u32 = 3;
+    /// `reason`: within reach, but the feedforward's `f_xg` finds no equilibrium inside the
+    /// pressure limits there (what the feedforward flags as unreachable).
+    pub const REASON_NOT_REACHABLE: u32 = 4;
+    /// `reason`: the duration or max speed asks for a peak tip speed above the run's limit, or
+    /// a duration below its shortest leg.
+    pub const REASON_TOO_FAST: u32 = 5;
+    /// `reason`: the run is not in external mode (its scenario has no `[external]` table).
+    pub const REASON_NOT_EXTERNAL: u32 = 6;
+    /// `reason`: the run's queue of pending goals is full.
+    pub const REASON_QUEUE_FULL: u32 = 7;
+
+    /// Whether the goal was accepted.
+    pub fn accepted(&self) -> bool {
+        self.status == Self::ACCEPTED
+    }
+}
+
 /// A stage of the pipeline whose latency [`LatencySummary`] reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(usize)]
@@ -730,6 +813,8 @@ impl_stamped!(
     RigState,
     LatencySummary,
     LauncherHeartbeat,
+    Goal,
+    GoalStatus,
 );
 
 // Sizes and alignments are part of the wire contract (docs/wire-format.md): a change here is a
@@ -742,6 +827,8 @@ const _: () = assert!(size_of::<AppliedPressure>() == 152 && align_of::<AppliedP
 const _: () = assert!(size_of::<RigState>() == 288 && align_of::<RigState>() == 8);
 const _: () = assert!(size_of::<LatencySummary>() == 296 && align_of::<LatencySummary>() == 8);
 const _: () = assert!(size_of::<LauncherHeartbeat>() == 24 && align_of::<LauncherHeartbeat>() == 8);
+const _: () = assert!(size_of::<Goal>() == 64 && align_of::<Goal>() == 8);
+const _: () = assert!(size_of::<GoalStatus>() == 80 && align_of::<GoalStatus>() == 8);
 
 /// Parser of `docs/wire-format.md`, shared by the tests that keep the document and the code in
 /// agreement.
@@ -913,6 +1000,9 @@ mod tests {
                 commanded_pa, contact_force_n, flags, _pad),
             layout!(LatencySummary: seq, t_ns, count, stage_ns, missed_deadlines, lost_frames),
             layout!(LauncherHeartbeat: seq, t_ns, launcher_pid, _pad),
+            layout!(Goal: seq, t_ns, client_id, target_m, duration_s, max_speed_m_s),
+            layout!(GoalStatus: seq, t_ns, client_id, goal_seq, t_start_ns, t_arrival_ns,
+                target_m, status, reason),
         ]
     }
 

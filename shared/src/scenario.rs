@@ -14,6 +14,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ActuatorParams, CameraParams, ConfigError, Params, Validator, parse_toml};
+use crate::goal::ExternalSpec;
 use crate::model::arm::ArmModel;
 use crate::model::obstacle::{Obstacle, ObstacleError};
 use crate::model::statics::InverseStatics;
@@ -436,6 +437,8 @@ struct ScenarioFile {
     settled_from_s: Option<f64>,
     #[serde(default)]
     open_loop: Option<OpenLoop>,
+    #[serde(default)]
+    external: Option<ExternalSpec>,
     paper: PaperReference,
 }
 
@@ -471,6 +474,9 @@ pub struct Scenario {
     /// An open-loop pressure schedule in place of the feedforward's pressures, if given
     /// (excitation runs for `softarm identify`; only with `controller.mode = "feedforward_only"`).
     pub open_loop: Option<OpenLoop>,
+    /// External mode: the setpoints follow goals (`softarm/goal` and the table's script)
+    /// from the trajectory's start point instead of the trajectory, within these limits.
+    pub external: Option<ExternalSpec>,
     /// The file it was read from (for a compiled-in scenario, its path in the repository).
     pub source: PathBuf,
     trajectory: Trajectory,
@@ -608,55 +614,22 @@ impl Scenario {
         out
     }
 
-    /// Refuses a trajectory the arm cannot follow: every waypoint ([`Self::waypoints`]) must be a
-    /// reachable equilibrium of the feedforward's own model (`f_xg` of the controller's model of
-    /// `params`, inside the hard pressure limits; shared/docs/model.md, section 2.4), the test the
-    /// feedforward flags unreachable setpoints with. The first waypoint that is not is the error,
-    /// named by its key, with the reason: above the mount, beyond the arm's reach, or outside what
-    /// the pressure limits can hold. Solved in the order of the path, each warm started at the last
-    /// solution (from the straight arm if that fails), as the feedforward walks it.
+    /// Refuses a trajectory the arm cannot follow: every waypoint ([`Self::waypoints`]) must pass
+    /// the [`ReachabilityCheck`] of `params` (a reachable equilibrium of the feedforward's own
+    /// model inside the hard pressure limits), solved in the order of the path as the
+    /// feedforward walks it. The first waypoint that does not is the error, named by its key,
+    /// with the reason.
     pub fn check_reachable(&self, params: &Params) -> Result<()> {
-        let model = ArmModel::controller(&params.arm);
-        let straight = model.straight(params.arm.work_length_m);
-        let mut solver = InverseStatics::new(model, params.feedforward.clone());
-        let mut q = straight.clone();
+        let mut check = ReachabilityCheck::new(params);
         for (key, x) in self.waypoints() {
-            let mut sol = solver.solve(&x, &q);
-            if !sol.reachable {
-                sol = solver.solve(&x, &straight);
+            if let Err(e) = check.check(&x) {
+                return Err(ScenarioError::Unreachable {
+                    path: self.source.clone(),
+                    key,
+                    target: [x.x, x.y, x.z],
+                    why: e.to_string(),
+                });
             }
-            if sol.reachable {
-                q = sol.q;
-                continue;
-            }
-            let reach = sol.tip_m.norm();
-            let why = if !x.iter().all(|c| c.is_finite()) {
-                "not a finite position".to_string()
-            } else if x.z <= 0.0 {
-                format!(
-                    "at or above the mount (z = {} m; z points down from the mount, and the arm hangs below it)",
-                    x.z
-                )
-            } else if x.norm() > reach + 1e-3 {
-                format!(
-                    "farther than the arm can reach ({:.3} m from the mount; in that direction the tip reaches {reach:.3} m)",
-                    x.norm()
-                )
-            } else {
-                format!(
-                    "no chamber pressures inside [{}, {}] Pa hold the tip there",
-                    params.arm.p_min_pa, params.arm.p_max_pa
-                )
-            };
-            return Err(ScenarioError::Unreachable {
-                path: self.source.clone(),
-                key,
-                target: [x.x, x.y, x.z],
-                why: format!(
-                    "{why}; the nearest equilibrium the feedforward finds puts the tip at [{:.3}, {:.3}, {:.3}] m, {:.3} m away",
-                    sol.tip_m.x, sol.tip_m.y, sol.tip_m.z, sol.residual_m
-                ),
-            });
         }
         Ok(())
     }
@@ -778,6 +751,10 @@ impl Scenario {
             )?;
         }
 
+        if let Some(ext) = &f.external {
+            validate_external(ext, &trajectory, f.open_loop.is_some(), duration_s, path)?;
+        }
+
         // The overrides are whole tables of the parameter file: validate them as there (the key
         // of an error, e.g. `camera.rate_hz`, is the same in both files).
         if f.camera.is_some() || f.actuator.is_some() {
@@ -805,8 +782,180 @@ impl Scenario {
             settled_from_s,
             paper: f.paper,
             open_loop: f.open_loop,
+            external: f.external,
             source: path.to_path_buf(),
             trajectory,
+        })
+    }
+}
+
+/// Validates the `[external]` table: positive limits, a script inside the run in time order,
+/// and a trajectory of holds only (its start point is where the goals start from).
+fn validate_external(
+    ext: &ExternalSpec,
+    trajectory: &Trajectory,
+    open_loop: bool,
+    duration_s: f64,
+    path: &Path,
+) -> std::result::Result<(), ConfigError> {
+    let v = Validator::new(path, "external");
+    v.positive("max_speed_m_s", ext.max_speed_m_s)?;
+    v.within("min_duration_s", ext.min_duration_s, 0.0, 60.0)?;
+    v.require(
+        "max_pending",
+        (1..=64).contains(&ext.max_pending),
+        ext.max_pending,
+        "in 1..=64",
+    )?;
+    v.within("wait_for_client_s", ext.wait_for_client_s, 0.0, 600.0)?;
+    let mut last = 0.0;
+    for (i, g) in ext.goals.iter().enumerate() {
+        v.require(
+            &format!("goals[{i}].at_s"),
+            g.at_s.is_finite() && g.at_s >= last && g.at_s < duration_s,
+            g.at_s,
+            &format!("in [{last}, {duration_s}) s: inside the run, in time order"),
+        )?;
+        finite_vec(&v, &format!("goals[{i}].to_m"), &g.to_m)?;
+        v.within(
+            &format!("goals[{i}].duration_s"),
+            g.duration_s,
+            0.0,
+            crate::goal::MAX_GOAL_DURATION_S,
+        )?;
+        last = g.at_s;
+    }
+    Validator::new(path, "trajectory").require(
+        "segments",
+        trajectory.segments().iter().all(|s| !s.moves()),
+        "a move or circle",
+        "holds only in an external run (the goals move the tip)",
+    )?;
+    v.require(
+        "goals",
+        !open_loop,
+        "an [open_loop] schedule",
+        "no [open_loop] schedule in an external run",
+    )?;
+    Ok(())
+}
+
+/// Why a target point is not a reachable equilibrium of the arm ([`ReachabilityCheck`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UnreachableKind {
+    /// A coordinate is NaN or infinite.
+    NotFinite,
+    /// At or above the mount (z <= 0; z points down from the mount).
+    AboveMount,
+    /// Farther from the mount than the arm reaches in that direction.
+    BeyondReach,
+    /// Within reach, but no chamber pressures inside the hard limits hold the tip there
+    /// (`f_xg` finds no equilibrium, shared/docs/model.md, section 2.4).
+    OutsidePressureLimits,
+}
+
+/// A target point that failed the [`ReachabilityCheck`]: why, and what the feedforward found
+/// nearest.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{}; the nearest equilibrium the feedforward finds puts the tip at [{:.3}, {:.3}, {:.3}] m, {:.3} m away", self.describe(), nearest_m[0], nearest_m[1], nearest_m[2], residual_m)]
+pub struct Unreachable {
+    /// Why.
+    pub kind: UnreachableKind,
+    /// The target, base frame, m.
+    pub target_m: [f64; 3],
+    /// The tip of the nearest equilibrium found, base frame, m.
+    pub nearest_m: [f64; 3],
+    /// Distance from the target to that tip, m.
+    pub residual_m: f64,
+    /// Hard pressure limits of the arm, Pa (for the message).
+    pub limits_pa: [f64; 2],
+}
+
+impl Unreachable {
+    fn describe(&self) -> String {
+        let x = Vector3::from(self.target_m);
+        match self.kind {
+            UnreachableKind::NotFinite => "not a finite position".to_string(),
+            UnreachableKind::AboveMount => format!(
+                "at or above the mount (z = {} m; z points down from the mount, and the arm hangs below it)",
+                x.z
+            ),
+            UnreachableKind::BeyondReach => format!(
+                "farther than the arm can reach ({:.3} m from the mount; in that direction the tip reaches {:.3} m)",
+                x.norm(),
+                Vector3::from(self.nearest_m).norm()
+            ),
+            UnreachableKind::OutsidePressureLimits => format!(
+                "no chamber pressures inside [{}, {}] Pa hold the tip there",
+                self.limits_pa[0], self.limits_pa[1]
+            ),
+        }
+    }
+}
+
+/// The one reachability test of target points, for the scenario's waypoints at load
+/// ([`Scenario::check_reachable`]) and for the goals of an external run at run time
+/// ([`crate::goal::GoalValidator`]): a target is reachable if the feedforward's own inverse
+/// statics `f_xg` (the controller's model of the parameters, inside the hard pressure limits;
+/// shared/docs/model.md, section 2.4) finds an equilibrium there, the test the feedforward
+/// flags unreachable setpoints with. Targets are solved in the order given, each warm started
+/// at the last reachable solution (from the straight arm if that fails), as the feedforward
+/// walks a path.
+#[derive(Debug, Clone)]
+pub struct ReachabilityCheck {
+    solver: InverseStatics,
+    straight: nalgebra::DVector<f64>,
+    q: nalgebra::DVector<f64>,
+    limits_pa: [f64; 2],
+}
+
+impl ReachabilityCheck {
+    /// The check of the arm of `params`, starting from the straight arm.
+    pub fn new(params: &Params) -> Self {
+        let model = ArmModel::controller(&params.arm);
+        let straight = model.straight(params.arm.work_length_m);
+        Self {
+            solver: InverseStatics::new(model, params.feedforward.clone()),
+            q: straight.clone(),
+            straight,
+            limits_pa: [params.arm.p_min_pa, params.arm.p_max_pa],
+        }
+    }
+
+    /// Whether the tip can be held at `x` (base frame, m); on success the solution warm starts
+    /// the next check.
+    pub fn check(&mut self, x: &Vector3<f64>) -> std::result::Result<(), Unreachable> {
+        let target_m = [x.x, x.y, x.z];
+        if !x.iter().all(|c| c.is_finite()) {
+            return Err(Unreachable {
+                kind: UnreachableKind::NotFinite,
+                target_m,
+                nearest_m: [f64::NAN; 3],
+                residual_m: f64::NAN,
+                limits_pa: self.limits_pa,
+            });
+        }
+        let mut sol = self.solver.solve(x, &self.q);
+        if !sol.reachable {
+            sol = self.solver.solve(x, &self.straight);
+        }
+        if sol.reachable {
+            self.q = sol.q;
+            return Ok(());
+        }
+        let kind = if x.z <= 0.0 {
+            UnreachableKind::AboveMount
+        } else if x.norm() > sol.tip_m.norm() + 1e-3 {
+            UnreachableKind::BeyondReach
+        } else {
+            UnreachableKind::OutsidePressureLimits
+        };
+        Err(Unreachable {
+            kind,
+            target_m,
+            nearest_m: [sol.tip_m.x, sol.tip_m.y, sol.tip_m.z],
+            residual_m: sol.residual_m,
+            limits_pa: self.limits_pa,
         })
     }
 }

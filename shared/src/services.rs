@@ -45,8 +45,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 
 use crate::msg::{
-    AppliedPressure, LatencySummary, LauncherHeartbeat, LossCounter, MarkerSample, PressureCommand,
-    RigState, Setpoint, Stamped, StateEstimate,
+    AppliedPressure, Goal, GoalStatus, LatencySummary, LauncherHeartbeat, LossCounter,
+    MarkerSample, PressureCommand, RigState, Setpoint, Stamped, StateEstimate,
 };
 
 /// The iceoryx2 service flavour of every softarm port: inter-process, single-threaded ports.
@@ -371,6 +371,30 @@ service!(
     Qos::STREAM_1KHZ.with_buffer(16)
 );
 
+service!(
+    /// `softarm/goal`: clients -> feedforward, [`Goal`]s of an external run (a few a second at
+    /// most). Up to 8 clients publish at once; buffer 64, no history: a goal is acted on only
+    /// by the feedforward that is running when it is sent.
+    GoalService,
+    "softarm/goal",
+    Goal,
+    "Goal",
+    Qos {
+        max_publishers: 8,
+        max_notifiers: 8,
+        ..Qos::STREAM_1KHZ.with_buffer(64)
+    }
+);
+service!(
+    /// `softarm/goal-status`: feedforward -> clients, one [`GoalStatus`] per goal received.
+    /// Buffer 64; history 16: a client that subscribes just after sending still reads its reply.
+    GoalStatusService,
+    "softarm/goal-status",
+    GoalStatus,
+    "GoalStatus",
+    Qos::STREAM_1KHZ.with_buffer(64).with_history(16)
+);
+
 /// The facts of one service, as a value (for documentation, tests and tools).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ServiceInfo {
@@ -400,7 +424,7 @@ impl ServiceInfo {
 }
 
 /// Every softarm service.
-pub const SERVICES: [ServiceInfo; 8] = [
+pub const SERVICES: [ServiceInfo; 10] = [
     ServiceInfo::of::<MarkerService>(),
     ServiceInfo::of::<StateService>(),
     ServiceInfo::of::<SetpointService>(),
@@ -409,6 +433,8 @@ pub const SERVICES: [ServiceInfo; 8] = [
     ServiceInfo::of::<RigService>(),
     ServiceInfo::of::<LatencyService>(),
     ServiceInfo::of::<HeartbeatService>(),
+    ServiceInfo::of::<GoalService>(),
+    ServiceInfo::of::<GoalStatusService>(),
 ];
 
 /// The iceoryx2 configuration of one run: above all its file prefix, which isolates the run's

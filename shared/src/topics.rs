@@ -32,8 +32,9 @@ use serde::de::DeserializeOwned;
 use crate::msg::Stamped;
 use crate::record::Record;
 use crate::services::{
-    AppliedService, CommandService, HeartbeatService, LatencyService, MarkerService, RigService,
-    ServiceInfo, ServiceSpec, SetpointService, StateService,
+    AppliedService, CommandService, GoalService, GoalStatusService, HeartbeatService,
+    LatencyService, MarkerService, RigService, ServiceInfo, ServiceSpec, SetpointService,
+    StateService,
 };
 
 /// What a tool may do with every payload: serialise it (JSON, MCAP), parse it back, and make a
@@ -60,6 +61,10 @@ pub enum Topic {
     Latency,
     /// `softarm/heartbeat` ([`HeartbeatService`]).
     Heartbeat,
+    /// `softarm/goal` ([`GoalService`]).
+    Goal,
+    /// `softarm/goal-status` ([`GoalStatusService`]).
+    GoalStatus,
 }
 
 /// Something done with a service's type: [`Topic::visit`] calls [`TopicVisitor::visit`] with
@@ -96,7 +101,7 @@ impl TopicVisitor for Info {
 
 impl Topic {
     /// Every topic, in the order of [`crate::services::SERVICES`].
-    pub const ALL: [Topic; 8] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Marker,
         Topic::State,
         Topic::Setpoint,
@@ -105,6 +110,8 @@ impl Topic {
         Topic::Rig,
         Topic::Latency,
         Topic::Heartbeat,
+        Topic::Goal,
+        Topic::GoalStatus,
     ];
 
     /// Calls `v` with this topic's service type: the only place that maps a topic to its type.
@@ -118,6 +125,8 @@ impl Topic {
             Topic::Rig => v.visit::<RigService>(),
             Topic::Latency => v.visit::<LatencyService>(),
             Topic::Heartbeat => v.visit::<HeartbeatService>(),
+            Topic::Goal => v.visit::<GoalService>(),
+            Topic::GoalStatus => v.visit::<GoalStatusService>(),
         }
     }
 

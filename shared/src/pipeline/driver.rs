@@ -39,8 +39,8 @@ use crate::node::{
     CameraNode, EstimatorNode, FeedforwardNode, PressureIoNode, RigNode, SmcNode, Valves, estimator,
 };
 use crate::services::{
-    AppliedService, Bus, CommandService, HeartbeatService, MarkerService, RigService,
-    SetpointService, StateService,
+    AppliedService, Bus, CommandService, GoalService, GoalStatusService, HeartbeatService,
+    MarkerService, RigService, SetpointService, StateService,
 };
 
 /// How long a stopping real-time pressure-io ramps to its safe pressures at most (the ramp
@@ -253,8 +253,23 @@ impl<'a> Driver<'a> {
     pub fn feedforward(&self, node: &mut FeedforwardNode, lead: u64) -> Result<()> {
         let plan = self.setup.plan;
         let rig = self.bus.open_receiver::<RigService>()?;
-        let out = self.bus.open_sender::<SetpointService>()?;
+        // Clients publish goals without notifying: they are polled before every publish.
+        let goals = self.bus.open_subscription::<GoalService>()?;
         ready(self.setup.name);
+        if self.lockstep() {
+            // Simulated time outruns a client's start: an external run waits for one, bounded,
+            // before it opens its publishers (so the lockstep start barrier waits too).
+            let until =
+                std::time::Instant::now() + Duration::from_secs_f64(node.wait_for_client_s());
+            while std::time::Instant::now() < until && self.bus.port_counts::<GoalService>()?.0 == 0
+            {
+                if !super::sleep(self.bus, Duration::from_millis(20)) {
+                    return Ok(());
+                }
+            }
+        }
+        let out = self.bus.open_sender::<SetpointService>()?;
+        let status = self.bus.open_sender::<GoalStatusService>()?;
         let start = self.setup.run_start_ns;
         if !self.lockstep() {
             // Ticks already past when this process starts are of no use to anyone.
@@ -263,8 +278,15 @@ impl<'a> Driver<'a> {
         let mut publish = |upto: u64, t_ns: u64, tick_ns: &dyn Fn(u64) -> u64| -> Result<()> {
             let _span =
                 crate::tick_span!("feedforward", from_tick = node.next_tick(), upto).entered();
+            // Goals first: an accepted one moves the setpoints not yet computed.
+            while let Some(g) = goals.try_receive()? {
+                node.on_goal(&g, t_ns, tick_ns);
+            }
             for sp in node.setpoints_until(upto, t_ns, tick_ns)? {
                 out.send(sp)?;
+            }
+            for s in node.take_statuses() {
+                status.send(s)?;
             }
             Ok(())
         };
