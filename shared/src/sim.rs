@@ -573,6 +573,48 @@ mod tests {
         assert_ne!(a.ticks, c.ticks);
     }
 
+    /// An external run with scripted goals (the deterministic form of a client's goals): the
+    /// true tip settles within 5 mm of each accepted goal, the refused goal (beyond reach)
+    /// moves nothing, and two runs are equal bit for bit.
+    #[test]
+    fn external_run_follows_its_scripted_goals() {
+        let text = include_str!("../../launch/scenarios/external.toml")
+            .replace("duration_s = 20.0", "duration_s = 8.0")
+            .replace(
+                "wait_for_client_s = 60.0",
+                "wait_for_client_s = 0.0\n\
+                 goals = [{ at_s = 0.5, to_m = [0.16, 0.0, 0.53] },\n\
+                          { at_s = 1.0, to_m = [0.0, 0.0, 0.95] },\n\
+                          { at_s = 4.0, to_m = [0.1, 0.0, 0.57], duration_s = 1.5 }]",
+            );
+        let sc = Scenario::from_toml_str(&text, std::path::Path::new("external.toml"))
+            .expect("the scripted external scenario");
+        let spec = default_spec(sc, Sensing::Camera, "default");
+        let a = run(&spec).expect("run");
+        let tip_at = |t: f64| {
+            let r = a
+                .ticks
+                .iter()
+                .find(|r| r.t_s >= t - 1e-9)
+                .expect("a tick at that time");
+            (Vector3::from(r.tip_m), Vector3::from(r.desired_m))
+        };
+        // Goal 1: from 0.5 s, 15/8 d / 0.15 m/s = 2.04 s; goal 3 from 4 s for 1.5 s.
+        let (tip, desired) = tip_at(3.5);
+        assert_eq!(desired, Vector3::new(0.16, 0.0, 0.53));
+        assert!((tip - desired).norm() < 5e-3, "{tip:?}");
+        let (tip, desired) = tip_at(7.5);
+        assert_eq!(desired, Vector3::new(0.1, 0.0, 0.57));
+        assert!((tip - desired).norm() < 5e-3, "{tip:?}");
+        assert!(
+            a.ticks
+                .iter()
+                .all(|r| Vector3::from(r.desired_m).norm() < 0.6)
+        );
+        let b = run(&spec).expect("run");
+        assert_eq!(a.ticks, b.ticks);
+    }
+
     /// The targets of the reach run (the issue's targets): with ideal sensing the mean x and z
     /// errors are at most half the paper's simulated figures and the peaks at most the paper's
     /// peaks; with the camera at most the paper's figures; commands within the limits and chatter

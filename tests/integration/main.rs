@@ -6,6 +6,7 @@
 mod cli;
 mod consistency;
 mod faults;
+mod goal;
 mod harness;
 mod identify;
 mod latency;

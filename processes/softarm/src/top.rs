@@ -46,8 +46,9 @@ use softarm::msg::{
 };
 use softarm::pipeline::STAGES;
 use softarm::services::{
-    AppliedService, Bus, CommandService, HeartbeatService, LatencyService, MarkerService,
-    RigService, RunConfig, ServiceSpec, SetpointService, StateService, Subscription,
+    AppliedService, Bus, CommandService, GoalService, GoalStatusService, HeartbeatService,
+    LatencyService, MarkerService, RigService, RunConfig, ServiceSpec, SetpointService,
+    StateService, Subscription,
 };
 use softarm::topics::Topic;
 
@@ -202,6 +203,8 @@ struct Monitor {
     rig: Option<Tap<RigService>>,
     latency: Option<Tap<LatencyService>>,
     heartbeat: Option<Tap<HeartbeatService>>,
+    goal: Option<Tap<GoalService>>,
+    goal_status: Option<Tap<GoalStatusService>>,
     bus: Bus,
     cfg: RunConfig,
     limits_pa: (f64, f64),
@@ -290,6 +293,8 @@ impl Monitor {
             rig: Tap::open(&bus, &cfg, Topic::Rig)?,
             latency: Tap::open(&bus, &cfg, Topic::Latency)?,
             heartbeat: Tap::open(&bus, &cfg, Topic::Heartbeat)?,
+            goal: Tap::open(&bus, &cfg, Topic::Goal)?,
+            goal_status: Tap::open(&bus, &cfg, Topic::GoalStatus)?,
             bus,
             cfg,
             limits_pa: (params.arm.p_min_pa, params.arm.p_max_pa),
@@ -359,6 +364,12 @@ impl Monitor {
         if let Some(t) = &mut self.heartbeat {
             t.drain(|_| {})?;
         }
+        if let Some(t) = &mut self.goal {
+            t.drain(|_| {})?;
+        }
+        if let Some(t) = &mut self.goal_status {
+            t.drain(|_| {})?;
+        }
 
         Ok(())
     }
@@ -384,7 +395,8 @@ impl Monitor {
         }
         each_tap!(marker: Topic::Marker, state: Topic::State, setpoint: Topic::Setpoint,
             command: Topic::Command, applied: Topic::Applied, rig: Topic::Rig,
-            latency: Topic::Latency, heartbeat: Topic::Heartbeat);
+            latency: Topic::Latency, heartbeat: Topic::Heartbeat, goal: Topic::Goal,
+            goal_status: Topic::GoalStatus);
 
         let nodes: Vec<LiveNode> = live_nodes(&self.cfg)?.into_values().collect();
         let rate = |topic: Topic| {

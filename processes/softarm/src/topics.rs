@@ -44,8 +44,8 @@ pub struct ListArgs {
 #[derive(Debug, Args)]
 #[command(
     after_help = "Services: softarm/marker, softarm/state, softarm/setpoint, \
-softarm/command, softarm/applied, softarm/rig, softarm/latency, softarm/heartbeat (the \
-`softarm/` may be left out). Fields and units: shared/docs/wire-format.md."
+softarm/command, softarm/applied, softarm/rig, softarm/latency, softarm/heartbeat, \
+softarm/goal, softarm/goal-status (the `softarm/` may be left out). Fields and units: shared/docs/wire-format.md."
 )]
 pub struct EchoArgs {
     /// The service, e.g. `softarm/command` or `command`.

@@ -255,6 +255,7 @@ impl<'a> Driver<'a> {
         let rig = self.bus.open_receiver::<RigService>()?;
         // Clients publish goals without notifying: they are polled before every publish.
         let goals = self.bus.open_subscription::<GoalService>()?;
+        let status = self.bus.open_sender::<GoalStatusService>()?;
         ready(self.setup.name);
         if self.lockstep() {
             // Simulated time outruns a client's start: an external run waits for one, bounded,
@@ -269,7 +270,6 @@ impl<'a> Driver<'a> {
             }
         }
         let out = self.bus.open_sender::<SetpointService>()?;
-        let status = self.bus.open_sender::<GoalStatusService>()?;
         let start = self.setup.run_start_ns;
         if !self.lockstep() {
             // Ticks already past when this process starts are of no use to anyone.
