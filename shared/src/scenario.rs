@@ -56,8 +56,9 @@ pub type Result<T> = std::result::Result<T, ScenarioError>;
 /// the compiled-in files).
 pub const SCENARIO_DIR: &str = "launch/scenarios";
 
-/// The compiled-in scenarios (the paper's eight runs, `launch/scenarios/`), by name and text.
-const COMPILED_IN: [(&str, &str); 8] = [
+/// The compiled-in scenarios (the paper's eight runs, `launch/scenarios/`, then the external
+/// run that takes goals from clients), by name and text.
+const COMPILED_IN: [(&str, &str); 9] = [
     (
         "reach-ff",
         include_str!("../../launch/scenarios/reach-ff.toml"),
@@ -77,6 +78,10 @@ const COMPILED_IN: [(&str, &str); 8] = [
     (
         "collide-aware",
         include_str!("../../launch/scenarios/collide-aware.toml"),
+    ),
+    (
+        "external",
+        include_str!("../../launch/scenarios/external.toml"),
     ),
 ];
 
@@ -536,7 +541,13 @@ impl Scenario {
         Ok(scenario)
     }
 
-    /// Every compiled-in scenario, in the order of [`SCENARIO_NAMES`].
+    /// Whether `name` is a compiled-in scenario: one of [`SCENARIO_NAMES`], or `external`
+    /// (launch/scenarios/external.toml, which is no paper run).
+    pub fn is_compiled_in(name: &str) -> bool {
+        COMPILED_IN.iter().any(|(n, _)| *n == name)
+    }
+
+    /// Every compiled-in scenario of the paper, in the order of [`SCENARIO_NAMES`].
     pub fn all_named() -> Result<Vec<Self>> {
         SCENARIO_NAMES.iter().map(|n| Self::load_named(n)).collect()
     }

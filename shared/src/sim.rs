@@ -584,7 +584,7 @@ mod tests {
                 "wait_for_client_s = 60.0",
                 "wait_for_client_s = 0.0\n\
                  goals = [{ at_s = 0.5, to_m = [0.16, 0.0, 0.53] },\n\
-                          { at_s = 1.0, to_m = [0.0, 0.0, 0.95] },\n\
+                          { at_s = 1.0, to_m = [0.0, 0.0, 1.5] },\n\
                           { at_s = 4.0, to_m = [0.1, 0.0, 0.57], duration_s = 1.5 }]",
             );
         let sc = Scenario::from_toml_str(&text, std::path::Path::new("external.toml"))

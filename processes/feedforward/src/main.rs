@@ -17,6 +17,11 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 /// t_k + lead published; exits after the last tick's. Real time: ticks are counted from the
 /// run's epoch (SOFTARM_EPOCH_NS, else this process's start); after the trajectory's end it
 /// holds its final point, until SIGINT/SIGTERM.
+///
+/// External runs (a scenario with an [external] table): the setpoints follow the goals clients
+/// send on softarm/goal, each answered on softarm/goal-status (accepted, or refused with a
+/// reason); in lockstep it first waits up to the scenario's wait_for_client_s for a client. In
+/// any other run every goal is refused as not external.
 #[derive(Debug, Parser)]
 #[command(name = "feedforward", version, about, long_about)]
 struct Cli {

@@ -350,13 +350,13 @@ pub fn check_run_preset(control: &ControlConfig, name: &str) -> std::result::Res
 
 /// Loads a scenario by compiled-in name or file path.
 pub fn load_scenario(name: &str) -> Result<Scenario> {
-    if SCENARIO_NAMES.contains(&name) {
+    if Scenario::is_compiled_in(name) {
         Ok(Scenario::load_named(name)?)
     } else if Path::new(name).exists() {
         Ok(Scenario::load(Path::new(name))?)
     } else {
         Err(PipelineError::Invalid(format!(
-            "unknown scenario `{name}`: give one of {} or a scenario file path",
+            "unknown scenario `{name}`: give one of {}, external or a scenario file path",
             SCENARIO_NAMES.join(", ")
         )))
     }
