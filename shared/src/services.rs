@@ -35,26 +35,71 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
-    FileName, MessagingPattern, Node, NodeBuilder, NodeName, SemanticString, Service as _,
-    ServiceName, ZeroCopySend, ipc,
+    EventId, FileName, MessagingPattern, Node, NodeBuilder, NodeName, SemanticString, ServiceName,
+    ZeroCopySend, ipc,
 };
+use iceoryx2::service::Service as IoxService;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
+use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 
 use crate::msg::{
     AppliedPressure, LatencySummary, LauncherHeartbeat, LossCounter, MarkerSample, PressureCommand,
     RigState, Setpoint, Stamped, StateEstimate,
 };
 
-/// The iceoryx2 service flavour of every softarm port: inter-process, single-threaded ports.
+/// The default iceoryx2 service flavour of softarm's ports: inter-process, single-threaded
+/// ports, events over Unix datagram sockets (a WaitSet can wait on them).
 pub type Ipc = ipc::Service;
-/// A publisher of the service `S`.
-pub type PublisherOf<S> = Publisher<Ipc, <S as ServiceSpec>::Payload, ()>;
-/// A subscriber of the service `S`.
-pub type SubscriberOf<S> = Subscriber<Ipc, <S as ServiceSpec>::Payload, ()>;
+/// A publisher of the service `S` (of the flavour `T`).
+pub type PublisherOf<S, T = Ipc> = Publisher<T, <S as ServiceSpec>::Payload, ()>;
+/// A subscriber of the service `S` (of the flavour `T`).
+pub type SubscriberOf<S, T = Ipc> = Subscriber<T, <S as ServiceSpec>::Payload, ()>;
+
+/// The flavour of [`Ipc`] with semaphore events: everything else (shared memory, connections,
+/// node monitoring, file names) is `ipc::Service`'s, but a notifier posts a process-shared
+/// POSIX semaphore in the event's shared memory instead of sending a datagram.
+///
+/// Why: the wake-up, not the copy, is the cost of a hop (`softarm bench`). A semaphore has no
+/// file descriptor, so a WaitSet cannot wait on such a listener; a stage waits on its one
+/// listener with [`Listener::blocking_wait`] (`sem_wait`, a futex sleep in the kernel), and its
+/// deadlines come from [`crate::pipeline::alarm`], a thread that notifies the same listener.
+/// Never `timed_wait` on it: in iceoryx2 0.10 a timed wait on a semaphore with
+/// `CLOCK_MONOTONIC` is an adaptive wait (`iceoryx2-bb-posix` `semaphore.rs` `timed_wait` ->
+/// `AdaptiveWait`): it yields in a loop, then sleeps in 100 us steps, which busy-polls the CPU.
+///
+/// All ends of a service must use the same flavour: a port of the other flavour fails to open
+/// or is never woken. The Python bindings open `ipc::Service` only.
+#[derive(Debug, Clone)]
+pub struct Sem {}
+
+impl iceoryx2::service::Service for Sem {
+    type StaticStorage = <Ipc as iceoryx2::service::Service>::StaticStorage;
+    type ConfigSerializer = <Ipc as iceoryx2::service::Service>::ConfigSerializer;
+    type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        <Ipc as iceoryx2::service::Service>::PersistentDynamicStorage<T>;
+    type Bag = <Ipc as iceoryx2::service::Service>::Bag;
+    type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        <Ipc as iceoryx2::service::Service>::DynamicStorage<T>;
+    type ServiceNameHasher = <Ipc as iceoryx2::service::Service>::ServiceNameHasher;
+    type SharedMemory = <Ipc as iceoryx2::service::Service>::SharedMemory;
+    type ResizableSharedMemory = <Ipc as iceoryx2::service::Service>::ResizableSharedMemory;
+    type Connection = <Ipc as iceoryx2::service::Service>::Connection;
+    type Event = iceoryx2_cal::event::SemaphoreShmCountingBitSet;
+    type Monitoring = <Ipc as iceoryx2::service::Service>::Monitoring;
+    type Reactor = <Ipc as iceoryx2::service::Service>::Reactor;
+    type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+        <Ipc as iceoryx2::service::Service>::ArcThreadSafetyPolicy<T>;
+    type BlackboardMgmt<K: Send + Sync + Debug + ZeroCopySend + 'static> =
+        <Ipc as iceoryx2::service::Service>::BlackboardMgmt<K>;
+    type BlackboardPayload = <Ipc as iceoryx2::service::Service>::BlackboardPayload;
+    type UniqueId = <Ipc as iceoryx2::service::Service>::UniqueId;
+}
+
+impl iceoryx2::service::internal::ServiceInternal<Sem> for Sem {}
 
 /// Environment variable through which a launcher hands the run's prefix to its processes.
 pub const PREFIX_ENV: &str = "SOFTARM_IOX2_PREFIX";
@@ -511,24 +556,34 @@ fn base36(mut v: u64) -> String {
 /// One process's connection to the run: an iceoryx2 node with the run's prefix, and the only
 /// way softarm code opens ports.
 #[derive(Debug)]
-pub struct Bus {
-    node: Node<Ipc>,
+pub struct Bus<T: IoxService = Ipc> {
+    node: Node<T>,
     prefix: String,
+    /// For the cleanup of dead nodes when this one is dropped.
+    run: RunConfig,
+}
+
+impl<T: IoxService> Drop for Bus<T> {
+    fn drop(&mut self) {
+        // What iceoryx2 does when a node goes (`cleanup_dead_nodes_on_destruction`), with each
+        // dead node's flavour.
+        remove_dead_nodes(&self.run);
+    }
 }
 
 /// A publisher with its notifier: [`Sender::send`] publishes and wakes the listeners.
 #[derive(Debug)]
-pub struct Sender<S: ServiceSpec> {
-    publisher: PublisherOf<S>,
-    notifier: Notifier<Ipc>,
+pub struct Sender<S: ServiceSpec, T: IoxService = Ipc> {
+    publisher: PublisherOf<S, T>,
+    notifier: Notifier<T>,
 }
 
 /// A subscriber with a loss counter over the sequence numbers it receives, without a listener:
 /// for a reader that polls on its own timer (the recorder), so that publishers do not wake it
 /// at every sample.
 #[derive(Debug)]
-pub struct Subscription<S: ServiceSpec> {
-    subscriber: SubscriberOf<S>,
+pub struct Subscription<S: ServiceSpec, T: IoxService = Ipc> {
+    subscriber: SubscriberOf<S, T>,
     // A `Cell`, so that samples can be taken through `&self` while a listener is borrowed by
     // a WaitSet attachment.
     loss: Cell<LossCounter>,
@@ -536,21 +591,46 @@ pub struct Subscription<S: ServiceSpec> {
 
 /// A subscriber with its listener and a loss counter over the sequence numbers it receives.
 #[derive(Debug)]
-pub struct Receiver<S: ServiceSpec> {
-    subscription: Subscription<S>,
-    listener: Listener<Ipc>,
+pub struct Receiver<S: ServiceSpec, T: IoxService = Ipc> {
+    subscription: Subscription<S, T>,
+    listener: Listener<T>,
 }
 
 impl Bus {
-    /// Creates the node `node_name` (e.g. `estimator`) in the run `cfg`.
+    /// Creates the node `node_name` (e.g. `estimator`) in the run `cfg`, with the default
+    /// flavour [`Ipc`].
     pub fn new(node_name: &str, cfg: &RunConfig) -> Result<Self> {
-        let name = NodeName::new(node_name).map_err(|_| BusError::InvalidNodeName {
-            name: node_name.to_string(),
+        Self::create(node_name, cfg)
+    }
+}
+
+impl<T: IoxService> Bus<T> {
+    /// Creates the node `node_name` in the run `cfg`, of the flavour `T` ([`Ipc`] or
+    /// [`Sem`]). Creating a node also removes the resources of the run's dead nodes
+    /// (iceoryx2's default), with `T`'s event mechanism.
+    ///
+    /// A node of the [`Sem`] flavour is named `node_name` + [`SEM_NODE_SUFFIX`], so that the
+    /// cleanup of a dead node can use its flavour ([`remove_dead_nodes`]).
+    pub fn create(node_name: &str, cfg: &RunConfig) -> Result<Self> {
+        let full_name = if is_sem::<T>() {
+            format!("{node_name}{SEM_NODE_SUFFIX}")
+        } else {
+            node_name.to_string()
+        };
+        let name = NodeName::new(&full_name).map_err(|_| BusError::InvalidNodeName {
+            name: full_name.clone(),
         })?;
+        // iceoryx2's own cleanup of dead nodes (at a node's creation and destruction) uses the
+        // flavour of the node doing it: a socket node leaves a dead semaphore listener's
+        // `.event_mgmt` behind, and the other way round. Ours picks each dead node's flavour.
+        remove_dead_nodes(cfg);
+        let mut config = cfg.iceoryx().clone();
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
         let node = NodeBuilder::new()
             .name(&name)
-            .config(cfg.iceoryx())
-            .create::<Ipc>()
+            .config(&config)
+            .create::<T>()
             .map_err(|source| BusError::Node {
                 name: node_name.to_string(),
                 prefix: cfg.prefix().to_string(),
@@ -561,11 +641,12 @@ impl Bus {
         Ok(Self {
             node,
             prefix: cfg.prefix().to_string(),
+            run: cfg.clone(),
         })
     }
 
     /// The iceoryx2 node (for `node.wait(period)` and WaitSets).
-    pub fn node(&self) -> &Node<Ipc> {
+    pub fn node(&self) -> &Node<T> {
         &self.node
     }
 
@@ -580,7 +661,7 @@ impl Bus {
 
     fn open_pubsub<S: ServiceSpec>(
         &self,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, S::Payload, ()>>
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<T, S::Payload, ()>>
     {
         let q = S::QOS;
         self.node
@@ -599,7 +680,7 @@ impl Bus {
 
     fn open_event<S: ServiceSpec>(
         &self,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<T>> {
         let q = S::QOS;
         self.node
             .service_builder(&Self::service_name::<S>()?)
@@ -663,7 +744,7 @@ impl Bus {
     /// The payload and the QoS of an existing publish-subscribe service, described in words.
     fn existing_pubsub(&self, name: &str) -> Option<(String, String)> {
         let name = ServiceName::new(name).ok()?;
-        let details = Ipc::details(
+        let details = T::details(
             &name,
             self.node.config(),
             MessagingPattern::PublishSubscribe,
@@ -697,7 +778,7 @@ impl Bus {
     }
 
     /// Opens (or creates) the service `S` and a publisher on it.
-    pub fn open_publisher<S: ServiceSpec>(&self) -> Result<PublisherOf<S>> {
+    pub fn open_publisher<S: ServiceSpec>(&self) -> Result<PublisherOf<S, T>> {
         self.open_pubsub::<S>()?
             .publisher_builder()
             .create()
@@ -706,7 +787,7 @@ impl Bus {
 
     /// Opens (or creates) the service `S` and a subscriber on it, with the service's full
     /// buffer.
-    pub fn open_subscriber<S: ServiceSpec>(&self) -> Result<SubscriberOf<S>> {
+    pub fn open_subscriber<S: ServiceSpec>(&self) -> Result<SubscriberOf<S, T>> {
         self.open_pubsub::<S>()?
             .subscriber_builder()
             .create()
@@ -714,7 +795,7 @@ impl Bus {
     }
 
     /// Opens (or creates) the event companion of `S` and a notifier on it.
-    pub fn open_notifier<S: ServiceSpec>(&self) -> Result<Notifier<Ipc>> {
+    pub fn open_notifier<S: ServiceSpec>(&self) -> Result<Notifier<T>> {
         self.open_event::<S>()?
             .notifier_builder()
             .create()
@@ -722,7 +803,7 @@ impl Bus {
     }
 
     /// Opens (or creates) the event companion of `S` and a listener on it.
-    pub fn open_listener<S: ServiceSpec>(&self) -> Result<Listener<Ipc>> {
+    pub fn open_listener<S: ServiceSpec>(&self) -> Result<Listener<T>> {
         self.open_event::<S>()?
             .listener_builder()
             .create()
@@ -730,7 +811,7 @@ impl Bus {
     }
 
     /// A publisher and a notifier of `S`.
-    pub fn open_sender<S: ServiceSpec>(&self) -> Result<Sender<S>> {
+    pub fn open_sender<S: ServiceSpec>(&self) -> Result<Sender<S, T>> {
         Ok(Sender {
             publisher: self.open_publisher::<S>()?,
             notifier: self.open_notifier::<S>()?,
@@ -738,7 +819,7 @@ impl Bus {
     }
 
     /// A subscriber and a listener of `S`.
-    pub fn open_receiver<S: ServiceSpec>(&self) -> Result<Receiver<S>> {
+    pub fn open_receiver<S: ServiceSpec>(&self) -> Result<Receiver<S, T>> {
         Ok(Receiver {
             subscription: self.open_subscription::<S>()?,
             listener: self.open_listener::<S>()?,
@@ -746,7 +827,7 @@ impl Bus {
     }
 
     /// A subscriber of `S` without a listener (nobody notifies it: poll it).
-    pub fn open_subscription<S: ServiceSpec>(&self) -> Result<Subscription<S>> {
+    pub fn open_subscription<S: ServiceSpec>(&self) -> Result<Subscription<S, T>> {
         Ok(Subscription {
             subscriber: self.open_subscriber::<S>()?,
             loss: Cell::new(LossCounter::default()),
@@ -790,7 +871,7 @@ fn transfer_error<S: ServiceSpec>(
     }
 }
 
-impl<S: ServiceSpec> Sender<S> {
+impl<S: ServiceSpec, T: IoxService> Sender<S, T> {
     /// Publishes a copy of `payload` and notifies the listeners; returns how many subscribers
     /// received it.
     pub fn send(&self, payload: S::Payload) -> Result<usize> {
@@ -805,17 +886,17 @@ impl<S: ServiceSpec> Sender<S> {
     }
 
     /// The publisher.
-    pub fn publisher(&self) -> &PublisherOf<S> {
+    pub fn publisher(&self) -> &PublisherOf<S, T> {
         &self.publisher
     }
 
     /// The notifier.
-    pub fn notifier(&self) -> &Notifier<Ipc> {
+    pub fn notifier(&self) -> &Notifier<T> {
         &self.notifier
     }
 }
 
-impl<S: ServiceSpec> Subscription<S> {
+impl<S: ServiceSpec, T: IoxService> Subscription<S, T> {
     /// Takes the oldest buffered sample, if any, and counts sequence gaps before it.
     pub fn try_receive(&self) -> Result<Option<S::Payload>> {
         match self
@@ -844,7 +925,7 @@ impl<S: ServiceSpec> Subscription<S> {
     }
 
     /// The subscriber.
-    pub fn subscriber(&self) -> &SubscriberOf<S> {
+    pub fn subscriber(&self) -> &SubscriberOf<S, T> {
         &self.subscriber
     }
 
@@ -855,6 +936,18 @@ impl<S: ServiceSpec> Subscription<S> {
 }
 
 impl<S: ServiceSpec> Receiver<S> {
+    /// Waits up to `timeout` for a notification and consumes all pending ones; returns whether
+    /// there was one. Samples are then taken with [`Self::try_receive`].
+    pub fn wait(&self, timeout: Duration) -> Result<bool> {
+        let n = self
+            .listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| transfer_error::<S>("wait", e))?;
+        Ok(n > 0)
+    }
+}
+
+impl<S: ServiceSpec, T: IoxService> Receiver<S, T> {
     /// Takes the oldest buffered sample, if any, and counts sequence gaps before it.
     pub fn try_receive(&self) -> Result<Option<S::Payload>> {
         self.subscription.try_receive()
@@ -865,14 +958,14 @@ impl<S: ServiceSpec> Receiver<S> {
         self.subscription.latest()
     }
 
-    /// Waits up to `timeout` for a notification and consumes all pending ones; returns whether
-    /// there was one. Samples are then taken with [`Self::try_receive`].
-    pub fn wait(&self, timeout: Duration) -> Result<bool> {
-        let n = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| transfer_error::<S>("wait", e))?;
-        Ok(n > 0)
+    /// Sleeps until a notification comes, then consumes all pending ones and passes their
+    /// event ids to `on_event` (an [`crate::pipeline::alarm::Alarm`]'s id among them). No
+    /// timeout: with [`Sem`] this is the one wait that blocks in the kernel (see [`Sem`]).
+    /// Err on a signal (SIGINT/SIGTERM).
+    pub fn wait_blocking(&self, mut on_event: impl FnMut(EventId)) -> Result<u64> {
+        self.listener
+            .blocking_wait(|a| on_event(a.id))
+            .map_err(|e| transfer_error::<S>("wait", e))
     }
 
     /// Consumes pending notifications without blocking (call it in a WaitSet callback, or the
@@ -884,23 +977,62 @@ impl<S: ServiceSpec> Receiver<S> {
     }
 
     /// The subscriber.
-    pub fn subscriber(&self) -> &SubscriberOf<S> {
+    pub fn subscriber(&self) -> &SubscriberOf<S, T> {
         self.subscription.subscriber()
     }
 
     /// The subscription (subscriber and loss counter) alone.
-    pub fn subscription(&self) -> &Subscription<S> {
+    pub fn subscription(&self) -> &Subscription<S, T> {
         &self.subscription
     }
 
     /// The listener (to attach to a WaitSet).
-    pub fn listener(&self) -> &Listener<Ipc> {
+    pub fn listener(&self) -> &Listener<T> {
         &self.listener
     }
 
     /// Samples lost, received and publisher restarts seen so far.
     pub fn loss(&self) -> LossCounter {
         self.subscription.loss()
+    }
+}
+
+/// The end of the name of every node of the [`Sem`] flavour (added by [`Bus::create`]): it tells
+/// [`remove_dead_nodes`] which event mechanism a dead node's listeners used.
+pub const SEM_NODE_SUFFIX: &str = "+sem";
+
+fn is_sem<T>() -> bool {
+    std::any::type_name::<T>() == std::any::type_name::<Sem>()
+}
+
+/// Removes the resources of the dead nodes of the run `cfg` (processes killed without their
+/// cleanup), each node with its own flavour: [`Sem`] for a node named `...`
+/// [`SEM_NODE_SUFFIX`], [`Ipc`] otherwise. Best effort (a node that cannot be cleaned up now is
+/// left for the next try, or for [`cleanup_prefix`] at the end of the run). Every
+/// [`Bus::create`] calls it first, and every [`Bus`] when it is dropped.
+pub fn remove_dead_nodes(cfg: &RunConfig) {
+    sweep_dead::<Sem>(cfg, true);
+    sweep_dead::<Ipc>(cfg, false);
+}
+
+fn sweep_dead<T: IoxService>(cfg: &RunConfig, sem: bool) {
+    use iceoryx2::node::{NodeState, NodeView as _};
+    let listed = Node::<T>::list(cfg.iceoryx(), |state| {
+        if let NodeState::Dead(view) = state {
+            let tagged = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str().ends_with(SEM_NODE_SUFFIX));
+            if tagged == sem
+                && let Err(e) = view.try_remove_stale_resources()
+            {
+                tracing::debug!(error = ?e, "cannot remove a dead node's resources yet");
+            }
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    if let Err(e) = listed {
+        tracing::debug!(error = ?e, prefix = cfg.prefix(), "cannot list the run's nodes");
     }
 }
 
@@ -1371,6 +1503,150 @@ mod tests {
         for d in node_dirs {
             assert!(!d.exists(), "node directory {} not removed", d.display());
         }
+    }
+
+    /// Run as a child process by [`a_killed_semaphore_listener_is_cleaned_up_and_replaced`]:
+    /// opens a semaphore-event receiver in the run named by [`PREFIX_ENV`], reports
+    /// [`CHILD_READY`] and waits to be killed. Does nothing without that variable.
+    #[test]
+    #[ignore = "child process of a_killed_semaphore_listener_is_cleaned_up_and_replaced"]
+    fn child_holds_a_semaphore_listener_until_killed() {
+        if std::env::var(PREFIX_ENV).is_err() {
+            return;
+        }
+        let cfg = RunConfig::from_env().expect("prefix");
+        let bus = Bus::<Sem>::create("victim", &cfg).expect("node");
+        let _rx = bus.open_receiver::<CommandService>().expect("receiver");
+        println!("{CHILD_READY}");
+        use std::io::Write as _;
+        std::io::stdout().flush().expect("flush");
+        std::thread::sleep(Duration::from_secs(60));
+    }
+
+    /// A stage on semaphore events killed with SIGKILL: the next node of the run removes every
+    /// file the dead one left (its node, its subscriber's connection, its listener's semaphore
+    /// state), also when that node is of the other flavour (a recorder or a Python client on
+    /// `ipc::Service`), the event service counts no dead listener, and the restarted stage's
+    /// listener is woken by the notifier that was there all along.
+    #[test]
+    fn a_killed_semaphore_listener_is_cleaned_up_and_replaced() {
+        killed_semaphore_listener::<Sem>("semkill");
+    }
+
+    #[test]
+    fn a_killed_semaphore_listener_is_cleaned_up_by_a_socket_node() {
+        killed_semaphore_listener::<Ipc>("semkill-ipc");
+    }
+
+    fn killed_semaphore_listener<Cleaner: IoxService>(tag: &str) {
+        use iceoryx2::prelude::PortFactory as _;
+        use std::collections::BTreeSet;
+        use std::io::BufRead as _;
+        let cfg = RunConfig::unique(tag);
+        let _guard = PrefixGuard(cfg.prefix().to_string());
+        let upstream = Bus::<Sem>::create("upstream", &cfg).expect("node");
+        let tx = upstream.open_sender::<CommandService>().expect("sender");
+        let files = || -> BTreeSet<PathBuf> {
+            files_of_prefix(cfg.prefix())
+                .expect("list")
+                .into_iter()
+                .collect()
+        };
+        let before = files();
+
+        let exe = std::env::current_exe().expect("test binary");
+        let child = std::process::Command::new(exe)
+            .args([
+                "--exact",
+                "services::tests::child_holds_a_semaphore_listener_until_killed",
+                "--ignored",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env(PREFIX_ENV, cfg.prefix())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn child");
+        let mut child = ChildGuard(child);
+        let stdout = child.0.stdout.take().expect("child stdout");
+        let ready = std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(std::result::Result::ok)
+            .any(|l| l.contains(CHILD_READY));
+        assert!(ready, "the child never reported {CHILD_READY}");
+        let listeners = |bus: &Bus<Sem>| {
+            bus.open_event::<CommandService>()
+                .expect("event service")
+                .dynamic_config()
+                .number_of_listeners()
+        };
+        assert_eq!(listeners(&upstream), 1, "the child's listener");
+        let childs: BTreeSet<PathBuf> = files().difference(&before).cloned().collect();
+        assert!(
+            childs
+                .iter()
+                .any(|p| p.to_string_lossy().contains("node_monitor")),
+            "the child's files: {childs:?}"
+        );
+        child.0.kill().expect("SIGKILL");
+        child.0.wait().expect("reap child");
+        assert!(
+            childs.iter().all(|p| p.exists()),
+            "SIGKILL leaves the files: {childs:?}"
+        );
+
+        // The next node of the run cleans up the dead one when it is created.
+        let _cleaner = Bus::<Cleaner>::create("cleaner", &cfg).expect("node");
+        let left: Vec<&PathBuf> = childs.iter().filter(|p| p.exists()).collect();
+        assert!(left.is_empty(), "the dead stage left: {left:?}");
+        assert_eq!(listeners(&upstream), 0, "a dead listener is still counted");
+        let restarted = Bus::<Sem>::create("victim", &cfg).expect("node");
+        let rx = restarted
+            .open_receiver::<CommandService>()
+            .expect("receiver");
+        tx.send(PressureCommand {
+            seq: 9,
+            ..PressureCommand::default()
+        })
+        .expect("send");
+        assert!(rx.drain_notifications().expect("wait") > 0, "not woken");
+        assert_eq!(rx.try_receive().expect("receive").map(|c| c.seq), Some(9));
+    }
+
+    /// The two flavours differ only in the event companion: a subscriber of `ipc::Service`
+    /// (the recorder, a Python client) reads what a publisher of [`Sem`] sends, and the other
+    /// way round; a stray `ipc::Service` listener on a semaphore event service does not stop
+    /// the semaphore publisher.
+    #[test]
+    fn both_flavours_share_the_samples_not_the_events() {
+        let cfg = RunConfig::unique("flavours");
+        let _guard = PrefixGuard(cfg.prefix().to_string());
+        let sem = Bus::<Sem>::create("sem", &cfg).expect("node");
+        let ipc = Bus::new("ipc", &cfg).expect("node");
+        let tx = sem.open_sender::<MarkerService>().expect("sender");
+        let rx = ipc
+            .open_subscription::<MarkerService>()
+            .expect("subscription");
+        tx.send(MarkerSample::new(4, 0, 4, 0, [0.0, 0.0, 0.56]))
+            .expect("send");
+        assert_eq!(rx.try_receive().expect("receive").map(|m| m.seq), Some(4));
+        let tx2 = ipc.open_publisher::<StateService>().expect("publisher");
+        let rx2 = sem
+            .open_subscription::<StateService>()
+            .expect("subscription");
+        tx2.send_copy(StateEstimate {
+            seq: 5,
+            ..StateEstimate::default()
+        })
+        .expect("send");
+        assert_eq!(rx2.try_receive().expect("receive").map(|s| s.seq), Some(5));
+        // iceoryx2 does not check the event mechanism: a socket listener opens the semaphore
+        // event service, and is never woken by its notifications.
+        let stray = ipc.open_listener::<MarkerService>().expect("listener");
+        let sent = tx.send(MarkerSample::new(6, 0, 6, 0, [0.0, 0.0, 0.56]));
+        assert!(sent.is_ok(), "{sent:?}");
+        assert_eq!(stray.try_wait(|_| {}).expect("try_wait"), 0, "woken");
+        assert_eq!(rx.try_receive().expect("receive").map(|m| m.seq), Some(6));
     }
 
     #[test]

@@ -22,6 +22,7 @@
 //!   processes run until SIGINT or SIGTERM.
 
 pub mod affinity;
+pub mod alarm;
 pub use crate::node::{convert, watchdog};
 pub mod bins;
 pub mod driver;
