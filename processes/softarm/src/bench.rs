@@ -1,5 +1,6 @@
-//! `softarm bench`: the latency of the pipeline's critical path beside a bare iceoryx2 chain and
-//! a Unix domain socket chain of the same shape ([`crate::bench_chain`]), the lockstep
+//! `softarm bench`: the latency of the pipeline's critical path beside bare chains of the same
+//! shape ([`crate::bench_chain`]: iceoryx2 with WaitSets, iceoryx2 with semaphore events and
+//! blocking waits, Unix domain sockets; with their CPU time), the lockstep
 //! pipeline's throughput ([`crate::bench_pipeline`]), the cost of the per-tick spans, and
 //! medians (and p99) of the model's computations, and the closed-loop simulation's speed per
 //! core on both plants ([`closed_loop`]), all measured in one run (`--only` runs one part).
@@ -43,6 +44,10 @@ pub enum BenchPart {
     /// The lockstep pipeline's speed (`lockstep_realtime_factor`): simulated s per wall s of
     /// one run of `reach` through the processes, 10 s after the pre-roll (1 s with `--quick`).
     Lockstep,
+    /// The three bare chains (iceoryx2 with WaitSets, iceoryx2 with semaphore events, Unix
+    /// domain sockets), each placed by `--cpus` and left to the scheduler, with their
+    /// processes' CPU time (`chains`); 20 s each (2 s with `--quick`).
+    Chains,
 }
 
 /// Arguments of `softarm bench`.
@@ -311,7 +316,11 @@ struct Report {
     /// that is the placement measured above.
     critical_path_unplaced_us: Option<Pct>,
     bare_iceoryx2_us: Pct,
+    /// The bare chain on semaphore events (`services::Sem`), blocking listener waits.
+    bare_semaphore_us: Pct,
     uds_us: Pct,
+    /// The three bare chains with their processes' CPU time.
+    chains: Vec<ChainRow>,
     ratio_p50_vs_bare: f64,
     ratio_p50_uds_vs_bare: f64,
     hops_us: Hops,
@@ -386,7 +395,90 @@ fn cosserat_figure(
 #[derive(Debug, Serialize)]
 struct Samples {
     bare_iceoryx2: u64,
+    bare_semaphore: u64,
     uds: u64,
+}
+
+/// One bare chain run (`crate::bench_chain`).
+#[derive(Debug, Clone, Serialize)]
+struct ChainRow {
+    /// `iceoryx2` (WaitSets, socket events), `semaphore` (semaphore events, blocking waits) or
+    /// `uds`.
+    transport: &'static str,
+    /// The placement (`--cpus`).
+    cpus: String,
+    /// "source publish -> received by the sink", us.
+    latency_us: Pct,
+    samples: u64,
+    /// CPU time of the four processes, ms per s of the run (1000: one core kept busy).
+    cpu_ms_per_s: f64,
+    /// Involuntary context switches of the four processes per s.
+    involuntary_per_s: f64,
+}
+
+/// The report of `softarm bench --only chains`.
+#[derive(Debug, Serialize)]
+struct ChainsReport {
+    machine: String,
+    /// `/proc/loadavg` before and after the runs (others on the machine show here).
+    load_before: String,
+    load_after: String,
+    chains: Vec<ChainRow>,
+}
+
+const TRANSPORTS: [crate::bench_chain::Transport; 3] = [
+    crate::bench_chain::Transport::Iceoryx2,
+    crate::bench_chain::Transport::Semaphore,
+    crate::bench_chain::Transport::Uds,
+];
+
+fn chain_row(
+    transport: crate::bench_chain::Transport,
+    count: u64,
+    rate_hz: f64,
+    plan: &CpuPlan,
+) -> anyhow::Result<ChainRow> {
+    eprintln!(
+        "softarm bench: the bare {} chain ({count} samples at {rate_hz} Hz, --cpus {plan})",
+        transport.name()
+    );
+    let r = crate::bench_chain::run_chain(transport, count, rate_hz, plan)?;
+    Ok(ChainRow {
+        transport: transport.name(),
+        cpus: plan.to_string(),
+        latency_us: r.latency.into(),
+        samples: r.samples,
+        cpu_ms_per_s: r.cpu_ms_per_s,
+        involuntary_per_s: r.involuntary_per_s,
+    })
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+fn chains_table(rows: &[ChainRow]) -> String {
+    let mut t = String::from(
+        "| chain | --cpus | p50 (us) | p99 (us) | p99.9 (us) | max (us) | samples | CPU (ms/s) | involuntary switches/s |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        t.push_str(&format!(
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.1} | {:.1} |\n",
+            r.transport,
+            r.cpus,
+            r.latency_us.p50,
+            r.latency_us.p99,
+            r.latency_us.p999,
+            r.latency_us.max,
+            r.samples,
+            r.cpu_ms_per_s,
+            r.involuntary_per_s
+        ));
+    }
+    t
 }
 
 /// Cost of one span, ns: entered and closed `batch` times per sample.
@@ -479,6 +571,47 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         }
         return Ok(());
     }
+    if args.only == Some(BenchPart::Chains) {
+        let chain_s = if args.quick { 2.0 } else { 20.0 };
+        let rate = params.camera.rate_hz;
+        let count = (chain_s * rate).round().max(10.0) as u64;
+        let plan = args.cpus.resolve(true);
+        let mut plans = vec![plan.clone()];
+        if plan != CpuPlan::Off {
+            plans.push(CpuPlan::Off);
+        }
+        let load_before = loadavg();
+        let mut chains = Vec::new();
+        for p in &plans {
+            for t in TRANSPORTS {
+                chains.push(chain_row(t, count, rate, p)?);
+            }
+        }
+        let report = ChainsReport {
+            machine: machine(),
+            load_before,
+            load_after: loadavg(),
+            chains,
+        };
+        let json = serde_json::to_string_pretty(&report)?;
+        match &args.json {
+            Some(path) if softarm::record::is_stdout(path) => println!("{json}"),
+            other => {
+                println!(
+                    "machine: {}; load average before {}, after {}\n\n{}",
+                    report.machine,
+                    report.load_before,
+                    report.load_after,
+                    chains_table(&report.chains)
+                );
+                if let Some(path) = other {
+                    std::fs::write(path, json)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                }
+            }
+        }
+        return Ok(());
+    }
     if args.only == Some(BenchPart::ClosedLoop) {
         let report = ClosedLoopReport {
             machine: machine(),
@@ -514,20 +647,11 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
     eprintln!("softarm bench: placement of the processes in real time: --cpus {plan}");
     let pipeline_summary = crate::bench_pipeline::realtime(run_s, false, plan)?;
     let chain_count = (chain_s * camera_hz).round().max(10.0) as u64;
-    eprintln!("softarm bench: the bare iceoryx2 chain ({chain_count} samples at {camera_hz} Hz)");
-    let (bare, bare_n) = crate::bench_chain::run_chain(
-        crate::bench_chain::Transport::Iceoryx2,
-        chain_count,
-        camera_hz,
-        plan,
-    )?;
-    eprintln!("softarm bench: the Unix domain socket chain");
-    let (uds, uds_n) = crate::bench_chain::run_chain(
-        crate::bench_chain::Transport::Uds,
-        chain_count,
-        camera_hz,
-        plan,
-    )?;
+    let mut chains = Vec::new();
+    for t in TRANSPORTS {
+        chains.push(chain_row(t, chain_count, camera_hz, plan)?);
+    }
+    let (bare, sem, uds) = (&chains[0], &chains[1], &chains[2]);
     eprintln!("softarm bench: the pipeline with the span trace on ({trace_s} s)");
     let traced_summary = crate::bench_pipeline::realtime(trace_s, true, plan)?;
     let unplaced = if *plan == CpuPlan::Off {
@@ -684,7 +808,6 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         plant_step: median_of("plant step"),
     };
     let path = pipeline_summary.stage(LatencyStage::CriticalPath);
-    let ratio = |a: u64, b: u64| a as f64 / (b.max(1)) as f64;
     let plan = softarm::pipeline::TickPlan::new(
         softarm::control::ControlConfig::default_control().rate_hz,
         lockstep_s,
@@ -701,14 +824,17 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         critical_path_unplaced_us: unplaced
             .as_ref()
             .map(|s| s.stage(LatencyStage::CriticalPath).into()),
-        bare_iceoryx2_us: bare.into(),
-        uds_us: uds.into(),
-        ratio_p50_vs_bare: ratio(path.p50_ns, bare.p50_ns),
-        ratio_p50_uds_vs_bare: ratio(uds.p50_ns, bare.p50_ns),
+        bare_iceoryx2_us: bare.latency_us,
+        bare_semaphore_us: sem.latency_us,
+        uds_us: uds.latency_us,
+        ratio_p50_vs_bare: path.p50_ns as f64 * 1e-3 / bare.latency_us.p50.max(1e-9),
+        ratio_p50_uds_vs_bare: uds.latency_us.p50 / bare.latency_us.p50.max(1e-9),
+        chains: chains.clone(),
         hops_us: Hops::from(&pipeline_summary),
         samples: Samples {
-            bare_iceoryx2: bare_n,
-            uds: uds_n,
+            bare_iceoryx2: bare.samples,
+            bare_semaphore: sem.samples,
+            uds: uds.samples,
         },
         compute_us: compute,
         lockstep_realtime_factor: simulated_s / lockstep_wall_s.max(1e-9),
@@ -765,6 +891,10 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
             "bare iceoryx2 chain (WaitSet, same payloads)",
             &report.bare_iceoryx2_us,
         ),
+        (
+            "bare iceoryx2 chain (semaphore events, blocking waits)",
+            &report.bare_semaphore_us,
+        ),
         ("Unix domain socket chain (blocking reads)", &report.uds_us),
         (
             "pipeline with the span trace on",
@@ -795,14 +925,20 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
     }
     println!(
         "\nratio p50 pipeline / bare iceoryx2: {:.2}; UDS / bare iceoryx2: {:.2}; {} commands, \
-         {} missed deadlines, {} frames without a command; samples: bare {}, UDS {}",
+         {} missed deadlines, {} frames without a command; samples: bare {}, semaphore {}, \
+         UDS {}",
         report.ratio_p50_vs_bare,
         report.ratio_p50_uds_vs_bare,
         h.commands,
         h.missed_deadlines,
         h.lost_frames,
         report.samples.bare_iceoryx2,
+        report.samples.bare_semaphore,
         report.samples.uds
+    );
+    println!(
+        "\nthe bare chains' CPU time:\n\n{}",
+        chains_table(&report.chains)
     );
     println!(
         "span cost: {:.1} ns off, {:.1} ns with the span trace on",

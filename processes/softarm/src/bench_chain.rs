@@ -4,7 +4,9 @@
 //!
 //! Over iceoryx2 the chain uses the pipeline's own services (`softarm/marker`, `state`,
 //! `command`: the same payloads, sizes and QoS) in a prefix of its own, and every process waits
-//! on a WaitSet as the pipeline's do. Over Unix domain sockets each hop is a blocking
+//! on a WaitSet as the pipeline's do ([`Transport::Iceoryx2`], events over Unix datagram
+//! sockets), or on its one listener with a blocking `sem_wait` ([`Transport::Semaphore`], the
+//! [`Sem`] flavour; the sink's idle end is an [`Alarm`]). Over Unix domain sockets each hop is a blocking
 //! `UnixStream` carrying the same payloads encoded with bincode (fixed-size integers, the same
 //! byte counts), which is what a user would write without shared memory. Each forwarder copies
 //! the hop stamps like the real stages; the sink takes "camera publish -> received by the last
@@ -24,9 +26,11 @@ use clap::{Args, ValueEnum};
 use serde::{Serialize, de::DeserializeOwned};
 use softarm::msg::{MarkerSample, Percentiles, PressureCommand, StateEstimate};
 use softarm::pipeline::affinity::{self, CRITICAL_STAGES, CpuList, CpuPlan};
+use softarm::pipeline::alarm::{ALARM, Alarm};
 use softarm::pipeline::{self, replay};
 use softarm::services::{
-    Bus, CommandService, MarkerService, PREFIX_ENV, RunConfig, StateService, cleanup_prefix,
+    Bus, CommandService, MarkerService, PREFIX_ENV, Receiver, RunConfig, Sem, StateService,
+    cleanup_prefix,
 };
 
 /// The transport of a chain.
@@ -34,8 +38,21 @@ use softarm::services::{
 pub enum Transport {
     /// iceoryx2 shared memory, WaitSet wake-ups.
     Iceoryx2,
+    /// iceoryx2 shared memory with semaphore events ([`Sem`]), blocking listener waits.
+    Semaphore,
     /// Unix domain stream sockets, blocking reads.
     Uds,
+}
+
+impl Transport {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Transport::Iceoryx2 => "iceoryx2",
+            Transport::Semaphore => "semaphore",
+            Transport::Uds => "uds",
+        }
+    }
 }
 
 /// A process of the chain.
@@ -137,8 +154,96 @@ pub fn hop(args: &HopArgs) -> anyhow::Result<()> {
     pipeline::install_signal_handler();
     match args.transport {
         Transport::Iceoryx2 => hop_iceoryx2(args),
+        Transport::Semaphore => hop_semaphore(args),
         Transport::Uds => hop_uds(args),
     }
+}
+
+/// Sleeps on `rx`'s semaphore until a notification; `false` on SIGINT/SIGTERM.
+fn wait_sem<S: softarm::services::ServiceSpec>(
+    rx: &Receiver<S, Sem>,
+    on_event: impl FnMut(iceoryx2::prelude::EventId),
+) -> anyhow::Result<bool> {
+    match rx.wait_blocking(on_event) {
+        Ok(_) => Ok(!pipeline::stop_requested()),
+        Err(_) if pipeline::stop_requested() => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn hop_semaphore(args: &HopArgs) -> anyhow::Result<()> {
+    let cfg = RunConfig::from_env()?;
+    let bus = Bus::<Sem>::create(role_name(args.role), &cfg)?;
+    match args.role {
+        Role::Source => {
+            let out = bus.open_sender::<MarkerService>()?;
+            pipeline::ready("source");
+            let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
+            let start = Instant::now();
+            for seq in 0..args.count {
+                let due = start + period * (seq as u32 + 1);
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                if pipeline::stop_requested() {
+                    break;
+                }
+                out.send(marker(seq))?;
+            }
+        }
+        Role::First => {
+            let rx = bus.open_receiver::<MarkerService>()?;
+            let out = bus.open_sender::<StateService>()?;
+            pipeline::ready("first");
+            let mut seq = 0;
+            while wait_sem(&rx, |_| {})? {
+                while let Some(m) = rx.try_receive()? {
+                    let received = pipeline::monotonic_ns();
+                    out.send(forward_marker(&m, seq, received))?;
+                    seq += 1;
+                }
+            }
+        }
+        Role::Second => {
+            let rx = bus.open_receiver::<StateService>()?;
+            let out = bus.open_sender::<CommandService>()?;
+            pipeline::ready("second");
+            let mut seq = 0;
+            while wait_sem(&rx, |_| {})? {
+                while let Some(s) = rx.try_receive()? {
+                    let received = pipeline::monotonic_ns();
+                    out.send(forward_state(&s, seq, received))?;
+                    seq += 1;
+                }
+            }
+        }
+        Role::Sink => {
+            let rx = bus.open_receiver::<CommandService>()?;
+            let alarm = Alarm::new::<CommandService, Sem>("sink-alarm", &cfg)?;
+            pipeline::ready("sink");
+            let idle_ns = IDLE_END.as_nanos() as u64;
+            alarm.set(pipeline::monotonic_ns() + idle_ns);
+            let mut lat = Vec::with_capacity(args.count as usize);
+            loop {
+                let mut idle = false;
+                if !wait_sem(&rx, |id| idle |= id == ALARM)? {
+                    break;
+                }
+                let mut got = false;
+                while let Some(c) = rx.try_receive()? {
+                    let written = pipeline::monotonic_ns();
+                    lat.push(written.saturating_sub(c.t_camera_publish_ns));
+                    got = true;
+                }
+                if (lat.len() as u64) >= args.count || (idle && !got && !lat.is_empty()) {
+                    break;
+                }
+                if got || idle {
+                    alarm.set(pipeline::monotonic_ns() + idle_ns);
+                }
+            }
+            println!("{}", result_line(&mut lat));
+        }
+    }
+    Ok(())
 }
 
 fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
@@ -396,15 +501,68 @@ pub fn start_ready(
     }
 }
 
+/// What one chain run measured.
+#[derive(Debug, Clone, Copy)]
+pub struct ChainRun {
+    /// "camera publish -> received by the sink".
+    pub latency: Percentiles,
+    /// Samples the sink received.
+    pub samples: u64,
+    /// CPU time of the chain's four processes (all their threads), ms per second of the run:
+    /// 1000 would be one core kept busy. A process that busy-polls shows here.
+    pub cpu_ms_per_s: f64,
+    /// Involuntary context switches of the four processes per second of the run (a process
+    /// preempted while it still wanted the CPU).
+    pub involuntary_per_s: f64,
+}
+
+/// CPU time (ns: user and system, all threads, ended ones included, from `/proc/PID/stat`;
+/// clock-tick resolution) and involuntary context switches (`/proc/PID/task/*/status`, the
+/// live threads) of `pid` so far. Readable until the process is reaped.
+pub fn cpu_of(pid: u32) -> anyhow::Result<(u64, u64)> {
+    let stat_path = format!("/proc/{pid}/stat");
+    let stat =
+        std::fs::read_to_string(&stat_path).with_context(|| format!("reading {stat_path}"))?;
+    // The command name may hold spaces: the fields follow its closing parenthesis.
+    let fields: Vec<&str> = stat
+        .rsplit_once(')')
+        .map(|(_, rest)| rest.split_whitespace().collect())
+        .unwrap_or_default();
+    let field = |n: usize| -> anyhow::Result<u64> {
+        fields
+            .get(n - 3)
+            .and_then(|v| v.parse().ok())
+            .with_context(|| format!("field {n} of {stat_path}"))
+    };
+    let ticks = field(14)? + field(15)?;
+    // /proc counts in USER_HZ, 100 per second on Linux whatever the kernel's own tick.
+    let hz = 100u64;
+    let mut invol = 0u64;
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for task in tasks.flatten() {
+            // A thread that ended meanwhile is skipped.
+            if let Ok(s) = std::fs::read_to_string(task.path().join("status")) {
+                invol += s
+                    .lines()
+                    .find_map(|l| l.strip_prefix("nonvoluntary_ctxt_switches:"))
+                    .and_then(|v| v.trim().parse::<u64>().ok())
+                    .unwrap_or(0);
+            }
+        }
+    }
+    Ok((ticks * 1_000_000_000 / hz, invol))
+}
+
 /// Runs a chain of `count` samples at `rate_hz`, every process placed on the critical path's
 /// CPUs of `plan` (as the pipeline's camera, estimator, smc and pressure-io are); returns
-/// "camera publish -> sink" percentiles and the number of samples the sink received.
+/// "camera publish -> sink" percentiles, the number of samples the sink received and the
+/// processes' CPU time.
 pub fn run_chain(
     transport: Transport,
     count: u64,
     rate_hz: f64,
     plan: &CpuPlan,
-) -> anyhow::Result<(Percentiles, u64)> {
+) -> anyhow::Result<ChainRun> {
     let exe = std::env::current_exe().context("the softarm executable")?;
     let cfg = RunConfig::unique("chain");
     let dir = std::env::temp_dir().join(format!("softarm-chain-{}", cfg.prefix()));
@@ -416,10 +574,7 @@ pub fn run_chain(
             let args: Vec<String> = [
                 "bench-hop",
                 "--transport",
-                match transport {
-                    Transport::Iceoryx2 => "iceoryx2",
-                    Transport::Uds => "uds",
-                },
+                transport.name(),
                 "--role",
                 role_name(role),
                 "--count",
@@ -436,6 +591,11 @@ pub fn run_chain(
             let (child, lines) = start_ready(&exe, &args, &env, cpus, Duration::from_secs(30))?;
             procs.push(Proc { child, lines });
         }
+        let t_start = Instant::now();
+        let mut cpu0 = Vec::new();
+        for p in &procs {
+            cpu0.push(cpu_of(p.child.id())?);
+        }
         // The sink reports when it has every sample, or 2 s after the last one.
         let hang_guard = Duration::from_secs_f64(count as f64 / rate_hz.max(1.0) + 30.0);
         let line = procs[0]
@@ -449,6 +609,16 @@ pub fn run_chain(
             .map(str::parse)
             .collect::<Result<_, _>>()?;
         anyhow::ensure!(v.len() == 5, "the sink's report `{line}`");
+        // The forwarders are still running; the sink has just ended (its /proc entry stays
+        // until it is reaped, below).
+        let wall = t_start.elapsed().as_secs_f64().max(1e-9);
+        let (mut cpu_ns, mut invol) = (0u64, 0u64);
+        for (p, (ns0, inv0)) in procs.iter().zip(&cpu0) {
+            if let Ok((ns, inv)) = cpu_of(p.child.id()) {
+                cpu_ns += ns.saturating_sub(*ns0);
+                invol += inv.saturating_sub(*inv0);
+            }
+        }
         // Stop the forwarders (SIGTERM; they end cleanly) and reap everything.
         for p in &procs {
             let _ = Command::new("kill")
@@ -461,15 +631,17 @@ pub fn run_chain(
                 std::thread::sleep(Duration::from_millis(20));
             }
         }
-        Ok((
-            Percentiles {
+        Ok(ChainRun {
+            latency: Percentiles {
                 p50_ns: v[1],
                 p99_ns: v[2],
                 p999_ns: v[3],
                 max_ns: v[4],
             },
-            v[0],
-        ))
+            samples: v[0],
+            cpu_ms_per_s: cpu_ns as f64 / 1e6 / wall,
+            involuntary_per_s: invol as f64 / wall,
+        })
     })();
     let _ = std::fs::remove_dir_all(&dir);
     let _ = cleanup_prefix(cfg.prefix());

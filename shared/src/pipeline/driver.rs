@@ -25,6 +25,15 @@
 //!   its safe state and leaves the actuators in it when it stops. Under the launcher it also
 //!   reads the launcher's heartbeat every [`HEARTBEAT_CHECK`] and stops (safe) once it has
 //!   been silent for the given timeout.
+//!
+//! Events. Every stage here runs on `ipc::Service`, whose events are Unix datagram sockets: a
+//! WaitSet (epoll) waits on a stage's listeners, timerfds and deadlines at once. The faster
+//! semaphore events ([`crate::services::Sem`], measured in `softarm bench --only chains`) have
+//! no file descriptor, so a WaitSet cannot attach their listeners, and iceoryx2 0.10's timed
+//! wait on them spins: a stage on them must block on its one listener
+//! (`Receiver::wait_blocking`), take its other inputs as polled subscriptions, and get its
+//! deadlines from an [`super::alarm::Alarm`] that notifies that listener. The stages are not
+//! moved to it yet.
 
 use std::time::Duration;
 
