@@ -915,6 +915,7 @@ impl Unreachable {
 #[derive(Debug, Clone)]
 pub struct ReachabilityCheck {
     solver: InverseStatics,
+    workspace_radius_m: f64,
     straight: nalgebra::DVector<f64>,
     q: nalgebra::DVector<f64>,
     limits_pa: [f64; 2],
@@ -927,6 +928,10 @@ impl ReachabilityCheck {
         let straight = model.straight(params.arm.work_length_m);
         Self {
             solver: InverseStatics::new(model, params.feedforward.clone()),
+            workspace_radius_m: crate::estimate::guard::workspace_radius_m(
+                params.arm.sections,
+                params.arm.section_natural_length_m,
+            ),
             q: straight.clone(),
             straight,
             limits_pa: [params.arm.p_min_pa, params.arm.p_max_pa],
@@ -950,22 +955,30 @@ impl ReachabilityCheck {
         if !sol.reachable {
             sol = self.solver.solve(x, &self.straight);
         }
-        if sol.reachable {
+        let inside = x.norm() <= self.workspace_radius_m;
+        if sol.reachable && inside {
             self.q = sol.q;
             return Ok(());
         }
         let kind = if x.z <= 0.0 {
             UnreachableKind::AboveMount
-        } else if x.norm() > sol.tip_m.norm() + 1e-3 {
+        } else if !inside || x.norm() > sol.tip_m.norm() + 1e-3 {
             UnreachableKind::BeyondReach
         } else {
             UnreachableKind::OutsidePressureLimits
         };
+        // Outside the workspace sphere the nearest point is on it, whatever the model allows.
+        let (nearest, residual_m) = if inside {
+            (sol.tip_m, sol.residual_m)
+        } else {
+            let on_sphere = x * (self.workspace_radius_m / x.norm());
+            (on_sphere, (x - on_sphere).norm())
+        };
         Err(Unreachable {
             kind,
             target_m,
-            nearest_m: [sol.tip_m.x, sol.tip_m.y, sol.tip_m.z],
-            residual_m: sol.residual_m,
+            nearest_m: [nearest.x, nearest.y, nearest.z],
+            residual_m,
             limits_pa: self.limits_pa,
         })
     }
@@ -1399,10 +1412,26 @@ mod tests {
     #[test]
     fn unreachable_waypoints_are_refused_naming_the_waypoint_and_why() {
         let p = Params::default_arm();
+        let mut check = ReachabilityCheck::new(&p);
+        let radius = crate::estimate::guard::workspace_radius_m(
+            p.arm.sections,
+            p.arm.section_natural_length_m,
+        );
+        let e = check
+            .check(&v(0.0, 0.0, 0.95))
+            .expect_err("outside the guard's sphere");
+        assert_eq!(e.kind, UnreachableKind::BeyondReach);
+        assert!(
+            (Vector3::from(e.nearest_m).norm() - radius).abs() < 1e-9,
+            "{e:?}"
+        );
         for (to, why) in [
             ("[0.16, 0.0, 5.7]", "farther than the arm can reach"),
             ("[0.0, 0.0, -0.2]", "above the mount"),
             ("[0.9, 0.0, 0.1]", "farther than the arm can reach"),
+            // Held by the controller's linear axial model, but outside the workspace sphere
+            // the estimator's guard refuses markers beyond (twice the natural length, 0.92 m).
+            ("[0.0, 0.0, 0.95]", "farther than the arm can reach"),
         ] {
             let s = with_replaced("to_m = [0.16, 0.0, 0.53]", &format!("to_m = {to}"))
                 .expect("a valid file");

@@ -64,6 +64,15 @@ impl MarkerFault {
     }
 }
 
+/// The radius of the workspace sphere around the mount, m: twice the arm's natural length
+/// (`sections` of `section_length_m`), far beyond what a real arm's chambers stretch it to. The
+/// guard refuses markers outside it, and the reachability check of scenarios and goals
+/// (`scenario::ReachabilityCheck`) refuses targets outside it, even where the controller's
+/// linear axial model would elongate the arm that far.
+pub fn workspace_radius_m(sections: usize, section_length_m: f64) -> f64 {
+    2.0 * sections as f64 * section_length_m
+}
+
 /// The marker check and its counters.
 #[derive(Debug, Clone)]
 pub struct MarkerGuard {
@@ -98,8 +107,7 @@ impl MarkerGuard {
     }
 
     /// The guard for an arm whose sections have natural length `section_length_m` (`sections`
-    /// of them): the reachable sphere is twice the arm's natural length, far beyond any
-    /// elongation the chambers can produce.
+    /// of them): the reachable sphere of [`workspace_radius_m`].
     pub fn for_arm(
         sections: usize,
         section_length_m: f64,
@@ -107,7 +115,7 @@ impl MarkerGuard {
         frozen_after: Option<u32>,
     ) -> Self {
         Self::new(
-            2.0 * sections as f64 * section_length_m,
+            workspace_radius_m(sections, section_length_m),
             max_age_s,
             frozen_after,
         )
