@@ -258,14 +258,14 @@ mod tests {
         p.regularisation_pa = 0.0;
         let e = p
             .validate(Path::new("control.toml"))
-            .unwrap_err()
+            .expect_err("refused")
             .to_string();
         assert!(e.contains("regularisation_pa"), "{e}");
         let mut p = params();
         p.max_scale = 0.9;
         let e = p
             .validate(Path::new("control.toml"))
-            .unwrap_err()
+            .expect_err("refused")
             .to_string();
         assert!(e.contains("max_scale"), "{e}");
     }
