@@ -18,7 +18,7 @@ use softarm::pipeline::{self, CommonArgs, RunSetup};
 /// run's epoch (SOFTARM_EPOCH_NS, else this process's start); after the trajectory's end it
 /// holds its final point, until SIGINT/SIGTERM.
 ///
-/// External runs (a scenario with an [external] table): the setpoints follow the goals clients
+/// External runs (a scenario with an `[external]` table): the setpoints follow the goals clients
 /// send on softarm/goal, each answered on softarm/goal-status (accepted, or refused with a
 /// reason); in lockstep it first waits up to the scenario's wait_for_client_s for a client. In
 /// any other run every goal is refused as not external.
