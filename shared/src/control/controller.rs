@@ -305,15 +305,12 @@ impl Controller {
             qd: &qd,
             compliance: self.compliance.as_ref(),
         };
-        let feedforward = match &mut self.adaptation {
-            Some(a) => a.apply(&sp.p_ff_pa),
-            None => sp.p_ff_pa.clone(),
-        };
+        let adapted = self.adaptation.as_mut().map(|a| a.apply(&sp.p_ff_pa));
         let setpoint = SmcSetpoint {
             position_m: sp.position_m,
             velocity_m_s: sp.velocity_m_s,
             acceleration_m_s2: sp.acceleration_m_s2,
-            feedforward_pa: feedforward.as_slice(),
+            feedforward_pa: adapted.as_ref().unwrap_or(&sp.p_ff_pa).as_slice(),
         };
         let SmcOutput {
             pressures_pa,
