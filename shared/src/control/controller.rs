@@ -331,7 +331,7 @@ impl Controller {
         };
         self.q_hat = Some(q.clone());
         if let Some(a) = &mut self.authority {
-            a.step(saturated, dt_s);
+            a.step(saturated, (tip - sp.position_m).norm(), dt_s);
         }
         ControlOutput {
             pressures_pa,

@@ -7,7 +7,10 @@
 //! drives the arm harder into, and around, the obstacle, where its camera-delayed loop
 //! oscillates. [`AuthoritySchedule`] switches to the softer contact gains once the command has
 //! saturated for `block_after_s` without a break, and back once it has stayed unsaturated for
-//! `release_after_s`. It uses no knowledge of the obstacles.
+//! `release_after_s`. A saturated tick counts only with the tip at least `min_error_m` from its
+//! setpoint: a pinned arm is far from it (the obstacle's depth), a free arm that touches a
+//! pressure limit in a fast move is not (shared/docs/model.md, section 9.5). It uses no
+//! knowledge of the obstacles.
 
 use std::path::Path;
 
@@ -26,6 +29,10 @@ pub struct AuthorityScheduleParams {
     /// Unbroken time without saturation after which the run's preset is used again, s (1.0).
     /// Range [0, 100].
     pub release_after_s: f64,
+    /// A saturated tick counts only while the tip is at least this far from its setpoint, m
+    /// (0.015; 0: every saturated tick). Range [0, 1].
+    #[serde(default)]
+    pub min_error_m: f64,
 }
 
 impl AuthorityScheduleParams {
@@ -34,6 +41,7 @@ impl AuthorityScheduleParams {
         let v = Validator::new(path, "authority_schedule");
         v.within("block_after_s", self.block_after_s, 0.0, 10.0)?;
         v.within("release_after_s", self.release_after_s, 0.0, 100.0)?;
+        v.within("min_error_m", self.min_error_m, 0.0, 1.0)?;
         v.require(
             "preset",
             !self.preset.is_empty(),
@@ -53,14 +61,15 @@ impl AuthorityScheduleParams {
 ///     preset: "blocked".into(),
 ///     block_after_s: 0.01,
 ///     release_after_s: 0.5,
+///     min_error_m: 0.015,
 /// });
 /// for _ in 0..10 {
-///     s.step(true, 1e-3);
+///     s.step(true, 1.0, 1e-3);
 /// }
 /// assert!(s.blocked());
 /// // A short break in the saturation does not release it.
 /// for _ in 0..100 {
-///     s.step(false, 1e-3);
+///     s.step(false, 1.0, 1e-3);
 /// }
 /// assert!(s.blocked());
 /// ```
@@ -88,9 +97,12 @@ impl AuthoritySchedule {
         self.blocked
     }
 
-    /// Records a tick of length `dt_s` (s) whose command was `saturated` or not; returns
-    /// [`AuthoritySchedule::blocked`] after it.
-    pub fn step(&mut self, saturated: bool, dt_s: f64) -> bool {
+    /// Records a tick of length `dt_s` (s) whose command was `saturated` or not, with the tip
+    /// `error_m` (m) from its setpoint; returns [`AuthoritySchedule::blocked`] after it. A
+    /// saturated tick with the tip nearer than `min_error_m` counts as unsaturated (a non-finite
+    /// error counts as far).
+    pub fn step(&mut self, saturated: bool, error_m: f64, dt_s: f64) -> bool {
+        let saturated = saturated && !(error_m < self.params.min_error_m);
         if saturated == self.saturated {
             self.held_s += dt_s.max(0.0);
         } else {
@@ -116,6 +128,7 @@ mod tests {
             preset: "blocked".into(),
             block_after_s: 0.01,
             release_after_s: 0.5,
+            min_error_m: 0.015,
         })
     }
 
@@ -124,7 +137,7 @@ mod tests {
     fn brief_saturations_do_not_block() {
         let mut s = schedule();
         for k in 0..10_000 {
-            assert!(!s.step(k % 10 < 5, 1e-3), "tick {k}");
+            assert!(!s.step(k % 10 < 5, 1.0, 1e-3), "tick {k}");
         }
     }
 
@@ -133,16 +146,34 @@ mod tests {
     fn blocks_and_releases_with_hysteresis() {
         let mut s = schedule();
         for _ in 0..9 {
-            assert!(!s.step(true, 1e-3));
+            assert!(!s.step(true, 1.0, 1e-3));
         }
-        assert!(s.step(true, 1e-3));
+        assert!(s.step(true, 1.0, 1e-3));
         // Flicker keeps it blocked.
         for k in 0..5_000 {
-            assert!(s.step(k % 100 == 0, 1e-3));
+            assert!(s.step(k % 100 == 0, 1.0, 1e-3));
         }
         for _ in 0..499 {
-            s.step(false, 1e-3);
+            s.step(false, 1.0, 1e-3);
         }
-        assert!(!s.step(false, 1e-3), "released after 0.5 s free");
+        assert!(!s.step(false, 1.0, 1e-3), "released after 0.5 s free");
+    }
+
+    /// A saturated command with the tip near its setpoint (a free arm touching a pressure
+    /// limit in a fast move) never blocks; the same saturation far from it does.
+    #[test]
+    fn saturation_near_the_setpoint_does_not_block() {
+        let mut s = schedule();
+        for _ in 0..1000 {
+            assert!(!s.step(true, 0.010, 1e-3));
+        }
+        assert!(!s.step(true, f64::NAN, 1e-3));
+        for _ in 0..9 {
+            s.step(true, 0.020, 1e-3);
+        }
+        assert!(s.blocked(), "blocked after 10 ms saturated 20 mm off");
+        let mut p = s.params.clone();
+        p.min_error_m = -0.1;
+        assert!(p.validate(Path::new("control.toml")).is_err());
     }
 }
