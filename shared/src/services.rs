@@ -23,7 +23,7 @@
 //! what a run leaves behind in `/dev/shm` and `/tmp/iceoryx2` (a `global_mgmt` file that nothing
 //! removes, and the files of processes killed with SIGKILL).
 
-use std::cell::Cell;
+use std::cell::{Cell, OnceCell};
 use std::fmt::Debug;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -58,6 +58,8 @@ pub type Ipc = ipc::Service;
 pub type PublisherOf<S, T = Ipc> = Publisher<T, <S as ServiceSpec>::Payload, ()>;
 /// A subscriber of the service `S` (of the flavour `T`).
 pub type SubscriberOf<S, T = Ipc> = Subscriber<T, <S as ServiceSpec>::Payload, ()>;
+/// A listener of an event companion (of the flavour `T`).
+pub type ListenerOf<T = Ipc> = Listener<T>;
 
 /// The flavour of [`Ipc`] with semaphore events: everything else (shared memory, connections,
 /// node monitoring, file names) is `ipc::Service`'s, but a notifier posts a process-shared
@@ -72,7 +74,9 @@ pub type SubscriberOf<S, T = Ipc> = Subscriber<T, <S as ServiceSpec>::Payload, (
 /// `AdaptiveWait`): it yields in a loop, then sleeps in 100 us steps, which busy-polls the CPU.
 ///
 /// All ends of a service must use the same flavour: a port of the other flavour fails to open
-/// or is never woken. The Python bindings open `ipc::Service` only.
+/// or is never woken. The Python bindings open `ipc::Service` only. Which services use it in
+/// a run is the run's [`Events`] (the critical path's three hops, by default); a [`Bus`] of
+/// the default flavour opens those through a `Sem` companion node.
 #[derive(Debug, Clone)]
 pub struct Sem {}
 
@@ -100,6 +104,36 @@ impl iceoryx2::service::Service for Sem {
 }
 
 impl iceoryx2::service::internal::ServiceInternal<Sem> for Sem {}
+
+/// How the events of the critical path's services ([`ServiceSpec::CRITICAL_PATH`]:
+/// `softarm/marker`, `softarm/state`, `softarm/command`) are delivered in a run: every end of
+/// those event services must use the same mechanism, so the run's [`RunConfig`] carries it and
+/// every [`Bus`] opens their notifiers and listeners with it. Every other service's events are
+/// always sockets ([`Ipc`]): their stages (recorder, feedforward, rig-sim) wait on WaitSets
+/// with timers and other file descriptors, and the Python client opens `ipc::Service` only.
+///
+/// The critical path's stages wait the same way with either mechanism: one blocking wait on
+/// their one listener, their deadlines notified to it by a [`crate::pipeline::alarm::Alarm`]
+/// (a semaphore has no file descriptor, so a WaitSet cannot wait on it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Events {
+    /// Semaphore events ([`Sem`]): a notification posts a process-shared semaphore, the
+    /// listener sleeps in `sem_wait` (a futex). The faster (`softarm bench`), the default.
+    #[default]
+    Semaphore,
+    /// `ipc::Service`'s events: a datagram on a Unix socket.
+    Socket,
+}
+
+impl Events {
+    /// The name used on the command line (`--events`) and in reports.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Events::Semaphore => "semaphore",
+            Events::Socket => "socket",
+        }
+    }
+}
 
 /// Environment variable through which a launcher hands the run's prefix to its processes.
 pub const PREFIX_ENV: &str = "SOFTARM_IOX2_PREFIX";
@@ -325,10 +359,14 @@ pub trait ServiceSpec: sealed::Sealed + 'static {
     const QOS: Qos;
     /// The payload type.
     type Payload: Debug + Copy + ZeroCopySend + Stamped + 'static;
+    /// On the critical path (camera -> estimator -> smc -> pressure-io): the service's events
+    /// use the run's [`Events`] mechanism; otherwise they are always sockets ([`Ipc`]).
+    const CRITICAL_PATH: bool = false;
 }
 
 macro_rules! service {
-    ($(#[$doc:meta])* $svc:ident, $name:literal, $payload:ty, $type_name:literal, $qos:expr) => {
+    ($(#[$doc:meta])* $svc:ident, $name:literal, $payload:ty, $type_name:literal, $qos:expr
+     $(, critical_path = $critical:literal)?) => {
         $(#[$doc])*
         #[derive(Debug, Clone, Copy, PartialEq, Eq)]
         pub struct $svc;
@@ -338,6 +376,7 @@ macro_rules! service {
             const TYPE_NAME: &'static str = $type_name;
             const QOS: Qos = $qos;
             type Payload = $payload;
+            $(const CRITICAL_PATH: bool = $critical;)?
         }
     };
 }
@@ -349,7 +388,8 @@ service!(
     "softarm/marker",
     MarkerSample,
     "MarkerSample",
-    Qos::STREAM_1KHZ.with_buffer(256)
+    Qos::STREAM_1KHZ.with_buffer(256),
+    critical_path = true
 );
 service!(
     /// `softarm/state`: estimator -> smc, [`StateEstimate`] at up to 1 kHz.
@@ -357,7 +397,8 @@ service!(
     "softarm/state",
     StateEstimate,
     "StateEstimate",
-    Qos::STREAM_1KHZ
+    Qos::STREAM_1KHZ,
+    critical_path = true
 );
 service!(
     /// `softarm/setpoint`: feedforward -> smc, [`Setpoint`]s at 1 kHz published ahead of their
@@ -375,7 +416,8 @@ service!(
     "softarm/command",
     PressureCommand,
     "PressureCommand",
-    Qos::STREAM_1KHZ
+    Qos::STREAM_1KHZ,
+    critical_path = true
 );
 service!(
     /// `softarm/applied`: pressure-io -> rig-sim and recorder, one [`AppliedPressure`] per
@@ -453,6 +495,8 @@ pub struct ServiceInfo {
     pub align: usize,
     /// The QoS.
     pub qos: Qos,
+    /// The events follow the run's [`Events`] (else they are sockets).
+    pub critical_path: bool,
 }
 
 impl ServiceInfo {
@@ -464,6 +508,7 @@ impl ServiceInfo {
             size: size_of::<S::Payload>(),
             align: align_of::<S::Payload>(),
             qos: S::QOS,
+            critical_path: S::CRITICAL_PATH,
         }
     }
 }
@@ -488,6 +533,7 @@ pub const SERVICES: [ServiceInfo; 10] = [
 pub struct RunConfig {
     iceoryx: Config,
     prefix: String,
+    events: Events,
 }
 
 impl RunConfig {
@@ -516,6 +562,7 @@ impl RunConfig {
         Ok(Self {
             iceoryx,
             prefix: prefix.to_string(),
+            events: Events::default(),
         })
     }
 
@@ -559,6 +606,18 @@ impl RunConfig {
         &self.prefix
     }
 
+    /// This configuration with the critical path's events on `events` (default
+    /// [`Events::Semaphore`]).
+    pub fn with_events(mut self, events: Events) -> Self {
+        self.events = events;
+        self
+    }
+
+    /// How the critical path's events are delivered in this run.
+    pub fn events(&self) -> Events {
+        self.events
+    }
+
     /// The iceoryx2 configuration (`global.prefix` is the run's prefix).
     pub fn iceoryx(&self) -> &Config {
         &self.iceoryx
@@ -584,6 +643,11 @@ fn base36(mut v: u64) -> String {
 #[derive(Debug)]
 pub struct Bus<T: IoxService = Ipc> {
     node: Node<T>,
+    /// The node of the [`Sem`] flavour for the critical path's events of a run on
+    /// [`Events::Semaphore`] (a node has one flavour), created with the first such port.
+    sem: OnceCell<Node<Sem>>,
+    /// The node's name as given.
+    name: String,
     prefix: String,
     /// For the cleanup of dead nodes when this one is dropped.
     run: RunConfig,
@@ -601,7 +665,7 @@ impl<T: IoxService> Drop for Bus<T> {
 #[derive(Debug)]
 pub struct Sender<S: ServiceSpec, T: IoxService = Ipc> {
     publisher: PublisherOf<S, T>,
-    notifier: Notifier<T>,
+    notifier: EventNotifier<T>,
 }
 
 /// A subscriber with a loss counter over the sequence numbers it receives, without a listener:
@@ -619,7 +683,82 @@ pub struct Subscription<S: ServiceSpec, T: IoxService = Ipc> {
 #[derive(Debug)]
 pub struct Receiver<S: ServiceSpec, T: IoxService = Ipc> {
     subscription: Subscription<S, T>,
-    listener: Listener<T>,
+    listener: EventListener<T>,
+}
+
+/// A notifier of the bus's own flavour `T`, or of [`Sem`] (a critical-path service of a run on
+/// [`Events::Semaphore`]).
+#[derive(Debug)]
+pub enum EventNotifier<T: IoxService> {
+    /// The bus's own flavour.
+    Own(Notifier<T>),
+    /// Semaphore events (boxed: a semaphore port is large).
+    Sem(Box<Notifier<Sem>>),
+}
+
+/// A listener of the bus's own flavour `T`, or of [`Sem`] (see [`EventNotifier`]).
+#[derive(Debug)]
+pub enum EventListener<T: IoxService> {
+    /// The bus's own flavour.
+    Own(Listener<T>),
+    /// Semaphore events (boxed: a semaphore port is large).
+    Sem(Box<Listener<Sem>>),
+}
+
+impl<T: IoxService> EventNotifier<T> {
+    /// Wakes the listeners with the default event id.
+    pub fn notify(
+        &self,
+    ) -> std::result::Result<usize, iceoryx2::port::notifier::NotifierNotifyError> {
+        match self {
+            Self::Own(n) => n.notify(),
+            Self::Sem(n) => n.notify(),
+        }
+    }
+
+    /// Wakes the listeners with the event id `id`.
+    pub fn notify_with_custom_event_id(
+        &self,
+        id: EventId,
+    ) -> std::result::Result<usize, iceoryx2::port::notifier::NotifierNotifyError> {
+        match self {
+            Self::Own(n) => n.notify_with_custom_event_id(id),
+            Self::Sem(n) => n.notify_with_custom_event_id(id),
+        }
+    }
+}
+
+impl<T: IoxService> EventListener<T> {
+    fn try_wait(
+        &self,
+        mut f: impl FnMut(EventId),
+    ) -> std::result::Result<u64, iceoryx2::port::listener::ListenerWaitError> {
+        match self {
+            Self::Own(l) => l.try_wait(|a| f(a.id)),
+            Self::Sem(l) => l.try_wait(|a| f(a.id)),
+        }
+    }
+
+    fn timed_wait(
+        &self,
+        mut f: impl FnMut(EventId),
+        timeout: Duration,
+    ) -> std::result::Result<u64, iceoryx2::port::listener::ListenerWaitError> {
+        match self {
+            Self::Own(l) => l.timed_wait(|a| f(a.id), timeout),
+            Self::Sem(l) => l.timed_wait(|a| f(a.id), timeout),
+        }
+    }
+
+    fn blocking_wait(
+        &self,
+        mut f: impl FnMut(EventId),
+    ) -> std::result::Result<u64, iceoryx2::port::listener::ListenerWaitError> {
+        match self {
+            Self::Own(l) => l.blocking_wait(|a| f(a.id)),
+            Self::Sem(l) => l.blocking_wait(|a| f(a.id)),
+        }
+    }
 }
 
 impl Bus {
@@ -666,9 +805,78 @@ impl<T: IoxService> Bus<T> {
         restrict_to_owner(cfg.prefix());
         Ok(Self {
             node,
+            sem: OnceCell::new(),
+            name: node_name.to_string(),
             prefix: cfg.prefix().to_string(),
             run: cfg.clone(),
         })
+    }
+
+    /// How the events of `S` go in this bus's run: the run's [`Events`] for a service on the
+    /// critical path, sockets otherwise; a bus of the [`Sem`] flavour uses semaphores for all.
+    pub fn events_of<S: ServiceSpec>(&self) -> Events {
+        if is_sem::<T>() || (S::CRITICAL_PATH && self.run.events() == Events::Semaphore) {
+            Events::Semaphore
+        } else {
+            Events::Socket
+        }
+    }
+
+    /// Whether the ports of `S`'s event companion come from the [`Sem`] companion node.
+    fn on_sem_companion<S: ServiceSpec>(&self) -> bool {
+        !is_sem::<T>() && self.events_of::<S>() == Events::Semaphore
+    }
+
+    /// The [`Sem`] node beside this one (`name` + [`SEM_NODE_SUFFIX`]), created at first use.
+    fn sem_node(&self) -> Result<&Node<Sem>> {
+        if let Some(n) = self.sem.get() {
+            return Ok(n);
+        }
+        let full_name = format!("{}{SEM_NODE_SUFFIX}", self.name);
+        let name = NodeName::new(&full_name).map_err(|_| BusError::InvalidNodeName {
+            name: full_name.clone(),
+        })?;
+        let mut config = self.run.iceoryx().clone();
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .create::<Sem>()
+            .map_err(|source| BusError::Node {
+                name: full_name,
+                prefix: self.prefix.clone(),
+                source,
+            })?;
+        Ok(self.sem.get_or_init(|| node))
+    }
+
+    /// Opens (or creates) the event companion of `S` and a notifier on it, with the events of
+    /// [`Self::events_of`].
+    pub fn open_event_notifier<S: ServiceSpec>(&self) -> Result<EventNotifier<T>> {
+        if self.on_sem_companion::<S>() {
+            let n = open_event_on::<S, Sem>(self.sem_node()?)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| port_error::<S>("notifier", e))?;
+            Ok(EventNotifier::Sem(Box::new(n)))
+        } else {
+            Ok(EventNotifier::Own(self.open_notifier::<S>()?))
+        }
+    }
+
+    /// Opens (or creates) the event companion of `S` and a listener on it, with the events of
+    /// [`Self::events_of`].
+    pub fn open_event_listener<S: ServiceSpec>(&self) -> Result<EventListener<T>> {
+        if self.on_sem_companion::<S>() {
+            let l = open_event_on::<S, Sem>(self.sem_node()?)?
+                .listener_builder()
+                .create()
+                .map_err(|e| port_error::<S>("listener", e))?;
+            Ok(EventListener::Sem(Box::new(l)))
+        } else {
+            Ok(EventListener::Own(self.open_listener::<S>()?))
+        }
     }
 
     /// The iceoryx2 node (for `node.wait(period)` and WaitSets).
@@ -679,6 +887,11 @@ impl<T: IoxService> Bus<T> {
     /// The run's prefix.
     pub fn prefix(&self) -> &str {
         &self.prefix
+    }
+
+    /// The run's configuration (its prefix and its [`Events`]).
+    pub fn run(&self) -> &RunConfig {
+        &self.run
     }
 
     fn service_name<S: ServiceSpec>() -> Result<ServiceName> {
@@ -707,18 +920,7 @@ impl<T: IoxService> Bus<T> {
     fn open_event<S: ServiceSpec>(
         &self,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<T>> {
-        let q = S::QOS;
-        self.node
-            .service_builder(&Self::service_name::<S>()?)
-            .event()
-            .max_notifiers(q.max_notifiers)
-            .max_listeners(q.max_listeners)
-            .max_nodes(q.event_max_nodes)
-            .open_or_create()
-            .map_err(|source| BusError::Event {
-                service: S::NAME,
-                source,
-            })
+        open_event_on::<S, T>(&self.node)
     }
 
     /// Turns iceoryx2's terse error into one that names the service, both types or the
@@ -820,7 +1022,8 @@ impl<T: IoxService> Bus<T> {
             .map_err(|e| port_error::<S>("subscriber", e))
     }
 
-    /// Opens (or creates) the event companion of `S` and a notifier on it.
+    /// Opens (or creates) the event companion of `S` and a notifier on it, of this bus's own
+    /// flavour `T` (whatever the run's [`Events`]; see [`Self::open_event_notifier`]).
     pub fn open_notifier<S: ServiceSpec>(&self) -> Result<Notifier<T>> {
         self.open_event::<S>()?
             .notifier_builder()
@@ -828,7 +1031,8 @@ impl<T: IoxService> Bus<T> {
             .map_err(|e| port_error::<S>("notifier", e))
     }
 
-    /// Opens (or creates) the event companion of `S` and a listener on it.
+    /// Opens (or creates) the event companion of `S` and a listener on it, of this bus's own
+    /// flavour `T` (whatever the run's [`Events`]; see [`Self::open_event_listener`]).
     pub fn open_listener<S: ServiceSpec>(&self) -> Result<Listener<T>> {
         self.open_event::<S>()?
             .listener_builder()
@@ -836,19 +1040,21 @@ impl<T: IoxService> Bus<T> {
             .map_err(|e| port_error::<S>("listener", e))
     }
 
-    /// A publisher and a notifier of `S`.
+    /// A publisher and a notifier of `S` (the notifier with the events of
+    /// [`Self::events_of`]).
     pub fn open_sender<S: ServiceSpec>(&self) -> Result<Sender<S, T>> {
         Ok(Sender {
             publisher: self.open_publisher::<S>()?,
-            notifier: self.open_notifier::<S>()?,
+            notifier: self.open_event_notifier::<S>()?,
         })
     }
 
-    /// A subscriber and a listener of `S`.
+    /// A subscriber and a listener of `S` (the listener with the events of
+    /// [`Self::events_of`]).
     pub fn open_receiver<S: ServiceSpec>(&self) -> Result<Receiver<S, T>> {
         Ok(Receiver {
             subscription: self.open_subscription::<S>()?,
-            listener: self.open_listener::<S>()?,
+            listener: self.open_event_listener::<S>()?,
         })
     }
 
@@ -873,6 +1079,25 @@ impl<T: IoxService> Bus<T> {
             dynamic.number_of_subscribers(),
         ))
     }
+}
+
+/// Opens (or creates) the event companion of `S` on `node`, with `S`'s QoS.
+fn open_event_on<S: ServiceSpec, U: IoxService>(
+    node: &Node<U>,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<U>> {
+    let q = S::QOS;
+    let name =
+        ServiceName::new(S::NAME).map_err(|_| BusError::InvalidServiceName { service: S::NAME })?;
+    node.service_builder(&name)
+        .event()
+        .max_notifiers(q.max_notifiers)
+        .max_listeners(q.max_listeners)
+        .max_nodes(q.event_max_nodes)
+        .open_or_create()
+        .map_err(|source| BusError::Event {
+            service: S::NAME,
+            source,
+        })
 }
 
 fn port_error<S: ServiceSpec>(
@@ -917,7 +1142,7 @@ impl<S: ServiceSpec, T: IoxService> Sender<S, T> {
     }
 
     /// The notifier.
-    pub fn notifier(&self) -> &Notifier<T> {
+    pub fn notifier(&self) -> &EventNotifier<T> {
         &self.notifier
     }
 }
@@ -963,7 +1188,9 @@ impl<S: ServiceSpec, T: IoxService> Subscription<S, T> {
 
 impl<S: ServiceSpec> Receiver<S> {
     /// Waits up to `timeout` for a notification and consumes all pending ones; returns whether
-    /// there was one. Samples are then taken with [`Self::try_receive`].
+    /// there was one. Samples are then taken with [`Self::try_receive`]. For tools and tests:
+    /// on semaphore events this wait polls (see [`Sem`]); a stage uses
+    /// [`Self::wait_blocking`] with an alarm.
     pub fn wait(&self, timeout: Duration) -> Result<bool> {
         let n = self
             .listener
@@ -990,7 +1217,7 @@ impl<S: ServiceSpec, T: IoxService> Receiver<S, T> {
     /// Err on a signal (SIGINT/SIGTERM).
     pub fn wait_blocking(&self, mut on_event: impl FnMut(EventId)) -> Result<u64> {
         self.listener
-            .blocking_wait(|a| on_event(a.id))
+            .blocking_wait(&mut on_event)
             .map_err(|e| transfer_error::<S>("wait", e))
     }
 
@@ -1012,9 +1239,14 @@ impl<S: ServiceSpec, T: IoxService> Receiver<S, T> {
         &self.subscription
     }
 
-    /// The listener (to attach to a WaitSet).
-    pub fn listener(&self) -> &Listener<T> {
-        &self.listener
+    /// The listener, to attach to a WaitSet: `None` when it is on semaphore events (a
+    /// critical-path service of a run on [`Events::Semaphore`]), which a WaitSet cannot wait
+    /// on.
+    pub fn listener(&self) -> Option<&Listener<T>> {
+        match &self.listener {
+            EventListener::Own(l) => Some(l),
+            EventListener::Sem(_) => None,
+        }
     }
 
     /// Samples lost, received and publisher restarts seen so far.
@@ -1715,6 +1947,91 @@ mod tests {
             );
             assert!(s.qos.enable_safe_overflow, "{}", s.name);
         }
+    }
+
+    /// `docs/wire-format.md`'s table of event mechanisms names exactly the services whose
+    /// events follow the run's [`Events`] (the critical path), and they are the critical
+    /// path's three hops.
+    #[test]
+    fn wire_format_doc_names_the_services_on_the_runs_events() {
+        let critical: Vec<&str> = SERVICES
+            .iter()
+            .filter(|s| s.critical_path)
+            .map(|s| s.name)
+            .collect();
+        assert_eq!(
+            critical,
+            ["softarm/marker", "softarm/state", "softarm/command"]
+        );
+        let row = wire_doc::DOC
+            .lines()
+            .find(|l| l.starts_with("| the critical path:"))
+            .expect("the table of event mechanisms");
+        let first = &wire_doc::cells(row)[0];
+        let named: Vec<&str> = first
+            .split('`')
+            .filter(|w| w.starts_with("softarm/"))
+            .collect();
+        assert_eq!(named, critical, "{row}");
+    }
+
+    /// A bus of a run on semaphore events opens the critical path's event ports as [`Sem`]
+    /// (on its `+sem` companion node) and every other service's as sockets; on socket events
+    /// all are sockets. A sample sent by a socket-flavoured bus of a semaphore run wakes a
+    /// [`Sem`] bus's listener (the mechanism is the run's, not the bus's type).
+    #[test]
+    fn a_run_on_semaphore_events_opens_the_critical_path_as_semaphores() {
+        let cfg = RunConfig::unique("evmode");
+        let _guard = PrefixGuard(cfg.prefix().to_string());
+        let bus = Bus::new("stage", &cfg).expect("node");
+        assert_eq!(bus.events_of::<CommandService>(), Events::Semaphore);
+        assert_eq!(bus.events_of::<SetpointService>(), Events::Socket);
+        let rx = bus.open_receiver::<CommandService>().expect("receiver");
+        assert!(
+            rx.listener().is_none(),
+            "a semaphore listener has no WaitSet use"
+        );
+        let sp = bus.open_receiver::<SetpointService>().expect("receiver");
+        assert!(sp.listener().is_some());
+        let sem = Bus::<Sem>::create("upstream", &cfg).expect("node");
+        let tx = sem.open_sender::<CommandService>().expect("sender");
+        tx.send(PressureCommand {
+            seq: 3,
+            ..PressureCommand::default()
+        })
+        .expect("send");
+        assert!(rx.drain_notifications().expect("wait") > 0, "not woken");
+        assert_eq!(rx.try_receive().expect("receive").map(|c| c.seq), Some(3));
+        let names: Vec<String> = live_node_names(&cfg);
+        assert!(
+            names.iter().any(|n| n == "stage+sem"),
+            "the companion node: {names:?}"
+        );
+
+        let socket = RunConfig::unique("evsock").with_events(Events::Socket);
+        let _guard2 = PrefixGuard(socket.prefix().to_string());
+        let bus = Bus::new("stage", &socket).expect("node");
+        assert_eq!(bus.events_of::<CommandService>(), Events::Socket);
+        let rx = bus.open_receiver::<CommandService>().expect("receiver");
+        assert!(rx.listener().is_some());
+        let tx = bus.open_sender::<CommandService>().expect("sender");
+        tx.send(PressureCommand::default()).expect("send");
+        assert!(rx.drain_notifications().expect("wait") > 0, "not woken");
+    }
+
+    fn live_node_names(cfg: &RunConfig) -> Vec<String> {
+        use iceoryx2::node::{NodeState, NodeView as _};
+        let mut names = Vec::new();
+        Node::<Ipc>::list(cfg.iceoryx(), |state| {
+            if let NodeState::Alive(view) = state
+                && let Some(d) = view.details()
+            {
+                names.push(d.name().as_str().to_string());
+            }
+            iceoryx2::prelude::CallbackProgression::Continue
+        })
+        .expect("list");
+        names
     }
 
     fn yes_safe(b: bool) -> &'static str {

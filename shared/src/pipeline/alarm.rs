@@ -13,7 +13,14 @@
 //! the thread wakes at the old deadline, finds the new one and sleeps again; only a deadline
 //! moved earlier wakes the thread at once. The thread sleeps with a timer slack of 1 ns (the
 //! default 50 us would make every deadline up to 50 us late) and leaves SIGINT and SIGTERM to
-//! the stage's thread, whose wait they interrupt.
+//! the stage's thread. They do not end its blocking wait (iceoryx2's handler is installed with
+//! `SA_RESTART`, and Linux restarts `sem_wait` and a socket's `recv` after it), so the alarm
+//! also looks at the stop latch ([`super::stop_requested`]) every [`STOP_CHECK`] and notifies
+//! once when a stop was requested: the stage finds the latch set when it wakes.
+//!
+//! The alarm notifies with the events the run gives its service
+//! ([`Bus::events_of`](crate::services::Bus::events_of)): the same code serves a stage on
+//! semaphore and on socket events.
 //!
 //! ```no_run
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -40,12 +47,16 @@ use std::time::Duration;
 use iceoryx2::prelude::EventId;
 use iceoryx2::service::Service as IoxService;
 
-use super::{PipelineError, Result, monotonic_ns};
-use crate::services::{Bus, RunConfig, ServiceSpec};
+use super::{PipelineError, Result, monotonic_ns, stop_requested};
+use crate::services::{Bus, Receiver, RunConfig, ServiceSpec};
 
 /// The event id an [`Alarm`] notifies with (the samples' notifications use iceoryx2's default
 /// id, 0).
 pub const ALARM: EventId = EventId::new(7);
+
+/// How often the alarm thread looks at the stop latch (see the module docs): what the
+/// WaitSets of the other stages do, with the same period.
+pub const STOP_CHECK: Duration = Duration::from_millis(200);
 
 #[derive(Debug, Default)]
 struct State {
@@ -76,8 +87,9 @@ pub struct Alarm {
 }
 
 impl Alarm {
-    /// Starts the alarm thread of the listener(s) of `S`'s event companion, flavour `T`, in the
-    /// run `cfg`; the thread's node is called `node_name`. Disarmed until [`Self::set`].
+    /// Starts the alarm thread of the listener(s) of `S`'s event companion in the run `cfg`,
+    /// from a bus of the flavour `T` (with the events the run gives `S`); the thread's node is
+    /// called `node_name`. Disarmed until [`Self::set`].
     pub fn new<S: ServiceSpec, T: IoxService + 'static>(
         node_name: &str,
         cfg: &RunConfig,
@@ -163,7 +175,7 @@ fn run<S: ServiceSpec, T: IoxService>(
             PipelineError::Invalid(format!("alarm thread: timer slack: {}", e.desc()))
         })?;
         let bus = Bus::<T>::create(name, cfg)?;
-        let notifier = bus.open_notifier::<S>()?;
+        let notifier = bus.open_event_notifier::<S>()?;
         Ok((bus, notifier))
     };
     let (_bus, notifier) = match setup() {
@@ -176,37 +188,93 @@ fn run<S: ServiceSpec, T: IoxService>(
             return Ok(());
         }
     };
+    let mut stop_sent = false;
     loop {
         let mut st = shared.lock();
         loop {
             if st.stop {
                 return Ok(());
             }
-            match st.deadline_ns {
-                None => {
-                    st = shared
-                        .changed
-                        .wait(st)
-                        .unwrap_or_else(PoisonError::into_inner)
-                }
-                Some(d) => {
-                    let now = monotonic_ns();
-                    if now >= d {
-                        st.deadline_ns = None;
-                        break;
-                    }
-                    st = shared
-                        .changed
-                        .wait_timeout(st, Duration::from_nanos(d - now))
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .0;
-                }
+            if !stop_sent && stop_requested() {
+                stop_sent = true;
+                break;
             }
+            let now = monotonic_ns();
+            let sleep = match st.deadline_ns {
+                Some(d) if now >= d => {
+                    st.deadline_ns = None;
+                    break;
+                }
+                Some(d) => Duration::from_nanos(d - now).min(STOP_CHECK),
+                None => STOP_CHECK,
+            };
+            st = shared
+                .changed
+                .wait_timeout(st, sleep)
+                .unwrap_or_else(PoisonError::into_inner)
+                .0;
         }
         drop(st);
         notifier
             .notify_with_custom_event_id(ALARM)
             .map_err(|e| PipelineError::Invalid(format!("the alarm cannot notify: {e:?}")))?;
+    }
+}
+
+/// What woke a stage from [`Input::wait_until`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Woke {
+    /// A sample's notification came.
+    pub notified: bool,
+    /// The alarm fired (its deadline may have been moved since: compare the time).
+    pub alarm: bool,
+}
+
+/// The one input a stage on the critical path sleeps on: a receiver and the alarm that
+/// notifies its listener at the stage's next deadline. The same for both [`Events`]
+/// mechanisms, in lockstep and in real time.
+///
+/// [`Events`]: crate::services::Events
+#[derive(Debug)]
+pub struct Input<S: ServiceSpec> {
+    rx: Receiver<S>,
+    alarm: Alarm,
+}
+
+impl<S: ServiceSpec> Input<S> {
+    /// Opens the receiver of `S` on `bus` and starts its alarm (its node named `alarm_name`).
+    pub fn open(bus: &Bus, alarm_name: &str) -> Result<Self> {
+        let rx = bus.open_receiver::<S>()?;
+        let alarm = Alarm::new::<S, crate::services::Ipc>(alarm_name, bus.run())?;
+        Ok(Self { rx, alarm })
+    }
+
+    /// The receiver.
+    pub fn receiver(&self) -> &Receiver<S> {
+        &self.rx
+    }
+
+    /// Sleeps until a notification comes or `deadline_ns` (`CLOCK_MONOTONIC`; `None`: no
+    /// deadline) passes; `None` when the process should stop. Samples are then taken from
+    /// [`Self::receiver`].
+    pub fn wait_until(&self, deadline_ns: Option<u64>) -> Result<Option<Woke>> {
+        match deadline_ns {
+            Some(d) => self.alarm.set(d),
+            None => self.alarm.clear(),
+        }
+        let mut woke = Woke::default();
+        let waited = self.rx.wait_blocking(|id| {
+            if id == ALARM {
+                woke.alarm = true;
+            } else {
+                woke.notified = true;
+            }
+        });
+        if stop_requested() {
+            return Ok(None);
+        }
+        waited?;
+        Ok(Some(woke))
     }
 }
 
