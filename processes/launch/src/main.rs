@@ -101,6 +101,16 @@ struct Cli {
     /// 60-240 Hz); handed on: the camera runs at it and the watchdogs are derived from it.
     #[arg(long, value_name = "HZ", value_parser = pipeline::parse_camera_rate)]
     camera_rate: Option<f64>,
+    /// How the critical path's events are delivered (camera -> estimator -> smc ->
+    /// pressure-io): process-shared semaphores, the faster (`softarm bench`), or iceoryx2's
+    /// Unix datagram sockets; handed to every stage (all must use the same).
+    #[arg(
+        long,
+        value_enum,
+        default_value = "semaphore",
+        value_name = "semaphore|socket"
+    )]
+    events: softarm::services::Events,
     /// The plant model ("pcc" or "cosserat"), overriding `[plant] model`; handed on.
     #[arg(long, value_enum, value_name = "MODEL")]
     plant: Option<softarm::config::PlantModel>,
@@ -326,7 +336,8 @@ fn run() -> anyhow::Result<bool> {
     let run_cfg = match &cli.prefix {
         Some(p) => RunConfig::with_prefix(p)?,
         None => RunConfig::unique("run"),
-    };
+    }
+    .with_events(cli.events);
     let prefix = run_cfg.prefix().to_string();
     let log = cli
         .log
@@ -363,6 +374,7 @@ fn run() -> anyhow::Result<bool> {
         camera_rate: cli.camera_rate,
         cpus: None,
         vented_start,
+        events: cli.events,
     };
     let common = setup_args.to_args();
     let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;

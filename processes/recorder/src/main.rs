@@ -13,8 +13,8 @@ use softarm::msg::Stamped;
 use softarm::pipeline::{self, Clock, CommonArgs, RunSetup};
 use softarm::record::{self, LogWriter, PipelineHeader, Record, ServiceLoss};
 use softarm::services::{
-    AppliedService, CommandService, LatencyService, MarkerService, RigService, ServiceSpec,
-    SetpointService, StateService, Subscription,
+    AppliedService, Bus, CommandService, Events, LatencyService, ListenerOf, MarkerService,
+    RigService, ServiceSpec, SetpointService, StateService, Subscription,
 };
 use softarm::sim::Sensing;
 
@@ -148,6 +148,14 @@ fn run() -> anyhow::Result<()> {
     }
 }
 
+/// A listener of `S` for the WaitSet, if `S`'s events are sockets in this run.
+fn socket_listener<S: ServiceSpec>(bus: &Bus) -> anyhow::Result<Option<ListenerOf>> {
+    Ok(match bus.events_of::<S>() {
+        Events::Socket => Some(bus.open_listener::<S>()?),
+        Events::Semaphore => None,
+    })
+}
+
 /// Records until the end of the run into `log`.
 fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     let keep = record::Decimation {
@@ -168,19 +176,23 @@ fn run_log(setup: &RunSetup, cli: &Cli, mut log: Writer) -> anyhow::Result<()> {
     let rig = bus.open_subscription::<RigService>()?;
     let latency = bus.open_subscription::<LatencyService>()?;
     let waitset = pipeline::waitset()?;
-    // Lockstep: woken by every sample (the run ends on the last tick's samples, as fast as the
-    // stages go). Real time: no listeners, so no publisher wakes the recorder; it reads on its
-    // drain timer.
+    // Lockstep: woken by every sample on socket events (the run ends on the last tick's
+    // samples, as fast as the stages go); the critical path's services on semaphore events
+    // (which a WaitSet cannot wait on) are read when the others wake it, every tick. Real
+    // time: no listeners, so no publisher wakes the recorder; it reads on its drain timer.
     let listeners = if setup.clock.is_lockstep() {
-        vec![
-            bus.open_listener::<MarkerService>()?,
-            bus.open_listener::<StateService>()?,
-            bus.open_listener::<SetpointService>()?,
-            bus.open_listener::<CommandService>()?,
-            bus.open_listener::<AppliedService>()?,
-            bus.open_listener::<RigService>()?,
-            bus.open_listener::<LatencyService>()?,
+        [
+            socket_listener::<MarkerService>(&bus)?,
+            socket_listener::<StateService>(&bus)?,
+            socket_listener::<SetpointService>(&bus)?,
+            socket_listener::<CommandService>(&bus)?,
+            socket_listener::<AppliedService>(&bus)?,
+            socket_listener::<RigService>(&bus)?,
+            socket_listener::<LatencyService>(&bus)?,
         ]
+        .into_iter()
+        .flatten()
+        .collect()
     } else {
         Vec::new()
     };

@@ -1,8 +1,9 @@
 //! Input watchdogs of the pipeline's consumers (in real time and in simulated time alike) and the checks of the samples
 //! a stage takes from shared memory before it computes with them.
 //!
-//! A [`Watchdog`] watches one input stream with a deadline: the process attaches the stream's
-//! listener to its WaitSet with [`Watchdog::timeout`] (`attach_deadline`), feeds the watchdog
+//! A [`Watchdog`] watches one input stream with a deadline: the process waits on the stream
+//! with [`Watchdog::timeout`] as its deadline (an alarm after the last sample on the critical
+//! path, `pipeline::alarm`; a WaitSet's `attach_deadline` elsewhere), feeds the watchdog
 //! every good sample ([`Watchdog::feed`]) and checks it at every wake-up ([`Watchdog::check`]:
 //! samples that arrive but are not good do not feed it, so a stream of bad samples trips it as
 //! silence does). A trip is one *event*: logged once at WARN with its cause, counted, and ended

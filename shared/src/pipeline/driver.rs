@@ -12,36 +12,43 @@
 //! ([`crate::sim::run`]) publishes the same samples. A stage opens its subscribers before its
 //! publishers: the start barrier reads a publisher as "inputs connected".
 //!
-//! Real time. Every wait is on iceoryx2 events, never a busy poll:
+//! Real time. Every wait is on iceoryx2 events or the kernel's timers, never a busy poll:
 //! - rig-sim steps on a timerfd ([`super::timer::PeriodicTimer`]: the WaitSet's interval
 //!   rounds to whole ms) with the latest applied pressures;
 //! - camera-sim sleeps on the node until its next frame is due;
-//! - the estimator waits on a WaitSet with the frame deadline and, 1 ms after a wake-up, does
-//!   its deferred work ([`crate::node::estimator::QUIET`]);
+//! - the estimator sleeps on its marker input with the frame deadline and, 1 ms after a
+//!   wake-up, does its deferred work ([`crate::node::estimator::QUIET`]);
 //! - the feedforward keeps `lead` ticks ahead of the wall clock, waking every `lead / 4` ticks;
-//! - the smc ticks on a timerfd at the control rate and at once on a new estimate, with the
-//!   state deadline;
-//! - pressure-io waits with the command deadline and a latency summary interval; it starts in
+//! - the smc ticks at the control rate (`start + k dt`) and at once on a new estimate, with
+//!   the state deadline; it reads the setpoints (published ahead) at every wake-up;
+//! - pressure-io waits with the command deadline and a latency summary period; it starts in
 //!   its safe state and leaves the actuators in it when it stops. Under the launcher it also
 //!   reads the launcher's heartbeat every [`HEARTBEAT_CHECK`] and stops (safe) once it has
 //!   been silent for the given timeout.
 //!
-//! Events. Every stage here runs on `ipc::Service`, whose events are Unix datagram sockets: a
-//! WaitSet (epoll) waits on a stage's listeners, timerfds and deadlines at once. The faster
-//! semaphore events ([`crate::services::Sem`], measured in `softarm bench --only chains`) have
-//! no file descriptor, so a WaitSet cannot attach their listeners, and iceoryx2 0.10's timed
-//! wait on them spins: a stage on them must block on its one listener
-//! (`Receiver::wait_blocking`), take its other inputs as polled subscriptions, and get its
-//! deadlines from an [`super::alarm::Alarm`] that notifies that listener. The stages are not
-//! moved to it yet.
+//! Events. The critical path (camera -> estimator -> smc -> pressure-io) does not use a
+//! WaitSet. Its three hops' events are semaphores by default ([`crate::services::Events`],
+//! `--events`): the wake-up, not the copy, is what a hop costs, and a semaphore's (a futex)
+//! is about half a Unix datagram socket's, with no epoll round on top (`softarm bench`). A
+//! semaphore has no file descriptor, so a WaitSet cannot attach it; and iceoryx2 0.10's timed
+//! wait on a semaphore polls (yields, then 100 us sleeps). So each of the estimator, the smc
+//! and pressure-io sleeps in one blocking wait on its one input ([`super::alarm::Input`]):
+//! its other inputs (setpoints, heartbeat) are polled subscriptions read at each wake-up, and
+//! its deadlines (the frame timeout, the control tick, the command watchdog, the summary and
+//! heartbeat periods, the stall warning of a lockstep wait) come from an
+//! [`super::alarm::Alarm`] thread that notifies the same listener at the earliest of them.
+//! With `--events socket` the same code runs on socket events, so the two mechanisms differ
+//! only in the event. The other stages (recorder, feedforward, rig-sim) keep their WaitSets
+//! and socket events.
 
 use std::time::Duration;
 
+use super::alarm::Input;
 use super::supervision::HeartbeatWatch;
 use super::timer::PeriodicTimer;
 use super::{
     PipelineError, Result, RunSetup, attach_error, monotonic_ns, ready, run_waitset,
-    run_waitset_quiet, stop_requested, wait_for, wait_for_pipeline, waitset,
+    stop_requested, wait_for, wait_for_pipeline, waitset,
 };
 use crate::msg::PressureCommand;
 use crate::node::{
@@ -93,6 +100,11 @@ impl<'a> Driver<'a> {
 
     fn lockstep(&self) -> bool {
         self.setup.clock.is_lockstep()
+    }
+
+    /// The node name of the stage's alarm thread.
+    fn alarm_name(&self) -> String {
+        format!("{}-alarm", self.setup.name)
     }
 
     /// Runs the rig: the run's clock in lockstep, a periodic step in real time.
@@ -208,7 +220,7 @@ impl<'a> Driver<'a> {
     /// per missed frame deadline while tripped, with the deferred work when quiet.
     pub fn estimator(&self, node: &mut EstimatorNode) -> Result<()> {
         let plan = self.setup.plan;
-        let markers = self.bus.open_receiver::<MarkerService>()?;
+        let markers = Input::<MarkerService>::open(self.bus, &self.alarm_name())?;
         let state = self.bus.open_sender::<StateService>()?;
         ready(self.setup.name);
         if self.lockstep() {
@@ -226,32 +238,43 @@ impl<'a> Driver<'a> {
                 state.send(s)?;
                 Ok(())
             };
-            let waitset = waitset()?;
-            let guard = waitset
-                .attach_deadline(markers.listener(), node.timeout())
-                .map_err(attach_error("softarm/marker"))?;
-            run_waitset_quiet(&waitset, Some(estimator::QUIET), |id| {
-                let Some(id) = id else {
-                    node.on_quiet();
-                    return Ok(true);
-                };
-                if id.has_event_from(&guard) {
-                    markers.drain_notifications()?;
-                    while let Some(m) = markers.try_receive()? {
-                        let _span =
-                            crate::tick_span!("estimator", frame_seq = m.frame_seq).entered();
-                        if let Some(s) = node.on_marker(&m, monotonic_ns()) {
-                            send(s)?;
-                        }
-                    }
-                } else if id.has_missed_deadline(&guard) {
-                    let _span = crate::tick_span!("estimator", frame_seq = 0).entered();
-                    if let Some(s) = node.on_deadline(monotonic_ns()) {
+            let timeout = nanos(node.timeout());
+            let quiet = nanos(estimator::QUIET);
+            // The frame deadline: `timeout` after the last marker, then again after each miss.
+            let mut frame_deadline = monotonic_ns() + timeout;
+            // The deferred work: `QUIET` after the last wake-up that did something.
+            let mut quiet_at: Option<u64> = None;
+            loop {
+                let next = quiet_at.map_or(frame_deadline, |q| q.min(frame_deadline));
+                if markers.wait_until(Some(next))?.is_none() {
+                    break;
+                }
+                let mut acted = false;
+                while let Some(m) = markers.receiver().try_receive()? {
+                    acted = true;
+                    let _span = crate::tick_span!("estimator", frame_seq = m.frame_seq).entered();
+                    if let Some(s) = node.on_marker(&m, monotonic_ns()) {
                         send(s)?;
                     }
                 }
-                Ok(true)
-            })?;
+                let now = monotonic_ns();
+                if acted {
+                    frame_deadline = now + timeout;
+                } else if now >= frame_deadline {
+                    acted = true;
+                    frame_deadline = now + timeout;
+                    let _span = crate::tick_span!("estimator", frame_seq = 0).entered();
+                    if let Some(s) = node.on_deadline(now) {
+                        send(s)?;
+                    }
+                }
+                if acted {
+                    quiet_at = Some(monotonic_ns() + quiet);
+                } else if quiet_at.is_some_and(|q| now >= q) {
+                    quiet_at = None;
+                    node.on_quiet();
+                }
+            }
         }
         node.log_summary();
         Ok(())
@@ -327,16 +350,22 @@ impl<'a> Driver<'a> {
     /// estimate; in real time on its timer and at once on a new estimate.
     pub fn smc(&self, node: &mut SmcNode) -> Result<()> {
         let plan = self.setup.plan;
-        let states = self.bus.open_receiver::<StateService>()?;
-        let setpoints = self.bus.open_receiver::<SetpointService>()?;
+        let states = Input::<StateService>::open(self.bus, &self.alarm_name())?;
+        // Setpoints come ahead of their time: waited for in lockstep, read at every wake-up in
+        // real time (their notifications wake nobody there).
+        let (setpoints, polled) = if self.lockstep() {
+            (Some(self.bus.open_receiver::<SetpointService>()?), None)
+        } else {
+            (None, Some(self.bus.open_subscription::<SetpointService>()?))
+        };
         let out = self.bus.open_sender::<CommandService>()?;
         ready(self.setup.name);
-        if self.lockstep() {
+        if let Some(setpoints) = &setpoints {
             for k in 0..=plan.last_tick {
                 let t_k = plan.t_ns(k);
                 let what = || format!("the setpoint of tick {k}");
                 if !node.has_setpoint_for(t_k)
-                    && !wait_for(&setpoints, &what, |sp| {
+                    && !wait_for(setpoints, &what, |sp| {
                         node.on_setpoint(&sp);
                         Ok(sp.t_setpoint_ns == t_k)
                     })?
@@ -364,20 +393,29 @@ impl<'a> Driver<'a> {
             node.log_summary();
             return Ok(());
         }
-        let waitset = waitset()?;
-        // A timerfd, not the WaitSet's millisecond-resolution interval (pipeline::timer).
-        let control_timer = PeriodicTimer::new(Duration::from_nanos(plan.dt_ns))?;
-        let timer = waitset
-            .attach_notification(&control_timer)
-            .map_err(attach_error("the control timer"))?;
-        let state_guard = waitset
-            .attach_deadline(states.listener(), node.timeout())
-            .map_err(attach_error("softarm/state"))?;
-        let sp_guard = waitset
-            .attach_notification(setpoints.listener())
-            .map_err(attach_error("softarm/setpoint"))?;
-        run_waitset(&waitset, |id| {
-            let timer_fired = id.has_event_from(&timer) && control_timer.acknowledge()?;
+        let Some(setpoints) = &polled else {
+            return Ok(());
+        };
+        let dt = plan.dt_ns;
+        let timeout = nanos(node.timeout());
+        let start = monotonic_ns();
+        // The control tick: at start + k dt (no drift; ticks missed while busy are skipped, as
+        // a timerfd's would be).
+        let mut next_tick = start + dt;
+        // The state watchdog: `timeout` after the last estimate, then again after each miss.
+        let mut state_deadline = start + timeout;
+        loop {
+            if states
+                .wait_until(Some(next_tick.min(state_deadline)))?
+                .is_none()
+            {
+                break;
+            }
+            let now = monotonic_ns();
+            let timer_fired = now >= next_tick;
+            if timer_fired {
+                next_tick += ((now - next_tick) / dt + 1) * dt;
+            }
             let mut fire = timer_fired;
             // A timer tick keeps its flag when it also takes a new estimate (pressure-io
             // measures the period on the timer's ticks; a frame tick alone is not one).
@@ -386,27 +424,21 @@ impl<'a> Driver<'a> {
             } else {
                 0
             };
-            if id.has_event_from(&sp_guard) {
-                setpoints.drain_notifications()?;
-                while let Some(sp) = setpoints.try_receive()? {
-                    node.on_setpoint(&sp);
-                }
+            while let Some(sp) = setpoints.try_receive()? {
+                node.on_setpoint(&sp);
             }
-            if id.has_event_from(&state_guard) {
-                states.drain_notifications()?;
-            } else if id.has_missed_deadline(&state_guard) {
-                node.on_deadline(monotonic_ns());
-            }
-            // A new estimate is taken at every wake-up, also the timer's: when both fired at
-            // once the WaitSet calls back once per attachment, and the estimate must not wait
-            // behind a timer tick computed from the old one. The later state callback then
-            // finds nothing.
-            if let Some(s) = states.latest()? {
+            // A new estimate is taken at every wake-up, also the timer's: it must not wait
+            // behind a timer tick computed from the old one.
+            if let Some(s) = states.receiver().latest()? {
+                state_deadline = now + timeout;
                 node.on_state(&s, monotonic_ns());
                 fire = true;
+            } else if now >= state_deadline {
+                state_deadline = now + timeout;
+                node.on_deadline(now);
             }
             if !fire {
-                return Ok(true);
+                continue;
             }
             let _span = crate::tick_span!("smc", frame_seq = node.frame_seq(), timer = timer_fired)
                 .entered();
@@ -417,8 +449,7 @@ impl<'a> Driver<'a> {
                 }
                 out.send(c)?;
             }
-            Ok(true)
-        })?;
+        }
         node.log_summary();
         Ok(())
     }
@@ -436,7 +467,7 @@ impl<'a> Driver<'a> {
         launcher_heartbeat: Option<Duration>,
     ) -> Result<()> {
         let plan = self.setup.plan;
-        let commands = self.bus.open_receiver::<CommandService>()?;
+        let commands = Input::<CommandService>::open(self.bus, &self.alarm_name())?;
         let heartbeat = match launcher_heartbeat {
             Some(t) if !self.lockstep() => {
                 Some((self.bus.open_subscription::<HeartbeatService>()?, t))
@@ -494,70 +525,73 @@ impl<'a> Driver<'a> {
         node: &mut PressureIoNode<V>,
         observer: &mut dyn CommandObserver,
         every: Duration,
-        commands: &crate::services::Receiver<CommandService>,
+        commands: &Input<CommandService>,
         out: &crate::services::Sender<AppliedService>,
         heartbeat: Option<&(crate::services::Subscription<HeartbeatService>, Duration)>,
     ) -> Result<()> {
-        let waitset = waitset()?;
-        let guard = waitset
-            .attach_deadline(commands.listener(), node.timeout())
-            .map_err(attach_error("softarm/command"))?;
         // Start (and restart after a crash) in the safe state: a fixed safe pressure is
         // written at once; `hold` writes nothing until a command arrives (the valves hold
         // what they have).
         if let Some(a) = node.start(monotonic_ns()) {
             out.send(a)?;
         }
-        let summary_timer = waitset
-            .attach_interval(every)
-            .map_err(attach_error("the latency summary timer"))?;
-        let heartbeat_timer = match heartbeat {
-            Some(_) => Some(
-                waitset
-                    .attach_interval(HEARTBEAT_CHECK)
-                    .map_err(attach_error("the heartbeat check timer"))?,
-            ),
-            None => None,
-        };
-        let mut watch = heartbeat.map(|(_, t)| HeartbeatWatch::new(*t, monotonic_ns()));
+        let timeout = nanos(node.timeout());
+        let every = nanos(every).max(1);
+        let check = nanos(HEARTBEAT_CHECK);
+        let start = monotonic_ns();
+        // The command watchdog: `timeout` after the last command, then again after each miss.
+        let mut command_deadline = start + timeout;
+        let mut summary_at = start + every;
+        let mut check_at = heartbeat.map(|_| start + check);
+        let mut watch = heartbeat.map(|(_, t)| HeartbeatWatch::new(*t, start));
         let mut lost = None;
-        run_waitset(&waitset, |id| {
-            if let (Some(timer), Some((beats, _)), Some(w)) =
-                (&heartbeat_timer, heartbeat, watch.as_mut())
-                && id.has_event_from(timer)
+        loop {
+            let next = command_deadline
+                .min(summary_at)
+                .min(check_at.unwrap_or(u64::MAX));
+            if commands.wait_until(Some(next))?.is_none() {
+                break;
+            }
+            let now = monotonic_ns();
+            if let (Some(at), Some((beats, _)), Some(w)) =
+                (check_at.as_mut(), heartbeat, watch.as_mut())
+                && now >= *at
             {
-                let now = monotonic_ns();
+                *at += ((now - *at) / check + 1) * check;
                 while beats.try_receive()?.is_some() {
                     w.beat(now);
                 }
                 if w.lost(now) {
                     lost = Some(w.silent_ms(now));
-                    return Ok(false);
+                    break;
                 }
             }
-            if id.has_event_from(&guard) {
-                commands.drain_notifications()?;
-                while let Some(c) = commands.try_receive()? {
-                    let _span = crate::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
-                    let now = monotonic_ns();
-                    let (a, written) = node.on_command(&c, now);
-                    if let Some(a) = a {
-                        out.send(a)?;
-                    }
-                    if written {
-                        observer.written(&c, now);
-                    }
+            let mut got = false;
+            while let Some(c) = commands.receiver().try_receive()? {
+                got = true;
+                let _span = crate::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
+                let now = monotonic_ns();
+                let (a, written) = node.on_command(&c, now);
+                if let Some(a) = a {
+                    out.send(a)?;
                 }
-            } else if id.has_missed_deadline(&guard)
-                && let Some(a) = node.on_deadline(monotonic_ns())
-            {
-                out.send(a)?;
+                if written {
+                    observer.written(&c, now);
+                }
             }
-            if id.has_event_from(&summary_timer) {
+            if got {
+                command_deadline = monotonic_ns() + timeout;
+            } else if now >= command_deadline {
+                command_deadline = now + timeout;
+                if let Some(a) = node.on_deadline(now) {
+                    out.send(a)?;
+                }
+            }
+            if now >= summary_at {
+                summary_at += ((now - summary_at) / every + 1) * every;
                 observer.summary(monotonic_ns())?;
             }
-            Ok(true)
-        })?;
+        }
         match lost {
             Some(ms) => {
                 tracing::error!(
@@ -572,4 +606,9 @@ impl<'a> Driver<'a> {
             None => Ok(()),
         }
     }
+}
+
+/// A duration in ns, saturated.
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
 }

@@ -169,6 +169,16 @@ pub struct CommonArgs {
     /// rig-sim's plant starts vented. Without it the arm starts at rest at the start pose.
     #[arg(long)]
     pub vented_start: bool,
+    /// How the critical path's events (softarm/marker, softarm/state, softarm/command) are
+    /// delivered: process-shared semaphores (the faster, measured by `softarm bench`) or
+    /// iceoryx2's Unix datagram sockets. Every process of a run must be given the same.
+    #[arg(
+        long,
+        value_enum,
+        default_value = "semaphore",
+        value_name = "semaphore|socket"
+    )]
+    pub events: crate::services::Events,
 }
 
 /// The range of `--camera-rate`, Hz.
@@ -307,6 +317,9 @@ impl CommonArgs {
         if self.vented_start {
             a.push("--vented-start".into());
         }
+        if self.events != crate::services::Events::default() {
+            a.extend(["--events".into(), self.events.name().into()]);
+        }
         a
     }
 }
@@ -428,7 +441,8 @@ impl RunSetup {
         let run = match &args.prefix {
             Some(p) => RunConfig::with_prefix(p)?,
             None => RunConfig::from_env()?,
-        };
+        }
+        .with_events(args.events);
         let plan = TickPlan::new(control.rate_hz, scenario.duration_s);
         let epoch = std::env::var(EPOCH_ENV)
             .ok()
@@ -630,15 +644,48 @@ pub fn wait_for_pipeline(bus: &Bus) -> Result<bool> {
     }
 }
 
+/// What a lockstep stage sleeps on in [`wait_for`]: a [`Receiver`] on socket events (a timed
+/// wait), or an [`alarm::Input`] (a blocking wait, its alarm at the stall warning): a stage
+/// on the critical path waits on its input the same way in lockstep as in real time.
+pub trait Awaited<S: ServiceSpec> {
+    /// The receiver.
+    fn rx(&self) -> &Receiver<S>;
+    /// Sleeps until a notification comes or `timeout` passes (a signal may end it earlier).
+    fn sleep(&self, timeout: Duration) -> Result<()>;
+}
+
+impl<S: ServiceSpec> Awaited<S> for Receiver<S> {
+    fn rx(&self) -> &Receiver<S> {
+        self
+    }
+    fn sleep(&self, timeout: Duration) -> Result<()> {
+        // A timed wait on a socket is a clean sleep; 100 ms at most between stop checks.
+        self.wait(timeout.min(Duration::from_millis(100)))?;
+        Ok(())
+    }
+}
+
+impl<S: ServiceSpec> Awaited<S> for alarm::Input<S> {
+    fn rx(&self) -> &Receiver<S> {
+        self.receiver()
+    }
+    fn sleep(&self, timeout: Duration) -> Result<()> {
+        let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
+        self.wait_until(Some(deadline))?;
+        Ok(())
+    }
+}
+
 /// Takes the samples of `rx` one by one, passing each to `take`, until `take` returns true
 /// (the sample the caller waited for; later samples stay buffered); sleeps on the listener
 /// between samples. Returns false if the process should stop first. `what` names the awaited
 /// sample in the stall warning.
 pub fn wait_for<S: ServiceSpec>(
-    rx: &Receiver<S>,
+    input: &impl Awaited<S>,
     what: &dyn Fn() -> String,
     mut take: impl FnMut(S::Payload) -> Result<bool>,
 ) -> Result<bool> {
+    let rx = input.rx();
     let mut start = Instant::now();
     let mut warned = Duration::ZERO;
     let mut errors = 0;
@@ -658,8 +705,9 @@ pub fn wait_for<S: ServiceSpec>(
             warned += STALL_WARNING;
             tracing::warn!(service = S::NAME, waiting_for = what(), "no progress");
         }
-        match rx.wait(Duration::from_millis(100)) {
-            Ok(_) => errors = 0,
+        let next_warning = (warned + STALL_WARNING).saturating_sub(start.elapsed());
+        match input.sleep(next_warning.max(Duration::from_millis(1))) {
+            Ok(()) => errors = 0,
             // A signal interrupts the wait; any other failure three times in a row is fatal.
             Err(e) => {
                 if stop_requested() {
@@ -667,7 +715,7 @@ pub fn wait_for<S: ServiceSpec>(
                 }
                 errors += 1;
                 if errors >= 3 {
-                    return Err(e.into());
+                    return Err(e);
                 }
             }
         }
@@ -868,6 +916,8 @@ mod tests {
             "60",
             "--cpus",
             "0-1",
+            "--events",
+            "socket",
         ];
         let parsed = Cli::parse_from(args).common;
         let again = Cli::parse_from(std::iter::once("x".to_string()).chain(parsed.to_args()));
