@@ -24,6 +24,7 @@ use softarm::model::statics::nearest_equilibrium;
 use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
 use softarm::pipeline::affinity::CpuPlan;
 use softarm::plant::PccPlant;
+use softarm::services::Events;
 use tracing_subscriber::Layer as _;
 
 #[path = "bench_closed_loop.rs"]
@@ -48,6 +49,11 @@ pub enum BenchPart {
     /// domain sockets), each placed by `--cpus` and left to the scheduler, with their
     /// processes' CPU time (`chains`); 20 s each (2 s with `--quick`).
     Chains,
+    /// The real-time pipeline with each event mechanism of its critical path (`--events
+    /// semaphore`, `socket`), each placed by `--cpus` and left to the scheduler, beside the
+    /// three bare chains of the same run (`pipeline_by_events`, `chains`); 20 s each (2 s
+    /// with `--quick`).
+    Pipeline,
 }
 
 /// Arguments of `softarm bench`.
@@ -264,7 +270,7 @@ struct Compute {
 }
 
 /// Per hop and stage of the real pipeline, from pressure-io's summary, us.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 struct Hops {
     camera_to_estimator: Pct,
     estimator_compute: Pct,
@@ -321,6 +327,9 @@ struct Report {
     uds_us: Pct,
     /// The three bare chains with their processes' CPU time.
     chains: Vec<ChainRow>,
+    /// The pipeline's critical path per event mechanism and placement (the first row is
+    /// `critical_path_us`).
+    pipeline_by_events: Vec<PipelineRow>,
     ratio_p50_vs_bare: f64,
     ratio_p50_uds_vs_bare: f64,
     hops_us: Hops,
@@ -414,6 +423,96 @@ struct ChainRow {
     cpu_ms_per_s: f64,
     /// Involuntary context switches of the four processes per s.
     involuntary_per_s: f64,
+}
+
+/// The real-time pipeline with one event mechanism and one placement.
+#[derive(Debug, Clone, Serialize)]
+struct PipelineRow {
+    /// `--events`: `semaphore` or `socket`.
+    events: &'static str,
+    /// The placement (`--cpus`).
+    cpus: String,
+    /// Camera publish -> pressures written, us.
+    critical_path_us: Pct,
+    /// The hops and stages of that run.
+    hops_us: Hops,
+}
+
+/// The report of `softarm bench --only pipeline`.
+#[derive(Debug, Serialize)]
+struct PipelineReport {
+    machine: String,
+    load_before: String,
+    load_after: String,
+    pipeline_by_events: Vec<PipelineRow>,
+    chains: Vec<ChainRow>,
+}
+
+/// The event mechanisms of the pipeline's critical path, the default first.
+const EVENTS: [Events; 2] = [Events::Semaphore, Events::Socket];
+
+fn pipeline_row(
+    run_s: f64,
+    plan: &CpuPlan,
+    events: Events,
+) -> anyhow::Result<(PipelineRow, LatencySummary)> {
+    eprintln!(
+        "softarm bench: the pipeline in real time, --events {} --cpus {plan} ({run_s} s after \
+         the 3 s pre-roll)",
+        events.name()
+    );
+    let s = crate::bench_pipeline::realtime(run_s, false, plan, events)?;
+    Ok((
+        PipelineRow {
+            events: events.name(),
+            cpus: plan.to_string(),
+            critical_path_us: s.stage(LatencyStage::CriticalPath).into(),
+            hops_us: Hops::from(&s),
+        },
+        s,
+    ))
+}
+
+/// The pipeline with each event mechanism, placed by `plan` and (if that is a placement) left
+/// to the scheduler: rows in [`EVENTS`] order per placement, and the first run's summary.
+fn pipeline_rows(run_s: f64, plan: &CpuPlan) -> anyhow::Result<(Vec<PipelineRow>, LatencySummary)> {
+    let mut plans = vec![plan.clone()];
+    if *plan != CpuPlan::Off {
+        plans.push(CpuPlan::Off);
+    }
+    let mut rows = Vec::new();
+    let mut first = None;
+    for p in &plans {
+        for e in EVENTS {
+            let (row, s) = pipeline_row(run_s, p, e)?;
+            rows.push(row);
+            first.get_or_insert(s);
+        }
+    }
+    let first = first.context("no pipeline run")?;
+    Ok((rows, first))
+}
+
+fn pipeline_table(rows: &[PipelineRow]) -> String {
+    let mut t = String::from(
+        "| pipeline --events | --cpus | p50 (us) | p99 (us) | p99.9 (us) | max (us) | commands | missed deadlines |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        let p = &r.critical_path_us;
+        t.push_str(&format!(
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+            r.events,
+            r.cpus,
+            p.p50,
+            p.p99,
+            p.p999,
+            p.max,
+            r.hops_us.commands,
+            r.hops_us.missed_deadlines
+        ));
+    }
+    t
 }
 
 /// The report of `softarm bench --only chains`.
@@ -612,6 +711,50 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         }
         return Ok(());
     }
+    if args.only == Some(BenchPart::Pipeline) {
+        let run_s = if args.quick { 2.0 } else { 20.0 };
+        let rate = params.camera.rate_hz;
+        let count = (run_s * rate).round().max(10.0) as u64;
+        let plan = args.cpus.resolve(true);
+        let load_before = loadavg();
+        let (pipeline_by_events, _) = pipeline_rows(run_s, &plan)?;
+        let mut chains = Vec::new();
+        let mut plans = vec![plan.clone()];
+        if plan != CpuPlan::Off {
+            plans.push(CpuPlan::Off);
+        }
+        for p in &plans {
+            for t in TRANSPORTS {
+                chains.push(chain_row(t, count, rate, p)?);
+            }
+        }
+        let report = PipelineReport {
+            machine: machine(),
+            load_before,
+            load_after: loadavg(),
+            pipeline_by_events,
+            chains,
+        };
+        let json = serde_json::to_string_pretty(&report)?;
+        match &args.json {
+            Some(path) if softarm::record::is_stdout(path) => println!("{json}"),
+            other => {
+                println!(
+                    "machine: {}; load average before {}, after {}\n\n{}\n{}",
+                    report.machine,
+                    report.load_before,
+                    report.load_after,
+                    pipeline_table(&report.pipeline_by_events),
+                    chains_table(&report.chains)
+                );
+                if let Some(path) = other {
+                    std::fs::write(path, json)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                }
+            }
+        }
+        return Ok(());
+    }
     if args.only == Some(BenchPart::ClosedLoop) {
         let report = ClosedLoopReport {
             machine: machine(),
@@ -642,10 +785,11 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         (20.0, 20.0, 10.0, 10.0)
     };
     let camera_hz = params.camera.rate_hz;
-    eprintln!("softarm bench: the pipeline in real time ({run_s} s after the 3 s pre-roll)");
     let plan = &args.cpus.resolve(true);
     eprintln!("softarm bench: placement of the processes in real time: --cpus {plan}");
-    let pipeline_summary = crate::bench_pipeline::realtime(run_s, false, plan)?;
+    // The pipeline with each event mechanism, placed and left to the scheduler; the first
+    // (the default mechanism, placed) is the critical path of the report.
+    let (pipeline_by_events, pipeline_summary) = pipeline_rows(run_s, plan)?;
     let chain_count = (chain_s * camera_hz).round().max(10.0) as u64;
     let mut chains = Vec::new();
     for t in TRANSPORTS {
@@ -653,17 +797,13 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
     }
     let (bare, sem, uds) = (&chains[0], &chains[1], &chains[2]);
     eprintln!("softarm bench: the pipeline with the span trace on ({trace_s} s)");
-    let traced_summary = crate::bench_pipeline::realtime(trace_s, true, plan)?;
-    let unplaced = if *plan == CpuPlan::Off {
-        None
-    } else {
-        eprintln!("softarm bench: the pipeline left to the scheduler, --cpus off ({trace_s} s)");
-        Some(crate::bench_pipeline::realtime(
-            trace_s,
-            false,
-            &CpuPlan::Off,
-        )?)
-    };
+    let traced_summary = crate::bench_pipeline::realtime(trace_s, true, plan, Events::default())?;
+    // The default mechanism left to the scheduler (a row of `pipeline_by_events`).
+    let unplaced = pipeline_by_events
+        .iter()
+        .skip(EVENTS.len())
+        .find(|r| r.events == Events::default().name())
+        .map(|r| r.critical_path_us);
     eprintln!("softarm bench: the pipeline in lockstep ({lockstep_s} s after the pre-roll)");
     let (simulated_s, lockstep_wall_s) =
         crate::bench_pipeline::lockstep(lockstep_s, &args.cpus.resolve(false))?;
@@ -821,15 +961,14 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
             args.cpus.resolve(false)
         ),
         critical_path_us: path.into(),
-        critical_path_unplaced_us: unplaced
-            .as_ref()
-            .map(|s| s.stage(LatencyStage::CriticalPath).into()),
+        critical_path_unplaced_us: unplaced,
         bare_iceoryx2_us: bare.latency_us,
         bare_semaphore_us: sem.latency_us,
         uds_us: uds.latency_us,
         ratio_p50_vs_bare: path.p50_ns as f64 * 1e-3 / bare.latency_us.p50.max(1e-9),
         ratio_p50_uds_vs_bare: uds.latency_us.p50 / bare.latency_us.p50.max(1e-9),
         chains: chains.clone(),
+        pipeline_by_events,
         hops_us: Hops::from(&pipeline_summary),
         samples: Samples {
             bare_iceoryx2: bare.samples,
@@ -884,7 +1023,7 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
     let h = &report.hops_us;
     for (what, p) in [
         (
-            "pipeline critical path (real time, sim backends)",
+            "pipeline critical path (real time, sim backends, default events)",
             &report.critical_path_us,
         ),
         (
@@ -937,7 +1076,11 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
         report.samples.uds
     );
     println!(
-        "\nthe bare chains' CPU time:\n\n{}",
+        "\nthe pipeline per event mechanism:\n\n{}",
+        pipeline_table(&report.pipeline_by_events)
+    );
+    println!(
+        "the bare chains' CPU time:\n\n{}",
         chains_table(&report.chains)
     );
     println!(

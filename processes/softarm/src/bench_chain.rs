@@ -29,7 +29,7 @@ use softarm::pipeline::affinity::{self, CRITICAL_STAGES, CpuList, CpuPlan};
 use softarm::pipeline::alarm::{ALARM, Alarm};
 use softarm::pipeline::{self, replay};
 use softarm::services::{
-    Bus, CommandService, MarkerService, PREFIX_ENV, Receiver, RunConfig, Sem, StateService,
+    Bus, CommandService, Events, MarkerService, PREFIX_ENV, Receiver, RunConfig, Sem, StateService,
     cleanup_prefix,
 };
 
@@ -246,8 +246,17 @@ fn hop_semaphore(args: &HopArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The listener of `rx` on socket events, for a WaitSet.
+fn socket_listener<S: softarm::services::ServiceSpec>(
+    rx: &Receiver<S>,
+) -> anyhow::Result<&iceoryx2::port::listener::Listener<softarm::services::Ipc>> {
+    rx.listener()
+        .with_context(|| format!("{}: a WaitSet chain needs socket events", S::NAME))
+}
+
 fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
-    let cfg = RunConfig::from_env()?;
+    // The WaitSet chain: every event on sockets (a WaitSet cannot wait on a semaphore).
+    let cfg = RunConfig::from_env()?.with_events(Events::Socket);
     let bus = Bus::new(role_name(args.role), &cfg)?;
     let waitset = pipeline::waitset()?;
     match args.role {
@@ -271,7 +280,7 @@ fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
             let out = bus.open_sender::<StateService>()?;
             pipeline::ready("first");
             let guard = waitset
-                .attach_notification(rx.listener())
+                .attach_notification(socket_listener(&rx)?)
                 .map_err(pipeline::attach_error("softarm/marker"))?;
             let mut seq = 0;
             pipeline::run_waitset(&waitset, |id| {
@@ -291,7 +300,7 @@ fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
             let out = bus.open_sender::<CommandService>()?;
             pipeline::ready("second");
             let guard = waitset
-                .attach_notification(rx.listener())
+                .attach_notification(socket_listener(&rx)?)
                 .map_err(pipeline::attach_error("softarm/state"))?;
             let mut seq = 0;
             pipeline::run_waitset(&waitset, |id| {
@@ -310,7 +319,7 @@ fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
             let rx = bus.open_receiver::<CommandService>()?;
             pipeline::ready("sink");
             let guard = waitset
-                .attach_deadline(rx.listener(), IDLE_END)
+                .attach_deadline(socket_listener(&rx)?, IDLE_END)
                 .map_err(pipeline::attach_error("softarm/command"))?;
             let mut lat = Vec::with_capacity(args.count as usize);
             pipeline::run_waitset(&waitset, |id| {

@@ -1,6 +1,7 @@
 //! The real pipeline under `softarm bench`: the seven processes (sim backends) in a prefix of
 //! their own, in real time (the critical path's latency from pressure-io's final
-//! `LatencySummary`) or in lockstep (throughput).
+//! `LatencySummary`) or in lockstep (throughput), with the critical path's events on the
+//! mechanism given (`--events` of every stage).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -10,7 +11,7 @@ use anyhow::{Context, bail};
 use softarm::msg::LatencySummary;
 use softarm::pipeline::affinity::CpuPlan;
 use softarm::pipeline::{self, EPOCH_ENV};
-use softarm::services::{Bus, LatencyService, PREFIX_ENV, RunConfig, cleanup_prefix};
+use softarm::services::{Bus, Events, LatencyService, PREFIX_ENV, RunConfig, cleanup_prefix};
 use softarm::telemetry::TRACE_DIR_ENV;
 
 use crate::bench_chain::start_ready;
@@ -27,6 +28,7 @@ impl Stages {
         log: &Path,
         extra_env: &[(String, String)],
         plan: &CpuPlan,
+        events: Events,
     ) -> anyhow::Result<Self> {
         let dir = pipeline::bin_dir()?;
         let mut env = vec![
@@ -54,6 +56,8 @@ impl Stages {
                 &duration_s.to_string(),
                 "--prefix",
                 prefix,
+                "--events",
+                events.name(),
             ]
             .iter()
             .map(ToString::to_string)
@@ -151,9 +155,14 @@ impl Drop for Scratch {
 }
 
 /// Runs the pipeline in real time for `duration_s` after the pre-roll, its stages placed by
-/// `plan` (as the launcher does), and returns pressure-io's final latency summary. With
-/// `trace`, every stage writes its span trace.
-pub fn realtime(duration_s: f64, trace: bool, plan: &CpuPlan) -> anyhow::Result<LatencySummary> {
+/// `plan` (as the launcher does) and its critical path on `events`, and returns pressure-io's
+/// final latency summary. With `trace`, every stage writes its span trace.
+pub fn realtime(
+    duration_s: f64,
+    trace: bool,
+    plan: &CpuPlan,
+    events: Events,
+) -> anyhow::Result<LatencySummary> {
     let scratch = Scratch::new("benchrt")?;
     let mut env = Vec::new();
     if trace {
@@ -172,6 +181,7 @@ pub fn realtime(duration_s: f64, trace: bool, plan: &CpuPlan) -> anyhow::Result<
             &scratch.dir.join("run.log"),
             &env,
             plan,
+            events,
         )?;
         let end = Instant::now() + Duration::from_secs_f64(softarm::sim::PREROLL_S + duration_s);
         while Instant::now() < end && !pipeline::stop_requested() {
@@ -185,8 +195,9 @@ pub fn realtime(duration_s: f64, trace: bool, plan: &CpuPlan) -> anyhow::Result<
     summary.context("pressure-io published no latency summary")
 }
 
-/// Runs the pipeline in lockstep for `duration_s` after the pre-roll, placed by `plan`; returns
-/// the simulated seconds and the wall seconds from the last READY to the last exit.
+/// Runs the pipeline in lockstep for `duration_s` after the pre-roll, placed by `plan`, on the
+/// default events; returns the simulated seconds and the wall seconds from the last READY to
+/// the last exit.
 pub fn lockstep(duration_s: f64, plan: &CpuPlan) -> anyhow::Result<(f64, f64)> {
     let scratch = Scratch::new("benchls")?;
     let mut stages = Stages::start(
@@ -196,6 +207,7 @@ pub fn lockstep(duration_s: f64, plan: &CpuPlan) -> anyhow::Result<(f64, f64)> {
         &scratch.dir.join("run.log"),
         &[],
         plan,
+        Events::default(),
     )?;
     let t0 = Instant::now();
     let simulated = softarm::sim::PREROLL_S + duration_s;
