@@ -115,6 +115,9 @@ def latest(subscriber, last):
 def main():
     cfg = iox2.config.default()
     cfg.global_cfg.prefix = iox2.FileName.new(os.environ.get("SOFTARM_IOX2_PREFIX", "softarm_"))
+    # softarm removes dead nodes with each one's event mechanism (wire-format.md).
+    cfg.global_cfg.node.cleanup_dead_nodes_on_creation = False
+    cfg.global_cfg.node.cleanup_dead_nodes_on_destruction = False
     node = iox2.NodeBuilder.new().config(cfg).create(iox2.ServiceType.Ipc)
     deadline = time.monotonic() + 60
     status = opened(node, "softarm/goal-status", GoalStatus, deadline).subscriber_builder().create()
