@@ -290,7 +290,8 @@ impl ArmParams {
 }
 
 /// Which simulated plant runs (shared/docs/model.md, "The plants").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum PlantModel {
     /// The piecewise-constant-curvature arm of shared/docs/model.md, section 2.10 (the controller's
@@ -634,7 +635,7 @@ pub struct Params {
 
 /// The project's default parameter file, compiled in so that tests and the CLI agree with
 /// `launch/arm.toml` without a path.
-pub const DEFAULT_ARM_TOML: &str = include_str!("../../launch/arm.toml");
+pub const DEFAULT_ARM_TOML: &str = include_str!("../../../launch/arm.toml");
 
 impl Params {
     /// Parses and validates parameters from TOML text; `path` names the source in errors.
@@ -867,7 +868,7 @@ mod tests {
     use crate::control::{ControlConfig, DEFAULT_CONTROL_TOML};
     use crate::scenario::Scenario;
 
-    const REACH_TOML: &str = include_str!("../../launch/scenarios/reach.toml");
+    const REACH_TOML: &str = include_str!("../../../launch/scenarios/reach.toml");
 
     fn replaced(text: &str, from: &str, to: &str) -> String {
         assert!(text.contains(from), "fixture text `{from}` not found");

@@ -94,7 +94,8 @@ pub enum IdentifyError {
 pub type Result<T> = std::result::Result<T, IdentifyError>;
 
 /// The discretisation the statics are fitted on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum ModelStructure {
     /// The controller's model (one segment per section, the mass lumped at the segment tips):

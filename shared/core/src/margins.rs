@@ -514,7 +514,8 @@ pub fn margins(points: &[(f64, Complex<f64>)]) -> Margins {
 }
 
 /// A direction of tip force in the controller's model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Direction {
     /// A tip force along x.

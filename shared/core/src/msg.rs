@@ -20,7 +20,8 @@
 //! `unsafe_code = "forbid"` does not fire on that expansion, so no `allow` is needed and no
 //! hand-written `unsafe` can creep in.
 
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -832,14 +833,15 @@ const _: () = assert!(size_of::<GoalStatus>() == 80 && align_of::<GoalStatus>() 
 
 /// Parser of `docs/wire-format.md`, shared by the tests that keep the document and the code in
 /// agreement.
-#[cfg(test)]
-pub(crate) mod wire_doc {
+#[cfg(any(test, feature = "wire-doc"))]
+#[doc(hidden)]
+pub mod wire_doc {
     /// The wire-format document, as compiled in.
-    pub(crate) const DOC: &str = include_str!("../docs/wire-format.md");
+    pub const DOC: &str = include_str!("../../docs/wire-format.md");
 
     /// One row of a payload's field table.
     #[derive(Debug, Clone, PartialEq, Eq)]
-    pub(crate) struct DocField {
+    pub struct DocField {
         pub offset: usize,
         pub name: String,
         pub rust: String,
@@ -849,7 +851,7 @@ pub(crate) mod wire_doc {
 
     /// One `### `Type`` section.
     #[derive(Debug, Clone)]
-    pub(crate) struct DocType {
+    pub struct DocType {
         pub name: String,
         pub size: usize,
         pub align: usize,
@@ -858,7 +860,7 @@ pub(crate) mod wire_doc {
     }
 
     /// The cells of a Markdown table row, trimmed and without backticks.
-    pub(crate) fn cells(line: &str) -> Vec<String> {
+    pub fn cells(line: &str) -> Vec<String> {
         let inner = line.trim().trim_start_matches('|').trim_end_matches('|');
         inner
             .split('|')
@@ -873,7 +875,7 @@ pub(crate) mod wire_doc {
     }
 
     /// Every payload section of the document.
-    pub(crate) fn types() -> Vec<DocType> {
+    pub fn types() -> Vec<DocType> {
         let mut out: Vec<DocType> = Vec::new();
         let mut lines = DOC.lines().peekable();
         while let Some(line) = lines.next() {
@@ -925,7 +927,7 @@ pub(crate) mod wire_doc {
     }
 
     /// The C spelling of a Rust field type: `[[u64; 4]; 7]` -> `uint64_t[7][4]`.
-    pub(crate) fn c_type(rust: &str) -> String {
+    pub fn c_type(rust: &str) -> String {
         if let Some(body) = rust.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
             let (inner, n) = body
                 .rsplit_once("; ")

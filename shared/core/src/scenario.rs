@@ -61,27 +61,27 @@ pub const SCENARIO_DIR: &str = "launch/scenarios";
 const COMPILED_IN: [(&str, &str); 9] = [
     (
         "reach-ff",
-        include_str!("../../launch/scenarios/reach-ff.toml"),
+        include_str!("../../../launch/scenarios/reach-ff.toml"),
     ),
-    ("reach", include_str!("../../launch/scenarios/reach.toml")),
+    ("reach", include_str!("../../../launch/scenarios/reach.toml")),
     (
         "reach-disturbed",
-        include_str!("../../launch/scenarios/reach-disturbed.toml"),
+        include_str!("../../../launch/scenarios/reach-disturbed.toml"),
     ),
-    ("circle", include_str!("../../launch/scenarios/circle.toml")),
-    ("track", include_str!("../../launch/scenarios/track.toml")),
-    ("swing", include_str!("../../launch/scenarios/swing.toml")),
+    ("circle", include_str!("../../../launch/scenarios/circle.toml")),
+    ("track", include_str!("../../../launch/scenarios/track.toml")),
+    ("swing", include_str!("../../../launch/scenarios/swing.toml")),
     (
         "collide",
-        include_str!("../../launch/scenarios/collide.toml"),
+        include_str!("../../../launch/scenarios/collide.toml"),
     ),
     (
         "collide-aware",
-        include_str!("../../launch/scenarios/collide-aware.toml"),
+        include_str!("../../../launch/scenarios/collide-aware.toml"),
     ),
     (
         "external",
-        include_str!("../../launch/scenarios/external.toml"),
+        include_str!("../../../launch/scenarios/external.toml"),
     ),
 ];
 
@@ -1207,7 +1207,7 @@ mod tests {
     #[test]
     fn load_by_path_equals_compiled_in_copy() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("..")
+            .join("../..")
             .join(SCENARIO_DIR);
         for name in SCENARIO_NAMES {
             let from_file = Scenario::load(&dir.join(format!("{name}.toml")))
@@ -1223,7 +1223,7 @@ mod tests {
     /// The complete example of `docs/scenarios.md` is a valid scenario, as documented.
     #[test]
     fn documented_example_loads() {
-        let doc = include_str!("../docs/scenarios.md");
+        let doc = include_str!("../../docs/scenarios.md");
         let example = doc
             .split("```toml\n")
             .nth(1)
@@ -1247,7 +1247,7 @@ mod tests {
         );
     }
 
-    const REACH: &str = include_str!("../../launch/scenarios/reach.toml");
+    const REACH: &str = include_str!("../../../launch/scenarios/reach.toml");
 
     fn with_replaced(from: &str, to: &str) -> Result<Scenario> {
         assert!(REACH.contains(from), "fixture text `{from}` not found");
@@ -1261,7 +1261,7 @@ mod tests {
         }
     }
 
-    const IDENTIFY_SHORT: &str = include_str!("../../launch/scenarios/identify-short.toml");
+    const IDENTIFY_SHORT: &str = include_str!("../../../launch/scenarios/identify-short.toml");
 
     /// identify-short.toml with its first `from` replaced by `to`.
     fn open_loop_with(from: &str, to: &str) -> Result<Scenario> {

@@ -578,7 +578,7 @@ mod tests {
     /// moves nothing, and two runs are equal bit for bit.
     #[test]
     fn external_run_follows_its_scripted_goals() {
-        let text = include_str!("../../launch/scenarios/external.toml")
+        let text = include_str!("../../../launch/scenarios/external.toml")
             .replace("duration_s = 20.0", "duration_s = 8.0")
             .replace(
                 "wait_for_client_s = 60.0",

@@ -67,7 +67,7 @@ pub struct HysteresisCompensationParams {
 }
 
 /// The project's default controller settings, compiled in.
-pub const DEFAULT_CONTROL_TOML: &str = include_str!("../../../launch/control.toml");
+pub const DEFAULT_CONTROL_TOML: &str = include_str!("../../../../launch/control.toml");
 
 impl ControlConfig {
     /// Parses and validates controller settings; `path` names the source in errors.

@@ -259,7 +259,7 @@ mod tests {
     use nalgebra::Vector3;
     use std::path::Path;
 
-    const EXTERNAL: &str = include_str!("../../../launch/scenarios/external.toml");
+    const EXTERNAL: &str = include_str!("../../../../launch/scenarios/external.toml");
     const START: [f64; 3] = [0.0, 0.0, 0.56];
     const REACH: [f64; 3] = [0.16, 0.0, 0.53];
     const RATE_HZ: f64 = 1000.0;

@@ -14,7 +14,7 @@ use super::udp::{FilterSettings, RigTransform, TimeBase};
 use crate::config::{Result, Validator, parse_toml, read_file};
 
 /// The project's default rig file, compiled in.
-pub const DEFAULT_RIG_TOML: &str = include_str!("../../../launch/rig.toml");
+pub const DEFAULT_RIG_TOML: &str = include_str!("../../../../launch/rig.toml");
 
 /// Camera processes the launcher knows by name.
 pub const CAMERA_NAMES: [&str; 4] = ["sim", "udp", "replay", "v4l"];
