@@ -20,6 +20,10 @@ use crate::model::obstacle::{Obstacle, ObstacleError};
 use crate::model::statics::InverseStatics;
 use crate::trajectory::{Segment, Trajectory, TrajectoryError, TrajectorySpec};
 
+/// Closed-loop hold at the start point before the trajectory starts, s: every run of a
+/// scenario begins with it (re-exported as `sim::PREROLL_S`).
+pub const PREROLL_S: f64 = 3.0;
+
 /// Errors of loading a scenario.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -63,14 +67,26 @@ const COMPILED_IN: [(&str, &str); 9] = [
         "reach-ff",
         include_str!("../../../launch/scenarios/reach-ff.toml"),
     ),
-    ("reach", include_str!("../../../launch/scenarios/reach.toml")),
+    (
+        "reach",
+        include_str!("../../../launch/scenarios/reach.toml"),
+    ),
     (
         "reach-disturbed",
         include_str!("../../../launch/scenarios/reach-disturbed.toml"),
     ),
-    ("circle", include_str!("../../../launch/scenarios/circle.toml")),
-    ("track", include_str!("../../../launch/scenarios/track.toml")),
-    ("swing", include_str!("../../../launch/scenarios/swing.toml")),
+    (
+        "circle",
+        include_str!("../../../launch/scenarios/circle.toml"),
+    ),
+    (
+        "track",
+        include_str!("../../../launch/scenarios/track.toml"),
+    ),
+    (
+        "swing",
+        include_str!("../../../launch/scenarios/swing.toml"),
+    ),
     (
         "collide",
         include_str!("../../../launch/scenarios/collide.toml"),

@@ -164,8 +164,7 @@ impl Surface for crate::model::obstacle::Obstacle {
     }
 }
 
-/// Closed-loop hold at the start point before the trajectory starts, s.
-pub const PREROLL_S: f64 = 3.0;
+pub use crate::scenario::PREROLL_S;
 
 /// Everything one run needs.
 #[derive(Debug, Clone)]

@@ -3,7 +3,7 @@
 //! Pure: no clock is read here; a lockstep stamp is a tick time `k * dt`, a real-time stamp is
 //! `CLOCK_MONOTONIC` nanoseconds read by whoever drives the stages.
 
-use crate::sim::PREROLL_S;
+use crate::scenario::PREROLL_S;
 
 /// The ticks of a run: the control period, the pre-roll and the last tick.
 #[derive(Debug, Clone, Copy, PartialEq)]

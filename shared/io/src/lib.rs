@@ -14,7 +14,7 @@
 //!
 //! This crate (`shared/io`) adds what touches the operating system: the shared-memory
 //! services ([`services`], [`topics`]), the plumbing of the processes and the driver that runs
-//! a node over iceoryx2 ([`pipeline`]), logging and span traces ([`telemetry`]), the
+//! a node over iceoryx2 ([`pipeline`]), the process's clock ([`clock`]), logging and span traces ([`telemetry`]), the
 //! recordings ([`record`]) and the adapters of the real rig ([`rig`]).
 
 pub use softarm_core::{
@@ -22,6 +22,7 @@ pub use softarm_core::{
     scenario, sim, time, trajectory,
 };
 
+pub mod clock;
 pub mod pipeline;
 pub mod record;
 pub mod rig;

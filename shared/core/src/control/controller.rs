@@ -47,23 +47,8 @@ pub fn operational_compliance(statics: &mut Statics, q: &DVector<f64>) -> Option
     c.iter().all(|v| v.is_finite()).then_some(c)
 }
 
-/// A tip state estimate valid at a time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TipState {
-    /// Time the estimate refers to, s.
-    pub t_s: f64,
-    /// Tip position, m.
-    pub position_m: Vector3<f64>,
-    /// Tip velocity, m/s.
-    pub velocity_m_s: Vector3<f64>,
-}
-
-impl TipState {
-    /// The estimate extrapolated to time `t` at constant velocity.
-    pub fn at(&self, t: f64) -> Vector3<f64> {
-        self.position_m + self.velocity_m_s * (t - self.t_s)
-    }
-}
+/// The estimate the controller consumes (defined with the estimator, which makes it).
+pub use crate::estimate::TipState;
 
 /// Which control law runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -18,3 +18,23 @@ pub use stage::Estimator;
 pub use tip_filter::{
     InitCause, RejectReason, TipEstimate, TipFilter, TipFilterParams, UpdateOutcome,
 };
+
+use nalgebra::Vector3;
+
+/// A tip state estimate valid at a time: the estimator's output, the controller's input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipState {
+    /// Time the estimate refers to, s.
+    pub t_s: f64,
+    /// Tip position, m.
+    pub position_m: Vector3<f64>,
+    /// Tip velocity, m/s.
+    pub velocity_m_s: Vector3<f64>,
+}
+
+impl TipState {
+    /// The estimate extrapolated to time `t` at constant velocity.
+    pub fn at(&self, t: f64) -> Vector3<f64> {
+        self.position_m + self.velocity_m_s * (t - self.t_s)
+    }
+}

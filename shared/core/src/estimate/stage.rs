@@ -7,10 +7,10 @@
 
 use nalgebra::{DVector, Vector3};
 
+use super::TipState;
 use super::configuration::ConfigurationEstimate;
 use super::tip_filter::{TipFilter, TipFilterParams, UpdateOutcome};
 use crate::config::Params;
-use crate::control::controller::TipState;
 
 /// The estimator stage: the tip filter, the configuration estimate and the latest estimate.
 #[derive(Debug, Clone)]

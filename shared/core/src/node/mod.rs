@@ -6,7 +6,7 @@
 //! and moves the samples. Two drivers run the same nodes:
 //!
 //! - the processes, over iceoryx2, in lockstep or real time
-//!   ([`crate::pipeline::driver`]);
+//!   (`softarm::pipeline::driver`, in the io crate);
 //! - the in-process simulation ([`crate::sim::run`]), through in-memory queues in simulated
 //!   time, in the lockstep order.
 //!

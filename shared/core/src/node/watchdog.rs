@@ -178,7 +178,7 @@ pub const MIN_FRAME_TIMEOUT_TICKS: u32 = 3;
 /// The watchdog timeouts of the critical path, derived from the configured camera rate
 /// (`[camera] rate_hz`) and the control rate (`rate_hz` of the controller settings). The
 /// in-process simulation ([`crate::sim::run`]) and the processes
-/// ([`crate::pipeline::RunSetup::timeouts`]) take them from [`Timeouts::for_rates`] alike, so
+/// (`softarm::pipeline::RunSetup::timeouts`) take them from [`Timeouts::for_rates`] alike, so
 /// the two stay sample for sample the same.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Timeouts {

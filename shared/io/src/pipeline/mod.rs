@@ -36,7 +36,6 @@ use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
-use iceoryx2_bb_posix::clock::{ClockType, Time};
 use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
 use nalgebra::Vector3;
 
@@ -191,13 +190,7 @@ pub fn parse_camera_rate(v: &str) -> std::result::Result<f64, String> {
     }
 }
 
-/// `CLOCK_MONOTONIC` now, ns (0 if the clock cannot be read, which POSIX rules out).
-pub fn monotonic_ns() -> u64 {
-    match Time::now_with_clock(ClockType::Monotonic) {
-        Ok(t) => t.seconds() * 1_000_000_000 + u64::from(t.nanoseconds()),
-        Err(_) => 0,
-    }
-}
+pub use crate::clock::monotonic_ns;
 
 static STOP: AtomicBool = AtomicBool::new(false);
 /// The signal that requested the stop (0: none, or a stop for another reason).

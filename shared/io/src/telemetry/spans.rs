@@ -169,12 +169,12 @@ where
             && let Some(open) = span.extensions_mut().get_mut::<Open>()
             && open.start_ns == 0
         {
-            open.start_ns = crate::pipeline::monotonic_ns();
+            open.start_ns = crate::clock::monotonic_ns();
         }
     }
 
     fn on_close(&self, id: Id, ctx: Context<'_, S>) {
-        let end_ns = crate::pipeline::monotonic_ns();
+        let end_ns = crate::clock::monotonic_ns();
         let Some(span) = ctx.span(&id) else { return };
         let Some(open) = span.extensions_mut().remove::<Open>() else {
             return;
