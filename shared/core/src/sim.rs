@@ -761,7 +761,7 @@ mod tests {
         }
     }
 
-    /// The feedforward adaptation (shared/src/control/adapt.rs) takes up a modulus the
+    /// The feedforward adaptation (shared/core/src/control/adapt.rs) takes up a modulus the
     /// controller does not know: on PCC plants 10 % softer and 10 % stiffer than the
     /// controller's model, `track` with the camera. Measured: without it x 3.4 / 3.2 mm mean
     /// (z settled 4.2 mm on the stiffer arm, the static integral at its bound), with it 1.2 /
