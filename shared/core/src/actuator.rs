@@ -27,7 +27,7 @@
 //! finite and within `[p_min, p_max]`.
 //!
 //! ```
-//! # use softarm::{actuator::Actuator, config::Params};
+//! # use softarm_core::{actuator::Actuator, config::Params};
 //! let params = Params::default_arm();
 //! let mut act = Actuator::new(&params.actuator, params.arm.p_min_pa, params.arm.p_max_pa, [0.0; 6]);
 //! let p = act.step([1.0e5; 6], 0.001);

@@ -32,7 +32,7 @@
 //!
 //! ```
 //! # use nalgebra::Vector3;
-//! # use softarm::{camera::Camera, config::Params};
+//! # use softarm_core::{camera::Camera, config::Params};
 //! let mut camera = Camera::new(&Params::default_arm().camera, 7);
 //! let (dt, tip) = (0.0005, Vector3::new(0.0, 0.0, 0.56));
 //! let mut frames = Vec::new();

@@ -67,7 +67,7 @@ macro_rules! impl_stamped {
 /// duplicate) is counted as a restart and resynchronises without counting losses.
 ///
 /// ```
-/// # use softarm::msg::LossCounter;
+/// # use softarm_core::msg::LossCounter;
 /// let mut c = LossCounter::default();
 /// assert_eq!(c.observe(0), 0);
 /// assert_eq!(c.observe(3), 2); // 1 and 2 were lost

@@ -180,7 +180,7 @@ impl TrajectorySample {
 /// segment of duration `duration_s`.
 ///
 /// ```
-/// # use softarm::trajectory::quintic;
+/// # use softarm_core::trajectory::quintic;
 /// assert_eq!(quintic(0.0, 2.0), (0.0, 0.0, 0.0));
 /// assert_eq!(quintic(1.0, 2.0), (1.0, 0.0, 0.0));
 /// let (s, sd, _) = quintic(0.5, 2.0);
@@ -306,7 +306,7 @@ impl Trajectory {
     ///
     /// ```
     /// # use nalgebra::Vector3;
-    /// # use softarm::trajectory::{Segment, Trajectory};
+    /// # use softarm_core::trajectory::{Segment, Trajectory};
     /// let start = Vector3::new(0.0, 0.0, 0.56);
     /// let to_m = Vector3::new(0.16, 0.0, 0.53);
     /// let traj = Trajectory::from_spec(

@@ -48,7 +48,7 @@ impl AuthorityScheduleParams {
 /// state.
 ///
 /// ```
-/// # use softarm::control::schedule::{AuthoritySchedule, AuthorityScheduleParams};
+/// # use softarm_core::control::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 /// let mut s = AuthoritySchedule::new(AuthorityScheduleParams {
 ///     preset: "blocked".into(),
 ///     block_after_s: 0.01,

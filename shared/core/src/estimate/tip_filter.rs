@@ -101,7 +101,7 @@
 //!
 //! ```
 //! # use nalgebra::Vector3;
-//! # use softarm::estimate::{TipFilter, TipFilterParams, UpdateOutcome};
+//! # use softarm_core::estimate::{TipFilter, TipFilterParams, UpdateOutcome};
 //! let mut filter = TipFilter::new(TipFilterParams::default());
 //! for k in 0..60 {
 //!     let t = k as f64 / 120.0;

@@ -90,7 +90,7 @@ impl Allocation {
 ///
 /// ```
 /// # use nalgebra::Vector3;
-/// # use softarm::model::actuation::allocate;
+/// # use softarm_core::model::actuation::allocate;
 /// let a = allocate(&Vector3::new(-1e4, 2e4, 5e4), 0.0, 1.2e6);
 /// assert_eq!(a.pressures_pa, Vector3::new(0.0, 3e4, 6e4));
 /// assert_eq!(a.common_shift_pa, 1e4);

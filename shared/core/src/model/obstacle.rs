@@ -189,7 +189,7 @@ impl Obstacle {
     ///
     /// ```
     /// # use nalgebra::Vector3;
-    /// # use softarm::model::obstacle::Obstacle;
+    /// # use softarm_core::model::obstacle::Obstacle;
     /// let ball = Obstacle::Sphere { centre: Vector3::zeros(), radius: 0.1 };
     /// assert!((ball.signed_distance(&Vector3::new(0.3, 0.0, 0.0)) - 0.2).abs() < 1e-15);
     /// ```
@@ -236,7 +236,7 @@ impl Obstacle {
     ///
     /// ```
     /// # use nalgebra::Vector3;
-    /// # use softarm::model::obstacle::Obstacle;
+    /// # use softarm_core::model::obstacle::Obstacle;
     /// let floor = Obstacle::HalfSpace {
     ///     point: Vector3::new(0.0, 0.0, 0.6),
     ///     normal: Vector3::new(0.0, 0.0, -1.0),

@@ -213,7 +213,7 @@ impl Timeouts {
     ///
     /// ```
     /// # use std::time::Duration;
-    /// # use softarm::node::watchdog::Timeouts;
+    /// # use softarm_core::node::watchdog::Timeouts;
     /// let t = Timeouts::for_rates(120.0, 1000.0);
     /// assert_eq!(t.frame, Duration::from_micros(37_500));
     /// assert_eq!(t.state, Duration::from_micros(39_500));
