@@ -1,0 +1,194 @@
+//! Control stages: the feedforward and the sliding mode controller, and their settings
+//! (`launch/control.toml`).
+
+pub mod adapt;
+pub mod controller;
+pub mod feedforward;
+pub mod hysteresis;
+pub mod schedule;
+pub mod shaping;
+pub mod smc;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, Validator, parse_toml};
+use crate::estimate::TipFilterParams;
+use adapt::FeedforwardAdaptationParams;
+use schedule::AuthorityScheduleParams;
+use shaping::LoopShapingParams;
+use smc::SmcGains;
+
+/// Everything `launch/control.toml` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Control loop rate, Hz.
+    pub rate_hz: f64,
+    /// Gain presets by name (at least `paper` and `default`).
+    pub presets: BTreeMap<String, SmcGains>,
+    /// Preset used while the contact-aware feedforward reports contact (gain scheduling on the
+    /// contact state); none: the run's preset throughout.
+    #[serde(default)]
+    pub contact_preset: Option<String>,
+    /// Gain scheduling on lost authority (another preset while the command stays saturated,
+    /// [`schedule`]); none: no such schedule.
+    #[serde(default)]
+    pub authority_schedule: Option<AuthorityScheduleParams>,
+    /// Compensation of the valves' hysteresis ([`hysteresis`]); none: no compensation. Never
+    /// applied with the `paper` preset.
+    #[serde(default)]
+    pub hysteresis_compensation: Option<HysteresisCompensationParams>,
+    /// Loop shaping of the feedback pressures (a lead on the valves' lag, a notch,
+    /// [`shaping`]); none: no shaping. Never applied with the `paper` preset.
+    #[serde(default)]
+    pub loop_shaping: Option<LoopShapingParams>,
+    /// Adaptation of the static feedforward's gain to the arm ([`adapt`]); none: the model's
+    /// feedforward as it is. Never applied with the `paper` preset.
+    #[serde(default)]
+    pub feedforward_adaptation: Option<FeedforwardAdaptationParams>,
+    /// The tip estimator.
+    pub tip_filter: TipFilterParams,
+}
+
+/// `[hysteresis_compensation]` of `launch/control.toml`: the inverse of the valves' play
+/// ([`hysteresis::HysteresisCompensator`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HysteresisCompensationParams {
+    /// Fraction of the configured play (`[actuator] hysteresis_pa` of the controller's
+    /// parameters) that is compensated, in [0, 1].
+    pub fraction: f64,
+    /// How far the wanted pressure must move back from its last extreme before a reversal
+    /// counts, Pa (the Schmitt trigger against noise), in [0, 50e3].
+    pub reversal_pa: f64,
+}
+
+/// The project's default controller settings, compiled in.
+pub const DEFAULT_CONTROL_TOML: &str = include_str!("../../../../launch/control.toml");
+
+impl ControlConfig {
+    /// Parses and validates controller settings; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let c: ControlConfig = parse_toml(text, path)?;
+        let v = Validator::new(path, "control");
+        v.within("rate_hz", c.rate_hz, 10.0, 20_000.0)?;
+        for (name, gains) in &c.presets {
+            gains.validate(path, &format!("presets.{name}"))?;
+        }
+        for required in ["paper", "default"] {
+            v.require(
+                "presets",
+                c.presets.contains_key(required),
+                format!("{:?}", c.presets.keys().collect::<Vec<_>>()),
+                &format!("a table that includes presets.{required}"),
+            )?;
+        }
+        if let Some(cp) = &c.contact_preset {
+            v.require(
+                "contact_preset",
+                c.presets.contains_key(cp),
+                cp,
+                "the name of a preset of [presets]",
+            )?;
+        }
+        if let Some(a) = &c.authority_schedule {
+            a.validate(path)?;
+            v.require(
+                "authority_schedule.preset",
+                c.presets.contains_key(&a.preset),
+                &a.preset,
+                "the name of a preset of [presets]",
+            )?;
+        }
+        if let Some(h) = &c.hysteresis_compensation {
+            v.within("hysteresis_compensation.fraction", h.fraction, 0.0, 1.0)?;
+            v.within(
+                "hysteresis_compensation.reversal_pa",
+                h.reversal_pa,
+                0.0,
+                50e3,
+            )?;
+        }
+        if let Some(l) = &c.loop_shaping {
+            l.validate(path)?;
+        }
+        if let Some(a) = &c.feedforward_adaptation {
+            a.validate(path)?;
+        }
+        c.tip_filter.validate(path)?;
+        Ok(c)
+    }
+
+    /// Reads and validates a controller settings file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::from_toml_str(&crate::config::read_file(path)?, path)
+    }
+
+    /// The project's default settings (`launch/control.toml`).
+    pub fn default_control() -> Self {
+        match Self::from_toml_str(DEFAULT_CONTROL_TOML, Path::new("launch/control.toml")) {
+            Ok(c) => c,
+            Err(e) => panic!("the compiled-in launch/control.toml is invalid: {e}"),
+        }
+    }
+
+    /// The gains of preset `name`, or an error listing the known presets.
+    pub fn preset(&self, name: &str) -> Result<&SmcGains, ControlError> {
+        self.presets
+            .get(name)
+            .ok_or_else(|| ControlError::UnknownPreset {
+                name: name.to_string(),
+                known: self.presets.keys().cloned().collect::<Vec<_>>().join(", "),
+            })
+    }
+}
+
+/// Errors of choosing the controller's settings.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ControlError {
+    /// The controller settings have no preset of this name.
+    #[error("unknown preset `{name}`: known presets are {known}")]
+    UnknownPreset {
+        /// The name asked for.
+        name: String,
+        /// The presets there are, comma-separated.
+        known: String,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_control_file_loads_with_the_paper_preset_exactly() {
+        let c = ControlConfig::default_control();
+        let p = c.preset("paper").expect("paper preset");
+        assert_eq!(
+            (p.c_per_s, p.k_per_s, p.eps_m_s2, p.disturbance_bound_n),
+            (3.0, 10.0, 0.01, 5.0)
+        );
+        assert_eq!((p.boundary_layer_m_s, p.integral_per_s2), (0.0, 0.0));
+        assert!(
+            c.preset("nope")
+                .expect_err("must be refused")
+                .to_string()
+                .contains("default, paper")
+        );
+    }
+
+    #[test]
+    fn bad_gain_names_key_and_range() {
+        let text = DEFAULT_CONTROL_TOML.replacen("c_per_s = 3.0", "c_per_s = -3.0", 1);
+        let e = ControlConfig::from_toml_str(&text, Path::new("c.toml"))
+            .expect_err("must be refused")
+            .to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("presets.paper.c_per_s"),
+            "{e}"
+        );
+    }
+}
