@@ -178,7 +178,7 @@ pub struct ArmParams {
 /// the section tips), as `softarm identify` fits them: that coarse model cannot match a real
 /// arm with the physical values, so it gets its own. Every key is optional, one value per
 /// section; an absent key keeps the value the `[arm]` keys give. The plants never read them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerModelParams {
     /// Elastic modulus of each section's model segment, Pa (default: `elastic_modulus_pa`
@@ -193,11 +193,38 @@ pub struct ControllerModelParams {
     /// each, the paper's eq. 8); each > 0, summing to 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mass_fractions: Option<Vec<f64>>,
+    /// Static pressure offset `delta_j` of each chamber (section-major: section 0's three
+    /// chambers first), Pa (default: 0 each): the arm needs `delta_j` more pressure in chamber
+    /// j than the model for the same shape (a valve's offset, a chamber's pretension). The
+    /// feedforward adds it to its pressures, `p_ff,j + delta_j`; `softarm identify` fits it
+    /// (the simulated arm's own is `[plant] pressure_offsets_pa`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pressure_offsets_pa: Option<Vec<f64>>,
+}
+
+/// Validates a per-chamber offset list `values` of `key` (one per chamber, each within a
+/// quarter of the pressure range).
+fn validate_offsets(v: &Validator, key: &str, values: &[f64], arm: &ArmParams) -> Result<()> {
+    v.require(
+        key,
+        values.len() == arm.chambers(),
+        format!("{} values", values.len()),
+        &format!("one value per chamber ({})", arm.chambers()),
+    )?;
+    let bound = 0.25 * (arm.p_max_pa - arm.p_min_pa);
+    for (i, x) in values.iter().enumerate() {
+        v.within(&format!("{key}[{i}]"), *x, -bound, bound)?;
+    }
+    Ok(())
 }
 
 impl ControllerModelParams {
-    fn validate(&self, path: &Path, sections: usize) -> Result<()> {
+    fn validate(&self, path: &Path, arm: &ArmParams) -> Result<()> {
+        let sections = arm.sections;
         let v = Validator::new(path, "arm.controller_model");
+        if let Some(o) = &self.pressure_offsets_pa {
+            validate_offsets(&v, "pressure_offsets_pa", o, arm)?;
+        }
         for (key, values) in [
             ("elastic_modulus_pa", &self.elastic_modulus_pa),
             ("solid_area_m2", &self.solid_area_m2),
@@ -268,7 +295,7 @@ impl ArmParams {
             "a finite number > p_min_pa",
         )?;
         if let Some(c) = &self.controller_model {
-            c.validate(path, self.sections)?;
+            c.validate(path, self)?;
         }
         Ok(())
     }
@@ -394,13 +421,33 @@ pub struct PlantParams {
     pub damping_mass_rate_per_s: f64,
     /// Stiffness-proportional part beta of the joint damping, s: zeta ~ beta omega / 2.
     pub damping_stiffness_time_s: f64,
+    /// Static pressure offset `delta_j` of each chamber of the simulated arm (section-major),
+    /// Pa (default: none, 0 each): the mechanics of both plants see `p_j - delta_j` of the
+    /// chamber pressure `p_j` (a valve's offset or a chamber's pretension: the arm needs
+    /// `delta_j` more than the model for the same shape). The recorded chamber pressures are
+    /// the `p_j`. The controller reads `[arm.controller_model] pressure_offsets_pa` instead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pressure_offsets_pa: Option<Vec<f64>>,
     /// The Cosserat rod's settings (used when `model = "cosserat"`).
     pub cosserat: CosseratParams,
 }
 
 impl PlantParams {
-    fn validate(&self, path: &Path, sections: usize) -> Result<()> {
+    /// The offset `delta_j` of chamber `j`, Pa (0 without `pressure_offsets_pa`).
+    pub fn pressure_offset_pa(&self, j: usize) -> f64 {
+        self.pressure_offsets_pa
+            .as_ref()
+            .and_then(|o| o.get(j))
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    fn validate(&self, path: &Path, arm: &ArmParams) -> Result<()> {
+        let sections = arm.sections;
         let v = Validator::new(path, "plant");
+        if let Some(o) = &self.pressure_offsets_pa {
+            validate_offsets(&v, "pressure_offsets_pa", o, arm)?;
+        }
         v.count("segments_per_section", self.segments_per_section, 1, 8)?;
         v.count(
             "mass_points_per_segment",
@@ -695,7 +742,7 @@ impl Params {
     /// Validates every table.
     pub fn validate(&self, path: &Path) -> Result<()> {
         self.arm.validate(path)?;
-        self.plant.validate(path, self.arm.sections)?;
+        self.plant.validate(path, &self.arm)?;
         self.contact.validate(path)?;
         self.actuator.validate(path)?;
         self.camera.validate(path)?;
@@ -756,6 +803,14 @@ mod tests {
             ),
             ("solid_area_m2 = [3.9e-4, 3.9e-4, 3.9e-4]", "solid_area_m2"),
             ("stiffness = [1.0, 1.0]", "stiffness"),
+            (
+                "pressure_offsets_pa = [1.0e3, 2.0e3]",
+                "pressure_offsets_pa",
+            ),
+            (
+                "pressure_offsets_pa = [0.0, 0.0, 0.0, 0.0, 0.0, 9.0e5]",
+                "pressure_offsets_pa[5]",
+            ),
         ] {
             let e = with_replaced(
                 "[plant]\n",

@@ -270,6 +270,9 @@ pub struct CosseratPlant {
     w: Vec<Vector3<f64>>,
     chamber_pa: Vec<f64>,
     commanded_pa: Vec<f64>,
+    /// Static offset of each chamber (`[plant] pressure_offsets_pa`): the rod sees
+    /// `p - delta`, Pa (empty: none).
+    pressure_offsets_pa: Vec<f64>,
     // --- forces at the current state ---
     /// Whether `force`, `torque`, `theta` belong to the current state and pressures.
     forces_valid: bool,
@@ -383,6 +386,7 @@ impl CosseratPlant {
             w: vec![Vector3::zeros(); n],
             chamber_pa: p0.to_vec(),
             commanded_pa: p0.to_vec(),
+            pressure_offsets_pa: params.plant.pressure_offsets_pa.clone().unwrap_or_default(),
             forces_valid: false,
             force: vec![Vector3::zeros(); n + 1],
             torque: vec![Vector3::zeros(); n],
@@ -500,7 +504,12 @@ impl CosseratPlant {
         let mut total = 0.0;
         let mut couple = Vector3::zeros();
         for (j, arm) in self.chamber_arm.iter().enumerate() {
-            let p = self.chamber_pa.get(3 * s + j).copied().unwrap_or(0.0);
+            let p = self.chamber_pa.get(3 * s + j).copied().unwrap_or(0.0)
+                - self
+                    .pressure_offsets_pa
+                    .get(3 * s + j)
+                    .copied()
+                    .unwrap_or(0.0);
             total += p;
             couple += arm * p;
         }
@@ -1420,6 +1429,27 @@ mod tests {
     /// node lies on the constant-curvature arc (curvature `B^-1 sum p_j A_d (r_j x e3)`, stretch
     /// `1 + sum p_j A_d / (3 E A_s)`) within 0.1 mm; and the equivalent coordinates of each
     /// segment are the PCC coordinates (l, ux, uy) of that arc (shared/docs/model.md, section 1).
+    /// `[plant] pressure_offsets_pa`: the rod's load of every section under `p` with offsets
+    /// `delta` is its load under `p - delta` without them.
+    #[test]
+    fn chamber_offsets_shift_the_rods_load() {
+        let params = Params::default_arm();
+        let delta = [8.0e3, -5.0e3, 3.0e3, -6.0e3, 4.0e3, 1.0e4];
+        let p = [0.5e5, 3.0e5, 1.0e5, 2.0e5, 1.5e5, 1.0e5];
+        let shifted: Vec<f64> = p.iter().zip(&delta).map(|(p, d)| p - d).collect();
+        let mut with = params.clone();
+        with.plant.pressure_offsets_pa = Some(delta.to_vec());
+        let rod = CosseratPlant::new(&with, &p);
+        let reference = CosseratPlant::new(&params, &shifted);
+        for s in 0..2 {
+            let (a, b) = (rod.section_load(s), reference.section_load(s));
+            assert!((a.0 - b.0).abs() < 1e-6, "section {s}: {a:?} vs {b:?}");
+            assert!((a.1 - b.1).norm() < 1e-9, "section {s}: {a:?} vs {b:?}");
+        }
+        let plain = CosseratPlant::new(&params, &p);
+        assert!((plain.section_load(0).0 - rod.section_load(0).0).abs() > 1e3);
+    }
+
     #[test]
     fn uniform_bend_without_gravity_is_the_constant_curvature_arc() {
         let mut params = Params::default_arm();

@@ -137,9 +137,15 @@ pub fn start(params: &Params, p0: &[f64]) -> Result<Box<dyn Plant>, PlantError> 
         PlantModel::Pcc => {
             let model = ArmModel::plant(&params.arm, &params.plant);
             let mut st = Statics::new(model.clone());
+            // The mechanics see the chamber pressures less their static offsets.
+            let acting: Vec<f64> = p0
+                .iter()
+                .enumerate()
+                .map(|(j, p)| p - params.plant.pressure_offset_pa(j))
+                .collect();
             let eq = solve_equilibrium(
                 &mut st,
-                p0,
+                &acting,
                 &model.straight(params.arm.work_length_m),
                 1e-9,
                 200,

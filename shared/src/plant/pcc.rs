@@ -43,6 +43,9 @@ pub struct PccPlant {
     last_penetration: f64,
     /// Buffers of the Runge-Kutta step.
     work: Rk4Work,
+    /// The generalised force `-A delta` of the chambers' static offsets (`[plant]
+    /// pressure_offsets_pa`: the mechanics see `p - delta`); None without offsets.
+    offset_force: Option<DVector<f64>>,
 }
 
 /// The buffers of one Runge-Kutta step, kept so that a step does not allocate.
@@ -115,6 +118,15 @@ impl PccPlant {
         extra.extend((0..model.segments).map(BackbonePoint::segment_tip));
         let contact_points = model.mass_points.len() + extra.len();
         let n = model.coords();
+        // The pressure force is linear in p and constant in q: the offsets' part once.
+        let offset_force = params.plant.pressure_offsets_pa.as_ref().map(|o| {
+            let minus: Vec<f64> = (0..model.chambers())
+                .map(|j| -o.get(j).copied().unwrap_or(0.0))
+                .collect();
+            let mut f = DVector::zeros(n);
+            model.add_pressure_force(&minus, &mut f);
+            f
+        });
         let dynamics = Dynamics::new(model, damping, &extra);
         Self {
             dynamics,
@@ -141,6 +153,7 @@ impl PccPlant {
             last_contact_force: Vector3::zeros(),
             last_penetration: 0.0,
             work: Rk4Work::default(),
+            offset_force,
         }
     }
 
@@ -284,6 +297,9 @@ impl PccPlant {
         } = w;
         pf.fill(0.0);
         self.dynamics.model.add_pressure_force(&self.chamber_pa, pf);
+        if let Some(f) = &self.offset_force {
+            *pf += f;
+        }
         let t0 = self.t_s;
         let half = 0.5 * h;
         qs.copy_from(&self.q);
@@ -430,6 +446,9 @@ impl super::Plant for PccPlant {
         self.dynamics
             .model
             .add_pressure_force(&self.chamber_pa, &mut f);
+        if let Some(o) = &self.offset_force {
+            f += o;
+        }
         // The pressure force A p is constant in q (shared/docs/model.md, section 2.2): its
         // potential is -f.q.
         let q = self.q.clone();
@@ -648,6 +667,53 @@ mod tests {
         );
         // Hanging straight down, stretched by its own weight.
         assert!(st.tip().x.abs() < 1e-9 && st.tip().z > 0.46);
+    }
+
+    /// `[plant] pressure_offsets_pa`: the plant with offsets `delta` under the chamber pressures
+    /// `p` moves as the plant without them under `p - delta` (the mechanics see `p - delta`;
+    /// the recorded chamber pressures stay `p`); all-zero offsets change no bit.
+    #[test]
+    fn chamber_offsets_act_as_a_pressure_shift() {
+        let params = Params::default_arm();
+        let (q, p0) = start_equilibrium(&params);
+        let delta = [8.0e3, -5.0e3, 3.0e3, -6.0e3, 4.0e3, 1.0e4];
+        let mut with = params.clone();
+        with.plant.pressure_offsets_pa = Some(delta.to_vec());
+        let mut zero = params.clone();
+        zero.plant.pressure_offsets_pa = Some(vec![0.0; 6]);
+        let mut p = p0.clone();
+        p[0] += 1.0e5;
+        p[4] += 0.5e5;
+        let shifted: Vec<f64> = p.iter().zip(&delta).map(|(p, d)| p - d).collect();
+        let mut offset_plant = PccPlant::new(&with, q.clone(), &p0);
+        let mut plain = PccPlant::new(&params, q.clone(), &p0);
+        let mut zero_plant = PccPlant::new(&zero, q.clone(), &p0);
+        let mut reference = PccPlant::new(&params, q.clone(), &p0);
+        for _ in 0..20 {
+            offset_plant.step_with_pressures(&p, 0.05).expect("stable");
+            plain.step_with_pressures(&p, 0.05).expect("stable");
+            zero_plant.step_with_pressures(&p, 0.05).expect("stable");
+            reference
+                .step_with_pressures(&shifted, 0.05)
+                .expect("stable");
+        }
+        let (a, b) = (offset_plant.state(), reference.state());
+        assert!(
+            (a.tip_m - b.tip_m).norm() < 1e-9,
+            "{:?} vs {:?}",
+            a.tip_m,
+            b.tip_m
+        );
+        assert_eq!(a.chamber_pa, p, "the recorded pressures are the chambers'");
+        assert!(
+            (a.tip_m - plain.state().tip_m).norm() > 1e-3,
+            "the offsets moved nothing"
+        );
+        assert_eq!(
+            zero_plant.state(),
+            plain.state(),
+            "zero offsets changed the run"
+        );
     }
 
     /// Raising one chamber's pressure bends the arm away from that chamber.
