@@ -101,6 +101,9 @@ pub struct Feedforward {
     /// The first touch along the path while the shapes keep overlapping (shared/docs/model.md,
     /// section 2.5, "Detection").
     touch: Option<ContactPoint>,
+    /// The chambers' static offsets `delta_j` added to every setpoint's pressures
+    /// (`[arm.controller_model] pressure_offsets_pa`), Pa; None without them.
+    offsets_pa: Option<Vec<f64>>,
 }
 
 impl Feedforward {
@@ -117,6 +120,11 @@ impl Feedforward {
             q_prev,
             history: None,
             touch: None,
+            offsets_pa: params
+                .arm
+                .controller_model
+                .as_ref()
+                .and_then(|c| c.pressure_offsets_pa.clone()),
         }
     }
 
@@ -142,8 +150,24 @@ impl Feedforward {
         (a <= 2.0).then(|| &self.q_prev + (&self.q_prev - q_before) * a)
     }
 
-    /// The setpoint for time `t_s` and desired motion `desired`.
+    /// The setpoint for time `t_s` and desired motion `desired`: the model's pressures plus
+    /// the chambers' static offsets, `p_ff,j = f_gp(q_ff)_j + delta_j` (`[arm.controller_model]
+    /// pressure_offsets_pa`; a zero offset leaves the pressure as the model gives it, bit for
+    /// bit).
     pub fn setpoint(&mut self, t_s: f64, desired: &TrajectorySample) -> Setpoint {
+        let mut sp = self.model_setpoint(t_s, desired);
+        if let Some(offsets) = &self.offsets_pa {
+            for (p, d) in sp.p_ff_pa.iter_mut().zip(offsets) {
+                if *d != 0.0 {
+                    *p += d;
+                }
+            }
+        }
+        sp
+    }
+
+    /// The setpoint of the controller's model alone (no offsets).
+    fn model_setpoint(&mut self, t_s: f64, desired: &TrajectorySample) -> Setpoint {
         let q_before = self.q_prev.clone();
         let target = desired.position;
         let predicted = self
