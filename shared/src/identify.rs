@@ -9,8 +9,10 @@
 //!   [`crate::model::statics::solve_equilibrium`] on the discretisation of
 //!   [`ModelStructure`], the unknowns the elastic modulus `E` (with the bending inertia fixed: the
 //!   bending stiffness `k_b = E I / l0`), the chamber wall's solid area `A_s` (the axial
-//!   stiffness `k_a = 3 E A_s / l0`), the chamber area `A_d` and the three chamber angles
-//!   `beta_j`. The arm's total mass is given (`--mass-kg`): scaling `E`, `A_d`, `A_s` and the mass
+//!   stiffness `k_a = 3 E A_s / l0`), the chamber area `A_d`, the three chamber angles
+//!   `beta_j`, and the chambers' static pressure offsets `delta_j` (the equilibrium is
+//!   `A (p - delta) = N(q)`; in the coordinates of [`OFFSET_COORDS`]: the arm's common mode,
+//!   its split between the sections, two differences per section). The arm's total mass is given (`--mass-kg`): scaling `E`, `A_d`, `A_s` and the mass
 //!   together changes no static pose, so one of them must be known. The residuals are the tip
 //!   errors of the fitted holds; every [`HOLDOUT_EVERY`]-th hold is kept out of the fit and
 //!   predicted.
@@ -22,19 +24,22 @@
 //! * **Actuator.** The recorded command and chamber pressures of every tick: the chambers are
 //!   replayed through [`crate::actuator::Actuator`] under the recorded commands, the unknowns the
 //!   lag, the rate limit and the hysteresis band.
+//! * **Damping** ([`fit_damping`]). The dynamic segments after settled holds
+//!   ([`dynamic_windows`]: the steps and chirps) are replayed on the PCC plant of the identified
+//!   statics, offsets and actuator from rest; the unknowns the plant's `[plant]` alpha and beta,
+//!   the residuals the tip's motion from the hold.
 //!
 //! Each parameter is reported with a 95 % interval from the Jacobian at the optimum,
 //! `cov = s^2 (J^T J)^-1` with `s^2 = RSS / (m - n)`, `+- 1.96 sigma`. A parameter is not
 //! identifiable when `J` is rank-deficient in its direction (a singular value below
 //! [`RANK_TOLERANCE`] of the largest, the parameters named by that singular vector) or when its
-//! interval is wider than the parameter itself: for the statics and the lag that is an error
-//! ([`IdentifyError::NotIdentifiable`], never a silent guess); the rate limit, the hysteresis
-//! and the controller model's parameters are then kept at the given configuration's values and
-//! reported as kept.
+//! interval is wider than the parameter itself: for the physical statics and the lag that is
+//! an error ([`IdentifyError::NotIdentifiable`], never a silent guess); the offset coordinates,
+//! the rate limit, the hysteresis, the damping and the controller model's parameters are then
+//! kept at the given configuration's values and reported as kept.
 //!
 //! Not identified by this version (kept from the given configuration and listed in the
-//! report): the plant's damping, the plants' own mass distribution and static pressure offsets
-//! (not in the model).
+//! report): the plants' own mass distribution and the rod's own damping keys.
 
 use std::cell::RefCell;
 
@@ -60,6 +65,9 @@ pub const SETTLED_TIP_STD_M: f64 = 1.0e-3;
 pub const PATTERN_TOL_PA: f64 = 1.0;
 /// Every this-many-th hold (the 4th, 8th, ...) is held out of the fit and predicted.
 pub const HOLDOUT_EVERY: usize = 4;
+/// An offset coordinate whose 95 % half-width reaches this is not determined by the holds
+/// (an offset known no better than the few kPa an offset is), Pa.
+pub const OFFSET_UNDETERMINED_PA: f64 = 5.0e3;
 /// Fewest fitted holds.
 pub const MIN_FITTED_HOLDS: usize = 4;
 /// A singular value of the scaled Jacobian below this fraction of the largest: rank-deficient.
@@ -301,7 +309,8 @@ impl<R: Residuals> LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_, R> {
     }
 }
 
-fn solve<R: Residuals>(r: &R, x0: &[f64]) -> Result<Solved> {
+/// Solves `r` from `x0`; `what` names the fit in errors.
+fn solve<R: Residuals>(what: &str, r: &R, x0: &[f64]) -> Result<Solved> {
     let problem = Problem {
         r,
         x: LmVector::from_column_slice(x0),
@@ -317,10 +326,14 @@ fn solve<R: Residuals>(r: &R, x0: &[f64]) -> Result<Solved> {
     }
     let x = problem.x.as_slice().to_vec();
     let residuals = r.residuals(&x).ok_or_else(|| {
-        IdentifyError::Input("the model cannot be evaluated at the fit's optimum".into())
+        IdentifyError::Input(format!(
+            "the {what} fit: the model cannot be evaluated at the fit's optimum"
+        ))
     })?;
     let jacobian = problem.jac(&x).ok_or_else(|| {
-        IdentifyError::Input("the model cannot be differentiated at the fit's optimum".into())
+        IdentifyError::Input(format!(
+            "the {what} fit: the model cannot be differentiated at the fit's optimum"
+        ))
     })?;
     Ok(Solved {
         x,
@@ -392,8 +405,68 @@ pub const STATIC_KEYS: [&str; 6] = [
     "arm.chamber_angles_deg[2]",
 ];
 
+/// Names of the chambers' static pressure offsets `delta_j`, in the order of the statics
+/// solver's vector after [`STATIC_KEYS`].
+pub const OFFSET_KEYS: [&str; 6] = [
+    "arm.controller_model.pressure_offsets_pa[0]",
+    "arm.controller_model.pressure_offsets_pa[1]",
+    "arm.controller_model.pressure_offsets_pa[2]",
+    "arm.controller_model.pressure_offsets_pa[3]",
+    "arm.controller_model.pressure_offsets_pa[4]",
+    "arm.controller_model.pressure_offsets_pa[5]",
+];
+
+/// The statics solver's coordinates of the offsets (after [`STATIC_KEYS`]), each a pattern
+/// over the six chambers ([`offset_basis`]): the arm's common mode, its split between the two
+/// sections, and per section two differences between its chambers. The common modes are the
+/// weakly determined ones (a section's common offset acts as a change of its length, and only
+/// bent holds tell the two sections' lengths apart), so that they can be kept and reported
+/// alone while the differences are fitted.
+pub const OFFSET_COORDS: [&str; 6] = [
+    "arm.controller_model.pressure_offsets_pa: common mode (mean of the six chambers)",
+    "arm.controller_model.pressure_offsets_pa: split of the common mode (half the difference of the sections' means)",
+    "arm.controller_model.pressure_offsets_pa: section 0 difference (chamber 0 - chamber 1) / sqrt 2",
+    "arm.controller_model.pressure_offsets_pa: section 0 difference (chamber 0 + chamber 1 - 2 chamber 2) / sqrt 6",
+    "arm.controller_model.pressure_offsets_pa: section 1 difference (chamber 3 - chamber 4) / sqrt 2",
+    "arm.controller_model.pressure_offsets_pa: section 1 difference (chamber 3 + chamber 4 - 2 chamber 5) / sqrt 6",
+];
+
+/// The chamber pattern of each offset coordinate of [`OFFSET_COORDS`]: `delta = sum_c y_c
+/// basis[c]`.
+pub fn offset_basis() -> [[f64; 6]; 6] {
+    let (a, b) = (1.0 / 2f64.sqrt(), 1.0 / 6f64.sqrt());
+    [
+        [1.0; 6],
+        [1.0, 1.0, 1.0, -1.0, -1.0, -1.0],
+        [a, -a, 0.0, 0.0, 0.0, 0.0],
+        [b, b, -2.0 * b, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, a, -a, 0.0],
+        [0.0, 0.0, 0.0, b, b, -2.0 * b],
+    ]
+}
+
+/// Unit of the offsets in the statics solver's vector, Pa.
+const OFFSET_UNIT_PA: f64 = 1.0e4;
+
+/// The offsets `delta_j` of an arm's `[arm.controller_model] pressure_offsets_pa`, Pa (0
+/// without them).
+pub fn offsets_of(arm: &ArmParams) -> [f64; 6] {
+    let mut out = [0.0; 6];
+    if let Some(o) = arm
+        .controller_model
+        .as_ref()
+        .and_then(|c| c.pressure_offsets_pa.as_ref())
+    {
+        for (d, v) in out.iter_mut().zip(o) {
+            *d = *v;
+        }
+    }
+    out
+}
+
 /// The static model of a given configuration: `x` = (ln E/E0, ln A_s/A_s0, ln A_d/A_d0,
-/// beta_j - beta_j0 in rad).
+/// beta_j - beta_j0 in rad, and optionally the six offset coordinates of [`OFFSET_COORDS`] in
+/// units of 10 kPa: `delta = delta_0 + sum_c x_(6+c) basis[c]`).
 pub struct StaticModel {
     base: Params,
     structure: ModelStructure,
@@ -419,11 +492,23 @@ impl StaticModel {
         for (b, dx) in arm.chamber_angles_deg.iter_mut().zip(&x[3..6]) {
             *b += dx.to_degrees();
         }
+        if x.len() >= 12 {
+            let mut offsets = offsets_of(&arm);
+            for (pattern, y) in offset_basis().iter().zip(&x[6..12]) {
+                for (d, b) in offsets.iter_mut().zip(pattern) {
+                    *d += y * b * OFFSET_UNIT_PA;
+                }
+            }
+            let mut own = arm.controller_model.clone().unwrap_or_default();
+            own.pressure_offsets_pa = Some(offsets.to_vec());
+            arm.controller_model = Some(own);
+        }
         arm
     }
 
     /// The predicted settled tips of `holds` on `arm` (None: a degenerate arm or a solve that
-    /// did not converge).
+    /// did not converge): the equilibria under the hold pressures less the chambers' offsets
+    /// ([`offsets_of`]), `A (p - delta) = N(q)`.
     pub fn predict(&self, arm: &ArmParams, holds: &[Hold]) -> Option<Vec<Vector3<f64>>> {
         let b = chamber_matrix(arm.chamber_radius_m, arm.beta_rad());
         let finite = [
@@ -444,12 +529,17 @@ impl StaticModel {
         let mut st = Statics::new(model);
         let mut warm = self.warm.borrow_mut();
         warm.resize(holds.len(), None);
+        let offsets = offsets_of(arm);
         let mut out = Vec::with_capacity(holds.len());
         for (h, w) in holds.iter().zip(warm.iter_mut()) {
             let q0 = w.clone().unwrap_or_else(|| straight.clone());
-            let mut eq = solve_equilibrium(&mut st, &h.pressures_pa, &q0, 1e-9, 200);
+            let mut acting = h.pressures_pa;
+            for (p, d) in acting.iter_mut().zip(&offsets) {
+                *p -= d;
+            }
+            let mut eq = solve_equilibrium(&mut st, &acting, &q0, 1e-9, 200);
             if !eq.converged {
-                eq = solve_equilibrium(&mut st, &h.pressures_pa, &straight, 1e-9, 400);
+                eq = solve_equilibrium(&mut st, &acting, &straight, 1e-9, 400);
                 if !eq.converged {
                     return None;
                 }
@@ -465,12 +555,33 @@ impl StaticModel {
 struct StaticResiduals<'a> {
     model: &'a StaticModel,
     holds: &'a [Hold],
+    /// Which chamber offsets are free (the others at the start).
+    free_offsets: [bool; 6],
+}
+
+impl StaticResiduals<'_> {
+    /// The full 12-vector of the solver's free coordinates `x` (the six physical ones, then
+    /// the free offsets).
+    fn full(&self, x: &[f64]) -> Vec<f64> {
+        let mut out = x[..6].to_vec();
+        let mut it = x[6..].iter();
+        for f in self.free_offsets {
+            out.push(if f {
+                it.next().copied().unwrap_or(0.0)
+            } else {
+                0.0
+            });
+        }
+        out
+    }
 }
 
 impl Residuals for StaticResiduals<'_> {
     /// Tip errors in mm.
     fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
-        let tips = self.model.predict(&self.model.arm_of(x), self.holds)?;
+        let tips = self
+            .model
+            .predict(&self.model.arm_of(&self.full(x)), self.holds)?;
         Some(
             tips.iter()
                 .zip(self.holds)
@@ -542,13 +653,24 @@ pub struct StaticFit {
     pub held_out: (TipErrors, TipErrors),
     /// Condition number of the Jacobian at the optimum.
     pub condition: f64,
-    /// Parameters determined only poorly (95 % interval beyond 10 %, or 1 deg for an angle).
+    /// Parameters determined only poorly (95 % interval beyond 10 %, 1 deg for an angle,
+    /// 0.5 kPa for an offset coordinate).
     pub poorly_determined: Vec<String>,
+    /// The offsets the holds do not determine (kept at the given configuration's), and why.
+    pub not_identifiable: Vec<String>,
+    /// Per section the mean of its three chambers' offsets (its common mode, which acts as a
+    /// change of the section's natural length), with its 95 % interval; not identified when
+    /// the split of the common mode between the sections was kept.
+    pub common_offsets: Vec<Estimate>,
     /// Residual evaluations of the solver.
     pub evaluations: usize,
 }
 
-/// Fits the statics of `holds` (every [`HOLDOUT_EVERY`]-th held out) on `base`'s arm.
+/// Fits the statics of `holds` (every [`HOLDOUT_EVERY`]-th held out) on `base`'s arm: the six
+/// physical parameters of [`STATIC_KEYS`] and the chambers' static offsets of [`OFFSET_KEYS`].
+/// An offset the holds do not determine (in a rank-deficient direction, or a 95 % interval
+/// beyond [`OFFSET_UNDETERMINED_PA`]) is kept at `base`'s value and named in
+/// [`StaticFit::not_identifiable`]; the physical parameters must all be determined.
 pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> Result<StaticFit> {
     let fitted: Vec<Hold> = holds
         .iter()
@@ -568,80 +690,190 @@ pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> 
         });
     }
     let model = StaticModel::new(base, structure);
-    let names: Vec<String> = STATIC_KEYS.iter().map(|s| s.to_string()).collect();
-    let res = StaticResiduals {
-        model: &model,
-        holds: &fitted,
+    let mut free_offsets = [true; 6];
+    let mut not_identifiable = Vec::new();
+    // Limits of the 95 % half-widths in the solver's coordinates: a factor e either way (1 in
+    // ln), 30 deg for an angle, OFFSET_UNDETERMINED_PA for an offset; a tenth of each (0.5 kPa
+    // for an offset, 1 deg for an angle, 10 %): determined, but poorly.
+    let limit = |key: &str, f: f64| {
+        if key.contains("pressure_offsets_pa") {
+            f * OFFSET_UNDETERMINED_PA / OFFSET_UNIT_PA
+        } else if key.contains("chamber_angles") {
+            (30.0 * f).to_radians()
+        } else {
+            f
+        }
     };
-    let solved = solve(&res, &[0.0; 6])?;
-    let (ci, condition) =
-        intervals(&solved, &names).map_err(|params| IdentifyError::NotIdentifiable {
-            params,
-            why: "the settled tips do not change in these directions of the parameters (rank-deficient Jacobian)".into(),
-        })?;
-    // Intervals wider than the parameter itself (a factor e either way, or 30 deg for an
-    // angle): not determined either. Beyond 10 % (1 deg): determined, but poorly (reported).
-    let wider = |i: usize, f: f64| {
-        let limit = if i < 3 { f } else { (30.0 * f).to_radians() };
-        ci[i].is_nan() || ci[i] >= limit
+    let (solved, ci, condition, res) = loop {
+        let res = StaticResiduals {
+            model: &model,
+            holds: &fitted,
+            free_offsets,
+        };
+        let names: Vec<String> = STATIC_KEYS
+            .iter()
+            .chain(
+                OFFSET_COORDS
+                    .iter()
+                    .zip(free_offsets)
+                    .filter(|(_, f)| *f)
+                    .map(|(k, _)| k),
+            )
+            .map(|s| s.to_string())
+            .collect();
+        let solved = solve("statics", &res, &vec![0.0; names.len()])?;
+        let checked = intervals(&solved, &names)
+            .map_err(|bad| (bad, "the settled tips do not change in these directions of the parameters (rank-deficient Jacobian)".to_string()))
+            .and_then(|(ci, cond)| {
+                // Intervals wider than the parameter itself: not determined either.
+                let vague: Vec<String> = names
+                    .iter()
+                    .zip(&ci)
+                    .filter(|(k, c)| c.is_nan() || **c >= limit(k, 1.0))
+                    .map(|(k, _)| k.clone())
+                    .collect();
+                if vague.is_empty() {
+                    Ok((ci, cond))
+                } else {
+                    Err((vague, format!(
+                        "their 95 % intervals are wider than the parameters (a factor e either way; 30 deg for an angle; {} kPa for an offset): at {:?} (ln E/E0, ln A_s/A_s0, ln A_d/A_d0, angle offsets in rad, pressure offsets in 10 kPa) +- {:?}",
+                        OFFSET_UNDETERMINED_PA * 1e-3,
+                        solved.x, ci
+                    )))
+                }
+            });
+        match checked {
+            Ok((ci, cond)) => break (solved, ci, cond, res),
+            Err((bad, why)) => {
+                let physical: Vec<String> = bad
+                    .iter()
+                    .filter(|k| !k.contains("pressure_offsets_pa"))
+                    .cloned()
+                    .collect();
+                let offsets: Vec<usize> = (0..6)
+                    .filter(|&j| free_offsets[j] && bad.iter().any(|k| k == OFFSET_COORDS[j]))
+                    .collect();
+                if offsets.is_empty() {
+                    return Err(IdentifyError::NotIdentifiable {
+                        params: physical,
+                        why,
+                    });
+                }
+                // Keep the undetermined offsets at the start and fit again.
+                for &j in &offsets {
+                    free_offsets[j] = false;
+                }
+                not_identifiable.push(format!(
+                    "{}: the settled holds do not determine it (kept at the given configuration's offsets; the other offset coordinates are fitted); {why}",
+                    offsets
+                        .iter()
+                        .map(|&j| OFFSET_COORDS[j])
+                        .collect::<Vec<_>>()
+                        .join("; ")
+                ));
+            }
+        }
     };
-    let vague: Vec<String> = (0..6)
-        .filter(|&i| wider(i, 1.0))
-        .map(|i| names[i].clone())
+    let full = res.full(&solved.x);
+    let keys: Vec<&str> = STATIC_KEYS.iter().chain(&OFFSET_COORDS).copied().collect();
+    let poorly: Vec<String> = keys
+        .iter()
+        .zip(
+            ci[..6]
+                .iter()
+                .copied()
+                .chain(free_offsets.iter().scan(6, |k, f| {
+                    Some(if *f {
+                        *k += 1;
+                        ci.get(*k - 1).copied().unwrap_or(f64::NAN)
+                    } else {
+                        f64::NAN
+                    })
+                })),
+        )
+        .filter(|(k, c)| !c.is_nan() && *c >= limit(k, 0.1))
+        .map(|(k, _)| k.to_string())
         .collect();
-    if !vague.is_empty() {
-        return Err(IdentifyError::NotIdentifiable {
-            params: vague,
-            why: format!(
-                "their 95 % intervals are wider than the parameters (a factor e either way; 30 deg for an angle): at {:?} (ln E/E0, ln A_s/A_s0, ln A_d/A_d0, angle offsets in rad) +- {:?}",
-                solved.x, ci
-            ),
-        });
-    }
-    let poorly: Vec<String> = (0..6)
-        .filter(|&i| wider(i, 0.1))
-        .map(|i| names[i].clone())
-        .collect();
-    let arm = model.arm_of(&solved.x);
+    let arm = model.arm_of(&full);
     let nominal = &base.arm;
-    let params = vec![
+    let mut params = vec![
         estimate(
-            &names[0],
+            STATIC_KEYS[0],
             nominal.elastic_modulus_pa,
             arm.elastic_modulus_pa,
             ci[0] * arm.elastic_modulus_pa,
         ),
         estimate(
-            &names[1],
+            STATIC_KEYS[1],
             nominal.solid_area_m2,
             arm.solid_area_m2,
             ci[1] * arm.solid_area_m2,
         ),
         estimate(
-            &names[2],
+            STATIC_KEYS[2],
             nominal.chamber_area_m2,
             arm.chamber_area_m2,
             ci[2] * arm.chamber_area_m2,
         ),
-        estimate(
-            &names[3],
-            nominal.chamber_angles_deg[0],
-            arm.chamber_angles_deg[0],
-            ci[3].to_degrees(),
-        ),
-        estimate(
-            &names[4],
-            nominal.chamber_angles_deg[1],
-            arm.chamber_angles_deg[1],
-            ci[4].to_degrees(),
-        ),
-        estimate(
-            &names[5],
-            nominal.chamber_angles_deg[2],
-            arm.chamber_angles_deg[2],
-            ci[5].to_degrees(),
-        ),
     ];
+    for j in 0..3 {
+        params.push(estimate(
+            STATIC_KEYS[3 + j],
+            nominal.chamber_angles_deg[j],
+            arm.chamber_angles_deg[j],
+            ci[3 + j].to_degrees(),
+        ));
+    }
+    // The offsets' covariance: that of the free coordinates (zero for kept ones), through the
+    // basis to the chambers, `cov_delta = T C T^T`.
+    let cov_y = offset_covariance(&solved, &free_offsets);
+    let basis = offset_basis();
+    let var_of = |w: &[f64; 6]| -> f64 {
+        // Variance of sum_j w_j delta_j: u = T^T w, u^T C u.
+        let u: Vec<f64> = basis
+            .iter()
+            .map(|pattern| pattern.iter().zip(w).map(|(b, w)| b * w).sum())
+            .collect();
+        cov_y.as_ref().map_or(f64::NAN, |c| {
+            (0..6)
+                .flat_map(|i| (0..6).map(move |k| (i, k)))
+                .map(|(i, k)| u[i] * c[(i, k)] * u[k])
+                .sum()
+        })
+    };
+    let (given, offsets) = (offsets_of(nominal), offsets_of(&arm));
+    // A chamber's offset is identified when the arm's common mode and its section's
+    // differences are; the split of the common mode between the sections, if kept, is
+    // reported on its own (`common_offsets`, `not_identifiable`).
+    let section_free = |sec: usize| free_offsets[2 + 2 * sec] && free_offsets[3 + 2 * sec];
+    let commons_free = free_offsets[0] && free_offsets[1];
+    for j in 0..6 {
+        let mut w = [0.0; 6];
+        w[j] = 1.0;
+        params.push(Estimate {
+            key: OFFSET_KEYS[j].to_string(),
+            nominal: given[j],
+            value: offsets[j],
+            ci95: 1.96 * var_of(&w).sqrt() * OFFSET_UNIT_PA,
+            identified: free_offsets[0] && section_free(j / 3),
+        });
+    }
+    let common_offsets: Vec<Estimate> = (0..2)
+        .map(|sec| {
+            let mut w = [0.0; 6];
+            for v in &mut w[3 * sec..3 * sec + 3] {
+                *v = 1.0 / 3.0;
+            }
+            let mean = |o: &[f64; 6]| o[3 * sec..3 * sec + 3].iter().sum::<f64>() / 3.0;
+            Estimate {
+                key: format!("section {sec} common offset (mean of its three chambers)"),
+                nominal: mean(&given),
+                value: mean(&offsets),
+                ci95: 1.96 * var_of(&w).sqrt() * OFFSET_UNIT_PA,
+                identified: commons_free,
+            }
+        })
+        .collect();
     let fresh = StaticModel::new(base, structure);
     let predicted = fresh.predict(&arm, holds).ok_or_else(|| {
         IdentifyError::Input("the identified model has no equilibrium at some hold".into())
@@ -674,8 +906,37 @@ pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> 
         holds: preds,
         condition,
         poorly_determined: poorly,
+        not_identifiable,
+        common_offsets,
         evaluations: solved.evaluations,
     })
+}
+
+/// The covariance `s^2 (J^T J)^-1` of the six offset coordinates of a solved statics fit
+/// (zero rows and columns for the kept ones), in the solver's units; None if singular.
+fn offset_covariance(solved: &Solved, free_offsets: &[bool; 6]) -> Option<DMatrix64> {
+    let (m, n) = solved.jacobian.shape();
+    let rss: f64 = solved.residuals.iter().map(|r| r * r).sum();
+    let s2 = rss / (m.saturating_sub(n)).max(1) as f64;
+    let inv = (solved.jacobian.transpose() * &solved.jacobian).try_inverse()?;
+    // The solver's column of each offset coordinate (the physical six first).
+    let mut col = [None; 6];
+    let mut next = 6;
+    for (c, f) in col.iter_mut().zip(free_offsets) {
+        if *f {
+            *c = Some(next);
+            next += 1;
+        }
+    }
+    let mut out = DMatrix64::zeros(6, 6);
+    for (i, ci) in col.iter().enumerate() {
+        for (k, ck) in col.iter().enumerate() {
+            if let (Some(a), Some(b)) = (ci, ck) {
+                out[(i, k)] = inv[(*a, *b)] * s2;
+            }
+        }
+    }
+    Some(out)
 }
 
 fn estimate(key: &str, nominal: f64, value: f64, ci95: f64) -> Estimate {
@@ -778,6 +1039,10 @@ impl ControllerResiduals<'_> {
             elastic_modulus_pa: Some(e),
             solid_area_m2: Some(a),
             mass_fractions: Some(m),
+            pressure_offsets_pa: arm
+                .controller_model
+                .as_ref()
+                .and_then(|c| c.pressure_offsets_pa.clone()),
         });
         arm
     }
@@ -858,7 +1123,7 @@ pub fn fit_controller_model(base: &Params, holds: &[Hold]) -> Result<ControllerM
         if names.is_empty() || fitted.len() < MIN_FITTED_HOLDS {
             break (None, Vec::new());
         }
-        let solved = solve(&res, &vec![0.0; names.len()])?;
+        let solved = solve("controller model", &res, &vec![0.0; names.len()])?;
         let checked = intervals(&solved, &names).and_then(|(ci, _)| {
             let vague: Vec<String> = names
                 .iter()
@@ -1163,7 +1428,7 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
             .filter(|&k| free[k])
             .map(|k| res.full(&[])[k])
             .collect();
-        let solved = solve(&res, &x0)?;
+        let solved = solve("actuator", &res, &x0)?;
         let checked = intervals(&solved, &names).and_then(|(ci, _)| {
             // Half-widths beyond 50 % (ln scale) or 10 kPa: not determined.
             let vague: Vec<String> = names
@@ -1234,6 +1499,328 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
 }
 
 // ---------------------------------------------------------------------------------------------
+// Damping.
+
+/// Names of the damping parameters: the PCC plant's joint damping
+/// `D = alpha diag(M(q_ref)) + beta diag(K_e)` (`[plant]`, shared/docs/model.md).
+pub const DAMPING_KEYS: [&str; 2] = [
+    "plant.damping_mass_rate_per_s",
+    "plant.damping_stiffness_time_s",
+];
+
+/// A command changing faster than this (any chamber, one tick) makes a dynamic segment: the
+/// steps and chirps of the excitation, not the holds' ramps (<= 0.15 MPa/s), Pa/s.
+pub const DYNAMIC_RATE_PA_PER_S: f64 = 0.5e6;
+/// Longest dynamic segment simulated, s (each residual evaluation simulates every segment).
+pub const DAMPING_WINDOW_MAX_S: f64 = 12.0;
+/// The range the damping fit searches: alpha in 1/s, beta in s (the stiffest mode of the PCC
+/// plant, ~340 rad/s, keeps the 1 ms Runge-Kutta step stable up to beta ~0.02 s).
+pub const DAMPING_RANGE: [(f64, f64); 2] = [(1.0e-3, 100.0), (1.0e-6, 0.015)];
+/// Every this-many-th tick of a dynamic segment is a residual of the damping fit.
+const DAMPING_RESIDUAL_EVERY: usize = 4;
+/// A damping parameter whose 95 % half-width reaches this (ln scale: a factor 1.65 either
+/// way) is not determined by the segments.
+const DAMPING_UNDETERMINED_LN: f64 = 0.5;
+
+/// A dynamic segment of a run: from the end of a settled hold (the arm at rest) to the next
+/// settled hold (or the run's end), at most [`DAMPING_WINDOW_MAX_S`] long, in which the
+/// command changes faster than [`DYNAMIC_RATE_PA_PER_S`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DynamicWindow {
+    /// Index of the log among the inputs.
+    pub log: usize,
+    /// Start and end, s of the run.
+    pub window_s: (f64, f64),
+    /// Tick period, s.
+    #[serde(skip)]
+    pub dt_s: f64,
+    /// The settled chamber pressures at the start (the hold's), Pa.
+    #[serde(skip)]
+    pub start_pa: [f64; 6],
+    /// The settled tip at the start (the hold's), m.
+    #[serde(skip)]
+    pub start_tip_m: [f64; 3],
+    /// The commands of the ticks from the start, Pa (command k acts until tick k + 1).
+    #[serde(skip)]
+    pub command_pa: Vec<[f64; 6]>,
+    /// The measured tips of the ticks after the start (tip k follows command k), m.
+    #[serde(skip)]
+    pub tip_m: Vec<[f64; 3]>,
+}
+
+/// The dynamic segments of `runs` that start at the end of one of `holds`.
+pub fn dynamic_windows(runs: &[(String, Vec<TickRecord>)], holds: &[Hold]) -> Vec<DynamicWindow> {
+    let mut out = Vec::new();
+    for h in holds {
+        let Some((_, ticks)) = runs.get(h.log) else {
+            continue;
+        };
+        if ticks.len() < 3 {
+            continue;
+        }
+        let dt = ticks[1].t_s - ticks[0].t_s;
+        if !dt.is_finite() || dt <= 0.0 {
+            continue;
+        }
+        let Some(k0) = ticks.iter().rposition(|t| t.t_s <= h.window_s.1 + 1e-9) else {
+            continue;
+        };
+        let next = holds
+            .iter()
+            .filter(|g| g.log == h.log && g.window_s.0 > h.window_s.1)
+            .map(|g| g.window_s.0)
+            .fold(f64::INFINITY, f64::min);
+        let t_end = next.min(ticks[k0].t_s + DAMPING_WINDOW_MAX_S);
+        let k1 = ticks
+            .iter()
+            .rposition(|t| t.t_s <= t_end + 1e-9)
+            .unwrap_or(k0);
+        if k1 <= k0 + 1 {
+            continue;
+        }
+        let fast = ticks[k0..=k1].windows(2).any(|w| {
+            w[1].command_pa
+                .iter()
+                .zip(&w[0].command_pa)
+                .any(|(a, b)| (a - b).abs() / dt >= DYNAMIC_RATE_PA_PER_S)
+        });
+        if !fast {
+            continue;
+        }
+        out.push(DynamicWindow {
+            log: h.log,
+            window_s: (ticks[k0].t_s, ticks[k1].t_s),
+            dt_s: dt,
+            start_pa: h.pressures_pa,
+            start_tip_m: h.tip_m,
+            command_pa: ticks[k0..k1].iter().map(|t| t.command_pa).collect(),
+            tip_m: ticks[k0 + 1..=k1].iter().map(|t| t.tip_m).collect(),
+        });
+    }
+    out
+}
+
+struct DampingResiduals<'a> {
+    /// The identified arm and actuator (the PCC plant of `[plant]` runs on them).
+    params: &'a Params,
+    windows: &'a [DynamicWindow],
+    /// Which of alpha and beta are free (the others at the start).
+    free: [bool; 2],
+    /// The start values of alpha (1/s) and beta (s).
+    start: [f64; 2],
+}
+
+impl DampingResiduals<'_> {
+    /// (ln alpha/alpha0, ln beta/beta0) of the free coordinates `x`.
+    fn full(&self, x: &[f64]) -> [f64; 2] {
+        let mut out = [0.0; 2];
+        let mut it = x.iter();
+        for (o, f) in out.iter_mut().zip(self.free) {
+            if f && let Some(v) = it.next() {
+                *o = *v;
+            }
+        }
+        out
+    }
+
+    /// alpha and beta of `x`, within [`DAMPING_RANGE`] (the plant's step stays stable: the
+    /// residuals are flat beyond, and a bound reached shows as an undetermined parameter).
+    fn values(&self, x: &[f64]) -> [f64; 2] {
+        let f = self.full(x);
+        let [(a0, a1), (b0, b1)] = DAMPING_RANGE;
+        [
+            (self.start[0] * f[0].exp()).clamp(a0, a1),
+            (self.start[1] * f[1].exp()).clamp(b0, b1),
+        ]
+    }
+
+    fn plant_params(&self, x: &[f64]) -> Params {
+        let [alpha, beta] = self.values(x);
+        let mut p = self.params.clone();
+        p.plant_config = None;
+        p.plant.model = crate::config::PlantModel::Pcc;
+        p.plant.damping_mass_rate_per_s = alpha;
+        p.plant.damping_stiffness_time_s = beta;
+        p
+    }
+}
+
+/// The tip errors of the PCC plant of `p` replaying `windows` (the motion from each start:
+/// `(tip_sim - tip_sim,0) - (tip - tip_0)`), mm; None if the plant cannot run them.
+fn replay_errors(p: &Params, windows: &[DynamicWindow]) -> Option<Vec<f64>> {
+    let mut out = Vec::new();
+    for w in windows {
+        let mut plant = crate::plant::start(p, &w.start_pa).ok()?;
+        let tip0 = plant.state().tip_m;
+        for (k, (cmd, tip)) in w.command_pa.iter().zip(&w.tip_m).enumerate() {
+            let st = plant.step(cmd, w.dt_s).ok()?;
+            if (k + 1) % DAMPING_RESIDUAL_EVERY == 0 {
+                out.extend(
+                    (0..3).map(|a| ((st.tip_m[a] - tip0[a]) - (tip[a] - w.start_tip_m[a])) * 1e3),
+                );
+            }
+        }
+    }
+    out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
+impl Residuals for DampingResiduals<'_> {
+    /// Tip errors of the replayed dynamic segments, mm.
+    fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        replay_errors(&self.plant_params(x), self.windows)
+    }
+
+    fn step(&self, _i: usize) -> f64 {
+        1e-3
+    }
+}
+
+/// The damping fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DampingFit {
+    /// The parameters ([`DAMPING_KEYS`]); one the segments do not determine is kept at the
+    /// given configuration's value and marked not identified.
+    pub params: Vec<Estimate>,
+    /// The dynamic segments replayed.
+    pub windows: Vec<DynamicWindow>,
+    /// RMS of the tip motion errors over the segments: identified, given configuration, m.
+    pub rms_m: (f64, f64),
+    /// Why the parameters not identified were not (empty if both were).
+    pub not_identifiable: Vec<String>,
+}
+
+/// Fits the PCC plant's damping alpha and beta (`[plant]`) to the dynamic segments of `runs`
+/// ([`dynamic_windows`] after `holds`): each segment is replayed from rest at its hold on the
+/// PCC plant of `params` (the identified statics, offsets and actuator: the recorded commands
+/// pass through the identified lag and rate limit), and the tip's motion is compared with the
+/// measured one. A parameter the segments do not determine (rank-deficient, or a 95 %
+/// interval beyond a factor 1.65 either way) is kept at `params`' value and reported.
+pub fn fit_damping(
+    params: &Params,
+    runs: &[(String, Vec<TickRecord>)],
+    holds: &[Hold],
+) -> Result<DampingFit> {
+    let windows = dynamic_windows(runs, holds);
+    let given = [
+        params.plant.damping_mass_rate_per_s,
+        params.plant.damping_stiffness_time_s,
+    ];
+    // A zero start cannot be scaled: start from a light damping instead.
+    let start = [
+        if given[0] > 0.0 { given[0] } else { 1.0 },
+        if given[1] > 0.0 { given[1] } else { 1.0e-3 },
+    ];
+    let mut free = [true; 2];
+    let mut why = Vec::new();
+    if windows.is_empty() {
+        free = [false; 2];
+        why.push(format!(
+            "{}: no dynamic segment (a command changing faster than {} MPa/s after a settled hold) in these logs; run the steps and chirps of launch/scenarios/identify.toml",
+            DAMPING_KEYS.join(", "),
+            DYNAMIC_RATE_PA_PER_S * 1e-6
+        ));
+    }
+    let mut result: Option<(Vec<f64>, Vec<f64>)> = None;
+    while free.contains(&true) {
+        let res = DampingResiduals {
+            params,
+            windows: &windows,
+            free,
+            start,
+        };
+        let names: Vec<String> = (0..2)
+            .filter(|&k| free[k])
+            .map(|k| DAMPING_KEYS[k].to_string())
+            .collect();
+        let solved = solve("damping", &res, &vec![0.0; names.len()])?;
+        let checked = intervals(&solved, &names).and_then(|(ci, _)| {
+            let vague: Vec<String> = names
+                .iter()
+                .zip(&ci)
+                .filter(|(_, c)| c.is_nan() || **c >= DAMPING_UNDETERMINED_LN)
+                .map(|(k, _)| k.clone())
+                .collect();
+            if vague.is_empty() { Ok(ci) } else { Err(vague) }
+        });
+        match checked {
+            Ok(ci) => {
+                result = Some((solved.x.clone(), ci));
+                break;
+            }
+            Err(bad) => {
+                for (k, f) in free.iter_mut().enumerate() {
+                    if bad.iter().any(|b| b == DAMPING_KEYS[k]) {
+                        *f = false;
+                    }
+                }
+                why.push(format!(
+                    "{}: the dynamic segments do not determine it (kept at the given value)",
+                    bad.join(", ")
+                ));
+            }
+        }
+    }
+    let res = DampingResiduals {
+        params,
+        windows: &windows,
+        free,
+        start,
+    };
+    let (x, ci) = result.unwrap_or_default();
+    let v = res.values(&x);
+    let mut it = ci.iter();
+    let params_out: Vec<Estimate> = (0..2)
+        .map(|k| {
+            let c = if free[k] { it.next().copied() } else { None };
+            Estimate {
+                key: DAMPING_KEYS[k].to_string(),
+                nominal: given[k],
+                value: if free[k] { v[k] } else { given[k] },
+                ci95: c.map_or(f64::NAN, |c| c * v[k]),
+                identified: free[k],
+            }
+        })
+        .collect();
+    let rms = |e: Option<Vec<f64>>| {
+        e.map_or(f64::NAN, |e| {
+            (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt() * 1e-3
+        })
+    };
+    let mut identified = params.clone();
+    identified.plant.damping_mass_rate_per_s = params_out[0].value;
+    identified.plant.damping_stiffness_time_s = params_out[1].value;
+    let fixed = DampingResiduals {
+        params: &identified,
+        windows: &windows,
+        free: [false; 2],
+        start: [params_out[0].value, params_out[1].value],
+    };
+    let nominal = DampingResiduals {
+        params,
+        windows: &windows,
+        free: [false; 2],
+        start: given,
+    };
+    let rms_m = if windows.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        (
+            rms(fixed.residuals(&[])),
+            rms(replay_errors(&nominal.plant_params(&[]), &windows)),
+        )
+    };
+    Ok(DampingFit {
+        params: params_out,
+        windows,
+        rms_m,
+        not_identifiable: why,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
 // The whole identification.
 
 /// The result of [`identify`].
@@ -1252,6 +1839,9 @@ pub struct Identification {
     /// The controller model's effective parameters (`[arm.controller_model]`), fitted after
     /// the statics on their chamber area and angles.
     pub controller_model: ControllerModelFit,
+    /// The PCC plant's damping (`[plant]`), fitted on the dynamic segments after the statics
+    /// and the actuator.
+    pub damping: DampingFit,
     /// What this identification did not determine and kept from the given configuration.
     pub kept: Vec<String>,
     /// The identified parameters: the given configuration with the identified values.
@@ -1300,6 +1890,40 @@ pub fn identify(
     params.actuator.lag_s = v(&actuator.params, 0);
     params.actuator.rate_limit_pa_per_s = v(&actuator.params, 1);
     params.actuator.hysteresis_pa = v(&actuator.params, 2);
+    // The chambers' offsets: the controller adds them to its feedforward, and the simulated
+    // arm of this file has them too.
+    let offsets: Vec<f64> = statics.params[6..12].iter().map(|e| e.value).collect();
+    let mut own = params.arm.controller_model.clone().unwrap_or_default();
+    own.pressure_offsets_pa = Some(offsets.clone());
+    params.arm.controller_model = Some(own);
+    params.plant.pressure_offsets_pa = Some(offsets);
+    // The controller reads no damping: a damping fit that fails keeps the given values and
+    // says why, rather than refusing the whole identification.
+    let damping = fit_damping(&params, runs, &holds).unwrap_or_else(|e| DampingFit {
+        params: (0..2)
+            .map(|k| {
+                let v = [
+                    params.plant.damping_mass_rate_per_s,
+                    params.plant.damping_stiffness_time_s,
+                ][k];
+                Estimate {
+                    key: DAMPING_KEYS[k].to_string(),
+                    nominal: v,
+                    value: v,
+                    ci95: f64::NAN,
+                    identified: false,
+                }
+            })
+            .collect(),
+        windows: Vec::new(),
+        rms_m: (f64::NAN, f64::NAN),
+        not_identifiable: vec![format!(
+            "{}: the fit failed ({e}); kept at the given values",
+            DAMPING_KEYS.join(", ")
+        )],
+    });
+    params.plant.damping_mass_rate_per_s = damping.params[0].value;
+    params.plant.damping_stiffness_time_s = damping.params[1].value;
     let controller_model = fit_controller_model(&params, &holds)?;
     let values = |from: usize| -> Vec<f64> {
         controller_model.params[from..from + params.arm.sections]
@@ -1312,6 +1936,11 @@ pub fn identify(
         elastic_modulus_pa: Some(values(0)),
         solid_area_m2: Some(values(sections)),
         mass_fractions: Some(values(2 * sections)),
+        pressure_offsets_pa: params
+            .arm
+            .controller_model
+            .as_ref()
+            .and_then(|c| c.pressure_offsets_pa.clone()),
     });
     let mut kept: Vec<String> = actuator
         .params
@@ -1325,11 +1954,12 @@ pub fn identify(
             .iter()
             .map(|w| format!("{w} (the controller's model)")),
     );
+    kept.extend(statics.not_identifiable.iter().cloned());
+    kept.extend(damping.not_identifiable.iter().cloned());
     kept.extend(
         [
-            "plant.damping_* (the damping: settled holds do not show it, and this version fits no dynamics of the motion)",
             "the plant's mass distribution (as [plant] lays it out; the total is --mass-kg; the controller's lumped split is fitted)",
-            "static pressure offsets per chamber (not in the model: taken as 0)",
+            "plant.cosserat.damping_* (the rod's own damping: the fit is of the PCC plant's alpha and beta)",
         ]
         .map(String::from),
     );
@@ -1340,6 +1970,7 @@ pub fn identify(
         statics,
         actuator,
         controller_model,
+        damping,
         kept,
         params,
     })
@@ -1490,6 +2121,130 @@ mod tests {
         assert!(rms > 0.5 * sigma && rms < 3.0 * sigma, "fit rms {rms}");
     }
 
+    /// The chambers' static offsets (the arm needs `delta_j` more pressure than the model in
+    /// chamber j) of a known arm.
+    const TRUE_OFFSETS: [f64; 6] = [8.0e3, -5.0e3, 3.0e3, -6.0e3, 4.0e3, 10.0e3];
+
+    fn offset_arm(base: &Params) -> ArmParams {
+        let mut arm = true_arm(base);
+        arm.controller_model = Some(crate::config::ControllerModelParams {
+            pressure_offsets_pa: Some(TRUE_OFFSETS.to_vec()),
+            ..Default::default()
+        });
+        arm
+    }
+
+    /// Holds whose tips are those of an arm with offsets (the measured pressures are the
+    /// commands; the arm bends as under `p - delta`): the statics fit recovers the offsets
+    /// beside the physical parameters, exactly without noise; with 0.5 mm of tip noise the
+    /// 95 % intervals cover the truth (1.5x widened, as above) and stay within 5 kPa, while the
+    /// split of the common offset between the two sections (the least determined direction:
+    /// only bent holds tell the sections' lengths apart) is no longer determined: it is kept
+    /// at the given value and named, never a silent guess.
+    #[test]
+    fn chamber_offsets_are_recovered_with_the_statics() {
+        let base = Params::default_arm();
+        let arm = offset_arm(&base);
+        let holds = synthetic(&base, &arm, ModelStructure::Plant, 0.0);
+        let fit = fit_statics(&base, ModelStructure::Plant, &holds).expect("fit");
+        assert_eq!(fit.params.len(), 12);
+        for (e, t) in fit.params[6..].iter().zip(TRUE_OFFSETS) {
+            assert!(e.identified, "{}", e.key);
+            assert!(
+                (e.value - t).abs() < 1.0,
+                "{}: {} against {t}",
+                e.key,
+                e.value
+            );
+        }
+        assert!(
+            ((fit.params[0].value - arm.elastic_modulus_pa) / arm.elastic_modulus_pa).abs() < 1e-6
+        );
+        assert!(
+            fit.not_identifiable.is_empty(),
+            "{:?}",
+            fit.not_identifiable
+        );
+        assert_eq!(fit.common_offsets.len(), 2);
+        assert!(fit.common_offsets.iter().all(|c| c.identified));
+        assert!((fit.common_offsets[0].value - 2.0e3).abs() < 1.0);
+        assert!((fit.common_offsets[1].value - 8.0e3 / 3.0).abs() < 1.0);
+
+        let noisy = synthetic(&base, &arm, ModelStructure::Plant, 0.5e-3);
+        let fit = fit_statics(&base, ModelStructure::Plant, &noisy).expect("fit");
+        for (e, t) in fit.params[6..].iter().zip(TRUE_OFFSETS) {
+            assert!(
+                (e.value - t).abs() <= 1.5 * e.ci95,
+                "{}: {} +- {} does not cover {t}",
+                e.key,
+                e.value,
+                e.ci95
+            );
+            // 0.5 mm of noise on each hold's mean tip (a camera's single frame; a hold
+            // averages ~100 of them) leaves the offsets within a few kPa.
+            assert!(e.ci95 > 0.0 && e.ci95 < 5.0e3, "{}: +- {}", e.key, e.ci95);
+            eprintln!("{}: {:.0} +- {:.0} Pa", e.key, e.value, e.ci95);
+        }
+        assert!(
+            fit.params[6..].iter().all(|e| e.identified),
+            "{:?}",
+            fit.params
+        );
+        let why = fit.not_identifiable.join("; ");
+        assert!(
+            why.contains(OFFSET_COORDS[1]) && !why.contains(OFFSET_COORDS[0]),
+            "{why}"
+        );
+        for c in &fit.common_offsets {
+            eprintln!("{}: {:.0} +- {:.0} Pa", c.key, c.value, c.ci95);
+            assert!(!c.identified && c.ci95.is_finite(), "{c:?}");
+        }
+    }
+
+    /// Ticks of a constant command held for `seconds` with the tip at rest.
+    fn resting_ticks(seconds: f64, dt: f64) -> Vec<TickRecord> {
+        (0..(seconds / dt) as usize)
+            .map(|k| TickRecord {
+                t_s: k as f64 * dt,
+                desired_m: [0.0, 0.0, 0.56],
+                tip_m: [0.0, 0.0, 0.56],
+                estimate_m: [0.0, 0.0, 0.56],
+                command_pa: [1.5e5; 6],
+                feedforward_pa: [1.5e5; 6],
+                chamber_pa: [1.5e5; 6],
+                q_plant: vec![0.0; 12],
+                saturated: false,
+                contact: false,
+                contact_force_n: [0.0; 3],
+            })
+            .collect()
+    }
+
+    /// Runs without a dynamic segment (holds only) cannot show the damping: alpha and beta are
+    /// kept at the given values, marked not identified, and the reason names them.
+    #[test]
+    fn holds_alone_keep_the_damping_and_say_so() {
+        let base = Params::default_arm();
+        let ticks = resting_ticks(4.0, 0.01);
+        let (holds, _) = find_holds(0, &ticks);
+        assert_eq!(holds.len(), 1);
+        let runs = vec![("rest.log".to_string(), ticks)];
+        let fit = fit_damping(&base, &runs, &holds).expect("fit");
+        assert!(fit.windows.is_empty());
+        for (e, given) in fit.params.iter().zip([
+            base.plant.damping_mass_rate_per_s,
+            base.plant.damping_stiffness_time_s,
+        ]) {
+            assert!(!e.identified, "{}", e.key);
+            assert_eq!(e.value, given, "{} kept", e.key);
+        }
+        let why = fit.not_identifiable.join("; ");
+        assert!(
+            why.contains("no dynamic segment") && DAMPING_KEYS.iter().all(|k| why.contains(k)),
+            "{why}"
+        );
+    }
+
     #[test]
     fn equal_pressures_alone_leave_the_chamber_angles_unidentifiable() {
         let base = Params::default_arm();
@@ -1527,6 +2282,7 @@ mod tests {
             elastic_modulus_pa: Some(vec![0.55e6, 0.68e6]),
             solid_area_m2: Some(vec![4.3e-4, 3.7e-4]),
             mass_fractions: Some(vec![0.8, 0.2]),
+            pressure_offsets_pa: None,
         });
         arm
     }
@@ -1645,6 +2401,8 @@ mod tests {
             "elastic_modulus_pa = [0.6e6, 0.6e6]\nsolid_area_m2 = [3.93e-4, 3.93e-4]\nmass_fractions = [0.5, 0.5]",
         );
         let other = with("mass_fractions = [0.6, 0.4]");
+        let zero_offsets = with("pressure_offsets_pa = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]");
+        let offsets = with("pressure_offsets_pa = [5.0e3, 0.0, 0.0, 0.0, 0.0, -5.0e3]");
         let sc = Scenario::load_named("reach").expect("scenario");
         let ticks = |p: &Params| {
             let mut spec = default_spec(sc.clone(), Sensing::Ideal, "default");
@@ -1656,6 +2414,21 @@ mod tests {
         assert!(
             plain != ticks(&other),
             "the mass split did not reach the controller"
+        );
+        assert!(
+            plain == ticks(&zero_offsets),
+            "zero offsets changed the run"
+        );
+        // Offsets reach the feedforward's pressures, chamber by chamber.
+        let shifted = ticks(&offsets);
+        let (a, b) = (&plain[plain.len() / 2], &shifted[plain.len() / 2]);
+        assert!(
+            (b.feedforward_pa[0] - a.feedforward_pa[0] - 5.0e3).abs() < 1e-6,
+            "{a:?} {b:?}"
+        );
+        assert!(
+            (b.feedforward_pa[5] - a.feedforward_pa[5] + 5.0e3).abs() < 1e-6,
+            "{a:?} {b:?}"
         );
         let plant = |p: &Params| {
             let m = ArmModel::plant(&p.arm, &p.plant);
@@ -1669,5 +2442,13 @@ mod tests {
             )
         };
         assert_eq!(plant(&Params::default_arm()), plant(&other));
+        // The plants read their own `[plant] pressure_offsets_pa`, never the controller's.
+        let start = |p: &Params| {
+            crate::plant::start(p, &[1.5e5; 6])
+                .expect("plant")
+                .state()
+                .tip_m
+        };
+        assert_eq!(start(&Params::default_arm()), start(&offsets));
     }
 }

@@ -38,6 +38,32 @@ fn mismatched_plant(dir: &Path) -> PathBuf {
     path
 }
 
+/// [`mismatched_plant`] with, besides, the PCC plant's damping alpha 5 -> 7.5 1/s and beta
+/// 6 -> 4.5 ms, and static offsets of the six chambers (`[plant] pressure_offsets_pa`).
+fn damped_offset_plant(dir: &Path) -> PathBuf {
+    let path = mismatched_plant(dir);
+    let mut out = std::fs::read_to_string(&path).expect("plant config");
+    for (from, to) in [
+        (
+            "damping_mass_rate_per_s = 5.0 ",
+            "damping_mass_rate_per_s = 7.5 ",
+        ),
+        (
+            "damping_stiffness_time_s = 0.006 ",
+            "pressure_offsets_pa = [8.0e3, -5.0e3, 3.0e3, -6.0e3, 4.0e3, 10.0e3]\ndamping_stiffness_time_s = 0.0045 ",
+        ),
+    ] {
+        assert!(out.contains(from), "launch/arm.toml has no `{from}`");
+        out = out.replacen(from, to, 1);
+    }
+    let path = dir.join("real-damped-offset-arm.toml");
+    std::fs::write(&path, out).expect("write plant config");
+    path
+}
+
+/// The true offsets of [`damped_offset_plant`], Pa.
+const TRUE_OFFSETS_PA: [f64; 6] = [8.0e3, -5.0e3, 3.0e3, -6.0e3, 4.0e3, 10.0e3];
+
 fn short_scenario() -> String {
     s(&workspace_root().join("launch/scenarios/identify-short.toml"))
 }
@@ -246,6 +272,122 @@ fn identify_recovers_a_mismatched_pcc_arm_and_the_file_plugs_into_config() {
         "--scenario",
         "reach",
     ]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// simulate -> identify on the PCC plant whose damping (alpha, beta) and chamber offsets also
+/// differ from the configuration: the fit recovers alpha and beta within 10 % from the steps
+/// and the chirp (through the identified lag), and every offset within 2 kPa from the holds;
+/// the file carries them under launch/arm.toml's keys (the simulated arm's `[plant]`, the
+/// controller's `[arm.controller_model]`), and the feedforward alone reaches within 10 mm
+/// with them and misses the final hold by millimetres more in z without the controller's
+/// offsets.
+#[test]
+fn identify_recovers_damping_and_chamber_offsets_on_the_pcc_plant() {
+    let dir = temp_dir("damping");
+    let real = damped_offset_plant(&dir);
+    let log = excite(&dir, "excite.log", Some(&real));
+    let out_toml = dir.join("identified.toml");
+    let json = dir.join("identified.json");
+    softarm_ok([
+        "identify",
+        &s(&log),
+        "--out",
+        &s(&out_toml),
+        "--json",
+        &s(&json),
+        "--mass-kg",
+        "2.5",
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let rel = |got: f64, truth: f64| ((got - truth) / truth).abs();
+    let alpha = value(&v, "damping", "plant.damping_mass_rate_per_s");
+    let beta = value(&v, "damping", "plant.damping_stiffness_time_s");
+    assert!(rel(alpha, 7.5) < 0.10, "alpha {alpha}");
+    assert!(rel(beta, 0.0045) < 0.10, "beta {beta}");
+    let mut offsets = [0.0; 6];
+    for (j, (o, truth)) in offsets.iter_mut().zip(TRUE_OFFSETS_PA).enumerate() {
+        *o = value(
+            &v,
+            "statics",
+            &format!("arm.controller_model.pressure_offsets_pa[{j}]"),
+        );
+        assert!(
+            (*o - truth).abs() < 2.0e3,
+            "offset {j}: {o} Pa against {truth}"
+        );
+    }
+    // The modulus and the lag are still recovered beside them.
+    assert!(
+        rel(value(&v, "statics", "arm.elastic_modulus_pa"), 0.69e6) < 0.05,
+        "{v}"
+    );
+    assert!(
+        rel(value(&v, "actuator", "actuator.lag_s"), 0.045) < 0.05,
+        "{v}"
+    );
+    // The file: the same keys as launch/arm.toml.
+    let file = softarm::config::Params::load(&out_toml).expect("the identified file loads");
+    assert_eq!(file.plant.damping_mass_rate_per_s, alpha);
+    assert_eq!(file.plant.damping_stiffness_time_s, beta);
+    assert_eq!(
+        file.plant.pressure_offsets_pa.as_deref(),
+        Some(&offsets[..])
+    );
+    let own = file
+        .arm
+        .controller_model
+        .as_ref()
+        .expect("[arm.controller_model]");
+    assert_eq!(own.pressure_offsets_pa.as_deref(), Some(&offsets[..]));
+    // The feedforward applies the offsets: within 10 mm with them; the same file without the
+    // controller's offsets misses by more.
+    assert_reach_ff_within_10_mm(&out_toml, &real, "pcc");
+    let text = std::fs::read_to_string(&out_toml).expect("identified file");
+    let (head, tail) = text
+        .split_once("\n[arm.controller_model]\n")
+        .expect("the table in the file");
+    let (table, rest) = tail.split_once("\n[").expect("a table after it");
+    let without: String = table
+        .lines()
+        .filter(|l| !l.starts_with("pressure_offsets_pa"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let no_offsets = dir.join("identified-no-offsets.toml");
+    std::fs::write(
+        &no_offsets,
+        format!("{head}\n[arm.controller_model]\n{without}\n\n[{rest}"),
+    )
+    .expect("write");
+    let check = softarm::config::Params::load(&no_offsets).expect("loads");
+    assert!(
+        check
+            .arm
+            .controller_model
+            .is_some_and(|c| c.pressure_offsets_pa.is_none())
+    );
+    let with = reach_ff(Some(&out_toml), &real, "pcc");
+    let without = reach_ff(Some(&no_offsets), &real, "pcc");
+    // The offsets' common modes stretch the arm: without them the final hold misses in z
+    // by millimetres more; in x the lumped model's own error (a few mm) dominates either way.
+    let settled = |e: &serde_json::Value, a: &str| error_m(e, "settled", a, "peak_abs");
+    eprintln!(
+        "reach-ff settled peaks x/z: with the offsets {:.2}/{:.2} mm, without {:.2}/{:.2} mm",
+        settled(&with, "x") * 1e3,
+        settled(&with, "z") * 1e3,
+        settled(&without, "x") * 1e3,
+        settled(&without, "z") * 1e3
+    );
+    assert!(
+        settled(&without, "z") > settled(&with, "z") + 2.0e-3,
+        "with {with}; without {without}"
+    );
+    let norm = |e: &serde_json::Value| settled(e, "x").hypot(settled(e, "z"));
+    assert!(
+        norm(&without) > norm(&with),
+        "with {with}; without {without}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

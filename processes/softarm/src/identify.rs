@@ -111,7 +111,7 @@ pub fn run(params: &Params, args: &IdentifyArgs) -> anyhow::Result<()> {
     }
     let id = softarm::identify::identify(params, mass, args.structure, &runs)?;
     let text = format!(
-        "# Identified by `softarm identify` from {} (structure {:?}, mass {} kg given);\n# the keys of launch/arm.toml. Fitted: arm.elastic_modulus_pa, arm.solid_area_m2,\n# arm.chamber_area_m2, arm.chamber_angles_deg, [arm.controller_model] (the controller's own\n# model: per-section modulus and solid area, the lumped mass split), [actuator]; every other\n# key is the given configuration's.\n\n{}",
+        "# Identified by `softarm identify` from {} (structure {:?}, mass {} kg given);\n# the keys of launch/arm.toml. Fitted: arm.elastic_modulus_pa, arm.solid_area_m2,\n# arm.chamber_area_m2, arm.chamber_angles_deg, [arm.controller_model] (the controller's own\n# model: per-section modulus and solid area, the lumped mass split, the chambers' static\n# pressure offsets, which the feedforward adds), [actuator], plant.damping_mass_rate_per_s and\n# plant.damping_stiffness_time_s (the PCC plant's damping: the simulated arm's, the controller\n# reads none) and plant.pressure_offsets_pa (the simulated arm's offsets, = the controller's);\n# every other key is the given configuration's.\n\n{}",
         args.logs
             .iter()
             .map(|p| p.display().to_string())
@@ -158,7 +158,13 @@ fn row(e: &Estimate) -> String {
 fn print_summary(id: &Identification, out: &Path) {
     println!("| parameter | given | identified | 95 % interval |");
     println!("|---|---|---|---|");
-    for e in id.statics.params.iter().chain(&id.actuator.params) {
+    for e in id
+        .statics
+        .params
+        .iter()
+        .chain(&id.actuator.params)
+        .chain(&id.damping.params)
+    {
         println!("{}", row(e));
     }
     let s = &id.statics;
@@ -183,6 +189,30 @@ fn print_summary(id: &Identification, out: &Path) {
         id.actuator.rms_pa.1 * 1e-3,
         s.condition,
         id.unsettled_holds
+    );
+    for e in &s.common_offsets {
+        println!(
+            "{}: {:.2} kPa +- {:.2} kPa (95 %{}; it acts as a change of the section's natural length, which is taken as given)",
+            e.key,
+            e.value * 1e-3,
+            e.ci95 * 1e-3,
+            if e.identified {
+                ""
+            } else {
+                ", the split between the sections kept: see below"
+            }
+        );
+    }
+    println!(
+        "tip motion over {} dynamic segments ({:.1} s; mm rms), identified | given damping: {:.2} | {:.2}",
+        id.damping.windows.len(),
+        id.damping
+            .windows
+            .iter()
+            .map(|w| w.window_s.1 - w.window_s.0)
+            .sum::<f64>(),
+        mm(id.damping.rms_m.0),
+        mm(id.damping.rms_m.1),
     );
     let c = &id.controller_model;
     println!();
