@@ -216,8 +216,9 @@ fn bench_quick_json_has_every_field() {
     assert_contains_all(
         &table,
         &[
-            "| pipeline critical path (real time, sim backends) |",
+            "| pipeline critical path (real time, sim backends, default events) |",
             "| bare iceoryx2 chain",
+            "| pipeline --events | --cpus |",
             "| Unix domain socket chain",
             "ratio p50 pipeline / bare iceoryx2",
         ],

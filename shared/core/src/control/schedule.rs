@@ -102,7 +102,8 @@ impl AuthoritySchedule {
     /// saturated tick with the tip nearer than `min_error_m` counts as unsaturated (a non-finite
     /// error counts as far).
     pub fn step(&mut self, saturated: bool, error_m: f64, dt_s: f64) -> bool {
-        let saturated = saturated && !(error_m < self.params.min_error_m);
+        let near = error_m.is_finite() && error_m < self.params.min_error_m;
+        let saturated = saturated && !near;
         if saturated == self.saturated {
             self.held_s += dt_s.max(0.0);
         } else {
