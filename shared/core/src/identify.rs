@@ -609,6 +609,39 @@ pub struct HoldPrediction {
     pub nominal_m: [f64; 3],
 }
 
+/// The predictions of a fit at every hold (every `HOLDOUT_EVERY`-th held out), and the tip
+/// errors (identified, given) of the fitted and of the held-out holds.
+fn hold_predictions(
+    holds: &[Hold],
+    predicted: &[Vector3<f64>],
+    nominal: &[Vector3<f64>],
+) -> (
+    Vec<HoldPrediction>,
+    (TipErrors, TipErrors),
+    (TipErrors, TipErrors),
+) {
+    let preds: Vec<HoldPrediction> = holds
+        .iter()
+        .zip(predicted.iter().zip(nominal))
+        .enumerate()
+        .map(|(i, (h, (p, n)))| HoldPrediction {
+            hold: h.clone(),
+            fitted: (i + 1) % HOLDOUT_EVERY != 0,
+            predicted_m: (*p).into(),
+            nominal_m: (*n).into(),
+        })
+        .collect();
+    let errs = |fitted: bool| {
+        let sel = || preds.iter().filter(move |p| p.fitted == fitted);
+        (
+            TipErrors::of(sel().map(HoldPrediction::error_m)),
+            TipErrors::of(sel().map(HoldPrediction::nominal_error_m)),
+        )
+    };
+    let (fitted, held_out) = (errs(true), errs(false));
+    (preds, fitted, held_out)
+}
+
 impl HoldPrediction {
     /// |predicted - measured|, m.
     pub fn error_m(&self) -> f64 {
@@ -883,27 +916,11 @@ pub fn fit_statics(base: &Params, structure: ModelStructure, holds: &[Hold]) -> 
     let nominal_tips = nominal_model.predict(&base.arm, holds).ok_or_else(|| {
         IdentifyError::Input("the given configuration has no equilibrium at some hold".into())
     })?;
-    let preds: Vec<HoldPrediction> = holds
-        .iter()
-        .enumerate()
-        .map(|(i, h)| HoldPrediction {
-            hold: h.clone(),
-            fitted: (i + 1) % HOLDOUT_EVERY != 0,
-            predicted_m: predicted[i].into(),
-            nominal_m: nominal_tips[i].into(),
-        })
-        .collect();
-    let errs = |fitted: bool| {
-        let sel = || preds.iter().filter(move |p| p.fitted == fitted);
-        (
-            TipErrors::of(sel().map(HoldPrediction::error_m)),
-            TipErrors::of(sel().map(HoldPrediction::nominal_error_m)),
-        )
-    };
+    let (preds, fitted, held_out) = hold_predictions(holds, &predicted, &nominal_tips);
     Ok(StaticFit {
         params,
-        fitted: errs(true),
-        held_out: errs(false),
+        fitted,
+        held_out,
         holds: preds,
         condition,
         poorly_determined: poorly,
@@ -1265,27 +1282,11 @@ pub fn fit_controller_model(base: &Params, holds: &[Hold]) -> Result<ControllerM
                 "the controller's model of the physical fit has no equilibrium at some hold".into(),
             )
         })?;
-    let preds: Vec<HoldPrediction> = holds
-        .iter()
-        .enumerate()
-        .map(|(i, h)| HoldPrediction {
-            hold: h.clone(),
-            fitted: (i + 1) % HOLDOUT_EVERY != 0,
-            predicted_m: predicted[i].into(),
-            nominal_m: before[i].into(),
-        })
-        .collect();
-    let errs = |fitted: bool| {
-        let sel = || preds.iter().filter(move |p| p.fitted == fitted);
-        (
-            TipErrors::of(sel().map(HoldPrediction::error_m)),
-            TipErrors::of(sel().map(HoldPrediction::nominal_error_m)),
-        )
-    };
+    let (preds, fitted, held_out) = hold_predictions(holds, &predicted, &before);
     Ok(ControllerModelFit {
         params,
-        fitted: errs(true),
-        held_out: errs(false),
+        fitted,
+        held_out,
         holds: preds,
         not_identifiable: why,
     })
