@@ -150,8 +150,14 @@ fn row(e: &Estimate) -> String {
             e.ci95,
             100.0 * e.ci95 / e.value.abs().max(1e-300)
         )
-    } else {
+    } else if e.value == e.nominal {
         format!("| {} | {:.6e} | kept | not identified |", e.key, e.nominal)
+    } else {
+        // A rate limit raised to the lower bound the runs show (named below).
+        format!(
+            "| {} | {:.6e} | {:.6e} (a lower bound) | not identified |",
+            e.key, e.nominal, e.value
+        )
     }
 }
 
@@ -189,6 +195,14 @@ fn print_summary(id: &Identification, out: &Path) {
         id.actuator.rms_pa.1 * 1e-3,
         s.condition,
         id.unsettled_holds
+    );
+    let a = &id.actuator;
+    println!(
+        "valves: the identified chambers at the rate limit for {:.3} s (summed over the chambers; identified from >= {} s); the lag alone asks for up to {:.2} MPa/s; correlation of the lag and rate limit estimates {:.2}",
+        a.rate_limited_s,
+        softarm::identify::RATE_LIMIT_REACHED_S,
+        a.lag_slope_max_pa_per_s * 1e-6,
+        a.lag_rate_correlation
     );
     for e in &s.common_offsets {
         println!(

@@ -21,9 +21,14 @@
 //!   the same holds, with the chamber area and angles of the statics, it gets its own
 //!   per-section moduli and solid areas and the split of the given total mass between the tips
 //!   (`[arm.controller_model]`, shared/docs/model.md section 10).
-//! * **Actuator.** The recorded command and chamber pressures of every tick: the chambers are
-//!   replayed through [`crate::actuator::Actuator`] under the recorded commands, the unknowns the
-//!   lag, the rate limit and the hysteresis band.
+//! * **Actuator** ([`fit_actuator`]). The recorded command and chamber pressures of every
+//!   tick: the chambers are replayed through [`crate::actuator::Actuator`] under the recorded
+//!   commands, the unknowns the lag, the rate limit and the hysteresis band. The lag and the
+//!   rate limit act differently: a step of `dp` asks for the slope `dp / tau`, which the rate
+//!   limit `r` clips only while the gap exceeds `r tau`, so the large steps' slopes show `r`
+//!   and the small steps (and every step's end) show `tau`. The rate limit counts as
+//!   identified only if the fitted chambers move at it for at least [`RATE_LIMIT_REACHED_S`];
+//!   a run that never reaches it shows only a lower bound (the chambers' fastest slope).
 //! * **Damping** ([`fit_damping`]). The dynamic segments after settled holds
 //!   ([`dynamic_windows`]: the steps and chirps) are replayed on the PCC plant of the identified
 //!   statics, offsets and actuator from rest; the unknowns the plant's `[plant]` alpha and beta,
@@ -35,8 +40,10 @@
 //! [`RANK_TOLERANCE`] of the largest, the parameters named by that singular vector) or when its
 //! interval is wider than the parameter itself: for the physical statics and the lag that is
 //! an error ([`IdentifyError::NotIdentifiable`], never a silent guess); the offset coordinates,
-//! the rate limit, the hysteresis, the damping and the controller model's parameters are then
-//! kept at the given configuration's values and reported as kept.
+//! the hysteresis, the damping and the controller model's parameters are then kept at the
+//! given configuration's values and reported as kept; so is the rate limit, unless the runs
+//! show the chambers moving faster than the given one (then it is raised to that lower bound,
+//! also reported).
 //!
 //! Not identified by this version (kept from the given configuration and listed in the
 //! report): the plants' own mass distribution and the rod's own damping keys.
@@ -1343,10 +1350,21 @@ pub const ACTUATOR_KEYS: [&str; 3] = [
 /// Every this-many-th tick is a residual of the actuator's fit.
 const ACTUATOR_RESIDUAL_EVERY: usize = 2;
 
+/// The rate limit counts as reached when the fitted chambers move at it for at least this
+/// long (summed over the chambers and the runs), s: 10 ticks of 1 ms.
+pub const RATE_LIMIT_REACHED_S: f64 = 0.01;
+
+/// A tick counts as at the rate limit when its chamber moves by at least this fraction of
+/// `r dt`.
+const AT_RATE_LIMIT: f64 = 0.999;
+
 struct ActuatorResiduals<'a> {
-    base: &'a Params,
+    /// The start (and, for the parameters not free, the fixed) values.
+    start: crate::config::ActuatorParams,
+    /// The pressure limits `[p_min, p_max]`, Pa.
+    limits: (f64, f64),
     traces: &'a [PressureTrace],
-    /// Which of the three parameters are free (the others at the nominal value).
+    /// Which of the three parameters are free (the others at the start value).
     free: [bool; 3],
 }
 
@@ -1354,7 +1372,7 @@ impl ActuatorResiduals<'_> {
     /// The full parameter vector (ln lag/lag0, ln rate/rate0, hysteresis / 10 kPa) of the free
     /// ones.
     fn full(&self, x: &[f64]) -> [f64; 3] {
-        let mut out = [0.0, 0.0, self.base.actuator.hysteresis_pa / 1e4];
+        let mut out = [0.0, 0.0, self.start.hysteresis_pa / 1e4];
         let mut it = x.iter();
         for (o, f) in out.iter_mut().zip(self.free) {
             if f && let Some(v) = it.next() {
@@ -1367,35 +1385,78 @@ impl ActuatorResiduals<'_> {
     fn params_of(&self, x: &[f64]) -> crate::config::ActuatorParams {
         let f = self.full(x);
         crate::config::ActuatorParams {
-            lag_s: self.base.actuator.lag_s.max(1e-4) * f[0].exp(),
-            rate_limit_pa_per_s: self.base.actuator.rate_limit_pa_per_s * f[1].exp(),
+            lag_s: self.start.lag_s.max(1e-4) * f[0].exp(),
+            rate_limit_pa_per_s: self.start.rate_limit_pa_per_s * f[1].exp(),
             hysteresis_pa: (f[2] * 1e4).max(0.0),
         }
     }
 }
 
+/// Replays `traces` through the actuator `p` (the recorded commands from each run's first
+/// measured pressures) and hands every tick's simulated and measured pressures to `each`
+/// (tick index, simulated before, simulated after, measured after). False if `p` cannot be
+/// simulated.
+fn replay_actuator(
+    p: &crate::config::ActuatorParams,
+    limits: (f64, f64),
+    traces: &[PressureTrace],
+    mut each: impl FnMut(&PressureTrace, usize, &[f64; 6], &[f64; 6], &[f64; 6]),
+) -> bool {
+    if !(p.lag_s.is_finite()
+        && p.lag_s >= 0.0
+        && p.rate_limit_pa_per_s.is_finite()
+        && p.rate_limit_pa_per_s > 0.0
+        && p.hysteresis_pa.is_finite())
+    {
+        return false;
+    }
+    for tr in traces {
+        let mut act = Actuator::new(p, limits.0, limits.1, tr.chamber_pa[0]);
+        let mut before = act.pressures();
+        for k in 1..tr.chamber_pa.len() {
+            let sim = act.step(tr.command_pa[k - 1], tr.dt_s);
+            each(tr, k, &before, &sim, &tr.chamber_pa[k]);
+            before = sim;
+        }
+    }
+    true
+}
+
+/// How the chambers of actuator `p` move under the recorded commands: the time they spend at
+/// `p`'s rate limit (summed over the chambers and the runs), s, and their fastest slope, Pa/s.
+fn chamber_motion(
+    p: &crate::config::ActuatorParams,
+    limits: (f64, f64),
+    traces: &[PressureTrace],
+) -> (f64, f64) {
+    let (mut limited_s, mut fastest) = (0.0, 0.0_f64);
+    replay_actuator(p, limits, traces, |tr, _, before, after, _| {
+        for (a, b) in after.iter().zip(before) {
+            let slope = (a - b).abs() / tr.dt_s;
+            fastest = fastest.max(slope);
+            if slope >= AT_RATE_LIMIT * p.rate_limit_pa_per_s {
+                limited_s += tr.dt_s;
+            }
+        }
+    });
+    (limited_s, fastest)
+}
+
 impl Residuals for ActuatorResiduals<'_> {
     /// Chamber pressure errors in kPa.
     fn residuals(&self, x: &[f64]) -> Option<Vec<f64>> {
-        let p = self.params_of(x);
-        if !(p.lag_s.is_finite()
-            && p.rate_limit_pa_per_s.is_finite()
-            && p.rate_limit_pa_per_s > 0.0)
-        {
-            return None;
-        }
-        let (lo, hi) = (self.base.arm.p_min_pa, self.base.arm.p_max_pa);
         let mut out = Vec::new();
-        for tr in self.traces {
-            let mut act = Actuator::new(&p, lo, hi, tr.chamber_pa[0]);
-            for k in 1..tr.chamber_pa.len() {
-                let sim = act.step(tr.command_pa[k - 1], tr.dt_s);
+        let ok = replay_actuator(
+            &self.params_of(x),
+            self.limits,
+            self.traces,
+            |_, k, _, sim, measured| {
                 if k % ACTUATOR_RESIDUAL_EVERY == 0 {
-                    out.extend((0..6).map(|j| (sim[j] - tr.chamber_pa[k][j]) * 1e-3));
+                    out.extend((0..6).map(|j| (sim[j] - measured[j]) * 1e-3));
                 }
-            }
-        }
-        Some(out)
+            },
+        );
+        ok.then_some(out)
     }
 
     fn step(&self, i: usize) -> f64 {
@@ -1410,18 +1471,49 @@ impl Residuals for ActuatorResiduals<'_> {
 /// The actuator fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ActuatorFit {
-    /// The parameters ([`ACTUATOR_KEYS`]).
+    /// The parameters ([`ACTUATOR_KEYS`]). A rate limit the runs do not reach is not
+    /// identified: kept at the given configuration's value, or raised to the fastest slope of
+    /// the chambers if that is faster (a lower bound), and named in `not_identifiable`.
     pub params: Vec<Estimate>,
     /// RMS of the chamber pressure residuals: identified, given configuration, Pa.
     pub rms_pa: (f64, f64),
+    /// Time the identified actuator's chambers spend at its rate limit under the recorded
+    /// commands, summed over the chambers and the runs, s (the rate limit is identified from
+    /// these stretches; at least [`RATE_LIMIT_REACHED_S`]).
+    pub rate_limited_s: f64,
+    /// The fastest chamber slope the identified lag alone asks for under the recorded
+    /// commands (the rate limit lifted), Pa/s: a step of `dp` asks for about `dp / tau`, so
+    /// the rate limit shows only where this exceeds it.
+    pub lag_slope_max_pa_per_s: f64,
+    /// Correlation of the lag's and the rate limit's estimates (from `(J^T J)^-1`; NaN unless
+    /// both are identified): near 0 when the runs tell them apart (the rate limit clips the
+    /// slopes of the large steps, the lag shapes the small steps and every step's end).
+    pub lag_rate_correlation: f64,
+    /// Why the parameters not identified were not (empty if all three were).
+    pub not_identifiable: Vec<String>,
 }
 
-/// Fits the actuator's lag, rate limit and hysteresis to `traces` (lag required; the other two
-/// kept at `base`'s if the traces do not determine them).
+/// Fits the actuator's lag, rate limit and hysteresis to `traces`: the chambers replayed
+/// through [`Actuator`] under the recorded commands, the residuals the measured chamber
+/// pressures. The lag is required ([`IdentifyError::NotIdentifiable`] without it); the
+/// hysteresis is kept at `base`'s when the traces do not determine it. The rate limit is
+/// identified only where the fitted chambers move at it for at least
+/// [`RATE_LIMIT_REACHED_S`] (steps larger than `r tau`); otherwise the traces show only that
+/// it is at least the chambers' fastest slope: it is kept at `base`'s value if that is at
+/// least as fast, raised to that lower bound if not, and the lag is fitted again with it.
 pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorFit> {
+    let limits = (base.arm.p_min_pa, base.arm.p_max_pa);
+    let nominal = &base.actuator;
+    let mut start = nominal.clone();
     let mut free = [true; 3];
+    let mut why = Vec::new();
     loop {
-        let res = ActuatorResiduals { base, traces, free };
+        let res = ActuatorResiduals {
+            start: start.clone(),
+            limits,
+            traces,
+            free,
+        };
         let names: Vec<String> = (0..3)
             .filter(|&k| free[k])
             .map(|k| ACTUATOR_KEYS[k].to_string())
@@ -1431,55 +1523,84 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
             .map(|k| res.full(&[])[k])
             .collect();
         let solved = solve("actuator", &res, &x0)?;
+        let fitted = res.params_of(&solved.x);
         let checked = intervals(&solved, &names).and_then(|(ci, _)| {
-            // Half-widths beyond 50 % (ln scale) or 10 kPa: not determined.
-            let vague: Vec<String> = names
+            // Half-widths beyond 50 % (ln scale) or 5 kPa: not determined.
+            let mut vague: Vec<String> = names
                 .iter()
                 .zip(&ci)
                 .filter(|(_, c)| c.is_nan() || **c >= 0.5)
                 .map(|(n, _)| n.clone())
                 .collect();
+            // A rate limit the fitted chambers (almost) never move at is not seen, however
+            // narrow its interval.
+            if free[1] && chamber_motion(&fitted, limits, traces).0 < RATE_LIMIT_REACHED_S {
+                vague.push(ACTUATOR_KEYS[1].to_string());
+            }
             if vague.is_empty() { Ok(ci) } else { Err(vague) }
         });
         match checked {
             Ok(ci) => {
-                let p = res.params_of(&solved.x);
-                let nominal = &base.actuator;
                 let mut it = ci.iter();
                 let mut ci_of = |k: usize| if free[k] { it.next().copied() } else { None };
                 let c = [ci_of(0), ci_of(1), ci_of(2)];
-                let est = |k: usize, nom: f64, val: f64, scale: f64| Estimate {
-                    key: ACTUATOR_KEYS[k].to_string(),
-                    nominal: nom,
-                    value: if free[k] { val } else { nom },
-                    ci95: c[k].map_or(f64::NAN, |c| c * scale),
-                    identified: free[k],
-                };
+                let values = [
+                    fitted.lag_s,
+                    fitted.rate_limit_pa_per_s,
+                    fitted.hysteresis_pa,
+                ];
+                let nominals = [
+                    nominal.lag_s,
+                    nominal.rate_limit_pa_per_s,
+                    nominal.hysteresis_pa,
+                ];
+                let scale = [fitted.lag_s, fitted.rate_limit_pa_per_s, 1e4];
+                let params = (0..3)
+                    .map(|k| Estimate {
+                        key: ACTUATOR_KEYS[k].to_string(),
+                        nominal: nominals[k],
+                        // A parameter not free holds its start value: the nominal one, or
+                        // the rate limit's lower bound.
+                        value: values[k],
+                        ci95: c[k].map_or(f64::NAN, |c| c * scale[k]),
+                        identified: free[k],
+                    })
+                    .collect();
                 let rms = |r: Option<Vec<f64>>| {
                     r.map_or(f64::NAN, |r| {
                         (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt() * 1e3
                     })
                 };
                 let nominal_res = ActuatorResiduals {
-                    base,
+                    start: nominal.clone(),
+                    limits,
                     traces,
                     free: [false; 3],
                 };
+                let unlimited = crate::config::ActuatorParams {
+                    rate_limit_pa_per_s: 1e15,
+                    ..fitted.clone()
+                };
+                // ln lag and ln rate are the first two coordinates when both are free.
+                let lag_rate_correlation = if free[0] && free[1] {
+                    (solved.jacobian.transpose() * &solved.jacobian)
+                        .try_inverse()
+                        .map_or(f64::NAN, |inv| {
+                            inv[(0, 1)] / (inv[(0, 0)] * inv[(1, 1)]).sqrt()
+                        })
+                } else {
+                    f64::NAN
+                };
                 return Ok(ActuatorFit {
-                    params: vec![
-                        est(0, nominal.lag_s, p.lag_s, p.lag_s),
-                        est(
-                            1,
-                            nominal.rate_limit_pa_per_s,
-                            p.rate_limit_pa_per_s,
-                            p.rate_limit_pa_per_s,
-                        ),
-                        est(2, nominal.hysteresis_pa, p.hysteresis_pa, 1e4),
-                    ],
+                    params,
                     rms_pa: (
                         rms(Some(solved.residuals.clone())),
                         rms(nominal_res.residuals(&[])),
                     ),
+                    rate_limited_s: chamber_motion(&fitted, limits, traces).0,
+                    lag_slope_max_pa_per_s: chamber_motion(&unlimited, limits, traces).1,
+                    lag_rate_correlation,
+                    not_identifiable: why,
                 });
             }
             Err(bad) => {
@@ -1489,11 +1610,41 @@ pub fn fit_actuator(base: &Params, traces: &[PressureTrace]) -> Result<ActuatorF
                         why: "the chamber pressures never follow a change of the command (no steps or chirps)".into(),
                     });
                 }
-                // Keep the undetermined ones at the nominal values and fit again.
-                for (k, name) in ACTUATOR_KEYS.iter().enumerate() {
-                    if bad.iter().any(|n| n == name) {
-                        free[k] = false;
+                if free[1] && bad.iter().any(|n| n == ACTUATOR_KEYS[1]) {
+                    free[1] = false;
+                    // The chambers' fastest slope at the lag fitted so far with the limit
+                    // lifted: the runs show that the limit is at least that fast.
+                    let unlimited = crate::config::ActuatorParams {
+                        rate_limit_pa_per_s: 1e15,
+                        ..fitted.clone()
+                    };
+                    let fastest = chamber_motion(&unlimited, limits, traces).1;
+                    let given = nominal.rate_limit_pa_per_s;
+                    let mpa = |v: f64| v * 1e-6;
+                    if fastest <= given {
+                        why.push(format!(
+                            "{}: not reached by these runs (the chambers' fastest slope, {:.2} MPa/s, stays below it; a step larger than rate limit x lag shows it, e.g. the common-mode steps of launch/scenarios/identify.toml); kept at the given {:.2} MPa/s",
+                            ACTUATOR_KEYS[1],
+                            mpa(fastest),
+                            mpa(given)
+                        ));
+                    } else {
+                        start.rate_limit_pa_per_s = fastest;
+                        why.push(format!(
+                            "{}: not reached by these runs, but the chambers move at up to {:.2} MPa/s, faster than the given {:.2} MPa/s: set to that lower bound (the limit is at least that; a step larger than rate limit x lag shows it)",
+                            ACTUATOR_KEYS[1],
+                            mpa(fastest),
+                            mpa(given)
+                        ));
                     }
+                }
+                if free[2] && bad.iter().any(|n| n == ACTUATOR_KEYS[2]) {
+                    free[2] = false;
+                    why.push(format!(
+                        "{}: the runs do not determine it (no reversal of a command within a few kPa); kept at the given {:.1} kPa",
+                        ACTUATOR_KEYS[2],
+                        nominal.hysteresis_pa * 1e-3
+                    ));
                 }
             }
         }
@@ -1944,12 +2095,7 @@ pub fn identify(
             .as_ref()
             .and_then(|c| c.pressure_offsets_pa.clone()),
     });
-    let mut kept: Vec<String> = actuator
-        .params
-        .iter()
-        .filter(|e| !e.identified)
-        .map(|e| format!("{} (not excited: the chambers never showed it)", e.key))
-        .collect();
+    let mut kept: Vec<String> = actuator.not_identifiable.clone();
     kept.extend(
         controller_model
             .not_identifiable
@@ -2452,5 +2598,186 @@ mod tests {
                 .tip_m
         };
         assert_eq!(start(&Params::default_arm()), start(&offsets));
+    }
+
+    /// The commands of an actuator test at 1 ms ticks: from 150 kPa, steps of `small_pa` of
+    /// each chamber up and back, then, if `large_pa > 0`, common-mode steps of `large_pa` of
+    /// each section up and back; 0.4 s each.
+    fn step_commands(small_pa: f64, large_pa: f64) -> Vec<[f64; 6]> {
+        let hold = |p: [f64; 6]| std::iter::repeat_n(p, 400);
+        let mut out: Vec<[f64; 6]> = hold([150e3; 6]).collect();
+        for j in 0..6 {
+            let mut p = [150e3; 6];
+            p[j] += small_pa;
+            out.extend(hold(p).chain(hold([150e3; 6])));
+        }
+        if large_pa > 0.0 {
+            for section in 0..2 {
+                let mut p = [150e3; 6];
+                for pj in &mut p[3 * section..3 * section + 3] {
+                    *pj += large_pa;
+                }
+                out.extend(hold(p).chain(hold([150e3; 6])));
+            }
+        }
+        out
+    }
+
+    /// The chamber pressures of the actuator `truth` under `commands` (1 ms ticks), with
+    /// Gaussian noise `sigma_pa`.
+    fn actuator_trace(
+        base: &Params,
+        truth: &crate::config::ActuatorParams,
+        commands: Vec<[f64; 6]>,
+        sigma_pa: f64,
+    ) -> PressureTrace {
+        let dt = 1e-3;
+        let mut act = Actuator::new(truth, base.arm.p_min_pa, base.arm.p_max_pa, commands[0]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let noise = Normal::new(0.0, sigma_pa.max(1e-300)).expect("sigma");
+        let mut chamber = vec![act.pressures()];
+        for c in &commands[..commands.len() - 1] {
+            chamber.push(act.step(*c, dt));
+        }
+        for p in chamber.iter_mut().skip(1) {
+            for pj in p.iter_mut() {
+                *pj += if sigma_pa > 0.0 {
+                    noise.sample(&mut rng)
+                } else {
+                    0.0
+                };
+            }
+        }
+        PressureTrace {
+            dt_s: dt,
+            command_pa: commands,
+            chamber_pa: chamber,
+        }
+    }
+
+    fn valves(
+        lag_s: f64,
+        rate_limit_pa_per_s: f64,
+        hysteresis_pa: f64,
+    ) -> crate::config::ActuatorParams {
+        crate::config::ActuatorParams {
+            lag_s,
+            rate_limit_pa_per_s,
+            hysteresis_pa,
+        }
+    }
+
+    /// Small steps (0.1 MPa: the lag's slope 2.5 MPa/s) and common-mode steps of 0.5 MPa
+    /// (12.5 MPa/s, beyond a 6 MPa/s limit) tell the lag and the rate limit apart: both
+    /// recovered from the given 30 ms and 10 MPa/s, the hysteresis too, and the two estimates
+    /// nearly uncorrelated.
+    #[test]
+    fn large_and_small_steps_separate_the_lag_and_the_rate_limit() {
+        let base = Params::default_arm();
+        let truth = valves(0.04, 6.0e6, 3.0e3);
+        let trace = actuator_trace(&base, &truth, step_commands(1e5, 5e5), 0.0);
+        let fit = fit_actuator(&base, &[trace]).expect("fit");
+        for (e, t) in fit.params.iter().zip([0.04, 6.0e6, 3.0e3]) {
+            assert!(e.identified, "{e:?}");
+            assert!((e.value - t).abs() <= 1e-3 * t, "{e:?} against {t}");
+        }
+        assert!(
+            fit.not_identifiable.is_empty(),
+            "{:?}",
+            fit.not_identifiable
+        );
+        // Each large step's chambers at the limit for (0.5 MPa - r tau) / r = 43 ms, both ways,
+        // three chambers, two sections.
+        let expected = 4.0 * 3.0 * (5e5 - 6.0e6 * 0.04) / 6.0e6;
+        assert!(
+            (fit.rate_limited_s - expected).abs() < 0.1 * expected,
+            "{} s at the limit, expected {expected}",
+            fit.rate_limited_s
+        );
+        assert!(fit.lag_rate_correlation.abs() < 0.9, "{fit:?}");
+        assert!(fit.lag_slope_max_pa_per_s > 1.2e7, "{fit:?}");
+    }
+
+    /// With chamber noise of 1 kPa the 95 % intervals of the lag and the rate limit cover the
+    /// truth and are narrow (a few percent).
+    #[test]
+    fn actuator_intervals_cover_the_truth_with_noise() {
+        let base = Params::default_arm();
+        let truth = valves(0.04, 6.0e6, 3.0e3);
+        let trace = actuator_trace(&base, &truth, step_commands(1e5, 5e5), 1e3);
+        let fit = fit_actuator(&base, &[trace]).expect("fit");
+        for (e, t) in fit.params.iter().zip([0.04, 6.0e6]) {
+            assert!(e.identified, "{e:?}");
+            assert!(
+                (e.value - t).abs() <= e.ci95 && e.ci95 < 0.05 * t,
+                "{e:?} against {t}"
+            );
+        }
+    }
+
+    /// Steps of 0.1 MPa alone never reach a 6 MPa/s limit (the lag's slope: 2.5 MPa/s): the
+    /// rate limit is kept at the given 10 MPa/s (consistent with the runs), marked not
+    /// identified and named with the chambers' fastest slope; the lag is still recovered.
+    #[test]
+    fn a_rate_limit_the_steps_never_reach_is_kept_and_named() {
+        let base = Params::default_arm();
+        let truth = valves(0.04, 6.0e6, 3.0e3);
+        let trace = actuator_trace(&base, &truth, step_commands(1e5, 0.0), 0.0);
+        let fit = fit_actuator(&base, &[trace]).expect("fit");
+        let [lag, rate, _] = &fit.params[..] else {
+            panic!("three parameters: {fit:?}");
+        };
+        assert!(
+            lag.identified && (lag.value - 0.04).abs() < 1e-3 * 0.04,
+            "{lag:?}"
+        );
+        assert!(!rate.identified && rate.ci95.is_nan(), "{rate:?}");
+        assert_eq!(rate.value, base.actuator.rate_limit_pa_per_s);
+        let why = fit.not_identifiable.join("; ");
+        assert!(
+            why.contains(ACTUATOR_KEYS[1]) && why.contains("not reached") && why.contains("2.4"),
+            "{why}"
+        );
+        assert!(fit.lag_rate_correlation.is_nan());
+    }
+
+    /// Valves faster than the given 10 MPa/s (40 MPa/s) under steps that ask for at most
+    /// 0.5 MPa / 30 ms: the runs refute the given limit but do not reach the true one; the
+    /// limit is raised to the chambers' fastest slope (a lower bound, named) and the lag,
+    /// fitted again with it, is recovered (with the given 10 MPa/s kept, the clipped steps
+    /// would bias it).
+    #[test]
+    fn a_rate_limit_faster_than_the_given_one_is_raised_to_its_lower_bound() {
+        let base = Params::default_arm();
+        let truth = valves(0.03, 4.0e7, 5.0e3);
+        let traces = [actuator_trace(&base, &truth, step_commands(1e5, 5e5), 0.0)];
+        let fit = fit_actuator(&base, &traces).expect("fit");
+        let [lag, rate, _] = &fit.params[..] else {
+            panic!("three parameters: {fit:?}");
+        };
+        assert!(
+            lag.identified && (lag.value - 0.03).abs() < 1e-3 * 0.03,
+            "{lag:?}"
+        );
+        // With the given 10 MPa/s kept instead, the lag absorbs the clipped slopes (26 ms).
+        let kept = ActuatorResiduals {
+            start: base.actuator.clone(),
+            limits: (base.arm.p_min_pa, base.arm.p_max_pa),
+            traces: &traces,
+            free: [true, false, true],
+        };
+        let solved = solve("actuator", &kept, &[0.0, 0.5]).expect("fit");
+        let biased = kept.params_of(&solved.x).lag_s;
+        assert!((biased - 0.03).abs() > 0.02 * 0.03, "{biased}");
+        // The first tick of a 0.5 MPa step from a chamber left by the play band's 5 kPa
+        // above the base: 0.495 MPa (1 - exp(-1/30)) / 1 ms = 16.2 MPa/s.
+        let bound = 4.95e5 * (1.0 - (-1.0_f64 / 30.0).exp()) / 1e-3;
+        assert!(!rate.identified, "{rate:?}");
+        assert!(
+            (rate.value - bound).abs() < 0.01 * bound,
+            "{rate:?} against {bound}"
+        );
+        let why = fit.not_identifiable.join("; ");
+        assert!(why.contains("lower bound") && why.contains("16.2"), "{why}");
     }
 }
