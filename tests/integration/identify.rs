@@ -424,6 +424,101 @@ fn identified_file_brings_reach_ff_within_10_mm_on_the_rod() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// launch/arm.toml with the valves' lag `lag` (s, a key of the file as written, e.g. "0.04")
+/// and rate limit `rate` (Pa/s, e.g. "6.0e6"): the "real" arm's valves.
+fn valve_plant(dir: &Path, name: &str, lag: &str, rate: &str) -> PathBuf {
+    let text = std::fs::read_to_string(workspace_root().join("launch/arm.toml")).expect("arm.toml");
+    let mut out = text.clone();
+    for (from, to) in [
+        ("lag_s = 0.03 ", format!("lag_s = {lag} ")),
+        (
+            "rate_limit_pa_per_s = 1.0e7 ",
+            format!("rate_limit_pa_per_s = {rate} "),
+        ),
+    ] {
+        assert!(out.contains(from), "launch/arm.toml has no `{from}`");
+        out = out.replace(from, &to);
+    }
+    let path = dir.join(name);
+    std::fs::write(&path, out).expect("write plant config");
+    path
+}
+
+/// The actuator's estimate `key` of an identify JSON report.
+fn actuator_estimate<'a>(v: &'a serde_json::Value, key: &str) -> &'a serde_json::Value {
+    v["actuator"]["params"]
+        .as_array()
+        .expect("params")
+        .iter()
+        .find(|e| e["key"] == key)
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+/// simulate -> identify on the PCC plant whose valves are slower than the configuration's
+/// (rate limit 10 -> 6 MPa/s, lag 30 -> 40 ms): the common-mode steps of the excitation reach
+/// the rate limit, and the fit recovers it and the lag within 5 %, each identified with a 95 %
+/// interval. Valves faster than the steps can show (40 MPa/s: the steps ask for at most
+/// 0.5 MPa / 30 ms = 17 MPa/s) leave the rate limit not identified and named, set to the
+/// chambers' fastest slope (a lower bound above the given 10 MPa/s, below the truth), and the
+/// lag is still recovered.
+#[test]
+fn identify_recovers_the_valves_rate_limit_and_lag_on_the_pcc_plant() {
+    let dir = temp_dir("valves");
+    let slow = valve_plant(&dir, "slow-valves.toml", "0.04", "6.0e6");
+    let fast = valve_plant(&dir, "fast-valves.toml", "0.03", "4.0e7");
+    let rel = |got: f64, truth: f64| ((got - truth) / truth).abs();
+    for (real, lag_true, rate_true) in [(&slow, 0.04, 6.0e6), (&fast, 0.03, 4.0e7)] {
+        let log = excite(&dir, "excite.log", Some(real));
+        let json = dir.join("identified.json");
+        let out = softarm_ok([
+            "identify",
+            &s(&log),
+            "--out",
+            &s(&dir.join("identified.toml")),
+            "--json",
+            &s(&json),
+            "--mass-kg",
+            "2.5",
+        ]);
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+        let lag = actuator_estimate(&v, "actuator.lag_s");
+        let rate = actuator_estimate(&v, "actuator.rate_limit_pa_per_s");
+        let num = |e: &serde_json::Value, k: &str| e[k].as_f64().unwrap_or(f64::NAN);
+        eprintln!(
+            "valves {lag_true} s, {rate_true} Pa/s: lag {} +- {} s, rate limit {} +- {} Pa/s",
+            num(lag, "value"),
+            num(lag, "ci95"),
+            num(rate, "value"),
+            num(rate, "ci95")
+        );
+        assert!(lag["identified"] == true, "{lag}");
+        assert!(rel(num(lag, "value"), lag_true) < 0.05, "{lag}");
+        assert!(num(lag, "ci95") < 0.05 * lag_true, "{lag}");
+        if rate_true < 1e7 {
+            assert!(rate["identified"] == true, "{rate}");
+            assert!(rel(num(rate, "value"), rate_true) < 0.05, "{rate}");
+            assert!(num(rate, "ci95") < 0.05 * rate_true, "{rate}");
+            assert!(
+                !stdout.contains("kept from --config: actuator.rate_limit_pa_per_s"),
+                "{stdout}"
+            );
+        } else {
+            assert!(rate["identified"] == false, "{rate}");
+            let value = num(rate, "value");
+            assert!(value > 1e7 && value < rate_true, "{rate}");
+            assert!(
+                stdout.contains("kept from --config: actuator.rate_limit_pa_per_s: not reached"),
+                "{stdout}"
+            );
+            let kept = v["kept"].to_string();
+            assert!(kept.contains("lower bound"), "{kept}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn refused(args: &[String], needle: &str) {
     let out = softarm(args);
     let err = String::from_utf8_lossy(&out.stderr);
