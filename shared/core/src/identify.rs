@@ -46,7 +46,8 @@
 //! also reported).
 //!
 //! Not identified by this version (kept from the given configuration and listed in the
-//! report): the plants' own mass distribution and the rod's own damping keys.
+//! report): the plants' own mass distribution, the rod's own damping keys, and the natural
+//! length, bending inertia and chamber radius (taken as given).
 
 use std::cell::RefCell;
 
@@ -2108,6 +2109,7 @@ pub fn identify(
         [
             "the plant's mass distribution (as [plant] lays it out; the total is --mass-kg; the controller's lumped split is fitted)",
             "plant.cosserat.damping_* (the rod's own damping: the fit is of the PCC plant's alpha and beta)",
+            "arm.section_natural_length_m, arm.bending_inertia_m4, arm.chamber_radius_m (taken as given: the statics see E I and E A_s, so an error of I shows in the fitted E and A_s; one of the length as common offsets; one of r_d in A_d and the residuals)",
         ]
         .map(String::from),
     );
