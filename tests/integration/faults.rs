@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use softarm::msg::AppliedPressure;
 use softarm::pipeline::replay::Samples;
 use softarm::record::{self, LogContents, LogWriter, Record};
-use softarm::services::{AppliedService, Bus, files_of_prefix};
+use softarm::services::{AppliedService, Bus, ServiceSpec as _, files_of_prefix};
 
 use crate::harness::{self, Run, strip_ansi};
 use crate::launcher::{launcher_args, spawn_launcher};
@@ -475,7 +475,10 @@ fn recorder_keeps_600000_samples_without_a_gap() {
         .records
         .iter()
         .find_map(|r| match r {
-            Record::Losses(l) => l.iter().find(|l| l.service == "softarm/applied").cloned(),
+            Record::Losses(l) => l
+                .iter()
+                .find(|l| l.service == AppliedService::NAME)
+                .cloned(),
             _ => None,
         })
         .expect("the recorder's loss report");

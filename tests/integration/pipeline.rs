@@ -12,6 +12,10 @@ use softarm::msg::{AppliedPressure, PressureCommand, StateEstimate};
 use softarm::pipeline::replay::{self, Samples};
 use softarm::record::read_log;
 use softarm::scenario::Scenario;
+use softarm::services::{
+    AppliedService, CommandService, MarkerService, RigService, ServiceSpec, SetpointService,
+    StateService,
+};
 use softarm::sim::{self, Sensing, TickRecord, Trace};
 
 use crate::harness::{Run, STAGES, lockstep_args, workspace_root};
@@ -62,12 +66,12 @@ fn same_samples<T: Debug>(service: &str, piped: &[T], in_process: &[T]) {
 
 /// The recorder's log of a lockstep run holds exactly the samples of the in-process run.
 pub fn same_trace(piped: &Samples, trace: &Trace) {
-    same_samples("softarm/rig", &piped.rig, &trace.rig);
-    same_samples("softarm/setpoint", &piped.setpoints, &trace.setpoints);
-    same_samples("softarm/marker", &piped.markers, &trace.markers);
-    same_samples("softarm/state", &piped.states, &trace.states);
-    same_samples("softarm/command", &piped.commands, &trace.commands);
-    same_samples("softarm/applied", &piped.applied, &trace.applied);
+    same_samples(RigService::NAME, &piped.rig, &trace.rig);
+    same_samples(SetpointService::NAME, &piped.setpoints, &trace.setpoints);
+    same_samples(MarkerService::NAME, &piped.markers, &trace.markers);
+    same_samples(StateService::NAME, &piped.states, &trace.states);
+    same_samples(CommandService::NAME, &piped.commands, &trace.commands);
+    same_samples(AppliedService::NAME, &piped.applied, &trace.applied);
 }
 
 fn same_ticks(piped: &[TickRecord], reference: &[TickRecord]) {

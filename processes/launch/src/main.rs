@@ -20,7 +20,10 @@ use softarm::msg::LauncherHeartbeat;
 use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
 use softarm::pipeline::supervision::LAUNCHER_PID_ENV;
 use softarm::pipeline::{self, EPOCH_ENV};
-use softarm::services::{PREFIX_ENV, RunConfig, cleanup_prefix, files_of_prefix};
+use softarm::services::{
+    HeartbeatService, LatencyService, PREFIX_ENV, RunConfig, ServiceSpec, cleanup_prefix,
+    files_of_prefix,
+};
 use softarm::sim::PREROLL_S;
 
 mod profile;
@@ -450,10 +453,14 @@ fn run() -> anyhow::Result<bool> {
     }
     let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
     let mut monitor = latency::LatencyMonitor::open(&run_cfg)
-        .context("opening softarm/latency for the latency table")?;
+        .with_context(|| format!("opening {} for the latency table", LatencyService::NAME))?;
     // Declared after the monitor, whose node it uses: dropped before it.
-    let mut heartbeat = Heartbeat::open(monitor.bus(), !cli.lockstep)
-        .context("opening softarm/heartbeat for pressure-io's launcher watch")?;
+    let mut heartbeat = Heartbeat::open(monitor.bus(), !cli.lockstep).with_context(|| {
+        format!(
+            "opening {} for pressure-io's launcher watch",
+            HeartbeatService::NAME
+        )
+    })?;
     heartbeat.beat();
     let mut stages: Vec<Stage> = Vec::new();
     let mut failed = false;

@@ -29,8 +29,8 @@ use softarm::pipeline::affinity::{self, CRITICAL_STAGES, CpuList, CpuPlan};
 use softarm::pipeline::alarm::{ALARM, Alarm};
 use softarm::pipeline::{self, replay};
 use softarm::services::{
-    Bus, CommandService, Events, MarkerService, PREFIX_ENV, Receiver, RunConfig, Sem, StateService,
-    cleanup_prefix,
+    Bus, CommandService, Events, MarkerService, PREFIX_ENV, Receiver, RunConfig, Sem, ServiceSpec,
+    StateService, cleanup_prefix,
 };
 
 /// The transport of a chain.
@@ -281,7 +281,7 @@ fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
             pipeline::ready("first");
             let guard = waitset
                 .attach_notification(socket_listener(&rx)?)
-                .map_err(pipeline::attach_error("softarm/marker"))?;
+                .map_err(pipeline::attach_error(MarkerService::NAME))?;
             let mut seq = 0;
             pipeline::run_waitset(&waitset, |id| {
                 if id.has_event_from(&guard) {
@@ -301,7 +301,7 @@ fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
             pipeline::ready("second");
             let guard = waitset
                 .attach_notification(socket_listener(&rx)?)
-                .map_err(pipeline::attach_error("softarm/state"))?;
+                .map_err(pipeline::attach_error(StateService::NAME))?;
             let mut seq = 0;
             pipeline::run_waitset(&waitset, |id| {
                 if id.has_event_from(&guard) {
@@ -320,7 +320,7 @@ fn hop_iceoryx2(args: &HopArgs) -> anyhow::Result<()> {
             pipeline::ready("sink");
             let guard = waitset
                 .attach_deadline(socket_listener(&rx)?, IDLE_END)
-                .map_err(pipeline::attach_error("softarm/command"))?;
+                .map_err(pipeline::attach_error(CommandService::NAME))?;
             let mut lat = Vec::with_capacity(args.count as usize);
             pipeline::run_waitset(&waitset, |id| {
                 if id.has_event_from(&guard) {

@@ -637,7 +637,10 @@ pub fn lines(s: &Snapshot) -> Vec<Line<'static>> {
                 )));
             }
         }
-        None => out.push(Line::from("latency: no summary on softarm/latency yet")),
+        None => out.push(Line::from(format!(
+            "latency: no summary on {} yet",
+            LatencyService::NAME
+        ))),
     }
     out.push(Line::from(""));
     let mm = |e: Option<f64>| e.map_or("-".to_string(), |e| format!("{:.2} mm", e * 1e3));

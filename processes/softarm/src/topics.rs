@@ -20,7 +20,7 @@ use iceoryx2::prelude::{
     CallbackProgression, MessagingPattern, Node, PortFactory as _, Service as _, ServiceName,
 };
 use softarm::msg::{LossCounter, Stamped};
-use softarm::services::{Bus, Ipc, PREFIX_ENV, RunConfig, ServiceSpec};
+use softarm::services::{Bus, HeartbeatService, Ipc, PREFIX_ENV, RunConfig, ServiceSpec};
 use softarm::topics::{Topic, TopicPayload, TopicVisitor};
 
 /// How a tool names the run it looks at.
@@ -40,13 +40,18 @@ pub struct ListArgs {
     prefix: PrefixArgs,
 }
 
+/// The help's list of services, from the service specs.
+fn services_help() -> String {
+    format!(
+        "Services: {} (the `softarm/` may be left out). Fields and units: \
+         shared/docs/wire-format.md.",
+        Topic::names()
+    )
+}
+
 /// Arguments of `softarm echo`.
 #[derive(Debug, Args)]
-#[command(
-    after_help = "Services: softarm/marker, softarm/state, softarm/setpoint, \
-softarm/command, softarm/applied, softarm/rig, softarm/latency, softarm/heartbeat, \
-softarm/goal, softarm/goal-status (the `softarm/` may be left out). Fields and units: shared/docs/wire-format.md."
-)]
+#[command(after_help = services_help())]
 pub struct EchoArgs {
     /// The service, e.g. `softarm/command` or `command`.
     #[arg(value_name = "SERVICE")]
@@ -325,8 +330,9 @@ fn open_target(prefix: &PrefixArgs, service: &str) -> anyhow::Result<(RunConfig,
     if !exists(&cfg, t)? {
         bail!(
             "no stage of the run `{}` has opened {t} (in a lockstep run there is no \
-             softarm/heartbeat; see `softarm list --prefix {}`)",
+             {}; see `softarm list --prefix {}`)",
             cfg.prefix(),
+            HeartbeatService::NAME,
             cfg.prefix()
         );
     }

@@ -39,6 +39,33 @@ pub const PLANT_COORDS: usize = 12;
 /// cameras count their frames from 0). A sample's [`Default`] carries it.
 pub const NO_FRAME: u64 = u64::MAX;
 
+/// The name of every shared-memory service, defined once. The service specs of the io crate
+/// (`softarm::services`, where each name is paired with its payload and QoS) take their names
+/// from here, and so do the nodes of this crate that name the service they watch. A service's
+/// event companion has the same name.
+pub mod service_names {
+    /// Camera -> estimator, [`super::MarkerSample`].
+    pub const MARKER: &str = "softarm/marker";
+    /// Estimator -> smc, [`super::StateEstimate`].
+    pub const STATE: &str = "softarm/state";
+    /// Feedforward -> smc, [`super::Setpoint`].
+    pub const SETPOINT: &str = "softarm/setpoint";
+    /// Smc -> pressure-io, [`super::PressureCommand`].
+    pub const COMMAND: &str = "softarm/command";
+    /// Pressure-io -> rig-sim and recorder, [`super::AppliedPressure`].
+    pub const APPLIED: &str = "softarm/applied";
+    /// Rig-sim -> camera-sim and recorder, [`super::RigState`].
+    pub const RIG: &str = "softarm/rig";
+    /// Pressure-io -> monitors, [`super::LatencySummary`].
+    pub const LATENCY: &str = "softarm/latency";
+    /// Launcher -> pressure-io, [`super::LauncherHeartbeat`].
+    pub const HEARTBEAT: &str = "softarm/heartbeat";
+    /// Clients -> feedforward, [`super::Goal`].
+    pub const GOAL: &str = "softarm/goal";
+    /// Feedforward -> clients, [`super::GoalStatus`].
+    pub const GOAL_STATUS: &str = "softarm/goal-status";
+}
+
 /// Common access to the sequence number and time stamp every payload carries.
 pub trait Stamped {
     /// Sequence number of this sample on its service, incremented by one per published sample.

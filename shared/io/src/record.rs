@@ -572,6 +572,7 @@ pub fn write_run_log(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::services::ServiceSpec as _;
 
     fn header() -> LogHeader {
         LogHeader {
@@ -727,7 +728,7 @@ mod tests {
                     ..AppliedPressure::default()
                 }),
                 _ => Record::Losses(vec![ServiceLoss {
-                    service: "softarm/applied".into(),
+                    service: crate::services::AppliedService::NAME.into(),
                     received: k,
                     lost: 0,
                     restarts: 0,

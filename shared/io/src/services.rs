@@ -48,7 +48,7 @@ use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 
 use crate::msg::{
     AppliedPressure, Goal, GoalStatus, LatencySummary, LauncherHeartbeat, LossCounter,
-    MarkerSample, PressureCommand, RigState, Setpoint, Stamped, StateEstimate,
+    MarkerSample, PressureCommand, RigState, Setpoint, Stamped, StateEstimate, service_names,
 };
 
 /// The default iceoryx2 service flavour of softarm's ports: inter-process, single-threaded
@@ -365,7 +365,7 @@ pub trait ServiceSpec: sealed::Sealed + 'static {
 }
 
 macro_rules! service {
-    ($(#[$doc:meta])* $svc:ident, $name:literal, $payload:ty, $type_name:literal, $qos:expr
+    ($(#[$doc:meta])* $svc:ident, $name:expr, $payload:ty, $type_name:literal, $qos:expr
      $(, critical_path = $critical:literal)?) => {
         $(#[$doc])*
         #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -385,7 +385,7 @@ service!(
     /// `softarm/marker`: camera -> estimator, one [`MarkerSample`] per frame (120 Hz nominal);
     /// 256 samples (2 s at 120 Hz, 0.25 s at 1 kHz).
     MarkerService,
-    "softarm/marker",
+    service_names::MARKER,
     MarkerSample,
     "MarkerSample",
     Qos::STREAM_1KHZ.with_buffer(256),
@@ -394,7 +394,7 @@ service!(
 service!(
     /// `softarm/state`: estimator -> smc, [`StateEstimate`] at up to 1 kHz.
     StateService,
-    "softarm/state",
+    service_names::STATE,
     StateEstimate,
     "StateEstimate",
     Qos::STREAM_1KHZ,
@@ -405,7 +405,7 @@ service!(
     /// time. History 512: a restarted smc receives the setpoints already prepared for it. The
     /// feedforward must lead by fewer than 1024 samples, or overflow drops the nearest ones.
     SetpointService,
-    "softarm/setpoint",
+    service_names::SETPOINT,
     Setpoint,
     "Setpoint",
     Qos::STREAM_1KHZ.with_history(512)
@@ -413,7 +413,7 @@ service!(
 service!(
     /// `softarm/command`: smc -> pressure-io, one [`PressureCommand`] per control tick (1 kHz).
     CommandService,
-    "softarm/command",
+    service_names::COMMAND,
     PressureCommand,
     "PressureCommand",
     Qos::STREAM_1KHZ,
@@ -423,7 +423,7 @@ service!(
     /// `softarm/applied`: pressure-io -> rig-sim and recorder, one [`AppliedPressure`] per
     /// tick (1 kHz).
     AppliedService,
-    "softarm/applied",
+    service_names::APPLIED,
     AppliedPressure,
     "AppliedPressure",
     Qos::STREAM_1KHZ
@@ -432,7 +432,7 @@ service!(
     /// `softarm/rig`: rig-sim -> camera-sim and recorder, [`RigState`] at up to 1 kHz; in
     /// lockstep it is the clock. History 1: a late camera-sim starts from the current truth.
     RigService,
-    "softarm/rig",
+    service_names::RIG,
     RigState,
     "RigState",
     Qos::STREAM_1KHZ.with_history(1)
@@ -441,7 +441,7 @@ service!(
     /// `softarm/latency`: pressure-io -> monitors, a [`LatencySummary`] about once a second.
     /// History 1: a monitor shows the last summary at once.
     LatencyService,
-    "softarm/latency",
+    service_names::LATENCY,
     LatencySummary,
     "LatencySummary",
     Qos::STREAM_1KHZ.with_buffer(64).with_history(1)
@@ -452,7 +452,7 @@ service!(
     /// real-time run. Buffer 16, no history: pressure-io reads the newest one every few ms,
     /// and a restarted pressure-io must not take an old beat for a live launcher.
     HeartbeatService,
-    "softarm/heartbeat",
+    service_names::HEARTBEAT,
     LauncherHeartbeat,
     "LauncherHeartbeat",
     Qos::STREAM_1KHZ.with_buffer(16)
@@ -463,7 +463,7 @@ service!(
     /// most). Up to 8 clients publish at once; buffer 64, no history: a goal is acted on only
     /// by the feedforward that is running when it is sent.
     GoalService,
-    "softarm/goal",
+    service_names::GOAL,
     Goal,
     "Goal",
     Qos {
@@ -476,7 +476,7 @@ service!(
     /// `softarm/goal-status`: feedforward -> clients, one [`GoalStatus`] per goal received.
     /// Buffer 64; history 16: a client that subscribes just after sending still reads its reply.
     GoalStatusService,
-    "softarm/goal-status",
+    service_names::GOAL_STATUS,
     GoalStatus,
     "GoalStatus",
     Qos::STREAM_1KHZ.with_buffer(64).with_history(16)

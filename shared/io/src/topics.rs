@@ -145,15 +145,18 @@ impl Topic {
         self.info().type_name
     }
 
+    /// The service name's last part, without the `softarm/`, e.g. `marker`.
+    pub fn short_name(self) -> &'static str {
+        let name = self.name();
+        name.rsplit_once('/').map_or(name, |(_, last)| last)
+    }
+
     /// The topic of the service `name` (`softarm/marker`, or `marker` without the
     /// `softarm/`), if softarm has it.
     pub fn from_name(name: &str) -> Option<Topic> {
-        let full = if name.contains('/') {
-            name.to_string()
-        } else {
-            format!("softarm/{name}")
-        };
-        Self::ALL.into_iter().find(|t| t.name() == full)
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == name || (!name.contains('/') && t.short_name() == name))
     }
 
     /// Every service name, comma-separated (for error messages).
@@ -200,6 +203,7 @@ mod tests {
         for t in Topic::ALL {
             assert_eq!(Topic::from_name(t.name()), Some(t));
             let short = t.name().trim_start_matches("softarm/");
+            assert_eq!(t.short_name(), short);
             assert_eq!(Topic::from_name(short), Some(t));
         }
         assert_eq!(Topic::from_name("softarm/nope"), None);

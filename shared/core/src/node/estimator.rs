@@ -28,7 +28,7 @@ use crate::control::ControlConfig;
 use crate::control::controller::TipState;
 use crate::estimate::Estimator;
 use crate::estimate::guard::{MarkerFault, MarkerGuard};
-use crate::msg::{CONTROLLER_COORDS, MarkerSample, StateEstimate};
+use crate::msg::{CONTROLLER_COORDS, MarkerSample, StateEstimate, service_names};
 use crate::time::Clock;
 
 /// A short frame timeout, 12 ms, for the node's own tests. A run takes its frame timeout from
@@ -87,7 +87,7 @@ impl EstimatorNode {
                 .deferring_configuration(),
             guard,
             dog: Watchdog::new(
-                "softarm/marker",
+                service_names::MARKER,
                 frame_timeout.max(Duration::from_millis(1)),
             ),
             start,

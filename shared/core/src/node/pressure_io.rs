@@ -31,7 +31,7 @@
 use std::time::Duration;
 
 use super::watchdog::{self, Cause, Watchdog};
-use crate::msg::{AppliedPressure, CHAMBERS, NO_FRAME, PressureCommand};
+use crate::msg::{AppliedPressure, CHAMBERS, NO_FRAME, PressureCommand, service_names};
 
 /// The command timeout of pressure-io by default: 10 ms (also the largest age of a command
 /// written).
@@ -378,7 +378,7 @@ impl CommandWatch {
     /// A watch that trips after `timeout` without a good command.
     pub fn new(timeout: Duration) -> Self {
         Self {
-            dog: Watchdog::new("softarm/command", timeout),
+            dog: Watchdog::new(service_names::COMMAND, timeout),
         }
     }
 

@@ -29,7 +29,7 @@ use super::{NodeError, Result, convert};
 use crate::config::{Params, StartParams};
 use crate::control::ControlConfig;
 use crate::control::controller::Controller;
-use crate::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate};
+use crate::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate, service_names};
 use crate::scenario::ControllerMode;
 use crate::time::{Clock, TickPlan};
 
@@ -251,7 +251,7 @@ impl StateWatch {
     /// A watch that trips after `timeout` without a usable estimate.
     pub fn new(timeout: Duration) -> Self {
         Self {
-            dog: Watchdog::new("softarm/state", timeout),
+            dog: Watchdog::new(service_names::STATE, timeout),
             fresh_seen: false,
             bad_setpoints: 0,
         }

@@ -587,33 +587,20 @@ impl RunSetup {
 /// What a lockstep stage waits for: the critical-path services that still lack a publisher.
 /// A process opens its subscribers before its publishers, so when every one of these has a
 /// publisher, every stage's inputs are connected and tick 0 can start.
-pub fn missing_stages(bus: &Bus) -> Result<Vec<&'static str>> {
-    let mut missing = Vec::new();
-    let mut need = |name: &'static str, pubs: usize| {
-        if pubs == 0 {
-            missing.push(name);
+pub fn missing_stages(bus: &Bus) -> Result<Vec<String>> {
+    /// `stage (service)` if `S` has no publisher yet.
+    fn need<S: ServiceSpec>(bus: &Bus, stage: &str, missing: &mut Vec<String>) -> Result<()> {
+        if bus.port_counts::<S>()?.0 == 0 {
+            missing.push(format!("{stage} ({})", S::NAME));
         }
-    };
-    need(
-        "camera (softarm/marker)",
-        bus.port_counts::<MarkerService>()?.0,
-    );
-    need(
-        "estimator (softarm/state)",
-        bus.port_counts::<StateService>()?.0,
-    );
-    need(
-        "feedforward (softarm/setpoint)",
-        bus.port_counts::<SetpointService>()?.0,
-    );
-    need(
-        "smc (softarm/command)",
-        bus.port_counts::<CommandService>()?.0,
-    );
-    need(
-        "pressure-io (softarm/applied)",
-        bus.port_counts::<AppliedService>()?.0,
-    );
+        Ok(())
+    }
+    let mut missing = Vec::new();
+    need::<MarkerService>(bus, "camera", &mut missing)?;
+    need::<StateService>(bus, "estimator", &mut missing)?;
+    need::<SetpointService>(bus, "feedforward", &mut missing)?;
+    need::<CommandService>(bus, "smc", &mut missing)?;
+    need::<AppliedService>(bus, "pressure-io", &mut missing)?;
     Ok(missing)
 }
 
