@@ -1,35 +1,34 @@
 //! `softarm-launch`: starts the pipeline's processes in dependency order, waits for each
 //! `READY` line, supervises them, restarts crashed ones (real time), stops them (the recorder
-//! last), removes the run's shared-memory files and prints the run's error table and latency summary. The script
-//! `launch/softarm-launch` builds and runs it; `launch/README.md` is its manual.
+//! last), removes the run's shared-memory files and prints the run's error table and latency
+//! summary. The script `launch/softarm-launch` builds and runs it; `launch/README.md` is its
+//! manual.
+//!
+//! A run is five phases: plan (`plan`: the flags and profile resolved into every stage's
+//! program and arguments), spawn (`stage`, `supervise::start_all`), supervise
+//! (`supervise::supervise`), stop (`supervise::stop_all`) and summarise (`summary`).
 
 mod latency;
+mod plan;
+mod profile;
+mod restart;
 mod signals;
+mod stage;
+mod summary;
+mod supervise;
 mod trace;
 
-use std::io::{BufRead, BufReader};
-use std::os::unix::process::CommandExt as _;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Parser;
-use softarm::msg::LauncherHeartbeat;
-use softarm::pipeline::affinity::{self, CpuList, CpuPlan};
-use softarm::pipeline::supervision::LAUNCHER_PID_ENV;
-use softarm::pipeline::{self, EPOCH_ENV};
-use softarm::services::{
-    HeartbeatService, LatencyService, PREFIX_ENV, RunConfig, ServiceSpec, cleanup_prefix,
-    files_of_prefix,
-};
-use softarm::sim::PREROLL_S;
+use softarm::pipeline::{self, affinity::CpuPlan};
+use softarm::services::{HeartbeatService, LatencyService, ServiceSpec};
 
-mod profile;
+use plan::Plan;
 use profile::Profile;
-mod restart;
-use restart::MAX_RESTARTS;
 use signals::Heartbeat;
 
 /// Starts the softarm pipeline (recorder, rig-sim, pressure-io, feedforward, smc, estimator,
@@ -160,132 +159,6 @@ enum OnOff {
     Off,
 }
 
-/// A supervised stage.
-struct Stage {
-    name: &'static str,
-    program: PathBuf,
-    args: Vec<String>,
-    child: Child,
-    status: Option<ExitStatus>,
-    restarts: u32,
-    restartable: bool,
-}
-
-/// Time a stage gets to exit after SIGTERM before SIGKILL.
-const STOP_GRACE: Duration = Duration::from_secs(5);
-
-/// Starts `program` (with its `--realtime` SCHED_FIFO priority, if any), places it on `cpus`
-/// (if given: before it opens anything, all its threads, so the ones it starts later inherit
-/// the placement) and waits for its READY line;
-/// forwards its later stdout to ours.
-fn spawn(
-    program: &Path,
-    args: &[String],
-    env: &[(String, String)],
-    name: &str,
-    (cpus, realtime): (Option<&CpuList>, Option<u8>),
-    timeout: Duration,
-    heartbeat: &mut Heartbeat,
-) -> anyhow::Result<Child> {
-    let mut cmd = Command::new(program);
-    cmd.args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        // Its own process group: Ctrl-C reaches the launcher only, which stops the stages in
-        // order.
-        .process_group(0);
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    // `--realtime`: the stage locks its memory and takes SCHED_FIFO first thing.
-    if let Some(p) = realtime {
-        cmd.env(affinity::REALTIME_ENV, p.to_string());
-    }
-    let mut child = signals::unblocked_for_child(|| cmd.spawn())
-        .with_context(|| format!("starting {name} ({})", program.display()))?;
-    affinity::place_child(&mut child, cpus).with_context(|| format!("placing {name} (--cpus)"))?;
-    let stdout = child.stdout.take().context("the stage's stdout")?;
-    let (tx, rx) = mpsc::channel();
-    let tag = name.to_string();
-    std::thread::spawn(move || {
-        let mut ready_sent = false;
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if !ready_sent && line.starts_with("READY ") {
-                ready_sent = true;
-                let _ = tx.send(());
-            } else {
-                println!("[{tag}] {line}");
-            }
-        }
-    });
-    let deadline = Instant::now() + timeout;
-    loop {
-        heartbeat.beat();
-        match rx.recv_timeout(Duration::from_millis(LauncherHeartbeat::PERIOD_MS / 2)) {
-            Ok(()) => {
-                if realtime.is_some() {
-                    report_realtime(name, &child);
-                }
-                return Ok(child);
-            }
-            Err(mpsc::RecvTimeoutError::Disconnected) => {
-                let status = child.wait()?;
-                bail!("{name} exited before it was ready ({status})");
-            }
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
-        }
-        if signals::stop_requested() || Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            if signals::stop_requested() {
-                bail!("interrupted while starting {name}");
-            }
-            bail!("{name} printed no READY line within {timeout:?}");
-        }
-    }
-}
-
-/// Prints the scheduling the kernel reports for a `--realtime` stage once it is ready (it set
-/// it before its READY line, or warned why not).
-fn report_realtime(name: &str, child: &Child) {
-    match affinity::scheduling_of(child.id()) {
-        Some(s) if s.policy == 1 => println!("softarm-launch: real time: {name} {s}"),
-        Some(s) => println!(
-            "softarm-launch: real time refused for {name} ({s}): see its warning; it runs on \
-             without it"
-        ),
-        None => {}
-    }
-}
-
-/// Sends SIGTERM (through kill(1), so no `unsafe`), waits, and SIGKILLs after the grace time.
-fn stop(stage: &mut Stage, heartbeat: &mut Heartbeat) {
-    if stage.status.is_some() {
-        return;
-    }
-    let _ = Command::new("kill")
-        .args(["-TERM", &stage.child.id().to_string()])
-        .status();
-    let deadline = Instant::now() + STOP_GRACE;
-    loop {
-        if let Ok(Some(s)) = stage.child.try_wait() {
-            stage.status = Some(s);
-            return;
-        }
-        if Instant::now() > deadline {
-            eprintln!(
-                "softarm-launch: {} did not stop within {STOP_GRACE:?}: SIGKILL",
-                stage.name
-            );
-            let _ = stage.child.kill();
-            stage.status = stage.child.wait().ok();
-            return;
-        }
-        heartbeat.sleep(Duration::from_millis(5));
-    }
-}
-
 fn main() -> ExitCode {
     // iceoryx2's handler first (it takes SIGINT and SIGTERM while a stage is started), then
     // the signals blocked before any thread starts (threads inherit the mask): signals.rs.
@@ -313,247 +186,30 @@ fn main() -> ExitCode {
     }
 }
 
+/// The run: plan, spawn, supervise, stop, summarise. Returns whether it succeeded.
 fn run() -> anyhow::Result<bool> {
-    let mut cli = Cli::parse();
-    cli.cpus = cli.cpus.resolve(!cli.lockstep);
-    let realtime = match (cli.realtime, cli.profile) {
-        (Some(OnOff::On), _) if cli.lockstep => bail!(
-            "--realtime is for real-time runs: a lockstep run computes flat out, and on \
-             SCHED_FIFO it would take the CPUs from everything else"
-        ),
-        (Some(v), _) => v == OnOff::On,
-        (None, Profile::Rig) => !cli.lockstep,
-        (None, Profile::Sim) => false,
-    };
-    let rt_priority = |name: &str| {
-        if realtime {
-            affinity::realtime_priority(name)
-        } else {
-            None
-        }
-    };
-    let bin_dir = match &cli.bin_dir {
-        Some(d) => d.clone(),
-        None => pipeline::bin_dir()?,
-    };
-    let run_cfg = match &cli.prefix {
-        Some(p) => RunConfig::with_prefix(p)?,
-        None => RunConfig::unique("run"),
-    }
-    .with_events(cli.events);
-    let prefix = run_cfg.prefix().to_string();
-    let log = cli
-        .log
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("softarm-{prefix}log")));
-    for (flag, path) in [("--log", Some(&log)), ("--trace", cli.trace.as_ref())] {
-        if path.is_some_and(|p| softarm::record::is_stdout(p)) {
-            bail!(
-                "{flag} -: the launcher's standard output carries its progress and the error table; give a file"
-            );
-        }
-    }
-    let vented_start = match (cli.vented_start, cli.profile) {
-        (Some(v), _) => v == OnOff::On,
-        (None, Profile::Rig) => true,
-        (None, Profile::Sim) => false,
-    };
-    // The flags every stage gets, and the run's duration (to stop a real-time run).
-    let setup_args = pipeline::CommonArgs {
-        config: cli.config.clone(),
-        control: cli.control.clone(),
-        plant_config: cli.plant_config.clone(),
-        plant: cli.plant,
-        scenario: cli.scenario.clone(),
-        duration: cli.duration,
-        prefix: Some(prefix.clone()),
-        clock: if cli.lockstep {
-            pipeline::ClockMode::Lockstep
-        } else {
-            pipeline::ClockMode::Realtime
-        },
-        seed: cli.seed,
-        preset: cli.preset.clone(),
-        camera_rate: cli.camera_rate,
-        cpus: None,
-        vented_start,
-        events: cli.events,
-    };
-    let common = setup_args.to_args();
-    let setup = pipeline::RunSetup::load("softarm-launch", &setup_args)?;
-    let run_s = PREROLL_S + setup.scenario.duration_s;
-    let epoch_ns = pipeline::monotonic_ns();
-    let mut env = vec![
-        (PREFIX_ENV.to_string(), prefix.clone()),
-        (EPOCH_ENV.to_string(), epoch_ns.to_string()),
-        // Each stage asks the kernel for SIGTERM when the launcher dies (supervision.rs).
-        (LAUNCHER_PID_ENV.to_string(), std::process::id().to_string()),
-    ];
-    let span_dir = cli.trace.as_deref().map(trace::span_dir);
-    if let Some(dir) = &span_dir {
-        env.push((
-            softarm::telemetry::TRACE_DIR_ENV.to_string(),
-            dir.display().to_string(),
-        ));
-    }
-    let order = profile::stages(
-        cli.profile,
-        cli.camera.as_deref(),
-        &cli.rig,
-        &bin_dir,
-        &common,
-        &log,
-        cli.lockstep,
-    )?;
-    if cli.rig.dry_run {
-        print!("{}", profile::dry_run(&order, &env, &cli.cpus, realtime));
-        print!(
-            "{}",
-            profile::settings_listing(
-                cli.profile,
-                cli.camera.as_deref(),
-                &cli.rig,
-                &setup.params.plant_params().camera,
-            )?
-        );
+    let plan = Plan::new(Cli::parse())?;
+    if plan.cli.rig.dry_run {
+        plan.print_dry_run()?;
         return Ok(true);
     }
-    if let Some(dir) = &span_dir {
-        trace::create_span_dir(dir)
-            .with_context(|| format!("creating the span directory {}", dir.display()))?;
-    }
-    println!(
-        "softarm-launch: {} run of `{}` ({run_s:.1} s with the pre-roll), prefix {prefix}, log {}, CPUs {}",
-        if cli.lockstep {
-            "lockstep"
-        } else if realtime {
-            "real-time (--realtime: SCHED_FIFO, memory locked)"
-        } else {
-            "real-time"
-        },
-        cli.scenario,
-        log.display(),
-        match &cli.cpus {
-            CpuPlan::Auto | CpuPlan::Off => "left to the scheduler".to_string(),
-            CpuPlan::Split { critical, rest } =>
-                format!("{critical} (camera, estimator, smc, pressure-io) and {rest} (the rest)"),
-        }
-    );
-    if vented_start {
-        let st = &setup.params.start;
-        println!(
-            "softarm-launch: vented start: ramp to the start pose's feedforward at {:.2} MPa/s, \
-             then the loop closes once the tip moves at most {:.1} mm/s over {} s (else the \
-             start fails after {} s)",
-            st.ramp_rate_pa_per_s * 1e-6,
-            st.settle_speed_m_s * 1e3,
-            st.settle_window_s,
-            st.timeout_s
-        );
-    }
-    let timeout = Duration::from_secs_f64(cli.ready_timeout.max(1.0));
-    let mut monitor = latency::LatencyMonitor::open(&run_cfg)
+    plan.create_span_dir()?;
+    plan.announce();
+    let mut monitor = latency::LatencyMonitor::open(&plan.run)
         .with_context(|| format!("opening {} for the latency table", LatencyService::NAME))?;
     // Declared after the monitor, whose node it uses: dropped before it.
-    let mut heartbeat = Heartbeat::open(monitor.bus(), !cli.lockstep).with_context(|| {
+    let mut heartbeat = Heartbeat::open(monitor.bus(), !plan.lockstep()).with_context(|| {
         format!(
             "opening {} for pressure-io's launcher watch",
             HeartbeatService::NAME
         )
     })?;
     heartbeat.beat();
-    let mut stages: Vec<Stage> = Vec::new();
-    let mut failed = false;
     let started = Instant::now();
-    for profile::StagePlan {
-        name,
-        program,
-        args,
-        restartable,
-    } in order
-    {
-        match spawn(
-            &program,
-            &args,
-            &env,
-            name,
-            (cli.cpus.for_stage(name), rt_priority(name)),
-            timeout,
-            &mut heartbeat,
-        ) {
-            Ok(child) => {
-                println!("softarm-launch: started {name} (pid {})", child.id());
-                stages.push(Stage {
-                    name,
-                    program,
-                    args,
-                    child,
-                    status: None,
-                    restarts: 0,
-                    restartable,
-                });
-            }
-            Err(e) => {
-                eprintln!("softarm-launch: {e:#}");
-                failed = true;
-                break;
-            }
-        }
-    }
-    let t_ready = started.elapsed();
-    // Supervise.
-    let end = Instant::now() + Duration::from_secs_f64(run_s);
-    let mut abort = failed;
-    while !abort && !signals::stop_requested() {
-        let mut all_done = true;
-        for s in &mut stages {
-            if s.status.is_none() {
-                s.status = s.child.try_wait()?;
-            }
-            let Some(status) = s.status else {
-                all_done = false;
-                continue;
-            };
-            if cli.lockstep && status.success() {
-                continue;
-            }
-            eprintln!("softarm-launch: stage {} exited: {status}", s.name);
-            if s.restartable && s.restarts < MAX_RESTARTS {
-                s.restarts += 1;
-                eprintln!(
-                    "softarm-launch: restarting {} ({}/{MAX_RESTARTS})",
-                    s.name, s.restarts
-                );
-                s.args = restart::restart_args(s.name, &s.args);
-                match spawn(
-                    &s.program,
-                    &s.args,
-                    &env,
-                    s.name,
-                    (cli.cpus.for_stage(s.name), rt_priority(s.name)),
-                    timeout,
-                    &mut heartbeat,
-                ) {
-                    Ok(child) => {
-                        println!("softarm-launch: restarted {} (pid {})", s.name, child.id());
-                        s.child = child;
-                        s.status = None;
-                        all_done = false;
-                        continue;
-                    }
-                    Err(e) => eprintln!("softarm-launch: {e:#}"),
-                }
-            }
-            failed = true;
-            abort = true;
-            break;
-        }
-        if (cli.lockstep && all_done) || (!cli.lockstep && Instant::now() >= end) {
-            break;
-        }
-        monitor.poll()?;
-        heartbeat.sleep(Duration::from_millis(LauncherHeartbeat::PERIOD_MS));
-    }
+    let (mut stages, all_started) = supervise::start_all(&plan, &mut heartbeat);
+    let ready = started.elapsed();
+    let failed =
+        !all_started || supervise::supervise(&plan, &mut stages, &mut monitor, &mut heartbeat)?;
     let wall = started.elapsed();
     let interrupted = signals::stop_requested()
         .then(pipeline::stop_signal)
@@ -564,120 +220,13 @@ fn run() -> anyhow::Result<bool> {
             signals::name(sig)
         );
     }
-    // Stop (restart.rs): the control chain first, so pressure-io sees its commands stop and
-    // goes to safe pressures (its deadline is 10 ms) while the recorder still records; then
-    // pressure-io, rig-sim, and the recorder last.
-    for name in restart::stop_first() {
-        if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
-            stop(s, &mut heartbeat);
-        }
-    }
-    heartbeat.sleep(Duration::from_millis(150));
-    for name in restart::stop_last() {
-        if let Some(s) = stages.iter_mut().find(|s| s.name == name) {
-            stop(s, &mut heartbeat);
-        }
-    }
+    supervise::stop_all(&mut stages, &mut heartbeat);
     drop(heartbeat);
-    for s in &stages {
-        match s.status {
-            Some(st) if st.success() => {}
-            // SIGTERM ends a stage cleanly (exit 0); anything else is a failure.
-            Some(st) => {
-                eprintln!("softarm-launch: stage {} ended with {st}", s.name);
-                failed = true;
-            }
-            None => failed = true,
-        }
-    }
-    // pressure-io published its final summary when it stopped.
-    monitor.poll()?;
-    let summary = monitor.last().copied();
-    drop(monitor);
-    let restarted: Vec<String> = stages
-        .iter()
-        .filter(|s| s.restarts > 0)
-        .map(|s| format!("{} {}", s.name, s.restarts))
-        .collect();
-    if !restarted.is_empty() {
-        println!(
-            "softarm-launch: stages restarted after a crash: {}",
-            restarted.join(", ")
-        );
-    }
-    if let Some(sig) = interrupted {
-        println!(
-            "softarm-launch: run interrupted by {} after {:.2} s of its {run_s:.1} s",
-            signals::name(sig),
-            (wall - t_ready).as_secs_f64()
-        );
-    }
-    let removed = cleanup_prefix(&prefix)?;
-    let left = files_of_prefix(&prefix)?;
-    if !left.is_empty() {
-        eprintln!("softarm-launch: files of the run left behind: {left:?}");
-        failed = true;
-    }
-    println!(
-        "softarm-launch: stages ready after {:.2} s; run took {:.2} s wall ({:.2} simulated s per wall s); removed {removed} shared-memory files",
-        t_ready.as_secs_f64(),
-        (wall - t_ready).as_secs_f64(),
-        if cli.lockstep {
-            run_s / (wall - t_ready).as_secs_f64().max(1e-9)
-        } else {
-            1.0
-        }
-    );
-    if log.exists() {
-        let status = Command::new(bin_dir.join("softarm"))
-            .arg("report-table")
-            .arg(&log)
-            .status()
-            .context("running softarm report-table")?;
-        // On the rig there is no true tip (no rig-sim): the table needs one, so its absence
-        // is no failure of the run.
-        if !status.success() && cli.profile == Profile::Sim {
-            eprintln!("softarm-launch: softarm report-table failed ({status})");
-            failed = true;
-        }
-    } else {
-        eprintln!("softarm-launch: no log at {}", log.display());
-        failed = true;
-    }
-    match summary {
-        Some(s) => println!("\n{}", latency::table(&s, cli.lockstep)),
-        None => eprintln!("softarm-launch: pressure-io published no latency summary"),
-    }
-    if let (Some(file), Some(dir)) = (&cli.trace, &span_dir) {
-        // The critical path first, in the frame's order of travel, then the others.
-        use pipeline::Stage as S;
-        let order = [
-            S::Camera(pipeline::CameraSource::Sim),
-            S::Estimator,
-            S::Smc,
-            S::PressureIo,
-            S::RigSim,
-            S::Feedforward,
-            S::Recorder,
-        ]
-        .map(S::binary);
-        match trace::merge(dir, file, epoch_ns, &order) {
-            Ok(m) => {
-                println!(
-                    "trace: {} ({} processes, {} spans, {} frames with a flow); open it in \
-                     ui.perfetto.dev",
-                    file.display(),
-                    m.processes,
-                    m.spans,
-                    m.frames
-                );
-                let _ = std::fs::remove_dir_all(dir);
-            }
-            Err(e) => {
-                eprintln!("softarm-launch: writing the trace: {e:#}");
-                failed = true;
-            }
-        }
-    }
+    let times = summary::Times {
+        ready,
+        wall,
+        interrupted,
+    };
+    let failed = summary::summarise(&plan, &stages, monitor, &times, failed)?;
     Ok(!failed)
 }

@@ -75,32 +75,13 @@ pub fn stages(
     let settings = RigSettings::load_or_default(rig.rig_config.as_deref())
         .context("loading the rig settings")?;
     let camera = camera_name(profile, camera, &settings);
-    if profile == Profile::Rig && lockstep {
-        bail!("profile `rig` runs in real time only: the real arm has no simulated clock");
-    }
-    if lockstep && matches!(camera.as_str(), "udp" | "v4l") {
-        bail!("--camera {camera} runs in real time only (no --lockstep)");
-    }
-    if profile == Profile::Rig && camera == "sim" {
-        bail!("--camera sim needs rig-sim's truth: use --profile sim");
-    }
+    check_camera(profile, &camera, lockstep)?;
     let rig_config: Vec<String> = rig
         .rig_config
         .iter()
         .flat_map(|p| ["--rig-config".to_string(), p.display().to_string()])
         .collect();
-    let mut camera_args = common.to_vec();
-    match camera.as_str() {
-        "udp" | "v4l" => camera_args.extend(rig_config.iter().cloned()),
-        "replay" => {
-            let file = rig
-                .replay
-                .as_ref()
-                .context("--camera replay needs --replay FILE (a recorder's log or a CSV)")?;
-            camera_args.extend(["--replay".into(), file.display().to_string()]);
-        }
-        _ => {}
-    }
+    let camera_args = camera_args(&camera, rig, common, &rig_config)?;
     let with = |extra: &[String]| {
         let mut a = common.to_vec();
         a.extend(extra.iter().cloned());
@@ -113,39 +94,19 @@ pub fn stages(
         restartable: crate::restart::restartable(s.name(), lockstep),
     };
     let program = |s: Stage| bin_dir.join(s.binary());
-    // Real time: pressure-io watches the launcher's heartbeat (signals.rs).
-    let mut pressure_io_args: Vec<String> = if lockstep {
-        Vec::new()
-    } else {
-        vec![
-            "--launcher-heartbeat-ms".into(),
-            crate::signals::HEARTBEAT_TIMEOUT_MS.to_string(),
-        ]
-    };
     let mut out = vec![stage(
         Stage::Recorder,
         program(Stage::Recorder),
         with(&["--log".into(), log.display().to_string()]),
     )];
-    match profile {
-        Profile::Sim => {
-            out.push(stage(Stage::RigSim, program(Stage::RigSim), with(&[])));
-            out.push(stage(
-                Stage::PressureIo,
-                program(Stage::PressureIo),
-                with(&pressure_io_args),
-            ));
-        }
-        Profile::Rig => {
-            pressure_io_args.extend(["--backend".to_string(), "serial".into()]);
-            pressure_io_args.extend(rig_config.iter().cloned());
-            out.push(stage(
-                Stage::PressureIo,
-                program(Stage::PressureIo),
-                with(&pressure_io_args),
-            ));
-        }
+    if profile == Profile::Sim {
+        out.push(stage(Stage::RigSim, program(Stage::RigSim), with(&[])));
     }
+    out.push(stage(
+        Stage::PressureIo,
+        program(Stage::PressureIo),
+        with(&pressure_io_args(profile, lockstep, &rig_config)),
+    ));
     for s in [Stage::Feedforward, Stage::Smc, Stage::Estimator] {
         out.push(stage(s, program(s), with(&[])));
     }
@@ -155,6 +116,62 @@ pub fn stages(
         camera_args,
     ));
     Ok(out)
+}
+
+/// Refuses a camera the profile and clock cannot run: the rig profile and the real cameras
+/// are real time only, and camera-sim needs rig-sim's truth.
+fn check_camera(profile: Profile, camera: &str, lockstep: bool) -> anyhow::Result<()> {
+    if profile == Profile::Rig && lockstep {
+        bail!("profile `rig` runs in real time only: the real arm has no simulated clock");
+    }
+    if lockstep && matches!(camera, "udp" | "v4l") {
+        bail!("--camera {camera} runs in real time only (no --lockstep)");
+    }
+    if profile == Profile::Rig && camera == "sim" {
+        bail!("--camera sim needs rig-sim's truth: use --profile sim");
+    }
+    Ok(())
+}
+
+/// The camera's arguments: the common flags, and the rig file (`udp`, `v4l`) or the file to
+/// replay (`replay`).
+fn camera_args(
+    camera: &str,
+    rig: &RigArgs,
+    common: &[String],
+    rig_config: &[String],
+) -> anyhow::Result<Vec<String>> {
+    let mut args = common.to_vec();
+    match camera {
+        "udp" | "v4l" => args.extend(rig_config.iter().cloned()),
+        "replay" => {
+            let file = rig
+                .replay
+                .as_ref()
+                .context("--camera replay needs --replay FILE (a recorder's log or a CSV)")?;
+            args.extend(["--replay".into(), file.display().to_string()]);
+        }
+        _ => {}
+    }
+    Ok(args)
+}
+
+/// Pressure-io's own arguments: in real time the launcher's heartbeat to watch (signals.rs);
+/// on the rig the serial backend and the rig file.
+fn pressure_io_args(profile: Profile, lockstep: bool, rig_config: &[String]) -> Vec<String> {
+    let mut args: Vec<String> = if lockstep {
+        Vec::new()
+    } else {
+        vec![
+            "--launcher-heartbeat-ms".into(),
+            crate::signals::HEARTBEAT_TIMEOUT_MS.to_string(),
+        ]
+    };
+    if profile == Profile::Rig {
+        args.extend(["--backend".to_string(), "serial".into()]);
+        args.extend(rig_config.iter().cloned());
+    }
+    args
 }
 
 /// The camera a run starts: `--camera`, else `sim` in the sim profile and the rig file's

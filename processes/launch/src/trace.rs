@@ -64,21 +64,7 @@ fn parse_file_name(path: &Path) -> Option<(String, u64)> {
 /// Merges the span files of `dir` into the Chrome trace `out`; `order` sorts the tracks (the
 /// pipeline's stages), `epoch_ns` is the run's time 0.
 pub fn merge(dir: &Path, out: &Path, epoch_ns: u64, order: &[&str]) -> anyhow::Result<Merged> {
-    let mut files: Vec<(String, u64, PathBuf)> = std::fs::read_dir(dir)
-        .with_context(|| format!("listing {}", dir.display()))?
-        .flatten()
-        .filter_map(|e| {
-            let p = e.path();
-            parse_file_name(&p).map(|(n, pid)| (n, pid, p))
-        })
-        .collect();
-    files.sort_by_key(|(n, pid, _)| {
-        (
-            order.iter().position(|o| o == n).unwrap_or(order.len()),
-            *pid,
-        )
-    });
-    let us = |ns: u64| (ns as i128 - epoch_ns as i128) as f64 * 1e-3;
+    let files = span_files(dir, order)?;
     let mut events: Vec<Value> = Vec::new();
     let mut frames: BTreeMap<u64, FrameHops> = BTreeMap::new();
     let mut spans = 0;
@@ -87,67 +73,9 @@ pub fn merge(dir: &Path, out: &Path, epoch_ns: u64, order: &[&str]) -> anyhow::R
         events.push(
             json!({"name": "process_sort_index", "ph": "M", "pid": pid, "args": {"sort_index": index}}),
         );
-        let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-        for (n, line) in BufReader::new(f).lines().enumerate() {
-            let line = line.with_context(|| format!("reading {}", path.display()))?;
-            if line.trim().is_empty() {
-                continue;
-            }
-            // A process killed mid-write leaves a cut last line: skip it, keep the rest.
-            let Ok(v) = serde_json::from_str::<Value>(&line) else {
-                eprintln!(
-                    "softarm-launch: trace: {} line {}: not a span record, skipped",
-                    path.display(),
-                    n + 1
-                );
-                continue;
-            };
-            let (Some(span), Some(ts), Some(dur)) = (
-                v["name"].as_str(),
-                v["ts_ns"].as_u64(),
-                v["dur_ns"].as_u64(),
-            ) else {
-                continue;
-            };
-            let tid = v["tid"].as_u64().unwrap_or(1);
-            let ts_us = us(ts);
-            let dur_us = dur as f64 * 1e-3;
-            if let (Some(stage), Some(frame)) = (
-                FRAME_PATH.iter().position(|p| *p == span),
-                v["args"]["frame_seq"].as_u64(),
-            ) && v["args"]["timer"].as_bool() != Some(true)
-            {
-                let slot = &mut frames.entry(frame).or_default()[stage];
-                if slot.is_none() {
-                    *slot = Some((ts_us + dur_us * 0.5, *pid, tid));
-                }
-            }
-            events.push(json!({
-                "name": span, "cat": "tick", "ph": "X", "ts": ts_us, "dur": dur_us,
-                "pid": pid, "tid": tid, "args": v["args"],
-            }));
-            spans += 1;
-        }
+        spans += read_spans(path, *pid, epoch_ns, &mut events, &mut frames)?;
     }
-    let mut flows = 0;
-    for (frame, hops) in &frames {
-        let hops: Vec<_> = hops.iter().flatten().collect();
-        if hops.len() < 2 {
-            continue;
-        }
-        flows += 1;
-        for (i, (ts, pid, tid)) in hops.iter().enumerate() {
-            let ph = match i {
-                0 => "s",
-                i if i + 1 == hops.len() => "f",
-                _ => "t",
-            };
-            events.push(json!({
-                "name": "frame", "cat": "frame", "ph": ph, "id": frame, "ts": ts,
-                "pid": pid, "tid": tid, "bp": "e",
-            }));
-        }
-    }
+    let flows = push_flows(&frames, &mut events);
     let trace = json!({
         "traceEvents": events,
         "displayTimeUnit": "ns",
@@ -167,6 +95,106 @@ pub fn merge(dir: &Path, out: &Path, epoch_ns: u64, order: &[&str]) -> anyhow::R
         spans,
         frames: flows,
     })
+}
+
+/// The span files of `dir` as (stage name, pid, path), sorted by the stage's place in `order`
+/// (the others after), then by pid.
+fn span_files(dir: &Path, order: &[&str]) -> anyhow::Result<Vec<(String, u64, PathBuf)>> {
+    let mut files: Vec<(String, u64, PathBuf)> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .flatten()
+        .filter_map(|e| {
+            let p = e.path();
+            parse_file_name(&p).map(|(n, pid)| (n, pid, p))
+        })
+        .collect();
+    files.sort_by_key(|(n, pid, _)| {
+        (
+            order.iter().position(|o| o == n).unwrap_or(order.len()),
+            *pid,
+        )
+    });
+    Ok(files)
+}
+
+/// Appends the spans of the span file `path` (of process `pid`) to `events`, and the first
+/// span of each frame on [`FRAME_PATH`] to `frames`; returns how many spans it read.
+fn read_spans(
+    path: &Path,
+    pid: u64,
+    epoch_ns: u64,
+    events: &mut Vec<Value>,
+    frames: &mut BTreeMap<u64, FrameHops>,
+) -> anyhow::Result<usize> {
+    let us = |ns: u64| (ns as i128 - epoch_ns as i128) as f64 * 1e-3;
+    let mut spans = 0;
+    let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    for (n, line) in BufReader::new(f).lines().enumerate() {
+        let line = line.with_context(|| format!("reading {}", path.display()))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        // A process killed mid-write leaves a cut last line: skip it, keep the rest.
+        let Ok(v) = serde_json::from_str::<Value>(&line) else {
+            eprintln!(
+                "softarm-launch: trace: {} line {}: not a span record, skipped",
+                path.display(),
+                n + 1
+            );
+            continue;
+        };
+        let (Some(span), Some(ts), Some(dur)) = (
+            v["name"].as_str(),
+            v["ts_ns"].as_u64(),
+            v["dur_ns"].as_u64(),
+        ) else {
+            continue;
+        };
+        let tid = v["tid"].as_u64().unwrap_or(1);
+        let ts_us = us(ts);
+        let dur_us = dur as f64 * 1e-3;
+        if let (Some(stage), Some(frame)) = (
+            FRAME_PATH.iter().position(|p| *p == span),
+            v["args"]["frame_seq"].as_u64(),
+        ) && v["args"]["timer"].as_bool() != Some(true)
+        {
+            let slot = &mut frames.entry(frame).or_default()[stage];
+            if slot.is_none() {
+                *slot = Some((ts_us + dur_us * 0.5, pid, tid));
+            }
+        }
+        events.push(json!({
+            "name": span, "cat": "tick", "ph": "X", "ts": ts_us, "dur": dur_us,
+            "pid": pid, "tid": tid, "args": v["args"],
+        }));
+        spans += 1;
+    }
+    Ok(spans)
+}
+
+/// Appends a flow arrow through the hops of every frame seen at two stages or more; returns
+/// how many frames have one.
+fn push_flows(frames: &BTreeMap<u64, FrameHops>, events: &mut Vec<Value>) -> usize {
+    let mut flows = 0;
+    for (frame, hops) in frames {
+        let hops: Vec<_> = hops.iter().flatten().collect();
+        if hops.len() < 2 {
+            continue;
+        }
+        flows += 1;
+        for (i, (ts, pid, tid)) in hops.iter().enumerate() {
+            let ph = match i {
+                0 => "s",
+                i if i + 1 == hops.len() => "f",
+                _ => "t",
+            };
+            events.push(json!({
+                "name": "frame", "cat": "frame", "ph": ph, "id": frame, "ts": ts,
+                "pid": pid, "tid": tid, "bp": "e",
+            }));
+        }
+    }
+    flows
 }
 
 #[cfg(test)]
