@@ -33,7 +33,7 @@ fn main() -> ExitCode {
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let setup = RunSetup::load("camera-sim", &cli.common).context("loading the run's settings")?;
-    let mut node = setup.camera_node();
+    let mut node = setup.camera_node().context("building the camera")?;
     let bus = setup.bus()?;
     Driver::new(&bus, &setup).camera(&mut node)?;
     Ok(())

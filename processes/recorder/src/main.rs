@@ -111,7 +111,7 @@ fn run() -> anyhow::Result<()> {
         &format!("softarm recorder {}", env!("CARGO_PKG_VERSION")),
         &setup.scenario,
         Sensing::Camera,
-        &setup.preset,
+        setup.preset.as_str(),
         setup.seed,
         softarm::msg::PLANT_COORDS / 3,
     );

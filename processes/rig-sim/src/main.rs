@@ -1,5 +1,5 @@
 //! `rig-sim`: the simulated rig (`softarm::node::RigNode`). Steps the plant of
-//! `sim::start_plant` under the pressures that pressure-io applied (`softarm/applied`) and
+//! `Scenario::start_plant` under the pressures that pressure-io applied (`softarm/applied`) and
 //! publishes its truth on `softarm/rig`. In lockstep it is the clock: it publishes
 //! `RigState(t_k)` and steps `dt` only when the applied pressure of tick `k` has arrived.
 

@@ -9,15 +9,13 @@ use anyhow::{Context, bail};
 use clap::Args;
 use serde::Serialize;
 use softarm::config::{Params, PlantModel};
-use softarm::control::ControlConfig;
+use softarm::control::{ControlConfig, PresetName};
 use softarm::margins::{
     self, Crossover, Direction, LoopResult, LoopSetup, REQUIRED_GAIN_MARGIN_DB,
     REQUIRED_PHASE_MARGIN_DEG, SweepSettings,
 };
 use softarm::scenario::{SCENARIO_NAMES, Scenario};
 use softarm::sim::Sensing;
-
-use crate::simulate::SensingArg;
 
 /// Arguments of `softarm margins`.
 #[derive(Debug, Args)]
@@ -40,10 +38,10 @@ pub struct MarginsArgs {
     /// Gain preset of the controller settings: "default" or "paper" (not the ones the controller
     /// switches to by itself).
     #[arg(long, default_value = "default", value_name = "default|paper")]
-    preset: String,
+    preset: PresetName,
     /// Sensing condition.
     #[arg(long, value_enum, default_value = "camera")]
-    sensing: SensingArg,
+    sensing: Sensing,
     /// Seed of the camera noise and drops (default: each pose's scenario's seed).
     #[arg(long)]
     seed: Option<u64>,
@@ -141,17 +139,15 @@ pub fn run(params: &Params, args: &MarginsArgs) -> anyhow::Result<()> {
         Some(p) => ControlConfig::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => ControlConfig::default_control(),
     };
-    softarm::pipeline::check_run_preset(&control, &args.preset).map_err(anyhow::Error::msg)?;
+    softarm::pipeline::check_run_preset(&control, args.preset.as_str())
+        .map_err(anyhow::Error::msg)?;
     if args.plants.is_empty() || args.poses.is_empty() || args.directions.is_empty() {
         bail!("--plants, --poses and --directions each need at least one value");
     }
     if args.threads == Some(0) {
         bail!("--threads must be at least 1");
     }
-    let sensing = match args.sensing {
-        SensingArg::Ideal => Sensing::Ideal,
-        SensingArg::Camera => Sensing::Camera,
-    };
+    let sensing = args.sensing;
     let settings = SweepSettings {
         f_min_hz: args.f_min_hz,
         f_max_hz: args.f_max_hz,
@@ -199,7 +195,7 @@ pub fn run(params: &Params, args: &MarginsArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.json {
         let doc = MarginsJson {
-            preset: &args.preset,
+            preset: args.preset.as_str(),
             sensing: sensing.name(),
             required_gain_margin_db: REQUIRED_GAIN_MARGIN_DB,
             required_phase_margin_deg: REQUIRED_PHASE_MARGIN_DEG,

@@ -119,10 +119,7 @@ pub fn run(args: &ReportTableArgs) -> anyhow::Result<()> {
     println!("{}", crate::export::read_summary(&args.log, &log));
     let sc = pipeline::load_scenario(&log.header.scenario)
         .with_context(|| format!("the log's scenario `{}`", log.header.scenario))?;
-    let sensing = match log.header.sensing.as_str() {
-        "ideal" => Sensing::Ideal,
-        _ => Sensing::Camera,
-    };
+    let sensing = Sensing::from_name(&log.header.sensing).unwrap_or(Sensing::Camera);
     let scored = score(&log).with_context(|| args.log.display().to_string())?;
     let row = simulate::to_json(
         &sc,

@@ -16,7 +16,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use softarm::config::{Params, PlantModel};
-use softarm::control::ControlConfig;
+use softarm::control::{ControlConfig, PresetName};
 use softarm::msg::{AppliedPressure, PressureCommand};
 use softarm::scenario::{SCENARIO_NAMES, Scenario};
 use softarm::sim::{self, RunSpec, Sensing};
@@ -182,10 +182,8 @@ fn parse_scenarios(v: &str) -> anyhow::Result<Vec<String>> {
 fn parse_plants(v: &str) -> anyhow::Result<Vec<PlantModel>> {
     let mut out = Vec::new();
     for name in v.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let p = match name {
-            "pcc" => PlantModel::Pcc,
-            "cosserat" => PlantModel::Cosserat,
-            other => bail!("--plants: unknown plant `{other}`: give pcc, cosserat or both"),
+        let Ok(p) = <PlantModel as clap::ValueEnum>::from_str(name, false) else {
+            bail!("--plants: unknown plant `{name}`: give pcc, cosserat or both");
         };
         if !out.contains(&p) {
             out.push(p);
@@ -311,7 +309,8 @@ impl Draw {
         p.camera.delay_s = self.camera_delay_s;
         p.camera.noise_m = self.camera_noise_m;
         p.camera.drop_probability = self.drop_probability;
-        p.validate(Path::new(&format!("draw {}", self.index)))
+        p.validate()
+            .map_err(|e| e.in_file(Path::new(&format!("draw {}", self.index))))
             .with_context(|| format!("draw {} leaves the parameters' ranges", self.index))?;
         let mut all = nominal.clone().with_plant(Some(p), None);
         all.set_camera_rate(self.camera_rate_hz);
@@ -468,7 +467,7 @@ pub fn run_case(
         scenario: scenario.clone(),
         params,
         control: control.clone(),
-        preset: "default".into(),
+        preset: PresetName::default(),
         sensing: Sensing::Camera,
         seed: draw.camera_seed,
         vented_start: false,

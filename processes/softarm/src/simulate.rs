@@ -4,21 +4,12 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use serde::Serialize;
 use softarm::config::Params;
-use softarm::control::ControlConfig;
+use softarm::control::{ControlConfig, PresetName};
 use softarm::scenario::{SCENARIO_NAMES, Scenario};
 use softarm::sim::{self, Metrics, RunSpec, Sensing, WindowErrors};
-
-/// Sensing condition on the command line.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum SensingArg {
-    /// The controller gets the true tip position and velocity (the paper's simulation).
-    Ideal,
-    /// The simulated camera (120 Hz, 0.5 mm noise, 8 ms delay by default) and the estimator.
-    Camera,
-}
 
 /// Arguments of `softarm simulate`.
 #[derive(Debug, Args)]
@@ -32,12 +23,12 @@ pub struct SimulateArgs {
     all: bool,
     /// Sensing condition.
     #[arg(long, value_enum, default_value = "ideal")]
-    sensing: SensingArg,
+    sensing: Sensing,
     /// Gain preset of launch/control.toml: "default" (ours) or "paper" (Table 1, sgn(s)); the
     /// presets the controller switches to by itself (on contact, on lost authority) are not
     /// accepted.
     #[arg(long, default_value = "default", value_name = "default|paper")]
-    preset: String,
+    preset: PresetName,
     /// Seed of the camera noise and drops (default: the scenario's seed).
     #[arg(long)]
     seed: Option<u64>,
@@ -144,7 +135,7 @@ pub fn run_one(
     control: &ControlConfig,
     scenario: Scenario,
     sensing: Sensing,
-    preset: &str,
+    preset: &PresetName,
     seed: Option<u64>,
 ) -> anyhow::Result<(RunJson, sim::RunResult)> {
     let seed = seed.unwrap_or(scenario.seed);
@@ -152,14 +143,14 @@ pub fn run_one(
         scenario: scenario.clone(),
         params: params.clone(),
         control: control.clone(),
-        preset: preset.to_string(),
+        preset: preset.clone(),
         sensing,
         seed,
         vented_start: false,
     };
     let result = sim::run(&spec).with_context(|| format!("simulating {}", scenario.name))?;
     Ok((
-        to_json(&scenario, sensing, preset, seed, &result.metrics),
+        to_json(&scenario, sensing, preset.as_str(), seed, &result.metrics),
         result,
     ))
 }
@@ -266,11 +257,9 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         Some(p) => ControlConfig::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => ControlConfig::default_control(),
     };
-    softarm::pipeline::check_run_preset(&control, &args.preset).map_err(anyhow::Error::msg)?;
-    let sensing = match args.sensing {
-        SensingArg::Ideal => Sensing::Ideal,
-        SensingArg::Camera => Sensing::Camera,
-    };
+    softarm::pipeline::check_run_preset(&control, args.preset.as_str())
+        .map_err(anyhow::Error::msg)?;
+    let sensing = args.sensing;
     let to_stdout = |p: &Option<PathBuf>| p.as_deref().is_some_and(softarm::record::is_stdout);
     if to_stdout(&args.json) && to_stdout(&args.log) {
         bail!("--json - and --log - both name standard output: give one of them a file");
@@ -341,8 +330,15 @@ pub fn run(params: &Params, args: &SimulateArgs) -> anyhow::Result<()> {
         )?;
         show(row_text(&j));
         if let Some(path) = &args.log {
-            softarm::record::write_run_log(path, &sc, sensing, &args.preset, j.seed, &result.ticks)
-                .with_context(|| format!("writing log {}", path.display()))?;
+            softarm::record::write_run_log(
+                path,
+                &sc,
+                sensing,
+                args.preset.as_str(),
+                j.seed,
+                &result.ticks,
+            )
+            .with_context(|| format!("writing log {}", path.display()))?;
         }
         runs.push(j);
     }

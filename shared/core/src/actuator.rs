@@ -34,7 +34,7 @@
 //! assert!(p.iter().all(|&pj| pj > 0.0 && pj < 1.0e5));
 //! ```
 
-use crate::config::ActuatorParams;
+use crate::config::{ActuatorParams, RangeResult, Validator};
 
 /// Number of chambers driven by one actuator (3 per section, 2 sections).
 pub const CHAMBERS: usize = 6;
@@ -67,34 +67,47 @@ impl Actuator {
     /// non-finite entry starts at `p_min_pa`). The play output and the last command start at
     /// the initial pressure, i.e. as if the chamber had been commanded there and had settled.
     ///
-    /// Panics if the parameters are not those a validated [`ActuatorParams`] and arm allow
-    /// (non-negative lag and band, positive rate, finite `p_min_pa <= p_max_pa`): that is a
-    /// programming error, not data.
+    /// For parameters that passed validation (the loaded `[actuator]` and `[arm]` tables, which
+    /// [`ActuatorParams::validate`] checked): the plants build their actuators with it.
+    ///
+    /// # Panics
+    /// If [`Actuator::try_new`] refuses the parameters: a programming error, as validated
+    /// parameters cannot be refused.
     pub fn new(
         params: &ActuatorParams,
         p_min_pa: f64,
         p_max_pa: f64,
         initial_pa: [f64; 6],
     ) -> Self {
-        assert!(
-            params.lag_s.is_finite() && params.lag_s >= 0.0,
-            "actuator lag_s must be finite and >= 0, got {}",
-            params.lag_s
-        );
-        assert!(
-            params.rate_limit_pa_per_s.is_finite() && params.rate_limit_pa_per_s > 0.0,
-            "actuator rate_limit_pa_per_s must be finite and > 0, got {}",
-            params.rate_limit_pa_per_s
-        );
-        assert!(
-            params.hysteresis_pa.is_finite() && params.hysteresis_pa >= 0.0,
-            "actuator hysteresis_pa must be finite and >= 0, got {}",
-            params.hysteresis_pa
-        );
-        assert!(
-            p_min_pa.is_finite() && p_max_pa.is_finite() && p_min_pa <= p_max_pa,
-            "actuator limits must be finite with p_min <= p_max, got [{p_min_pa}, {p_max_pa}]"
-        );
+        match Self::try_new(params, p_min_pa, p_max_pa, initial_pa) {
+            Ok(a) => a,
+            Err(e) => panic!("actuator parameters not validated: {e}"),
+        }
+    }
+
+    /// [`Actuator::new`], checked: `params` must pass [`ActuatorParams::validate`] (the ranges
+    /// of the `[actuator]` table) and the limits must be finite with `p_min_pa < p_max_pa` (as
+    /// `[arm]` requires), else the error names the key.
+    pub fn try_new(
+        params: &ActuatorParams,
+        p_min_pa: f64,
+        p_max_pa: f64,
+        initial_pa: [f64; 6],
+    ) -> RangeResult<Self> {
+        params.validate()?;
+        let v = Validator::new("arm");
+        v.require(
+            "p_min_pa",
+            p_min_pa.is_finite(),
+            p_min_pa,
+            "a finite number",
+        )?;
+        v.require(
+            "p_max_pa",
+            p_max_pa.is_finite() && p_max_pa > p_min_pa,
+            p_max_pa,
+            "a finite number > p_min_pa",
+        )?;
         let start = initial_pa.map(|p| {
             if p.is_finite() {
                 p.clamp(p_min_pa, p_max_pa)
@@ -102,7 +115,7 @@ impl Actuator {
                 p_min_pa
             }
         });
-        Self {
+        Ok(Self {
             lag_s: params.lag_s,
             rate_limit_pa_per_s: params.rate_limit_pa_per_s,
             half_band_pa: 0.5 * params.hysteresis_pa,
@@ -111,7 +124,7 @@ impl Actuator {
             last_command_pa: start,
             play_pa: start,
             pressure_pa: start,
-        }
+        })
     }
 
     /// Advances every chamber by `dt` seconds with `command_pa` (Pa) held over the step and
@@ -173,6 +186,49 @@ fn rate_limited_lag(p: f64, y: f64, dt: f64, tau: f64, r: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+
+    /// The actuator's ranges are one: the checked constructor refuses what the parameter
+    /// file's loader refuses, naming the same key (the constructor once accepted equal
+    /// limits, which `[arm]` refuses), and accepts what it accepts.
+    #[test]
+    fn checked_constructor_and_file_loader_accept_the_same_actuator_parameters() {
+        use std::path::Path;
+        let base = crate::config::DEFAULT_ARM_TOML;
+        for (line, value, key) in [
+            ("lag_s = 0.03", "lag_s = -0.01", Some("actuator.lag_s")),
+            ("lag_s = 0.03", "lag_s = 0.0", None),
+            (
+                "rate_limit_pa_per_s = 1.0e7",
+                "rate_limit_pa_per_s = 0.0",
+                Some("actuator.rate_limit_pa_per_s"),
+            ),
+            (
+                "hysteresis_pa = 5.0e3",
+                "hysteresis_pa = nan",
+                Some("actuator.hysteresis_pa"),
+            ),
+            ("p_max_pa = 1.2e6", "p_max_pa = 0.0", Some("arm.p_max_pa")),
+        ] {
+            assert!(base.contains(line), "fixture `{line}`");
+            let text = base.replacen(line, value, 1);
+            let loaded = crate::config::Params::from_toml_str(&text, Path::new("t.toml"));
+            let p: crate::config::Params = toml::from_str(&text).expect("parses");
+            let built = Actuator::try_new(&p.actuator, p.arm.p_min_pa, p.arm.p_max_pa, [0.0; 6]);
+            match key {
+                Some(key) => {
+                    let file = loaded.expect_err(value).to_string();
+                    let ctor = built.expect_err(value);
+                    assert!(file.contains("t.toml") && file.contains(key), "{file}");
+                    assert_eq!(ctor.key, key, "{value}");
+                }
+                None => {
+                    assert!(loaded.is_ok(), "{value}: {loaded:?}");
+                    assert!(built.is_ok(), "{value}");
+                }
+            }
+        }
+    }
+
     use super::*;
     use proptest::prelude::*;
 

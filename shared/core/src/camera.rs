@@ -33,7 +33,7 @@
 //! ```
 //! # use nalgebra::Vector3;
 //! # use softarm_core::{camera::Camera, config::Params};
-//! let mut camera = Camera::new(&Params::default_arm().camera, 7);
+//! let mut camera = Camera::new(&Params::default_arm().camera, 7).expect("a valid camera");
 //! let (dt, tip) = (0.0005, Vector3::new(0.0, 0.0, 0.56));
 //! let mut frames = Vec::new();
 //! for k in 0..2000 {
@@ -54,7 +54,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use crate::config::CameraParams;
+use crate::config::{CameraParams, RangeResult};
 
 /// Tolerance of the camera's time comparisons, s: an instant or a delivery time counts as
 /// reached when `t` is within this of it.
@@ -146,32 +146,13 @@ impl Camera {
     /// A camera with the rate, noise, delay and drop probability of `params`, its randomness
     /// seeded by `seed`, sending finite-difference velocities.
     ///
-    /// Panics if `params` is outside the ranges that [`CameraParams`] validation allows (a
-    /// programming error, not data).
-    pub fn new(params: &CameraParams, seed: u64) -> Self {
-        assert!(
-            params.rate_hz.is_finite() && params.rate_hz > 0.0,
-            "camera rate_hz must be finite and > 0, got {}",
-            params.rate_hz
-        );
-        assert!(
-            params.noise_m.is_finite() && params.noise_m >= 0.0,
-            "camera noise_m must be finite and >= 0, got {}",
-            params.noise_m
-        );
-        assert!(
-            params.delay_s.is_finite() && params.delay_s >= 0.0,
-            "camera delay_s must be finite and >= 0, got {}",
-            params.delay_s
-        );
-        assert!(
-            (0.0..1.0).contains(&params.drop_probability),
-            "camera drop_probability must be in [0, 1), got {}",
-            params.drop_probability
-        );
+    /// `params` must pass [`CameraParams::validate`] (the ranges of the `[camera]` table, the
+    /// same check as the file loader's), else the error names the key.
+    pub fn new(params: &CameraParams, seed: u64) -> RangeResult<Self> {
+        params.validate()?;
         // Frames in transport at once: delay * rate, plus one being captured.
         let needed = (params.delay_s * params.rate_hz).ceil() as usize + 1;
-        Self {
+        Ok(Self {
             rate_hz: params.rate_hz,
             noise_m: params.noise_m,
             delay_s: params.delay_s,
@@ -184,7 +165,7 @@ impl Camera {
             in_flight: VecDeque::with_capacity(needed),
             capacity: needed + SPARE_IN_FLIGHT,
             stats: CameraStats::default(),
-        }
+        })
     }
 
     /// The same camera sending velocities of the given kind.
@@ -333,6 +314,58 @@ mod tests {
         }
     }
 
+    /// The camera's ranges are one: the parameter file's loader and the constructor give the
+    /// same answer for every value. They once differed: a 0.5 Hz rate, a delay of 2 s or a
+    /// drop probability of 0.995 built a camera that no parameter file could name, and a
+    /// late-frame delay of 5 s was never checked by the constructor.
+    #[test]
+    fn constructor_and_file_loader_accept_the_same_camera_parameters() {
+        use std::path::Path;
+        let base = crate::config::DEFAULT_ARM_TOML;
+        for (line, value, key) in [
+            ("rate_hz = 120.0", "rate_hz = 0.5", Some("camera.rate_hz")),
+            ("rate_hz = 120.0", "rate_hz = 10000.0", None),
+            ("delay_s = 0.008", "delay_s = 2.0", Some("camera.delay_s")),
+            ("delay_s = 0.008", "delay_s = 1.0", None),
+            (
+                "drop_probability = 0.0",
+                "drop_probability = 0.995",
+                Some("camera.drop_probability"),
+            ),
+            ("drop_probability = 0.0", "drop_probability = 0.99", None),
+            (
+                "noise_m = 0.5e-3",
+                "noise_m = -1e-3",
+                Some("camera.noise_m"),
+            ),
+            (
+                "drop_probability = 0.0",
+                "drop_probability = 0.0\n[camera.faults]\nlate_frames = [3]\nlate_by_s = 5.0",
+                Some("camera.faults.late_by_s"),
+            ),
+        ] {
+            assert!(base.contains(line), "fixture `{line}`");
+            let text = base.replacen(line, value, 1);
+            let loaded = crate::config::Params::from_toml_str(&text, Path::new("t.toml"));
+            // The same table, parsed without the loader's validation, to the constructor.
+            let table: crate::config::Params = toml::from_str(&text).expect("parses");
+            let built = Camera::new(&table.camera, 1);
+            match key {
+                Some(key) => {
+                    let file = loaded.expect_err(value).to_string();
+                    let ctor = built.expect_err(value);
+                    assert!(file.contains("t.toml") && file.contains(key), "{file}");
+                    assert_eq!(ctor.key, key, "{value}");
+                    assert!(file.ends_with(&ctor.to_string()), "{file} / {ctor}");
+                }
+                None => {
+                    assert!(loaded.is_ok(), "{value}: {loaded:?}");
+                    assert!(built.is_ok(), "{value}");
+                }
+            }
+        }
+    }
+
     fn tip_at(t: f64) -> Vector3<f64> {
         Vector3::new(0.1 * t, -0.05 * t, 0.56 + 0.02 * t)
     }
@@ -366,7 +399,7 @@ mod tests {
     #[test]
     fn frame_count_over_one_second_equals_rate() {
         for dt in [0.0005, 0.0007, 0.001, 1.0 / 120.0] {
-            let mut camera = Camera::new(&params(0.5e-3, 0.0), 1);
+            let mut camera = Camera::new(&params(0.5e-3, 0.0), 1).expect("a valid camera");
             let frames = run(&mut camera, dt, 1.2);
             let in_first_second: Vec<_> = frames.iter().filter(|f| f.t_capture < 1.0).collect();
             assert_eq!(in_first_second.len(), 120, "dt {dt}");
@@ -382,7 +415,7 @@ mod tests {
 
     #[test]
     fn slow_simulation_captures_one_frame_per_step_and_skips_numbers() {
-        let mut camera = Camera::new(&params(0.0, 0.0), 1);
+        let mut camera = Camera::new(&params(0.0, 0.0), 1).expect("a valid camera");
         let frames = run(&mut camera, 0.02, 0.2); // 50 Hz steps, 120 Hz camera
         assert_eq!(frames.iter().filter(|f| f.t_capture < 0.1).count(), 5);
         let seqs: Vec<_> = frames.iter().map(|f| f.seq).collect();
@@ -392,7 +425,7 @@ mod tests {
     #[test]
     fn delay_is_exact() {
         let dt = 0.0005;
-        let mut camera = Camera::new(&params(0.5e-3, 0.0), 2);
+        let mut camera = Camera::new(&params(0.5e-3, 0.0), 2).expect("a valid camera");
         let mut delivered = 0;
         for k in 0..4000 {
             let t = k as f64 * dt;
@@ -407,7 +440,7 @@ mod tests {
         }
         assert!(delivered >= 239);
         // Not before its time.
-        let mut camera = Camera::new(&params(0.5e-3, 0.0), 2);
+        let mut camera = Camera::new(&params(0.5e-3, 0.0), 2).expect("a valid camera");
         camera.observe(0.0, tip_at(0.0), VELOCITY);
         assert_eq!(camera.deliver(0.008 - 1e-6), None);
         assert!(camera.deliver(0.008).is_some());
@@ -418,7 +451,7 @@ mod tests {
     #[test]
     fn next_times_tell_when_to_look() {
         let close = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-12);
-        let mut camera = Camera::new(&params(0.0, 0.0), 4);
+        let mut camera = Camera::new(&params(0.0, 0.0), 4).expect("a valid camera");
         assert_eq!(camera.next_capture_time(), 0.0);
         assert_eq!(camera.next_delivery_time(), None);
         camera.observe(0.0004, tip_at(0.0), VELOCITY);
@@ -440,7 +473,7 @@ mod tests {
         let n = 10_000;
         let sigma = 0.5e-3;
         let tip = Vector3::new(0.1, 0.0, 0.5);
-        let mut camera = Camera::new(&params(sigma, 0.0), 3);
+        let mut camera = Camera::new(&params(sigma, 0.0), 3).expect("a valid camera");
         let frames = frames_at_instants(&mut camera, n, tip);
         assert_eq!(frames.len(), n as usize);
         for axis in 0..3 {
@@ -465,9 +498,21 @@ mod tests {
     #[test]
     fn same_seed_gives_same_frames() {
         let p = params(0.5e-3, 0.1);
-        let a = run(&mut Camera::new(&p, 42), 0.0005, 2.0);
-        let b = run(&mut Camera::new(&p, 42), 0.0005, 2.0);
-        let c = run(&mut Camera::new(&p, 43), 0.0005, 2.0);
+        let a = run(
+            &mut Camera::new(&p, 42).expect("a valid camera"),
+            0.0005,
+            2.0,
+        );
+        let b = run(
+            &mut Camera::new(&p, 42).expect("a valid camera"),
+            0.0005,
+            2.0,
+        );
+        let c = run(
+            &mut Camera::new(&p, 43).expect("a valid camera"),
+            0.0005,
+            2.0,
+        );
         assert_eq!(a, b);
         assert_ne!(a, c);
     }
@@ -476,7 +521,7 @@ mod tests {
     fn drops_happen_at_the_requested_rate_and_leave_sequence_gaps() {
         let n = 10_000;
         let p_drop = 0.2;
-        let mut camera = Camera::new(&params(0.5e-3, p_drop), 4);
+        let mut camera = Camera::new(&params(0.5e-3, p_drop), 4).expect("a valid camera");
         let frames = frames_at_instants(&mut camera, n, Vector3::zeros());
         let stats = camera.stats();
         assert_eq!(stats.captured, n);
@@ -490,7 +535,7 @@ mod tests {
 
     #[test]
     fn finite_difference_velocity_of_a_noiseless_track_is_the_velocity() {
-        let mut camera = Camera::new(&params(0.0, 0.3), 5);
+        let mut camera = Camera::new(&params(0.0, 0.3), 5).expect("a valid camera");
         let frames = run(&mut camera, 0.0005, 1.0);
         assert_eq!(frames[0].seq, 0);
         assert_eq!(frames[0].velocity, None);
@@ -508,7 +553,9 @@ mod tests {
     #[test]
     fn velocity_modes() {
         let p = params(0.5e-3, 0.0);
-        let mut none = Camera::new(&p, 6).with_velocity_mode(VelocityMode::None);
+        let mut none = Camera::new(&p, 6)
+            .expect("a valid camera")
+            .with_velocity_mode(VelocityMode::None);
         assert!(
             run(&mut none, 0.0005, 0.1)
                 .iter()
@@ -517,7 +564,9 @@ mod tests {
         let mode = VelocityMode::Measured {
             noise_m_per_s: 0.01,
         };
-        let mut measured = Camera::new(&p, 6).with_velocity_mode(mode);
+        let mut measured = Camera::new(&p, 6)
+            .expect("a valid camera")
+            .with_velocity_mode(mode);
         let frames = run(&mut measured, 0.0005, 1.0);
         for f in &frames {
             let v = f.velocity.expect("measured velocity");
@@ -528,7 +577,7 @@ mod tests {
 
     #[test]
     fn invisible_marker_gives_no_frame_and_no_velocity_across_the_gap() {
-        let mut camera = Camera::new(&params(0.5e-3, 0.0), 7);
+        let mut camera = Camera::new(&params(0.5e-3, 0.0), 7).expect("a valid camera");
         let nan = Vector3::new(f64::NAN, 0.0, 0.5);
         let mut frames = Vec::new();
         for k in 0..12u32 {
@@ -558,7 +607,7 @@ mod tests {
 
     #[test]
     fn undelivered_frames_are_bounded_and_counted() {
-        let mut camera = Camera::new(&params(0.5e-3, 0.0), 8);
+        let mut camera = Camera::new(&params(0.5e-3, 0.0), 8).expect("a valid camera");
         for k in 0..3000u32 {
             camera.observe(f64::from(k) / 120.0, Vector3::zeros(), Vector3::zeros());
         }

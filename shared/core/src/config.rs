@@ -61,29 +61,66 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Re
     })
 }
 
-/// Collects range violations while a structure is validated.
+/// A value outside its allowed range, named by its dotted key (`camera.rate_hz`): what the
+/// `validate` of a parameter type returns. The same check serves the type's checked
+/// constructor and the file loader, which adds the file ([`RangeError::in_file`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("key `{key}` = {value} is out of range: must be {allowed}")]
+pub struct RangeError {
+    /// Dotted key, e.g. `arm.p_max_pa`.
+    pub key: String,
+    /// The offending value, printed.
+    pub value: String,
+    /// The allowed range, in words.
+    pub allowed: String,
+}
+
+impl RangeError {
+    /// This error as one of the file `path` ([`ConfigError::OutOfRange`]).
+    pub fn in_file(self, path: &Path) -> ConfigError {
+        ConfigError::OutOfRange {
+            path: path.to_path_buf(),
+            key: self.key,
+            value: self.value,
+            allowed: self.allowed,
+        }
+    }
+
+    /// This error with its key inside the table `table` (`c_per_s` -> `presets.paper.c_per_s`).
+    pub fn under(mut self, table: &str) -> Self {
+        self.key = format!("{table}.{}", self.key);
+        self
+    }
+}
+
+/// Result alias of the parameter types' `validate`.
+pub type RangeResult<T> = std::result::Result<T, RangeError>;
+
+/// Checks the values of one table against their ranges ([`RangeError`] names the key).
 pub struct Validator<'a> {
-    path: &'a Path,
     prefix: &'a str,
 }
 
 impl<'a> Validator<'a> {
-    /// A validator for the table `prefix` of the file `path`.
-    pub fn new(path: &'a Path, prefix: &'a str) -> Self {
-        Self { path, prefix }
+    /// A validator for the table `prefix` (empty: keys at the top level).
+    pub fn new(prefix: &'a str) -> Self {
+        Self { prefix }
     }
 
-    fn fail(&self, key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
-        ConfigError::OutOfRange {
-            path: self.path.to_path_buf(),
-            key: format!("{}.{}", self.prefix, key),
+    fn fail(&self, key: &str, value: impl std::fmt::Display, allowed: &str) -> RangeError {
+        RangeError {
+            key: if self.prefix.is_empty() {
+                key.to_string()
+            } else {
+                format!("{}.{}", self.prefix, key)
+            },
             value: value.to_string(),
             allowed: allowed.to_string(),
         }
     }
 
     /// `value` must be finite and strictly positive.
-    pub fn positive(&self, key: &str, value: f64) -> Result<()> {
+    pub fn positive(&self, key: &str, value: f64) -> RangeResult<()> {
         if value.is_finite() && value > 0.0 {
             Ok(())
         } else {
@@ -92,7 +129,7 @@ impl<'a> Validator<'a> {
     }
 
     /// `value` must be finite and >= 0.
-    pub fn non_negative(&self, key: &str, value: f64) -> Result<()> {
+    pub fn non_negative(&self, key: &str, value: f64) -> RangeResult<()> {
         if value.is_finite() && value >= 0.0 {
             Ok(())
         } else {
@@ -101,7 +138,7 @@ impl<'a> Validator<'a> {
     }
 
     /// `value` must lie in the closed interval `[lo, hi]`.
-    pub fn within(&self, key: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
+    pub fn within(&self, key: &str, value: f64, lo: f64, hi: f64) -> RangeResult<()> {
         if value.is_finite() && value >= lo && value <= hi {
             Ok(())
         } else {
@@ -110,7 +147,7 @@ impl<'a> Validator<'a> {
     }
 
     /// Integer `value` must lie in `[lo, hi]`.
-    pub fn count(&self, key: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+    pub fn count(&self, key: &str, value: usize, lo: usize, hi: usize) -> RangeResult<()> {
         if (lo..=hi).contains(&value) {
             Ok(())
         } else {
@@ -125,7 +162,7 @@ impl<'a> Validator<'a> {
         ok: bool,
         value: impl std::fmt::Display,
         allowed: &str,
-    ) -> Result<()> {
+    ) -> RangeResult<()> {
         if ok {
             Ok(())
         } else {
@@ -204,7 +241,7 @@ pub struct ControllerModelParams {
 
 /// Validates a per-chamber offset list `values` of `key` (one per chamber, each within a
 /// quarter of the pressure range).
-fn validate_offsets(v: &Validator, key: &str, values: &[f64], arm: &ArmParams) -> Result<()> {
+fn validate_offsets(v: &Validator, key: &str, values: &[f64], arm: &ArmParams) -> RangeResult<()> {
     v.require(
         key,
         values.len() == arm.chambers(),
@@ -219,9 +256,10 @@ fn validate_offsets(v: &Validator, key: &str, values: &[f64], arm: &ArmParams) -
 }
 
 impl ControllerModelParams {
-    fn validate(&self, path: &Path, arm: &ArmParams) -> Result<()> {
+    /// `[arm.controller_model]` against the arm `arm`: one value per section (per chamber for the offsets), positive, mass fractions summing to 1.
+    pub fn validate(&self, arm: &ArmParams) -> RangeResult<()> {
         let sections = arm.sections;
-        let v = Validator::new(path, "arm.controller_model");
+        let v = Validator::new("arm.controller_model");
         if let Some(o) = &self.pressure_offsets_pa {
             validate_offsets(&v, "pressure_offsets_pa", o, arm)?;
         }
@@ -255,8 +293,9 @@ impl ControllerModelParams {
 }
 
 impl ArmParams {
-    fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "arm");
+    /// The ranges of `[arm]` (and its `[arm.controller_model]`).
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("arm");
         v.count("sections", self.sections, 1, 16)?;
         v.positive("section_natural_length_m", self.section_natural_length_m)?;
         v.positive("mass_kg", self.mass_kg)?;
@@ -295,7 +334,7 @@ impl ArmParams {
             "a finite number > p_min_pa",
         )?;
         if let Some(c) = &self.controller_model {
-            c.validate(path, self)?;
+            c.validate(self)?;
         }
         Ok(())
     }
@@ -366,8 +405,9 @@ pub struct CosseratParams {
 }
 
 impl CosseratParams {
-    fn validate(&self, path: &Path, segments: usize) -> Result<()> {
-        let v = Validator::new(path, "plant.cosserat");
+    /// The ranges of `[plant.cosserat]`; `segments` is the PCC plant's segment count, which the elements must split into.
+    pub fn validate(&self, segments: usize) -> RangeResult<()> {
+        let v = Validator::new("plant.cosserat");
         v.count("elements", self.elements, 4, 400)?;
         v.require(
             "elements",
@@ -443,9 +483,10 @@ impl PlantParams {
             .unwrap_or(0.0)
     }
 
-    fn validate(&self, path: &Path, arm: &ArmParams) -> Result<()> {
+    /// The ranges of `[plant]` for the arm `arm` (and its `[plant.cosserat]`).
+    pub fn validate(&self, arm: &ArmParams) -> RangeResult<()> {
         let sections = arm.sections;
-        let v = Validator::new(path, "plant");
+        let v = Validator::new("plant");
         if let Some(o) = &self.pressure_offsets_pa {
             validate_offsets(&v, "pressure_offsets_pa", o, arm)?;
         }
@@ -470,7 +511,7 @@ impl PlantParams {
             0.1,
         )?;
         self.cosserat
-            .validate(path, self.segments_per_section * sections)?;
+            .validate(self.segments_per_section * sections)?;
         Ok(())
     }
 }
@@ -491,8 +532,9 @@ pub struct ContactParams {
 }
 
 impl ContactParams {
-    fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "contact");
+    /// The ranges of `[contact]`.
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("contact");
         v.positive("stiffness_n_per_m", self.stiffness_n_per_m)?;
         v.non_negative("damping_n_s_per_m", self.damping_n_s_per_m)?;
         v.within("friction_coefficient", self.friction_coefficient, 0.0, 2.0)?;
@@ -514,8 +556,9 @@ pub struct ActuatorParams {
 }
 
 impl ActuatorParams {
-    fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "actuator");
+    /// The ranges of `[actuator]`: what [`crate::actuator::Actuator::try_new`] and the file loader accept.
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("actuator");
         v.non_negative("lag_s", self.lag_s)?;
         v.positive("rate_limit_pa_per_s", self.rate_limit_pa_per_s)?;
         v.non_negative("hysteresis_pa", self.hysteresis_pa)?;
@@ -557,8 +600,9 @@ impl Default for StartParams {
 }
 
 impl StartParams {
-    fn validate(&self, path: &Path, actuator: &ActuatorParams) -> Result<()> {
-        let v = Validator::new(path, "start");
+    /// The ranges of `[start]`; the ramp is at most the actuator's rate limit.
+    pub fn validate(&self, actuator: &ActuatorParams) -> RangeResult<()> {
+        let v = Validator::new("start");
         v.positive("ramp_rate_pa_per_s", self.ramp_rate_pa_per_s)?;
         v.within(
             "ramp_rate_pa_per_s",
@@ -616,8 +660,9 @@ impl CameraFaults {
 }
 
 impl CameraParams {
-    fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "camera");
+    /// The ranges of `[camera]`: what [`crate::camera::Camera::try_new`] and the file loader accept.
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("camera");
         v.within("rate_hz", self.rate_hz, 1.0, 10_000.0)?;
         v.non_negative("noise_m", self.noise_m)?;
         v.within("delay_s", self.delay_s, 0.0, 1.0)?;
@@ -640,8 +685,9 @@ pub struct FeedforwardParams {
 }
 
 impl FeedforwardParams {
-    fn validate(&self, path: &Path, arm: &ArmParams) -> Result<()> {
-        let v = Validator::new(path, "feedforward");
+    /// The ranges of `[feedforward]` for the arm `arm` (the margin within a quarter of its pressure range).
+    pub fn validate(&self, arm: &ArmParams) -> RangeResult<()> {
+        let v = Validator::new("feedforward");
         v.within(
             "pressure_margin_pa",
             self.pressure_margin_pa,
@@ -688,7 +734,7 @@ impl Params {
     /// Parses and validates parameters from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
         let params: Params = parse_toml(text, path)?;
-        params.validate(path)?;
+        params.validate().map_err(|e| e.in_file(path))?;
         Ok(params)
     }
 
@@ -740,15 +786,15 @@ impl Params {
         }
     }
 
-    /// Validates every table.
-    pub fn validate(&self, path: &Path) -> Result<()> {
-        self.arm.validate(path)?;
-        self.plant.validate(path, &self.arm)?;
-        self.contact.validate(path)?;
-        self.actuator.validate(path)?;
-        self.camera.validate(path)?;
-        self.feedforward.validate(path, &self.arm)?;
-        self.start.validate(path, &self.actuator)?;
+    /// Validates every table (the file loader adds the file: [`RangeError::in_file`]).
+    pub fn validate(&self) -> RangeResult<()> {
+        self.arm.validate()?;
+        self.plant.validate(&self.arm)?;
+        self.contact.validate()?;
+        self.actuator.validate()?;
+        self.camera.validate()?;
+        self.feedforward.validate(&self.arm)?;
+        self.start.validate(&self.actuator)?;
         Ok(())
     }
 }
@@ -1128,7 +1174,7 @@ mod tests {
             }
             let path = Path::new("mutated.toml");
             let result = match which {
-                0 => Params::from_toml_str(&text, path).and_then(|p| p.validate(path)).map_err(|e| e.to_string()),
+                0 => Params::from_toml_str(&text, path).and_then(|p| p.validate().map_err(|e| e.in_file(path))).map_err(|e| e.to_string()),
                 1 => ControlConfig::from_toml_str(&text, path).map(|_| ()).map_err(|e| e.to_string()),
                 _ => Scenario::from_toml_str(&text, path).map(|_| ()).map_err(|e| e.to_string()),
             };

@@ -20,7 +20,7 @@ use nalgebra::{Complex, DVector, Vector3};
 use serde::Serialize;
 
 use crate::config::{Params, PlantModel};
-use crate::control::ControlConfig;
+use crate::control::{ControlConfig, PresetName};
 use crate::model::arm::{ArmModel, Statics};
 use crate::msg::{AppliedPressure, CHAMBERS, PressureCommand};
 use crate::node::FeedforwardNode;
@@ -647,7 +647,7 @@ impl LoopSetup {
         pose: &Scenario,
         direction: Direction,
         control: &ControlConfig,
-        preset: &str,
+        preset: &PresetName,
         sensing: Sensing,
         seed: Option<u64>,
     ) -> Result<Self> {
@@ -664,7 +664,7 @@ impl LoopSetup {
                 scenario,
                 params,
                 control: control.clone(),
-                preset: preset.to_string(),
+                preset: preset.clone(),
                 sensing,
                 vented_start: false,
             },
@@ -1238,7 +1238,7 @@ mod tests {
             &reach,
             Direction::X,
             &control,
-            "default",
+            &PresetName::default(),
             Sensing::Ideal,
             None,
         )
@@ -1288,7 +1288,7 @@ mod tests {
                     &track,
                     d,
                     &control,
-                    "default",
+                    &PresetName::default(),
                     Sensing::Camera,
                     None,
                 )

@@ -13,11 +13,15 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ActuatorParams, CameraParams, ConfigError, Params, Validator, parse_toml};
+use crate::config::{
+    ActuatorParams, CameraParams, ConfigError, Params, RangeError, RangeResult, Validator,
+    parse_toml,
+};
 use crate::goal::ExternalSpec;
 use crate::model::arm::ArmModel;
 use crate::model::obstacle::{Obstacle, ObstacleError};
 use crate::model::statics::InverseStatics;
+use crate::plant::{Disturbance as PlantDisturbance, Plant, PlantError};
 use crate::trajectory::{Segment, Trajectory, TrajectoryError, TrajectorySpec};
 
 /// Closed-loop hold at the start point before the trajectory starts, s: every run of a
@@ -364,12 +368,7 @@ impl OpenLoop {
 
     /// Validates the schedule against the pressure limits `[p_min, p_max]` of the arm (`v`
     /// names the file and the `open_loop` table).
-    fn validate(
-        &self,
-        v: &Validator,
-        p_min: f64,
-        p_max: f64,
-    ) -> std::result::Result<(), ConfigError> {
+    fn validate(&self, v: &Validator, p_min: f64, p_max: f64) -> RangeResult<()> {
         v.require(
             "segments",
             !self.segments.is_empty(),
@@ -504,16 +503,15 @@ pub struct Scenario {
 }
 
 /// A range error at top level of the file (no table prefix).
-fn top_level(path: &Path, key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
-    ConfigError::OutOfRange {
-        path: path.to_path_buf(),
+fn top_level(key: &str, value: impl std::fmt::Display, allowed: &str) -> RangeError {
+    RangeError {
         key: key.to_string(),
         value: value.to_string(),
         allowed: allowed.to_string(),
     }
 }
 
-fn finite_vec(v: &Validator, key: &str, x: &Vector3<f64>) -> std::result::Result<(), ConfigError> {
+fn finite_vec(v: &Validator, key: &str, x: &Vector3<f64>) -> RangeResult<()> {
     v.require(
         key,
         x.iter().all(|c| c.is_finite()),
@@ -523,10 +521,36 @@ fn finite_vec(v: &Validator, key: &str, x: &Vector3<f64>) -> std::result::Result
 }
 
 impl Scenario {
+    /// The plant of a run of this scenario at its start: at rest in the equilibrium under
+    /// `p_start` (the start point's feedforward, or [`crate::plant::vented_pressures`] for a
+    /// vented start), with the scenario's obstacles and disturbance (its times shifted by the
+    /// pre-roll). The plant runs on its own parameters ([`Params::plant_params`], with the
+    /// scenario's overrides) and is of the kind they name ([`crate::plant::start`]). The
+    /// in-process simulation and the `rig-sim` process start from it.
+    pub fn start_plant(
+        &self,
+        params: &Params,
+        p_start: &[f64],
+    ) -> std::result::Result<Box<dyn Plant>, PlantError> {
+        let mut plant = crate::plant::start(&self.params(params.plant_params()), p_start)?;
+        for ob in &self.obstacles {
+            plant.add_obstacle(Box::new(ob.clone()));
+        }
+        if let Some(d) = &self.disturbance {
+            plant.set_disturbance(Some(PlantDisturbance {
+                force_n: d.force_n,
+                start_s: d.start_s + PREROLL_S,
+                end_s: d.end_s.map_or(f64::INFINITY, |e| e + PREROLL_S),
+                arc_fraction: d.arc_fraction,
+            }));
+        }
+        Ok(plant)
+    }
+
     /// Parses and validates a scenario from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
         let file: ScenarioFile = parse_toml(text, path)?;
-        Ok(Self::resolve(file, path)?)
+        Ok(Self::resolve(file, path).map_err(|e| e.in_file(path))?)
     }
 
     /// Reads, parses and validates a scenario file.
@@ -547,11 +571,11 @@ impl Scenario {
         let scenario = Self::from_toml_str(text, &path)?;
         if scenario.name != name {
             return Err(top_level(
-                &path,
                 "name",
                 format!("\"{}\"", scenario.name),
                 &format!("\"{name}\", the file name without .toml"),
             )
+            .in_file(&path)
             .into());
         }
         Ok(scenario)
@@ -661,14 +685,15 @@ impl Scenario {
         Ok(())
     }
 
-    fn resolve(f: ScenarioFile, path: &Path) -> std::result::Result<Self, ConfigError> {
+    /// The scenario of the file `f` read from `path`, its values checked (an error names the
+    /// key; the caller adds the file).
+    fn resolve(f: ScenarioFile, path: &Path) -> RangeResult<Self> {
         let name_ok = !f.name.is_empty()
             && f.name
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
         if !name_ok {
             return Err(top_level(
-                path,
                 "name",
                 format!("\"{}\"", f.name),
                 "a non-empty name of letters, digits, '-' and '_'",
@@ -680,7 +705,7 @@ impl Scenario {
                 key,
                 value,
                 allowed,
-            } => top_level(path, &format!("trajectory.{key}"), value, &allowed),
+            } => top_level(&format!("trajectory.{key}"), value, &allowed),
         })?;
         for (i, o) in f.obstacles.iter().enumerate() {
             o.validate().map_err(|e| match e {
@@ -688,7 +713,7 @@ impl Scenario {
                     key,
                     value,
                     allowed,
-                } => top_level(path, &format!("obstacles[{i}].{key}"), value, &allowed),
+                } => top_level(&format!("obstacles[{i}].{key}"), value, &allowed),
             })?;
         }
 
@@ -698,7 +723,6 @@ impl Scenario {
             None if trajectory.duration() > 0.0 => trajectory.duration(),
             None => {
                 return Err(top_level(
-                    path,
                     "duration_s",
                     "missing",
                     "given: the trajectory has no segments to take its length from",
@@ -707,7 +731,6 @@ impl Scenario {
         };
         if !(duration_s.is_finite() && duration_s > 0.0 && duration_s >= motion_end) {
             return Err(top_level(
-                path,
                 "duration_s",
                 duration_s,
                 &format!(
@@ -722,7 +745,6 @@ impl Scenario {
         });
         if !(settled_from_s.is_finite() && settled_from_s >= 0.0 && settled_from_s < duration_s) {
             return Err(top_level(
-                path,
                 "settled_from_s",
                 settled_from_s,
                 &format!("in [0, {duration_s}) s, inside the run"),
@@ -730,7 +752,7 @@ impl Scenario {
         }
 
         if let Some(d) = &f.disturbance {
-            let v = Validator::new(path, "disturbance");
+            let v = Validator::new("disturbance");
             finite_vec(&v, "force_n", &d.force_n)?;
             v.require(
                 "start_s",
@@ -750,7 +772,7 @@ impl Scenario {
         }
 
         for (axis, e) in [("paper.x", &f.paper.x), ("paper.z", &f.paper.z)] {
-            let v = Validator::new(path, axis);
+            let v = Validator::new(axis);
             v.positive("mean_abs", e.mean_abs)?;
             v.require(
                 "peak_abs",
@@ -761,7 +783,7 @@ impl Scenario {
         }
 
         if let Some(ol) = &f.open_loop {
-            let v = Validator::new(path, "open_loop");
+            let v = Validator::new("open_loop");
             let arm = Params::default_arm().arm;
             ol.validate(&v, arm.p_min_pa, arm.p_max_pa)?;
             v.require(
@@ -770,7 +792,7 @@ impl Scenario {
                 format!("{} s in all", ol.duration_s()),
                 &format!("at most duration_s = {duration_s} s"),
             )?;
-            Validator::new(path, "controller").require(
+            Validator::new("controller").require(
                 "mode",
                 f.controller.mode == ControllerMode::FeedforwardOnly,
                 "\"smc\"",
@@ -779,7 +801,7 @@ impl Scenario {
         }
 
         if let Some(ext) = &f.external {
-            validate_external(ext, &trajectory, f.open_loop.is_some(), duration_s, path)?;
+            validate_external(ext, &trajectory, f.open_loop.is_some(), duration_s)?;
         }
 
         // The overrides are whole tables of the parameter file: validate them as there (the key
@@ -792,7 +814,7 @@ impl Scenario {
             if let Some(a) = &f.actuator {
                 p.actuator = a.clone();
             }
-            p.validate(path)?;
+            p.validate()?;
         }
 
         Ok(Self {
@@ -823,9 +845,8 @@ fn validate_external(
     trajectory: &Trajectory,
     open_loop: bool,
     duration_s: f64,
-    path: &Path,
-) -> std::result::Result<(), ConfigError> {
-    let v = Validator::new(path, "external");
+) -> RangeResult<()> {
+    let v = Validator::new("external");
     v.positive("max_speed_m_s", ext.max_speed_m_s)?;
     v.within("min_duration_s", ext.min_duration_s, 0.0, 60.0)?;
     v.require(
@@ -852,7 +873,7 @@ fn validate_external(
         )?;
         last = g.at_s;
     }
-    Validator::new(path, "trajectory").require(
+    Validator::new("trajectory").require(
         "segments",
         trajectory.segments().iter().all(|s| !s.moves()),
         "a move or circle",

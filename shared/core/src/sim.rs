@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 use crate::config::Params;
-use crate::control::ControlConfig;
 use crate::control::controller::TipState;
+use crate::control::{ControlConfig, PresetName};
 use crate::msg::{
     AppliedPressure, MarkerSample, PressureCommand, RigState, Setpoint, StateEstimate,
 };
@@ -27,17 +27,19 @@ use crate::node::{
     CameraNode, EstimatorNode, FeedforwardNode, NodeError, PressureIoNode, RigNode, SafePressure,
     SimValves, SmcNode, convert, feedforward,
 };
-use crate::plant::{Disturbance, Plant, PlantError, Surface};
+use crate::plant::{PlantError, Surface};
 use crate::scenario::Scenario;
 use crate::time::{Clock, TickPlan};
 
-/// What the controller sees of the tip (the README's "Sensing conditions").
+/// What the controller sees of the tip (the README's "Sensing conditions"); `--sensing` of
+/// the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Sensing {
-    /// The true tip position and velocity (the paper's simulation).
+    /// The controller gets the true tip position and velocity (the paper's simulation).
     Ideal,
-    /// The simulated camera and the estimator (what the rig sees).
+    /// The simulated camera (120 Hz, 0.5 mm noise, 8 ms delay by default) and the estimator.
     Camera,
 }
 
@@ -48,6 +50,13 @@ impl Sensing {
             Sensing::Ideal => "ideal",
             Sensing::Camera => "camera",
         }
+    }
+
+    /// The condition of name `name` ([`Sensing::name`]), if there is one.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Sensing::Ideal, Sensing::Camera]
+            .into_iter()
+            .find(|s| s.name() == name)
     }
 }
 
@@ -142,7 +151,7 @@ pub struct RunResult {
 pub enum SimError {
     /// The plant diverged.
     #[error(transparent)]
-    Plant(#[from] PlantError),
+    Plant(PlantError),
     /// The scenario's start is not an equilibrium the plant can hold.
     #[error("the plant has no equilibrium under the start feedforward (residual {0})")]
     NoStart(f64),
@@ -155,6 +164,16 @@ pub enum SimError {
     /// The smc had no setpoint or estimate at a tick (a wiring error).
     #[error("the smc had nothing to command at tick {0}")]
     Stalled(u64),
+}
+
+impl From<PlantError> for SimError {
+    /// A plant without an equilibrium (only ever at its start) is [`SimError::NoStart`].
+    fn from(e: PlantError) -> Self {
+        match e {
+            PlantError::NoEquilibrium { residual } => SimError::NoStart(residual),
+            other => SimError::Plant(other),
+        }
+    }
 }
 
 impl Surface for crate::model::obstacle::Obstacle {
@@ -175,8 +194,8 @@ pub struct RunSpec {
     pub params: Params,
     /// Controller settings.
     pub control: ControlConfig,
-    /// Gain preset name.
-    pub preset: String,
+    /// Gain preset.
+    pub preset: PresetName,
     /// Sensing condition.
     pub sensing: Sensing,
     /// Seed of every random draw (the scenario's seed unless overridden).
@@ -184,40 +203,6 @@ pub struct RunSpec {
     /// Start from vented valves, the arm hanging, through the start sequence
     /// ([`crate::node::start`]) instead of at rest at the start pose.
     pub vented_start: bool,
-}
-
-/// The pressures of vented valves: `p_min` in every chamber (the valve controller's power-up
-/// state).
-pub fn vented_pressures(params: &Params) -> Vec<f64> {
-    vec![params.arm.p_min_pa; params.arm.chambers()]
-}
-
-/// The plant of a run at its start: at rest in the equilibrium under `p_start` (the start
-/// point's feedforward, or [`vented_pressures`] for a vented start), with the scenario's obstacles and disturbance (its times shifted by
-/// the pre-roll). The plant runs on its own parameters ([`Params::plant_params`], with the
-/// scenario's overrides) and is of the kind they name ([`crate::plant::start`]). The `rig-sim`
-/// process starts from the same.
-pub fn start_plant(
-    params: &Params,
-    sc: &Scenario,
-    p_start: &[f64],
-) -> Result<Box<dyn Plant>, SimError> {
-    let mut plant = match crate::plant::start(&sc.params(params.plant_params()), p_start) {
-        Err(PlantError::NoEquilibrium { residual }) => return Err(SimError::NoStart(residual)),
-        other => other?,
-    };
-    for ob in &sc.obstacles {
-        plant.add_obstacle(Box::new(ob.clone()));
-    }
-    if let Some(d) = &sc.disturbance {
-        plant.set_disturbance(Some(Disturbance {
-            force_n: d.force_n,
-            start_s: d.start_s + PREROLL_S,
-            end_s: d.end_s.map_or(f64::INFINITY, |e| e + PREROLL_S),
-            arc_fraction: d.arc_fraction,
-        }));
-    }
-    Ok(plant)
 }
 
 /// The samples of an in-process run, by service, in the order they were published: what a
@@ -329,11 +314,11 @@ pub fn run_hooked(
     let clock = Clock::Lockstep(plan);
     let sp0 = FeedforwardNode::start_of(&params, sc);
     let p_start = if spec.vented_start {
-        vented_pressures(params.plant_params())
+        crate::plant::vented_pressures(params.plant_params())
     } else {
         sp0.p_ff_pa.as_slice().to_vec()
     };
-    let mut rig = RigNode::new(start_plant(&params, sc, &p_start)?, plan.dt_s, true);
+    let mut rig = RigNode::new(sc.start_plant(&params, &p_start)?, plan.dt_s, true);
     // Before the first frame the controller holds the start pose's true tip at rest.
     let start = TipState {
         t_s: 0.0,
@@ -342,7 +327,8 @@ pub fn run_hooked(
     };
     let mut ff = FeedforwardNode::new(&params, sc, plan);
     // The physical camera is the plant side's; the watchdogs follow the configured rate.
-    let mut camera = CameraNode::new(&params.plant_params().camera, spec.seed, clock);
+    let mut camera = CameraNode::new(&params.plant_params().camera, spec.seed, clock)
+        .map_err(|e| SimError::Node(e.into()))?;
     let timeouts = Timeouts::of(&params, &spec.control);
     let mut estimator = EstimatorNode::new(&params, &spec.control, start, timeouts.frame, clock);
     let mut smc = SmcNode::new(
@@ -535,14 +521,23 @@ pub fn metrics(ticks: &[TickRecord], settled: (f64, f64)) -> Metrics {
     }
 }
 
-/// The default run of a scenario: default parameters, controller settings and preset.
+/// The default run of a scenario: default parameters, controller settings and the preset
+/// named `preset` (a literal such as `"default"`: a preset the settings do not define fails
+/// the run, [`SimError::Preset`]).
+///
+/// # Panics
+/// If `preset` is not spelt as a preset name ([`PresetName::new`]; a literal of the caller's).
 pub fn default_spec(scenario: Scenario, sensing: Sensing, preset: &str) -> RunSpec {
     let seed = scenario.seed;
+    let preset = match PresetName::new(preset) {
+        Ok(p) => p,
+        Err(e) => panic!("default_spec: {e}"),
+    };
     RunSpec {
         scenario,
         params: Params::default_arm(),
         control: ControlConfig::default_control(),
-        preset: preset.to_string(),
+        preset,
         sensing,
         seed,
         vented_start: false,
@@ -800,7 +795,9 @@ mod tests {
     fn the_vented_plant_hangs_at_the_wiring_guides_tip() {
         let params = Params::default_arm();
         let sc = Scenario::load_named("reach").expect("scenario");
-        let mut plant = start_plant(&params, &sc, &vented_pressures(&params)).expect("plant");
+        let mut plant = sc
+            .start_plant(&params, &crate::plant::vented_pressures(&params))
+            .expect("plant");
         let tip = plant.state().tip_m;
         assert!(tip.x.abs() < 1e-6 && tip.y.abs() < 1e-6, "{tip:?}");
         assert!((tip.z - 0.468).abs() < 0.003, "vented tip z = {} m", tip.z);

@@ -37,12 +37,10 @@
 //! (`FeedforwardAdaptation::learns_at`): an obstacle the feedforward does not know, or a push
 //! during a hold, makes the static integral take up a load, not a model error.
 
-use std::path::Path;
-
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Result as ConfigResult, Validator};
+use crate::config::{RangeResult, Validator};
 
 /// `[feedforward_adaptation]` of `launch/control.toml`. Never applied with the `paper` preset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,8 +63,8 @@ pub struct FeedforwardAdaptationParams {
 
 impl FeedforwardAdaptationParams {
     /// Validates the settings; `path` names the file in errors.
-    pub fn validate(&self, path: &Path) -> ConfigResult<()> {
-        let v = Validator::new(path, "feedforward_adaptation");
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("feedforward_adaptation");
         v.within("gain_ratio", self.gain_ratio, 0.0, 100.0)?;
         v.within("regularisation_pa", self.regularisation_pa, 0.0, 1e6)?;
         v.require(
@@ -256,17 +254,11 @@ mod tests {
     fn bad_settings_are_refused_by_name() {
         let mut p = params();
         p.regularisation_pa = 0.0;
-        let e = p
-            .validate(Path::new("control.toml"))
-            .expect_err("refused")
-            .to_string();
+        let e = p.validate().expect_err("refused").to_string();
         assert!(e.contains("regularisation_pa"), "{e}");
         let mut p = params();
         p.max_scale = 0.9;
-        let e = p
-            .validate(Path::new("control.toml"))
-            .expect_err("refused")
-            .to_string();
+        let e = p.validate().expect_err("refused").to_string();
         assert!(e.contains("max_scale"), "{e}");
     }
 }

@@ -14,21 +14,18 @@
 
 use nalgebra::{DVector, Matrix3, Vector3};
 
-use super::ControlConfig;
 use super::adapt::FeedforwardAdaptation;
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 use super::shaping::LoopShaping;
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
+use super::{ControlConfig, PresetName};
 use crate::config::Params;
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
 use crate::model::arm::Statics;
 use crate::model::statics::InverseStatics;
-
-/// The preset that is the paper's law exactly (eq. 23, Table 1): never gain-scheduled.
-pub const PAPER_PRESET: &str = "paper";
 
 /// Ticks between evaluations of the operational-space compliance for the static integral
 /// (it follows the pose, which moves little in 10 ms; one evaluation costs 12 kinematics
@@ -136,20 +133,20 @@ impl Controller {
     pub fn from_config(
         params: &Params,
         control: &ControlConfig,
-        preset: &str,
+        preset: &PresetName,
         mode: ControlMode,
     ) -> Result<Self, super::ControlError> {
-        let gains = control.preset(preset)?.clone();
-        if preset == PAPER_PRESET {
+        let gains = control.preset(preset.as_str())?.clone();
+        if preset.is_paper() {
             return Ok(Self::new(params, gains, mode));
         }
         let contact_gains = match &control.contact_preset {
-            Some(name) => Some(control.preset(name)?.clone()),
+            Some(name) => Some(control.preset(name.as_str())?.clone()),
             None => None,
         };
         let schedule = control.authority_schedule.clone();
         let blocked_gains = match &schedule {
-            Some(a) => Some(control.preset(&a.preset)?.clone()),
+            Some(a) => Some(control.preset(a.preset.as_str())?.clone()),
             None => None,
         };
         let hysteresis = control.hysteresis_compensation.as_ref().map(|h| {

@@ -12,18 +12,16 @@
 //! pressure limit in a fast move is not (shared/docs/model.md, section 9.5). It uses no
 //! knowledge of the obstacles.
 
-use std::path::Path;
-
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Result, Validator};
+use crate::config::{RangeResult, Validator};
 
 /// Settings of the schedule, the `[authority_schedule]` table of `launch/control.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AuthorityScheduleParams {
     /// The preset of `[presets]` used while blocked.
-    pub preset: String,
+    pub preset: super::PresetName,
     /// Unbroken saturation after which the contact preset is used, s (0.01). Range [0, 10].
     pub block_after_s: f64,
     /// Unbroken time without saturation after which the run's preset is used again, s (1.0).
@@ -36,18 +34,13 @@ pub struct AuthorityScheduleParams {
 }
 
 impl AuthorityScheduleParams {
-    /// Checks the ranges; errors name `authority_schedule.<key>` in `path`.
-    pub fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "authority_schedule");
+    /// Checks the ranges; errors name `authority_schedule.<key>` (the preset's name is
+    /// checked when it is read, and against `[presets]` by the controller settings).
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("authority_schedule");
         v.within("block_after_s", self.block_after_s, 0.0, 10.0)?;
         v.within("release_after_s", self.release_after_s, 0.0, 100.0)?;
         v.within("min_error_m", self.min_error_m, 0.0, 1.0)?;
-        v.require(
-            "preset",
-            !self.preset.is_empty(),
-            &self.preset,
-            "the name of a preset of [presets]",
-        )?;
         Ok(())
     }
 }
@@ -58,7 +51,7 @@ impl AuthorityScheduleParams {
 /// ```
 /// # use softarm_core::control::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 /// let mut s = AuthoritySchedule::new(AuthorityScheduleParams {
-///     preset: "blocked".into(),
+///     preset: "blocked".parse().expect("a preset name"),
 ///     block_after_s: 0.01,
 ///     release_after_s: 0.5,
 ///     min_error_m: 0.015,
@@ -126,7 +119,7 @@ mod tests {
 
     fn schedule() -> AuthoritySchedule {
         AuthoritySchedule::new(AuthorityScheduleParams {
-            preset: "blocked".into(),
+            preset: "blocked".parse().expect("a preset name"),
             block_after_s: 0.01,
             release_after_s: 0.5,
             min_error_m: 0.015,
@@ -175,6 +168,6 @@ mod tests {
         assert!(s.blocked(), "blocked after 10 ms saturated 20 mm off");
         let mut p = s.params.clone();
         p.min_error_m = -0.1;
-        assert!(p.validate(Path::new("control.toml")).is_err());
+        assert!(p.validate().is_err());
     }
 }

@@ -23,13 +23,12 @@
 //! feedback already non-zero, gives no step.
 
 use std::f64::consts::PI;
-use std::path::Path;
 
 use biquad::{Biquad, Coefficients, DirectForm2Transposed};
 use nalgebra::{Complex, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Result as ConfigResult, Validator};
+use crate::config::{RangeResult, Validator};
 
 /// `[loop_shaping]` of `launch/control.toml`. Never applied with the `paper` preset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,8 +48,8 @@ pub struct LoopShapingParams {
 
 impl LoopShapingParams {
     /// Validates the settings; `path` names the file in errors.
-    pub fn validate(&self, path: &Path) -> ConfigResult<()> {
-        let v = Validator::new(path, "loop_shaping");
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("loop_shaping");
         v.within("lag_lead_ratio", self.lag_lead_ratio, 1.0, 10.0)?;
         if self.notch_hz != 0.0 {
             v.within("notch_hz", self.notch_hz, 0.5, 50.0)?;
@@ -337,8 +336,7 @@ mod tests {
 
     #[test]
     fn bad_settings_are_refused_with_the_key() {
-        let path = Path::new("control.toml");
-        assert!(params().validate(path).is_ok());
+        assert!(params().validate().is_ok());
         for (bad, key) in [
             (
                 LoopShapingParams {
@@ -377,7 +375,7 @@ mod tests {
                 "lag_lead_ratio",
             ),
         ] {
-            let e = bad.validate(path).expect_err(key).to_string();
+            let e = bad.validate().expect_err(key).to_string();
             assert!(e.contains(key), "{e}");
         }
     }

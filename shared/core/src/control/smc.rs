@@ -21,7 +21,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::shaping::LoopShaping;
-use crate::config::{Result as ConfigResult, Validator};
+use crate::config::{RangeResult, Validator};
 use crate::model::actuation::allocate;
 use crate::model::arm::ArmModel;
 use crate::model::kinematics::{BackbonePoint, Kinematics};
@@ -67,9 +67,10 @@ pub struct SmcGains {
 }
 
 impl SmcGains {
-    /// Validates the gains; `prefix` names the table in errors.
-    pub fn validate(&self, path: &std::path::Path, prefix: &str) -> ConfigResult<()> {
-        let v = Validator::new(path, prefix);
+    /// Validates the gains; the keys are the gains' own (`c_per_s`: the caller puts them
+    /// under their table, [`crate::config::RangeError::under`]).
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("");
         v.within("c_per_s", self.c_per_s, 0.0, 1e3)?;
         v.require(
             "c_per_s",

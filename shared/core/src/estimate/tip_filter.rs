@@ -114,12 +114,10 @@
 //! assert!(!filter.is_stale(0.508));
 //! ```
 
-use std::path::Path;
-
 use nalgebra::{Matrix2, Matrix2x3, RowVector2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Result, Validator};
+use crate::config::{RangeResult, Validator};
 
 /// Largest magnitude of a position (m), velocity (m/s) or acceleration (m/s^2) coordinate the
 /// filter takes as data; larger values are treated like non-finite ones.
@@ -179,9 +177,9 @@ impl Default for TipFilterParams {
 
 impl TipFilterParams {
     /// Checks every value against its allowed range; the error names the key as
-    /// `tip_filter.<key>` in the file `path`.
-    pub fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "tip_filter");
+    /// `tip_filter.<key>` (the file loader adds the file).
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("tip_filter");
         v.within("measurement_noise_m", self.measurement_noise_m, 1e-7, 1.0)?;
         v.within(
             "acceleration_noise_m2_s3",
@@ -314,7 +312,7 @@ impl TipFilter {
     /// Panics if `params` does not validate (a programming error: validate parameters read from
     /// a file with [`TipFilterParams::validate`] at start-up).
     pub fn new(params: TipFilterParams) -> Self {
-        if let Err(e) = params.validate(Path::new("<TipFilter::new>")) {
+        if let Err(e) = params.validate() {
             panic!("invalid tip filter parameters: {e}");
         }
         Self {
@@ -572,9 +570,7 @@ mod tests {
     #[test]
     fn shipped_settings_are_tested_beside_the_defaults() {
         let shipped = shipped();
-        shipped
-            .validate(Path::new("launch/control.toml"))
-            .expect("the shipped settings are valid");
+        shipped.validate().expect("the shipped settings are valid");
         assert_eq!(shipped.gate_chi2, 16.27);
         assert_eq!(shipped.acceleration_noise_m2_s3, 1.0);
         assert_ne!(
@@ -660,7 +656,7 @@ mod tests {
         track: &Track,
         acceleration: Option<&dyn Fn(f64) -> Vector3<f64>>,
     ) -> Run {
-        let mut camera = Camera::new(&camera_params(), seed);
+        let mut camera = Camera::new(&camera_params(), seed).expect("a valid camera");
         let mut filter = TipFilter::new(params);
         let (mut se_filter, mut se_last, mut se_raw, mut se_velocity) = (0.0, 0.0, 0.0, 0.0);
         let (mut ticks, mut frames, mut rejected) = (0usize, 0usize, 0usize);
@@ -731,9 +727,8 @@ mod tests {
 
     #[test]
     fn defaults_validate_and_a_partial_table_parses() {
-        let path = Path::new("estimator.toml");
         TipFilterParams::default()
-            .validate(path)
+            .validate()
             .expect("defaults are valid");
         let p: TipFilterParams = toml::from_str("gate_chi2 = 20.0").expect("partial table");
         assert_eq!(p.gate_chi2, 20.0);
@@ -747,18 +742,16 @@ mod tests {
             gate_chi2: 0.5,
             ..Default::default()
         };
-        let e = bad.validate(path).expect_err("out of range").to_string();
+        let e = bad.validate().expect_err("out of range").to_string();
         assert!(
-            e.contains("estimator.toml")
-                && e.contains("tip_filter.gate_chi2")
-                && e.contains("[1, "),
+            e.contains("tip_filter.gate_chi2") && e.contains("[1, "),
             "{e}"
         );
         let bad = TipFilterParams {
             reinit_after_rejections: 0,
             ..Default::default()
         };
-        let e = bad.validate(path).expect_err("out of range").to_string();
+        let e = bad.validate().expect_err("out of range").to_string();
         assert!(e.contains("tip_filter.reinit_after_rejections"), "{e}");
     }
 
@@ -946,7 +939,7 @@ mod tests {
         for (which, params) in settings() {
             let n = params.reinit_after_rejections;
             let q = params.acceleration_noise_m2_s3;
-            let mut camera = Camera::new(&camera_params(), 16);
+            let mut camera = Camera::new(&camera_params(), 16).expect("a valid camera");
             let mut filter = TipFilter::new(params);
             let before = Vector3::new(0.05, 0.0, 0.55);
             let after = before + Vector3::new(0.05, -0.02, 0.01);
@@ -1055,8 +1048,9 @@ mod tests {
             velocity_noise_m_per_s: 0.01,
             ..Default::default()
         };
-        let mut camera =
-            Camera::new(&camera_params(), 17).with_velocity_mode(VelocityMode::Measured {
+        let mut camera = Camera::new(&camera_params(), 17)
+            .expect("a valid camera")
+            .with_velocity_mode(VelocityMode::Measured {
                 noise_m_per_s: 0.01,
             });
         let mut filter = TipFilter::new(params);

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 
 use super::convert;
 use crate::camera::{Camera, CameraStats};
-use crate::config::CameraParams;
+use crate::config::{CameraParams, RangeResult};
 use crate::msg::{MarkerSample, RigState};
 use crate::time::Clock;
 
@@ -25,13 +25,14 @@ pub struct CameraNode {
 }
 
 impl CameraNode {
-    /// The camera of `params` seeded by `seed`, on `clock`.
-    pub fn new(params: &CameraParams, seed: u64, clock: Clock) -> Self {
-        Self {
-            camera: Camera::new(params, seed),
+    /// The camera of `params` seeded by `seed`, on `clock`; an error names a parameter out of
+    /// its range ([`CameraParams::validate`]).
+    pub fn new(params: &CameraParams, seed: u64, clock: Clock) -> RangeResult<Self> {
+        Ok(Self {
+            camera: Camera::new(params, seed)?,
             clock,
             seq: 0,
-        }
+        })
     }
 
     /// Lockstep: the rig state of one tick. Observes the tip at the tick's time and returns

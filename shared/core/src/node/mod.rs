@@ -59,6 +59,9 @@ pub enum NodeError {
     /// The controller settings are unusable (an unknown preset).
     #[error(transparent)]
     Control(#[from] crate::control::ControlError),
+    /// A parameter is out of its range.
+    #[error(transparent)]
+    Range(#[from] crate::config::RangeError),
 }
 
 /// Result alias of the nodes.

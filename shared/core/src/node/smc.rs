@@ -27,8 +27,8 @@ use super::start::{StartSequence, StartStep};
 use super::watchdog::{self, Cause, Watchdog};
 use super::{NodeError, Result, convert};
 use crate::config::{Params, StartParams};
-use crate::control::ControlConfig;
 use crate::control::controller::Controller;
+use crate::control::{ControlConfig, PresetName};
 use crate::msg::{CHAMBERS, PressureCommand, Setpoint, StateEstimate};
 use crate::scenario::ControllerMode;
 use crate::time::{Clock, TickPlan};
@@ -56,7 +56,7 @@ impl SmcNode {
     pub fn new(
         params: &Params,
         control: &ControlConfig,
-        preset: &str,
+        preset: &PresetName,
         mode: ControllerMode,
         plan: TickPlan,
         state_timeout: Duration,

@@ -119,6 +119,12 @@ pub trait Plant: std::fmt::Debug + Send {
     fn energy(&mut self) -> f64;
 }
 
+/// The pressures of vented valves: `p_min` in every chamber (the valve controller's power-up
+/// state).
+pub fn vented_pressures(params: &Params) -> Vec<f64> {
+    vec![params.arm.p_min_pa; params.arm.chambers()]
+}
+
 /// The plant of `params` (its own parameters: [`Params::plant_params`]) at rest in its static
 /// equilibrium under the chamber pressures `p0` (Pa), of the kind `[plant] model` names.
 ///

@@ -43,8 +43,8 @@ pub use crate::time::{Clock, TickPlan};
 pub use bins::{BinDirError, CameraSource, STAGES, Stage, bin_dir, bin_dir_of};
 
 use crate::config::{ConfigError, Params};
-use crate::control::ControlConfig;
 use crate::control::controller::TipState;
+use crate::control::{ControlConfig, PresetName};
 use crate::node::watchdog::Timeouts;
 use crate::node::{
     CameraNode, EstimatorNode, FeedforwardNode, NodeError, PressureIoNode, RigNode, SafePressure,
@@ -322,17 +322,20 @@ impl CommonArgs {
 /// preset`), which are internal; `default` is always a run preset.
 pub fn run_presets(control: &ControlConfig) -> Vec<&str> {
     let internal = |name: &str| {
-        name != "default"
-            && (control.contact_preset.as_deref() == Some(name)
+        name != PresetName::DEFAULT
+            && (control
+                .contact_preset
+                .as_ref()
+                .is_some_and(|p| p.as_str() == name)
                 || control
                     .authority_schedule
                     .as_ref()
-                    .is_some_and(|a| a.preset == name))
+                    .is_some_and(|a| a.preset.as_str() == name))
     };
     control
         .presets
         .keys()
-        .map(String::as_str)
+        .map(PresetName::as_str)
         .filter(|n| !internal(n))
         .collect()
 }
@@ -382,8 +385,8 @@ pub struct RunSetup {
     pub scenario: Scenario,
     /// Seed of the camera.
     pub seed: u64,
-    /// Gain preset name (validated).
-    pub preset: String,
+    /// Gain preset (a run preset of the controller settings: [`check_run_preset`]).
+    pub preset: PresetName,
     /// The run's iceoryx2 configuration.
     pub run: RunConfig,
     /// The clock mode.
@@ -416,6 +419,8 @@ impl RunSetup {
             None => ControlConfig::default_control(),
         };
         check_run_preset(&control, &args.preset).map_err(PipelineError::Invalid)?;
+        let preset =
+            PresetName::new(&args.preset).map_err(|e| PipelineError::Invalid(e.to_string()))?;
         let mut scenario = load_scenario(&args.scenario)?;
         if let Some(d) = args.duration {
             if !(d.is_finite() && d > 0.0) {
@@ -454,7 +459,7 @@ impl RunSetup {
         Ok(Self {
             name,
             seed: args.seed.unwrap_or(scenario.seed),
-            preset: args.preset.clone(),
+            preset,
             params,
             control,
             scenario,
@@ -473,21 +478,20 @@ impl RunSetup {
     }
 
     /// The plant at its start: at rest under the start point's feedforward, or hanging under
-    /// vented valves with `--vented-start` ([`crate::sim::start_plant`]).
+    /// vented valves with `--vented-start` ([`crate::scenario::Scenario::start_plant`]).
     pub fn start_plant(&self) -> Result<Box<dyn Plant>> {
         let p_start = if self.vented_start {
-            crate::sim::vented_pressures(self.params.plant_params())
+            crate::plant::vented_pressures(self.params.plant_params())
         } else {
             FeedforwardNode::start_of(&self.params, &self.scenario)
                 .p_ff_pa
                 .as_slice()
                 .to_vec()
         };
-        Ok(crate::sim::start_plant(
-            &self.params,
-            &self.scenario,
-            &p_start,
-        )?)
+        Ok(self
+            .scenario
+            .start_plant(&self.params, &p_start)
+            .map_err(crate::sim::SimError::from)?)
     }
 
     /// The estimate the controller holds before the first camera frame: the true tip of the
@@ -513,8 +517,11 @@ impl RunSetup {
 
     /// The camera node of the run: the physical camera, of the plant's own parameters
     /// ([`Params::plant_params`], as in [`crate::sim::run`]).
-    pub fn camera_node(&self) -> CameraNode {
-        CameraNode::new(&self.params.plant_params().camera, self.seed, self.clock)
+    pub fn camera_node(&self) -> Result<CameraNode> {
+        Ok(
+            CameraNode::new(&self.params.plant_params().camera, self.seed, self.clock)
+                .map_err(NodeError::from)?,
+        )
     }
 
     /// The watchdog timeouts of the run, derived from the configured camera rate and the
@@ -859,7 +866,10 @@ mod tests {
     #[test]
     fn internal_presets_are_not_run_presets() {
         let c = ControlConfig::default_control();
-        assert_eq!(c.contact_preset.as_deref(), Some("contact"));
+        assert_eq!(
+            c.contact_preset.as_ref().map(PresetName::as_str),
+            Some("contact")
+        );
         assert_eq!(run_presets(&c), ["default", "paper"]);
         for ok in ["default", "paper"] {
             assert_eq!(check_run_preset(&c, ok), Ok(()));

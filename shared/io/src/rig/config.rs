@@ -11,7 +11,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::udp::{FilterSettings, RigTransform, TimeBase};
-use crate::config::{Result, Validator, parse_toml, read_file};
+use crate::config::{RangeResult, Result, Validator, parse_toml, read_file};
 
 /// The project's default rig file, compiled in.
 pub const DEFAULT_RIG_TOML: &str = include_str!("../../../../launch/rig.toml");
@@ -132,7 +132,7 @@ impl RigSettings {
     /// Parses and validates rig settings from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
         let s: RigSettings = parse_toml(text, path)?;
-        s.validate(path)?;
+        s.validate().map_err(|e| e.in_file(path))?;
         Ok(s)
     }
 
@@ -149,9 +149,9 @@ impl RigSettings {
         }
     }
 
-    /// Checks every value against its range.
-    pub fn validate(&self, path: &Path) -> Result<()> {
-        let v = Validator::new(path, "launch");
+    /// Checks every value against its range (the file loader adds the file).
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("launch");
         let c = &self.launch.camera;
         v.require(
             "camera",
@@ -160,7 +160,7 @@ impl RigSettings {
             "one of sim, udp, replay, v4l, or an executable's path (containing `/`)",
         )?;
         let u = &self.camera_udp;
-        let v = Validator::new(path, "camera_udp");
+        let v = Validator::new("camera_udp");
         v.require(
             "bind",
             u.bind.parse::<SocketAddr>().is_ok(),
@@ -211,7 +211,7 @@ impl RigSettings {
         }
         v.count("resync_after", u.resync_after as usize, 1, 100_000)?;
         let c = &self.camera_v4l;
-        let v = Validator::new(path, "camera_v4l");
+        let v = Validator::new("camera_v4l");
         v.count("width", c.width as usize, 16, 8192)?;
         v.count("height", c.height as usize, 16, 8192)?;
         v.count("fps", c.fps as usize, 1, 1000)?;
@@ -233,7 +233,7 @@ impl RigSettings {
         v.within("plane_y_m", c.plane_y_m, -10.0, 10.0)?;
         v.within("capture_latency_ms", c.capture_latency_ms, 0.0, 1000.0)?;
         let s = &self.serial;
-        let v = Validator::new(path, "serial");
+        let v = Validator::new("serial");
         v.require(
             "device",
             !s.device.is_empty(),
