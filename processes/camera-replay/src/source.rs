@@ -5,22 +5,8 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use softarm::msg::MarkerSample;
+use softarm::node::marker_source::{Observation, Replayed};
 use softarm::record::{Record, read_log};
-
-/// One marker to replay.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Replayed {
-    /// Publish time since the recorded run's start, ns.
-    pub t_publish_ns: u64,
-    /// Capture time since the recorded run's start, ns.
-    pub t_capture_ns: u64,
-    /// The recorded frame number.
-    pub frame_seq: u64,
-    /// Position, m.
-    pub position_m: [f64; 3],
-    /// Velocity, m/s, if recorded.
-    pub velocity_m_s: Option<[f64; 3]>,
-}
 
 /// The valid markers of a recorder's log (`Record::Marker`), in publish order.
 pub fn from_log(path: &Path) -> anyhow::Result<Vec<Replayed>> {
@@ -35,11 +21,13 @@ pub fn from_log(path: &Path) -> anyhow::Result<Vec<Replayed>> {
         })
         .map(|m| Replayed {
             t_publish_ns: m.t_ns.saturating_sub(start),
-            t_capture_ns: m.t_capture_ns.saturating_sub(start),
-            frame_seq: m.frame_seq,
-            position_m: m.position_m,
-            velocity_m_s: (m.flags & MarkerSample::FLAG_HAS_VELOCITY != 0)
-                .then_some(m.velocity_m_s),
+            observation: Observation {
+                frame_seq: m.frame_seq,
+                t_capture_ns: m.t_capture_ns.saturating_sub(start),
+                position_m: m.position_m,
+                velocity_m_s: (m.flags & MarkerSample::FLAG_HAS_VELOCITY != 0)
+                    .then_some(m.velocity_m_s),
+            },
         })
         .collect();
     out.sort_by_key(|r| r.t_publish_ns);
@@ -83,10 +71,12 @@ pub fn parse_csv(text: &str, name: &str) -> anyhow::Result<Vec<Replayed>> {
         let t = (nums[0] * 1e9).round() as u64;
         out.push(Replayed {
             t_publish_ns: t,
-            t_capture_ns: t,
-            frame_seq: out.len() as u64,
-            position_m: [nums[1], nums[2], nums[3]],
-            velocity_m_s: None,
+            observation: Observation {
+                frame_seq: out.len() as u64,
+                t_capture_ns: t,
+                position_m: [nums[1], nums[2], nums[3]],
+                velocity_m_s: None,
+            },
         });
     }
     if out.is_empty() {
@@ -122,7 +112,7 @@ mod tests {
         .expect("valid");
         assert_eq!(r.len(), 2);
         assert_eq!(r[1].t_publish_ns, 500_000_000);
-        assert_eq!(r[1].position_m, [0.01, 0.0, 0.55]);
+        assert_eq!(r[1].observation.position_m, [0.01, 0.0, 0.55]);
     }
 
     #[test]

@@ -1,21 +1,22 @@
 //! `camera-udp`: receives marker positions from a motion-capture system as UDP datagrams
 //! (`softarm::rig::udp`, specified in README.md), rejects malformed, stale, duplicated and
 //! out-of-order ones with counted reasons, maps them to the rig frame and publishes them on
-//! `softarm/marker`, as camera-sim does.
+//! `softarm/marker`, as camera-sim does (`softarm::node::ExternalCameraNode`; the socket is
+//! read here).
 
 use std::io::ErrorKind;
-use std::net::UdpSocket;
+use std::net::{IpAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Parser;
-use softarm::msg::MarkerSample;
+use softarm::node::{ExternalCameraNode, Observation};
+use softarm::pipeline::driver::{Driver, MarkerSource, Sighting};
 use softarm::pipeline::{self, CommonArgs, RunSetup};
 use softarm::rig::config::RigSettings;
-use softarm::rig::udp::{Accepted, MarkerFilter, Reject};
-use softarm::services::MarkerService;
+use softarm::rig::udp::{DATAGRAM_LEN, MarkerFilter, Reject};
 
 /// The motion-capture camera: receives marker datagrams on UDP (table `[camera_udp]` of the rig
 /// file: bind address, allowed senders, clock, transform, age limits) and publishes each
@@ -37,47 +38,18 @@ fn main() -> ExitCode {
     pipeline::main_with("camera-udp", run)
 }
 
-fn marker(seq: u64, t_ns: u64, a: &Accepted) -> MarkerSample {
-    let p = a.position_m;
-    let mut m = MarkerSample::new(seq, t_ns, a.seq, a.t_capture_ns, [p.x, p.y, p.z]);
-    if let Some(v) = a.velocity_m_s {
-        m.velocity_m_s = [v.x, v.y, v.z];
-        m.flags |= MarkerSample::FLAG_HAS_VELOCITY;
-    }
-    m
+/// The datagrams of the allowed senders through the filter.
+struct UdpSource {
+    socket: UdpSocket,
+    allowed: Vec<IpAddr>,
+    filter: MarkerFilter,
+    /// One byte more than a datagram, so that a longer one is seen as too long.
+    buf: [u8; DATAGRAM_LEN + 1],
 }
 
-fn run() -> anyhow::Result<()> {
-    let cli = Cli::parse();
-    let setup = RunSetup::load("camera-udp", &cli.common).context("loading the run's settings")?;
-    if setup.clock.is_lockstep() {
-        bail!(
-            "camera-udp runs in real time only (--clock realtime): a motion-capture system has no simulated clock"
-        );
-    }
-    let rig = RigSettings::load_or_default(cli.rig_config.as_deref())
-        .context("loading the rig settings")?;
-    let udp = &rig.camera_udp;
-    let addr = udp.bind_addr();
-    let socket = UdpSocket::bind(addr).with_context(|| format!("binding UDP {addr}"))?;
-    // A blocking receive with a timeout: the loop sees a stop request within 100 ms.
-    socket
-        .set_read_timeout(Some(Duration::from_millis(100)))
-        .context("setting the socket's timeout")?;
-    if !addr.ip().is_loopback() {
-        tracing::warn!(%addr, "listening beyond loopback (named in the rig file)");
-    }
-    let allowed = udp.allowed();
-    let mut filter = MarkerFilter::new(udp.filter());
-    let bus = setup.bus()?;
-    let out = bus.open_sender::<MarkerService>()?;
-    tracing::info!(%addr, ?allowed, "listening for marker datagrams");
-    pipeline::ready(setup.name);
-    let mut seq = 0u64;
-    // One byte more than a datagram, so that a longer one is seen as too long.
-    let mut buf = [0u8; softarm::rig::udp::DATAGRAM_LEN + 1];
-    while !pipeline::stop_requested() {
-        let (n, from) = match socket.recv_from(&mut buf) {
+impl MarkerSource for UdpSource {
+    fn next_sighting(&mut self) -> Result<Sighting, Box<dyn std::error::Error + Send + Sync>> {
+        let (n, from) = match self.socket.recv_from(&mut self.buf) {
             Ok(x) => x,
             Err(e)
                 if matches!(
@@ -85,36 +57,69 @@ fn run() -> anyhow::Result<()> {
                     ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
                 ) =>
             {
-                continue;
+                return Ok(Sighting::Nothing);
             }
-            Err(e) => return Err(e).context("receiving a datagram"),
+            Err(e) => return Err(format!("receiving a datagram: {e}").into()),
         };
-        let now = pipeline::monotonic_ns();
-        let result = if allowed.is_empty() || allowed.contains(&from.ip()) {
-            filter.accept(&buf[..n], now)
-        } else {
-            if filter.count(Reject::Sender) {
+        if !(self.allowed.is_empty() || self.allowed.contains(&from.ip())) {
+            if self.filter.count(Reject::Sender) {
                 tracing::warn!(%from, "datagram from a sender not allowed (counted from now on)");
             }
-            continue;
-        };
-        match result {
-            Ok(a) => {
-                out.send(marker(seq, pipeline::monotonic_ns(), &a))?;
-                seq += 1;
+            return Ok(Sighting::Nothing);
+        }
+        match self.filter.accept(&self.buf[..n], pipeline::monotonic_ns()) {
+            Ok(a) => Ok(Sighting::Marker(Observation {
+                frame_seq: a.seq,
+                t_capture_ns: a.t_capture_ns,
+                position_m: a.position_m.into(),
+                velocity_m_s: a.velocity_m_s.map(Into::into),
+            })),
+            Err(r) => {
+                if self.filter.rejects.get(r) == 1 {
+                    tracing::warn!(
+                        reason = r.name(),
+                        %from,
+                        "datagram rejected (counted from now on)"
+                    );
+                }
+                Ok(Sighting::Nothing)
             }
-            Err(r) if filter.rejects.get(r) == 1 => {
-                tracing::warn!(reason = r.name(), %from, "datagram rejected (counted from now on)");
-            }
-            Err(_) => {}
         }
     }
+}
+
+fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let setup = RunSetup::load("camera-udp", &cli.common).context("loading the run's settings")?;
+    let rig = RigSettings::load_or_default(cli.rig_config.as_deref())
+        .context("loading the rig settings")?;
+    let udp = &rig.camera_udp;
+    let addr = udp.bind_addr();
+    let socket = UdpSocket::bind(addr).with_context(|| format!("binding UDP {addr}"))?;
+    // A blocking receive with a timeout: the driver sees a stop request within 100 ms.
+    socket
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .context("setting the socket's timeout")?;
+    if !addr.ip().is_loopback() {
+        tracing::warn!(%addr, "listening beyond loopback (named in the rig file)");
+    }
+    let mut source = UdpSource {
+        socket,
+        allowed: udp.allowed(),
+        filter: MarkerFilter::new(udp.filter()),
+        buf: [0; DATAGRAM_LEN + 1],
+    };
+    let bus = setup.bus()?;
+    tracing::info!(%addr, allowed = ?source.allowed, "listening for marker datagrams");
+    let mut node = ExternalCameraNode::new();
+    Driver::new(&bus, &setup).external_camera(&mut node, &mut source)?;
+    let f = &source.filter;
     tracing::info!(
-        accepted = filter.accepted,
-        published = seq,
-        resyncs = filter.resyncs,
-        rejected = filter.rejects.total(),
-        reasons = filter.rejects.summary(),
+        accepted = f.accepted,
+        published = node.published(),
+        resyncs = f.resyncs,
+        rejected = f.rejects.total(),
+        reasons = f.rejects.summary(),
         "camera-udp stopped"
     );
     Ok(())

@@ -1,7 +1,8 @@
 //! `camera-v4l`: the USB camera of the rig's planar experiments. Captures grey frames (V4L2,
 //! cargo feature `v4l`), finds the bright tip marker (threshold, connected component,
 //! sub-pixel centroid), maps it to the xoz plane with the calibrated homography and publishes
-//! it on `softarm/marker`. `--calibrate FILE` computes that homography from point pairs.
+//! it on `softarm/marker` (`softarm::node::ExternalCameraNode`; the device is read here).
+//! `--calibrate FILE` computes that homography from point pairs.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -78,10 +79,17 @@ fn capture_and_publish(
     setup: &pipeline::RunSetup,
     s: &softarm::rig::config::CameraV4lSettings,
 ) -> anyhow::Result<()> {
+    let mut source = capture::V4lSource::open(s)?;
     let bus = setup.bus()?;
-    let out = bus.open_sender::<softarm::services::MarkerService>()?;
-    pipeline::ready(setup.name);
-    capture::run(s, &out).map(|_| ())
+    let mut node = softarm::node::ExternalCameraNode::new();
+    softarm::pipeline::driver::Driver::new(&bus, setup).external_camera(&mut node, &mut source)?;
+    tracing::info!(
+        frames = source.frames,
+        published = node.published(),
+        missed = node.missed(),
+        "capture stopped"
+    );
+    Ok(())
 }
 
 #[cfg(not(feature = "v4l"))]

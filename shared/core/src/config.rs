@@ -256,7 +256,8 @@ fn validate_offsets(v: &Validator, key: &str, values: &[f64], arm: &ArmParams) -
 }
 
 impl ControllerModelParams {
-    /// `[arm.controller_model]` against the arm `arm`: one value per section (per chamber for the offsets), positive, mass fractions summing to 1.
+    /// The ranges of `[arm.controller_model]` for the arm `arm`: one value per section (per
+    /// chamber for the offsets), positive, mass fractions summing to 1.
     pub fn validate(&self, arm: &ArmParams) -> RangeResult<()> {
         let sections = arm.sections;
         let v = Validator::new("arm.controller_model");
@@ -405,7 +406,8 @@ pub struct CosseratParams {
 }
 
 impl CosseratParams {
-    /// The ranges of `[plant.cosserat]`; `segments` is the PCC plant's segment count, which the elements must split into.
+    /// The ranges of `[plant.cosserat]`; `segments` is the PCC plant's segment count, which
+    /// the elements must split into.
     pub fn validate(&self, segments: usize) -> RangeResult<()> {
         let v = Validator::new("plant.cosserat");
         v.count("elements", self.elements, 4, 400)?;
@@ -556,7 +558,8 @@ pub struct ActuatorParams {
 }
 
 impl ActuatorParams {
-    /// The ranges of `[actuator]`: what [`crate::actuator::Actuator::try_new`] and the file loader accept.
+    /// The ranges of `[actuator]`: what [`crate::actuator::Actuator::try_new`] and the file
+    /// loader accept.
     pub fn validate(&self) -> RangeResult<()> {
         let v = Validator::new("actuator");
         v.non_negative("lag_s", self.lag_s)?;
@@ -660,7 +663,8 @@ impl CameraFaults {
 }
 
 impl CameraParams {
-    /// The ranges of `[camera]`: what [`crate::camera::Camera::try_new`] and the file loader accept.
+    /// The ranges of `[camera]`: what [`crate::camera::Camera::new`] and the file loader
+    /// accept.
     pub fn validate(&self) -> RangeResult<()> {
         let v = Validator::new("camera");
         v.within("rate_hz", self.rate_hz, 1.0, 10_000.0)?;
@@ -685,7 +689,8 @@ pub struct FeedforwardParams {
 }
 
 impl FeedforwardParams {
-    /// The ranges of `[feedforward]` for the arm `arm` (the margin within a quarter of its pressure range).
+    /// The ranges of `[feedforward]` for the arm `arm` (the margin within a quarter of its
+    /// pressure range).
     pub fn validate(&self, arm: &ArmParams) -> RangeResult<()> {
         let v = Validator::new("feedforward");
         v.within(

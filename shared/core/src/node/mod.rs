@@ -18,6 +18,8 @@
 //! |---|---|---|
 //! | [`RigNode`] | `AppliedPressure` | `RigState` (the plant's truth; the lockstep clock) |
 //! | [`CameraNode`] | `RigState` | `MarkerSample` |
+//! | [`ExternalCameraNode`] | an [`Observation`] of a real camera | `MarkerSample` |
+//! | [`ReplayNode`] | `RigState` (lockstep) or the time | `MarkerSample` (a recorded run's) |
 //! | [`EstimatorNode`] | `MarkerSample` | `StateEstimate` |
 //! | [`FeedforwardNode`] | the tick | `Setpoint` |
 //! | [`SmcNode`] | `StateEstimate`, `Setpoint` | `PressureCommand` |
@@ -27,6 +29,7 @@ pub mod camera;
 pub mod convert;
 pub mod estimator;
 pub mod feedforward;
+pub mod marker_source;
 pub mod pressure_io;
 pub mod rig;
 pub mod smc;
@@ -36,6 +39,7 @@ pub mod watchdog;
 pub use camera::CameraNode;
 pub use estimator::EstimatorNode;
 pub use feedforward::FeedforwardNode;
+pub use marker_source::{ExternalCameraNode, Observation, ReplayNode};
 pub use pressure_io::{PressureIoNode, SafePressure, SimValves, ValveReport, Valves};
 pub use rig::RigNode;
 pub use smc::SmcNode;

@@ -52,12 +52,14 @@ use super::{
 };
 use crate::msg::PressureCommand;
 use crate::node::{
-    CameraNode, EstimatorNode, FeedforwardNode, PressureIoNode, RigNode, SmcNode, Valves, estimator,
+    CameraNode, EstimatorNode, ExternalCameraNode, FeedforwardNode, Observation, PressureIoNode,
+    ReplayNode, RigNode, SmcNode, Valves, estimator,
 };
 use crate::services::{
     AppliedService, Bus, CommandService, GoalService, GoalStatusService, HeartbeatService,
     MarkerService, RigService, SetpointService, StateService,
 };
+use crate::time::Clock;
 
 /// How long a stopping real-time pressure-io ramps to its safe pressures at most (the ramp
 /// over the whole pressure range takes 120 ms at the arm's 10 MPa/s).
@@ -83,6 +85,27 @@ impl CommandObserver for NoObserver {
     fn summary(&mut self, _: u64) -> Result<()> {
         Ok(())
     }
+}
+
+/// What a real camera's source had at one wake-up ([`MarkerSource`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Sighting {
+    /// The marker.
+    Marker(Observation),
+    /// A frame without the marker (counted by the node).
+    NoMarker,
+    /// Nothing to publish: a timeout, or input the source refused (and counted).
+    Nothing,
+}
+
+/// The OS-bound source of a real camera (a UDP socket, a V4L device), kept in its process:
+/// the driver asks it for the next sighting and hands it to an [`ExternalCameraNode`].
+pub trait MarkerSource {
+    /// Waits for the next frame or datagram, at most about 100 ms (so that the driver sees a
+    /// stop request): [`Sighting::Nothing`] after a timeout. An error ends the run.
+    fn next_sighting(
+        &mut self,
+    ) -> std::result::Result<Sighting, Box<dyn std::error::Error + Send + Sync>>;
 }
 
 /// Runs a stage's node over the bus (see the module docs).
@@ -213,6 +236,94 @@ impl<'a> Driver<'a> {
             published = node.published(),
             "camera stopped"
         );
+        Ok(())
+    }
+
+    /// Runs a real camera (real time only): every sighting of `source` becomes a marker
+    /// sample of `node` at once, until a stop request.
+    pub fn external_camera(
+        &self,
+        node: &mut ExternalCameraNode,
+        source: &mut dyn MarkerSource,
+    ) -> Result<()> {
+        if self.lockstep() {
+            return Err(PipelineError::Invalid(format!(
+                "{} runs in real time only (--clock realtime): a real camera has no simulated clock",
+                self.setup.name
+            )));
+        }
+        let marker = self.bus.open_sender::<MarkerService>()?;
+        ready(self.setup.name);
+        while !stop_requested() {
+            let seen = source
+                .next_sighting()
+                .map_err(|e| PipelineError::Invalid(format!("the camera's source: {e}")))?;
+            match seen {
+                Sighting::Marker(o) => {
+                    let m = node.on_observation(&o, monotonic_ns());
+                    let _span = crate::tick_span!("camera", frame_seq = m.frame_seq).entered();
+                    marker.send(m)?;
+                }
+                Sighting::NoMarker => {
+                    if node.on_missed() {
+                        tracing::warn!("no marker in a frame (counted from now on)");
+                    }
+                }
+                Sighting::Nothing => {}
+            }
+        }
+        tracing::info!(
+            published = node.published(),
+            missed = node.missed(),
+            "camera stopped"
+        );
+        Ok(())
+    }
+
+    /// Runs a recorded run's markers: per rig state in lockstep; in real time each when due,
+    /// then idles until a stop request.
+    pub fn replay(&self, node: &mut ReplayNode) -> Result<()> {
+        let plan = self.setup.plan;
+        if self.lockstep() {
+            let rig = self.bus.open_receiver::<RigService>()?;
+            let marker = self.bus.open_sender::<MarkerService>()?;
+            ready(self.setup.name);
+            wait_for(&rig, &|| "the next rig state".into(), |r| {
+                for m in node.on_rig_tick(&r, &plan) {
+                    marker.send(m)?;
+                }
+                Ok(plan.tick_of_ns(r.t_ns) >= plan.last_tick)
+            })?;
+        } else {
+            // The run's epoch (SOFTARM_EPOCH_NS, set by the launcher): the recorded times count
+            // from it.
+            let Clock::Realtime { epoch_ns } = self.setup.clock else {
+                return Err(PipelineError::Invalid(
+                    "a real-time replay without the real-time clock".into(),
+                ));
+            };
+            let marker = self.bus.open_sender::<MarkerService>()?;
+            ready(self.setup.name);
+            while !stop_requested() {
+                for m in node.on_deadline(monotonic_ns(), epoch_ns) {
+                    marker.send(m)?;
+                }
+                let Some(wait) = node.next_wait(monotonic_ns(), epoch_ns) else {
+                    break;
+                };
+                // At most 100 ms at a time, to see a stop request.
+                if !super::sleep(self.bus, wait.min(Duration::from_millis(100))) {
+                    break;
+                }
+            }
+            tracing::info!(
+                published = node.published(),
+                skipped = node.skipped(),
+                "replay complete"
+            );
+            while super::sleep(self.bus, Duration::from_millis(100)) {}
+        }
+        tracing::info!(published = node.published(), "camera-replay stopped");
         Ok(())
     }
 
