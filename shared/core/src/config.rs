@@ -991,6 +991,33 @@ mod tests {
         .to_string()
     }
 
+    /// The modes of the settings files are enums: an unknown name is refused with the file
+    /// and the names there are (the plant model, the controller's mode, the feedforward).
+    #[test]
+    fn unknown_mode_names_are_refused_listing_the_valid_ones() {
+        let e = Params::from_toml_str(
+            &replaced(DEFAULT_ARM_TOML, "model = \"pcc\"", "model = \"rod\""),
+            Path::new("a.toml"),
+        )
+        .expect_err("an unknown plant")
+        .to_string();
+        assert!(
+            e.contains("a.toml") && e.contains("`rod`") && e.contains("`pcc`"),
+            "{e}"
+        );
+        assert!(e.contains("`cosserat`"), "{e}");
+        let e = scenario("mode = \"smc\"", "mode = \"pid\"");
+        assert!(
+            e.contains("s.toml") && e.contains("`feedforward_only`") && e.contains("`smc`"),
+            "{e}"
+        );
+        let e = scenario("feedforward = \"static\"", "feedforward = \"aware\"");
+        assert!(
+            e.contains("`static`") && e.contains("`contact_aware`"),
+            "{e}"
+        );
+    }
+
     fn scenario(from: &str, to: &str) -> String {
         Scenario::from_toml_str(&replaced(REACH_TOML, from, to), Path::new("s.toml"))
             .map(|_| ())
