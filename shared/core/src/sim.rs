@@ -793,6 +793,35 @@ mod tests {
         }
     }
 
+    /// The elastic scale found in the first hold takes up a wrong modulus on the fast swing:
+    /// measured (camera, PCC plant) E x0.8 x mean 18.3 -> 2.05 mm, x1.2 8.0 -> 2.0 mm.
+    #[test]
+    fn the_elastic_scale_takes_up_a_wrong_modulus_on_the_swing() {
+        for factor in [0.8, 1.2] {
+            let mut plant = Params::default_arm();
+            plant.arm.elastic_modulus_pa *= factor;
+            let run = |scaled: bool| {
+                let sc = Scenario::load_named("swing").expect("scenario");
+                let mut spec = default_spec(sc, Sensing::Camera, "default");
+                spec.params = spec.params.with_plant(Some(plant.clone()), None);
+                if !scaled {
+                    spec.control.elastic_scale = None;
+                }
+                run_traced(&spec, false).expect("run").0.metrics
+            };
+            let (model, scaled) = (run(false), run(true));
+            assert!(
+                scaled.whole.x.mean_abs <= 0.3 * model.whole.x.mean_abs,
+                "E x{factor}: scaled {:?} vs model {:?}",
+                scaled.whole,
+                model.whole
+            );
+            for a in [&scaled.whole.x, &scaled.whole.y, &scaled.whole.z] {
+                assert!(a.mean_abs <= 0.003, "E x{factor}: {:?}", scaled.whole);
+            }
+        }
+    }
+
     /// The wiring guide's vented hanging tip: the PCC plant under vented valves (p_min in
     /// every chamber) hangs straight down with its tip within 3 mm of z = 0.468 m, 9 cm short
     /// of the start pose (z = 0.56 m).

@@ -16,6 +16,7 @@ use nalgebra::{DVector, Matrix3, Vector3};
 
 use super::ControlConfig;
 use super::adapt::FeedforwardAdaptation;
+use super::elastic::ElasticScale;
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
@@ -102,6 +103,7 @@ pub struct Controller {
     compliance_due: u32,
     hysteresis: Option<HysteresisCompensator>,
     adaptation: Option<FeedforwardAdaptation>,
+    elastic: Option<ElasticScale>,
     p_min: f64,
     p_max: f64,
 }
@@ -124,6 +126,7 @@ impl Controller {
             compliance_due: 0,
             hysteresis: None,
             adaptation: None,
+            elastic: None,
             p_min: params.arm.p_min_pa,
             p_max: params.arm.p_max_pa,
         }
@@ -169,6 +172,15 @@ impl Controller {
             .as_ref()
             .filter(|a| a.gain_ratio > 0.0)
             .map(|a| FeedforwardAdaptation::new(a.clone(), params.arm.sections));
+        ctrl.elastic = control
+            .elastic_scale
+            .as_ref()
+            .filter(|e| e.rate_per_s > 0.0)
+            .map(|e| {
+                let margin = params.feedforward.pressure_margin_pa;
+                let band = (params.arm.p_min_pa + margin, params.arm.p_max_pa - margin);
+                ElasticScale::new(e.clone(), band)
+            });
         Ok(ctrl
             .with_contact_gains(contact_gains)
             .with_authority_schedule(schedule, blocked_gains)
@@ -290,7 +302,16 @@ impl Controller {
             qd: &qd,
             compliance: self.compliance.as_ref(),
         };
-        let adapted = self.adaptation.as_mut().map(|a| a.apply(&sp.p_ff_pa));
+        let mut adapted = self.adaptation.as_mut().map(|a| a.apply(&sp.p_ff_pa));
+        let e_ff = self.elastic.as_ref().map(|_| {
+            let model = self.projector.model();
+            let mut load = DVector::zeros(sp.q_ff.len());
+            model.elastic_force(&sp.q_ff, &mut load);
+            model.holding_pressures(&load)
+        });
+        if let (Some(es), Some(e_ff)) = (&self.elastic, &e_ff) {
+            adapted = Some(es.apply(adapted.as_ref().unwrap_or(&sp.p_ff_pa), e_ff));
+        }
         let setpoint = SmcSetpoint {
             position_m: sp.position_m,
             velocity_m_s: sp.velocity_m_s,
@@ -309,6 +330,15 @@ impl Controller {
             && a.learns_at((tip - sp.position_m).norm(), sp.velocity_m_s.norm())
         {
             a.learn(&sp.p_ff_pa, &static_step_pa);
+        }
+        if let (Some(es), Some(e_ff)) = (&mut self.elastic, &e_ff) {
+            if sp.velocity_m_s.norm() > 0.0 {
+                es.freeze();
+            } else if which == 0 && !saturated {
+                let jt_f = self.projector.statics().tip_jacobian().transpose() * self.smc.static_force();
+                let static_pa = self.projector.model().holding_pressures(&jt_f);
+                es.learn(&static_pa, e_ff, dt_s);
+            }
         }
         let pressures_pa = match &mut self.hysteresis {
             Some(h) => h.command(&pressures_pa, self.p_min, self.p_max),

@@ -3,6 +3,7 @@
 
 pub mod adapt;
 pub mod controller;
+pub mod elastic;
 pub mod feedforward;
 pub mod hysteresis;
 pub mod schedule;
@@ -49,6 +50,10 @@ pub struct ControlConfig {
     /// feedforward as it is. Never applied with the `paper` preset.
     #[serde(default)]
     pub feedforward_adaptation: Option<FeedforwardAdaptationParams>,
+    /// The arm's elastic scale, estimated in the run's first hold ([`elastic`]); none: the
+    /// model's modulus. Never applied with the `paper` preset.
+    #[serde(default)]
+    pub elastic_scale: Option<elastic::ElasticScaleParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -117,6 +122,9 @@ impl ControlConfig {
         }
         if let Some(a) = &c.feedforward_adaptation {
             a.validate(path)?;
+        }
+        if let Some(e) = &c.elastic_scale {
+            e.validate(path)?;
         }
         c.tip_filter.validate(path)?;
         Ok(c)

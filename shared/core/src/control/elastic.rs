@@ -1,0 +1,224 @@
+//! The arm's elastic scale, estimated at the start pose (shared/docs/model.md, section 9.7).
+//!
+//! The static feedforward is `p_ff = f_gp(q_ff) = H (K q_ff + G(q_ff))` (`H` the holding map of
+//! [`ArmModel::holding_pressures`](crate::model::arm::ArmModel::holding_pressures)), with the
+//! stiffness `K` from the model's modulus. A real arm's modulus is rarely known to better than
+//! 10-30 %, and such an error scales the elastic part alone: the arm needs
+//! `H (theta K q + G(q))`. This stage commands
+//!
+//! ```text
+//! p_cmd_ff = p_ff + (theta - 1) e_ff,      e_ff = H K q_ff
+//! ```
+//!
+//! and estimates `theta` during the run's first hold (the pre-roll at the start pose, before
+//! the setpoint first moves), from what the static integral has to add there: `p_s = H J^T
+//! f_s`, the pressures of its force. Each tick of the hold
+//!
+//! ```text
+//! theta += r dt (p_s . e_ff) / |e_ff|^2
+//! ```
+//!
+//! moves `theta` until the static integral no longer adds pressure along `e_ff`; the static
+//! integral, five times faster at its default rate, keeps the tip on target meanwhile and hands
+//! its force over. Once the setpoint moves, `theta` is frozen for the run: in motion the static
+//! integral also takes up the loop's lag, which is not a modulus. At the straight start pose
+//! `e_ff` is the sections' axial load, so `theta` also takes up whatever else the model misses
+//! there along it (the lumped masses of section 2.3; measured: about +0.04 on both plants,
+//! whatever the modulus).
+
+use std::path::Path;
+
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Result as ConfigResult, Validator};
+
+/// `[elastic_scale]` of `launch/control.toml`. Never applied with the `paper` preset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ElasticScaleParams {
+    /// `r`, 1/s, in [0, 50]: the estimate's rate in the first hold; 0: none (theta stays 1).
+    pub rate_per_s: f64,
+    /// Least scale, in [0.1, 1].
+    pub min_scale: f64,
+    /// Largest scale, in [1, 10].
+    pub max_scale: f64,
+}
+
+impl ElasticScaleParams {
+    /// Validates the settings; `path` names the file in errors.
+    pub fn validate(&self, path: &Path) -> ConfigResult<()> {
+        let v = Validator::new(path, "elastic_scale");
+        v.within("rate_per_s", self.rate_per_s, 0.0, 50.0)?;
+        v.within("min_scale", self.min_scale, 0.1, 1.0)?;
+        v.within("max_scale", self.max_scale, 1.0, 10.0)?;
+        Ok(())
+    }
+}
+
+/// The estimate of one run (see the module docs).
+#[derive(Debug, Clone)]
+pub struct ElasticScale {
+    params: ElasticScaleParams,
+    band: (f64, f64),
+    theta: f64,
+    frozen: bool,
+}
+
+impl ElasticScale {
+    /// A fresh estimate (theta = 1) whose feedforward stays in the pressure band `band` (Pa),
+    /// the feedforward's margin band `[p_min + margin, p_max - margin]`.
+    pub fn new(params: ElasticScaleParams, band: (f64, f64)) -> Self {
+        Self {
+            params,
+            band,
+            theta: 1.0,
+            frozen: false,
+        }
+    }
+
+    /// `theta`.
+    pub fn scale(&self) -> f64 {
+        self.theta
+    }
+
+    /// True once the setpoint has moved (theta no longer changes).
+    pub fn frozen(&self) -> bool {
+        self.frozen
+    }
+
+    /// Freezes the estimate (the setpoint moves).
+    pub fn freeze(&mut self) {
+        self.frozen = true;
+    }
+
+    /// The feedforward to command: `p_ff + (theta - 1) e_ff`, each chamber kept in the margin
+    /// band (or where `p_ff` already is, if that lies outside it): the feedforward's solve
+    /// keeps its pressures inside the band, and on a softer arm the scaled pressure of a
+    /// chamber at the band's floor would otherwise fall towards the hard limit, where the
+    /// command saturates. Mis-sized or non-finite inputs give `p_ff` unchanged.
+    pub fn apply(&self, p_ff: &DVector<f64>, e_ff: &DVector<f64>) -> DVector<f64> {
+        if e_ff.len() != p_ff.len() || e_ff.iter().any(|v| !v.is_finite()) {
+            return p_ff.clone();
+        }
+        let (lo, hi) = self.band;
+        DVector::from_fn(p_ff.len(), |i, _| {
+            let p = p_ff[i];
+            (p + (self.theta - 1.0) * e_ff[i]).clamp(p.min(lo), p.max(hi))
+        })
+    }
+
+    /// One tick of length `dt_s` of the first hold: `static_pa` are the pressures of the static
+    /// integral's force (`p_s`), `e_ff` the feedforward's elastic part. Skipped once frozen,
+    /// and for mis-sized, non-finite or zero inputs.
+    pub fn learn(&mut self, static_pa: &DVector<f64>, e_ff: &DVector<f64>, dt_s: f64) {
+        let e2 = e_ff.norm_squared();
+        if self.frozen
+            || static_pa.len() != e_ff.len()
+            || !(e2.is_finite() && e2 > 0.0)
+            || !dt_s.is_finite()
+            || dt_s <= 0.0
+            || static_pa.iter().any(|v| !v.is_finite())
+        {
+            return;
+        }
+        let step = self.params.rate_per_s * dt_s * static_pa.dot(e_ff) / e2;
+        self.theta = (self.theta + step).clamp(self.params.min_scale, self.params.max_scale);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> ElasticScaleParams {
+        ElasticScaleParams {
+            rate_per_s: 3.0,
+            min_scale: 0.5,
+            max_scale: 1.5,
+        }
+    }
+
+    /// A hold on an arm whose elastic part is `truth` times the model's, with a static
+    /// integral at rate 5/s taking up what the feedforward still misses, and a load `other`
+    /// the model also misses.
+    fn hold(truth: f64, other: &DVector<f64>, seconds: f64) -> (ElasticScale, DVector<f64>) {
+        let mut s = ElasticScale::new(params(), (0.0, 1e9));
+        let e = DVector::from_vec(vec![120e3, 118e3, 121e3, 60e3, 59e3, 61e3]);
+        let mut p_s: DVector<f64> = DVector::zeros(6);
+        let dt = 1e-3;
+        for _ in 0..(seconds / dt) as usize {
+            let missing = &e * (truth - s.scale()) + other - &p_s;
+            p_s += missing * (5.0 * dt);
+            s.learn(&p_s, &e, dt);
+        }
+        (s, p_s)
+    }
+
+    /// The hold finds the arm's scale, and the static integral hands its force over.
+    #[test]
+    fn the_first_hold_finds_the_elastic_scale() {
+        for truth in [0.7, 0.9, 1.0, 1.2, 1.3] {
+            let (s, p_s) = hold(truth, &DVector::zeros(6), 3.0);
+            assert!((s.scale() - truth).abs() < 2e-3, "{truth}: {}", s.scale());
+            assert!(p_s.norm() < 0.01 * 120e3, "{truth}: {}", p_s.norm());
+        }
+    }
+
+    /// A miss across the elastic part stays with the static integral; one along it is taken
+    /// as a scale (the bias the module docs name).
+    #[test]
+    fn only_the_miss_along_the_elastic_part_moves_the_scale() {
+        let across = DVector::from_vec(vec![5e3, -5e3, 0.0, 0.0, 0.0, 0.0]);
+        let (s, p_s) = hold(1.0, &across, 3.0);
+        assert!((s.scale() - 1.0).abs() < 1e-3, "{}", s.scale());
+        assert!((&p_s - &across).norm() < 100.0, "{p_s}");
+        let along = DVector::from_vec(vec![4.8e3, 4.72e3, 4.84e3, 2.4e3, 2.36e3, 2.44e3]);
+        let (s, _) = hold(1.0, &along, 3.0);
+        assert!((s.scale() - 1.04).abs() < 2e-3, "{}", s.scale());
+    }
+
+    /// Frozen, clamped, and deaf to bad input.
+    #[test]
+    fn frozen_clamped_and_robust() {
+        let e = DVector::from_element(6, 1e5);
+        let mut s = ElasticScale::new(params(), (0.0, 1e9));
+        s.learn(&DVector::from_element(6, 1e9), &e, 1.0);
+        assert_eq!(s.scale(), 1.5);
+        s.learn(&DVector::from_element(6, -1e9), &e, 1.0);
+        assert_eq!(s.scale(), 0.5);
+        let before = s.scale();
+        s.learn(&DVector::from_element(6, f64::NAN), &e, 1e-3);
+        s.learn(&DVector::from_element(5, 1e3), &e, 1e-3);
+        s.learn(&DVector::from_element(6, 1e3), &DVector::zeros(6), 1e-3);
+        s.learn(&DVector::from_element(6, 1e3), &e, f64::NAN);
+        assert_eq!(s.scale(), before);
+        s.freeze();
+        s.learn(&DVector::from_element(6, 1e9), &e, 1.0);
+        assert_eq!(s.scale(), before);
+        let p = DVector::from_element(6, 2e5);
+        assert_eq!(s.apply(&p, &e), &p + &e * (before - 1.0));
+        assert_eq!(s.apply(&p, &DVector::from_element(6, f64::NAN)), p);
+    }
+
+    /// The scaled feedforward stays in the margin band, and a chamber already outside it is
+    /// not pushed further out.
+    #[test]
+    fn the_scaled_feedforward_keeps_the_margin_band() {
+        let mut s = ElasticScale::new(params(), (50e3, 1150e3));
+        let e = DVector::from_element(6, 1e5);
+        // theta falls to 0.5 (a hold where the static integral pulls down).
+        for _ in 0..1000 {
+            s.learn(&DVector::from_element(6, -1e5), &e, 1e-2);
+        }
+        assert_eq!(s.scale(), 0.5);
+        let p = DVector::from_vec(vec![50e3, 80e3, 300e3, 40e3, 120e3, 1180e3]);
+        let q = s.apply(&p, &e);
+        assert_eq!(q[0], 50e3, "at the floor: kept there");
+        assert_eq!(q[1], 50e3, "would fall below the floor: clamped");
+        assert_eq!(q[2], 250e3, "inside: scaled");
+        assert_eq!(q[3], 40e3, "below the floor already: not lowered");
+        assert_eq!(q[4], 70e3);
+        assert_eq!(q[5], 1150e3, "above the ceiling: brought down to it, not beyond");
+    }
+}
