@@ -335,7 +335,8 @@ impl Controller {
             if sp.velocity_m_s.norm() > 0.0 {
                 es.freeze();
             } else if which == 0 && !saturated {
-                let jt_f = self.projector.statics().tip_jacobian().transpose() * self.smc.static_force();
+                let jt_f =
+                    self.projector.statics().tip_jacobian().transpose() * self.smc.static_force();
                 let static_pa = self.projector.model().holding_pressures(&jt_f);
                 es.learn(&static_pa, e_ff, dt_s);
             }

@@ -219,6 +219,20 @@ mod tests {
         assert_eq!(q[2], 250e3, "inside: scaled");
         assert_eq!(q[3], 40e3, "below the floor already: not lowered");
         assert_eq!(q[4], 70e3);
-        assert_eq!(q[5], 1150e3, "above the ceiling: brought down to it, not beyond");
+        assert_eq!(
+            q[5], 1130e3,
+            "above the ceiling: scaled (down, towards the band)"
+        );
+        // theta rises to 1.5: the ceiling.
+        for _ in 0..1000 {
+            s.learn(&DVector::from_element(6, 1e5), &e, 1e-2);
+        }
+        assert_eq!(s.scale(), 1.5);
+        let p = DVector::from_vec(vec![1120e3, 1180e3, 300e3, 40e3, 120e3, 600e3]);
+        let q = s.apply(&p, &e);
+        assert_eq!(q[0], 1150e3, "would rise above the ceiling: clamped");
+        assert_eq!(q[1], 1180e3, "above the ceiling already: not raised");
+        assert_eq!(q[2], 350e3);
+        assert_eq!(q[3], 90e3, "below the floor: scaled (up, towards the band)");
     }
 }
