@@ -3,6 +3,7 @@
 
 pub mod adapt;
 pub mod controller;
+pub mod elastic;
 pub mod feedforward;
 pub mod hysteresis;
 pub mod schedule;
@@ -49,6 +50,10 @@ pub struct ControlConfig {
     /// feedforward as it is. Never applied with the `paper` preset.
     #[serde(default)]
     pub feedforward_adaptation: Option<FeedforwardAdaptationParams>,
+    /// The arm's elastic scale, estimated in the run's first hold ([`elastic`]); none: the
+    /// model's modulus. Never applied with the `paper` preset.
+    #[serde(default)]
+    pub elastic_scale: Option<elastic::ElasticScaleParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -127,6 +132,9 @@ impl ControlConfig {
         }
         if let Some(a) = &c.feedforward_adaptation {
             a.validate()?;
+        }
+        if let Some(e) = &c.elastic_scale {
+            e.validate()?;
         }
         c.tip_filter.validate()?;
         Ok(())
