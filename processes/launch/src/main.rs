@@ -88,7 +88,7 @@ struct Cli {
     /// Gain preset of the controller settings, handed to every process: "default" or "paper"
     /// (the presets the controller switches to by itself are not accepted).
     #[arg(long, default_value = "default", value_name = "default|paper")]
-    preset: String,
+    preset: softarm::control::PresetName,
     /// Parameter file handed to every process.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,

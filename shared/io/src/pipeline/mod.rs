@@ -152,7 +152,7 @@ pub struct CommonArgs {
     /// Gain preset of the controller settings: "default" or "paper" (the presets the
     /// controller switches to by itself are not accepted).
     #[arg(long, default_value = "default", value_name = "default|paper")]
-    pub preset: String,
+    pub preset: PresetName,
     /// The camera's frame rate, Hz, 1..=1000, overriding `[camera] rate_hz` of --config and
     /// --plant-config (and of the scenario): the camera runs at it and every watchdog of the
     /// critical path is derived from it (`softarm::node::watchdog::Timeouts`).
@@ -298,8 +298,8 @@ impl CommonArgs {
         if let Some(m) = self.plant {
             a.extend(["--plant".into(), m.name().into()]);
         }
-        if self.preset != "default" {
-            a.extend(["--preset".into(), self.preset.clone()]);
+        if self.preset.as_str() != PresetName::DEFAULT {
+            a.extend(["--preset".into(), self.preset.to_string()]);
         }
         if let Some(hz) = self.camera_rate {
             a.extend(["--camera-rate".into(), hz.to_string()]);
@@ -418,9 +418,8 @@ impl RunSetup {
             Some(p) => ControlConfig::load(p)?,
             None => ControlConfig::default_control(),
         };
-        check_run_preset(&control, &args.preset).map_err(PipelineError::Invalid)?;
-        let preset =
-            PresetName::new(&args.preset).map_err(|e| PipelineError::Invalid(e.to_string()))?;
+        check_run_preset(&control, args.preset.as_str()).map_err(PipelineError::Invalid)?;
+        let preset = args.preset.clone();
         let mut scenario = load_scenario(&args.scenario)?;
         if let Some(d) = args.duration {
             if !(d.is_finite() && d > 0.0) {
