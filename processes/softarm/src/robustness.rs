@@ -104,6 +104,10 @@ pub struct RobustnessArgs {
     /// outcome.
     #[arg(long, value_name = "K", conflicts_with = "shard")]
     draw: Option<u64>,
+    /// With --draw: record each of its runs to `DIR/<scenario>-<plant>.log` (the format of
+    /// `softarm simulate --log`, for `softarm report` and `softarm export`; created if missing).
+    #[arg(long, value_name = "DIR", requires = "draw")]
+    log_dir: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -451,6 +455,45 @@ pub fn run_case(
     draw: &Draw,
     plant: PlantModel,
 ) -> Outcome {
+    simulate_case(nominal, control, scenario, draw, plant).map_or_else(|o| o, |(o, _)| o)
+}
+
+/// Runs one draw of `scenario` on `plant` and records it to `log` (the format of
+/// `softarm simulate --log`); a run that could not start is recorded as nothing.
+pub fn run_case_logged(
+    nominal: &Params,
+    control: &ControlConfig,
+    scenario: &Scenario,
+    draw: &Draw,
+    plant: PlantModel,
+    log: &Path,
+) -> anyhow::Result<Outcome> {
+    match simulate_case(nominal, control, scenario, draw, plant) {
+        Err(stopped) => Ok(stopped),
+        Ok((outcome, result)) => {
+            softarm::record::write_run_log(
+                log,
+                scenario,
+                Sensing::Camera,
+                PresetName::DEFAULT,
+                draw.camera_seed,
+                &result.ticks,
+            )
+            .with_context(|| format!("writing log {}", log.display()))?;
+            Ok(outcome)
+        }
+    }
+}
+
+/// The run behind [`run_case`]: its outcome and result, or the outcome of a run that could
+/// not start.
+fn simulate_case(
+    nominal: &Params,
+    control: &ControlConfig,
+    scenario: &Scenario,
+    draw: &Draw,
+    plant: PlantModel,
+) -> Result<(Outcome, sim::RunResult), Outcome> {
     let stopped = |e: String| Outcome {
         mean_abs_m: None,
         peak_abs_m: None,
@@ -461,7 +504,7 @@ pub fn run_case(
     };
     let params = match draw.params(nominal, plant) {
         Ok(p) => p,
-        Err(e) => return stopped(format!("{e:#}")),
+        Err(e) => return Err(stopped(format!("{e:#}"))),
     };
     let spec = RunSpec {
         scenario: scenario.clone(),
@@ -474,7 +517,7 @@ pub fn run_case(
     };
     let (result, trace) = match sim::run_traced(&spec, true) {
         Ok(r) => r,
-        Err(e) => return stopped(e.to_string()),
+        Err(e) => return Err(stopped(e.to_string())),
     };
     let w = &result.metrics.whole;
     let largest = |a: f64, b: f64, c: f64| {
@@ -502,7 +545,7 @@ pub fn run_case(
         .ticks
         .iter()
         .all(|t| t.tip_m.iter().all(|x| x.is_finite()));
-    Outcome {
+    let outcome = Outcome {
         mean_abs_m: if tip_finite {
             largest(w.x.mean_abs, w.y.mean_abs, w.z.mean_abs)
         } else {
@@ -513,7 +556,8 @@ pub fn run_case(
         safe_episodes,
         safe_ticks,
         error: None,
-    }
+    };
+    Ok((outcome, result))
 }
 
 /// Runs the cases of `spec` whose draw `select` admits, on `jobs` threads; the cases in the
@@ -578,6 +622,34 @@ pub fn run_sweep(
             })
         })
         .collect()
+}
+
+/// Runs every scenario and plant of one draw in turn, each recorded to
+/// `dir/<scenario>-<plant>.log`.
+fn run_draw_logged(
+    spec: &SweepSpec,
+    nominal: &Params,
+    control: &ControlConfig,
+    draw: &Draw,
+    dir: &Path,
+) -> anyhow::Result<Vec<Case>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut cases = Vec::new();
+    for name in &spec.scenarios {
+        let sc = Scenario::load_named(name).with_context(|| format!("loading scenario {name}"))?;
+        sc.check_reachable(&sc.params(nominal))?;
+        for &p in &spec.plants {
+            let log = dir.join(format!("{}-{}.log", sc.name, p.name()));
+            let outcome = run_case_logged(nominal, control, &sc, draw, p, &log)?;
+            cases.push(Case {
+                draw: draw.index,
+                scenario: sc.name.clone(),
+                plant: p,
+                outcome,
+            });
+        }
+    }
+    Ok(cases)
 }
 
 /// Aggregates of one group of runs.
@@ -835,7 +907,10 @@ pub fn run(params: &Params, args: &RobustnessArgs) -> anyhow::Result<()> {
             spec.seed,
             serde_json::to_string_pretty(&draw)?
         );
-        let cases = run_sweep(&spec, params, &control, &[k], jobs)?;
+        let cases = match &args.log_dir {
+            Some(dir) => run_draw_logged(&spec, params, &control, &draw, dir)?,
+            None => run_sweep(&spec, params, &control, &[k], jobs)?,
+        };
         println!();
         for c in &cases {
             let o = &c.outcome;

@@ -15,7 +15,7 @@
 use nalgebra::{DVector, Matrix3, Vector3};
 
 use super::adapt::FeedforwardAdaptation;
-use super::elastic::ElasticScale;
+use super::elastic::{ElasticScale, LumpingBias};
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
@@ -101,6 +101,7 @@ pub struct Controller {
     hysteresis: Option<HysteresisCompensator>,
     adaptation: Option<FeedforwardAdaptation>,
     elastic: Option<ElasticScale>,
+    lumping: Option<LumpingBias>,
     p_min: f64,
     p_max: f64,
 }
@@ -124,6 +125,7 @@ impl Controller {
             hysteresis: None,
             adaptation: None,
             elastic: None,
+            lumping: None,
             p_min: params.arm.p_min_pa,
             p_max: params.arm.p_max_pa,
         }
@@ -178,6 +180,10 @@ impl Controller {
                 let band = (params.arm.p_min_pa + margin, params.arm.p_max_pa - margin);
                 ElasticScale::new(e.clone(), band)
             });
+        ctrl.lumping = ctrl
+            .elastic
+            .as_ref()
+            .and_then(|_| LumpingBias::new(ctrl.projector.model(), &params.arm));
         Ok(ctrl
             .with_contact_gains(contact_gains)
             .with_authority_schedule(schedule, blocked_gains)
@@ -334,7 +340,10 @@ impl Controller {
             } else if which == 0 && !saturated {
                 let jt_f =
                     self.projector.statics().tip_jacobian().transpose() * self.smc.static_force();
-                let static_pa = self.projector.model().holding_pressures(&jt_f);
+                let mut static_pa = self.projector.model().holding_pressures(&jt_f);
+                if let Some(b) = self.lumping.as_mut().and_then(|l| l.pressures(&sp.q_ff)) {
+                    static_pa -= b;
+                }
                 es.learn(&static_pa, e_ff, dt_s);
             }
         }

@@ -22,14 +22,20 @@
 //! integral, five times faster at its default rate, keeps the tip on target meanwhile and hands
 //! its force over. Once the setpoint moves, `theta` is frozen for the run: in motion the static
 //! integral also takes up the loop's lag, which is not a modulus. At the straight start pose
-//! `e_ff` is the sections' axial load, so `theta` also takes up whatever else the model misses
-//! there along it (the lumped masses of section 2.3; measured: about +0.04 on both plants,
-//! whatever the modulus).
+//! `e_ff` is the sections' axial load, so `theta` would also take up whatever else the model
+//! misses there along it. One such miss is known: the model lumps each section's mass at its
+//! tip (paper eq. 8), and a real arm's mass is spread along it, so the upper part of each
+//! section carries less of the weight than the model says and the arm needs more pressure to
+//! stretch (measured: `theta` +0.04 on both plants, whatever the modulus). [`LumpingBias`]
+//! computes those pressures from the model's own parameters, and the estimate learns from
+//! `p_s - b` instead of `p_s`.
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{RangeResult, Validator};
+use crate::config::{ArmParams, RangeResult, Validator};
+use crate::model::arm::ArmModel;
+use crate::model::kinematics::{COORDS_PER_SEGMENT, Kinematics};
 
 /// `[elastic_scale]` of `launch/control.toml`. Never applied with the `paper` preset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -122,6 +128,95 @@ impl ElasticScale {
         }
         let step = self.params.rate_per_s * dt_s * static_pa.dot(e_ff) / e2;
         self.theta = (self.theta + step).clamp(self.params.min_scale, self.params.max_scale);
+    }
+}
+
+/// Segments per section of [`LumpingBias`]'s reference arm.
+pub const REFERENCE_SEGMENTS_PER_SECTION: usize = 4;
+
+/// Point masses per segment of [`LumpingBias`]'s reference arm.
+pub const REFERENCE_POINTS_PER_SEGMENT: usize = 4;
+
+/// The pressures `b(q)` by which an arm with its mass spread along the backbone needs more
+/// than the controller's lumped model to hold the model's shape `q`
+/// (shared/docs/model.md, section 9.7).
+///
+/// The reference arm has the model's sections, each cut into
+/// [`REFERENCE_SEGMENTS_PER_SECTION`] arcs of equal length with
+/// [`REFERENCE_POINTS_PER_SEGMENT`] equal masses each. The model's shape `q` is the same
+/// backbone as the reference's with each section's length and bending angles shared out evenly
+/// over its arcs, and there the two elastic loads agree (springs in series); only gravity
+/// differs. A section's arcs share its chambers, so the pressures that hold the reference
+/// best (least squares over the arcs) hold the mean of its arcs' loads: `b = H (mean_arcs
+/// G_ref - G_lumped)`.
+#[derive(Debug, Clone)]
+pub struct LumpingBias {
+    lumped: ArmModel,
+    reference: ArmModel,
+    lumped_kin: Kinematics,
+    reference_kin: Kinematics,
+    q_ref: DVector<f64>,
+    g_lumped: DVector<f64>,
+    g_ref: DVector<f64>,
+}
+
+impl LumpingBias {
+    /// The bias of `lumped` (one segment per section, the controller's model) against the arm
+    /// of `arm` with its mass spread. None for a model of more than one segment per section,
+    /// and for a model whose tip masses were fitted (`[arm.controller_model] mass_fractions`,
+    /// e.g. by `softarm identify`): such a model is already fitted to the arm's statics.
+    pub fn new(lumped: &ArmModel, arm: &ArmParams) -> Option<Self> {
+        let fitted = arm
+            .controller_model
+            .as_ref()
+            .is_some_and(|c| c.mass_fractions.is_some());
+        if fitted || lumped.coords() != COORDS_PER_SEGMENT * lumped.sections() {
+            return None;
+        }
+        let reference = ArmModel::distributed(
+            arm,
+            REFERENCE_SEGMENTS_PER_SECTION,
+            REFERENCE_POINTS_PER_SEGMENT,
+        );
+        Some(Self {
+            lumped_kin: lumped.kinematics(&[]),
+            reference_kin: reference.kinematics(&[]),
+            q_ref: DVector::zeros(reference.coords()),
+            g_lumped: DVector::zeros(lumped.coords()),
+            g_ref: DVector::zeros(reference.coords()),
+            lumped: lumped.clone(),
+            reference,
+        })
+    }
+
+    /// `b(q)`, Pa per chamber; None for a mis-sized or non-finite `q`.
+    pub fn pressures(&mut self, q: &DVector<f64>) -> Option<DVector<f64>> {
+        let n = REFERENCE_SEGMENTS_PER_SECTION;
+        if q.len() != self.lumped.coords() || q.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        for (i, v) in self.q_ref.iter_mut().enumerate() {
+            *v = q[COORDS_PER_SEGMENT * (i / (COORDS_PER_SEGMENT * n)) + i % COORDS_PER_SEGMENT]
+                / n as f64;
+        }
+        self.lumped_kin.update(q, None);
+        self.reference_kin.update(&self.q_ref, None);
+        self.g_lumped.fill(0.0);
+        self.g_ref.fill(0.0);
+        self.lumped
+            .add_gravity_force(&self.lumped_kin, &mut self.g_lumped);
+        self.reference
+            .add_gravity_force(&self.reference_kin, &mut self.g_ref);
+        let miss = DVector::from_fn(self.lumped.coords(), |i, _| {
+            let (section, a) = (i / COORDS_PER_SEGMENT, i % COORDS_PER_SEGMENT);
+            let mean = (0..n)
+                .map(|k| self.g_ref[COORDS_PER_SEGMENT * (section * n + k) + a])
+                .sum::<f64>()
+                / n as f64;
+            mean - self.g_lumped[i]
+        });
+        let b = self.lumped.holding_pressures(&miss);
+        b.iter().all(|v| v.is_finite()).then_some(b)
     }
 }
 
@@ -232,5 +327,97 @@ mod tests {
         assert_eq!(q[1], 1180e3, "above the ceiling already: not raised");
         assert_eq!(q[2], 350e3);
         assert_eq!(q[3], 90e3, "below the floor: scaled (up, towards the band)");
+    }
+
+    fn arm() -> ArmParams {
+        crate::config::Params::default_arm().arm
+    }
+
+    /// Hanging straight, each section's upper part carries the weight below it: in the lumped
+    /// model a section's stretch lifts every mass below its top (m g on the first, m g / 2 on
+    /// the second), with the mass spread it lifts the masses inside the section on average by
+    /// half as much (3 m g / 4 and m g / 4). The bias pressures make up the difference, m g / 4
+    /// along each section's axis, and bend nothing.
+    #[test]
+    fn hanging_straight_the_bias_is_a_quarter_of_the_weight_per_section() {
+        let a = arm();
+        let lumped = ArmModel::controller(&a);
+        let mut bias = LumpingBias::new(&lumped, &a).expect("one segment per section");
+        let q = lumped.straight(2.0 * a.section_natural_length_m * 1.1);
+        let b = bias.pressures(&q).expect("finite");
+        let force = lumped.pressure_matrix() * &b;
+        let quarter = a.mass_kg * a.gravity_m_s2 / 4.0;
+        for s in 0..2 {
+            approx::assert_relative_eq!(force[3 * s], quarter, max_relative = 1e-9);
+            assert!(
+                force[3 * s + 1].abs() < 1e-9 && force[3 * s + 2].abs() < 1e-9,
+                "{force}"
+            );
+        }
+        assert!(b.iter().all(|&p| p > 0.0), "stretching takes pressure: {b}");
+    }
+
+    /// Bent, the bias is the gradient of the two gravity energies' difference: the reference's
+    /// at the lumped shape shared out over its arcs, less the lumped model's (central
+    /// differences of `gravity_energy`, an independent route).
+    #[test]
+    fn bent_the_bias_is_the_gradient_of_the_gravity_energies_difference() {
+        let a = arm();
+        let lumped = ArmModel::controller(&a);
+        let reference = ArmModel::distributed(
+            &a,
+            REFERENCE_SEGMENTS_PER_SECTION,
+            REFERENCE_POINTS_PER_SEGMENT,
+        );
+        let share = |q: &DVector<f64>| {
+            let n = REFERENCE_SEGMENTS_PER_SECTION;
+            DVector::from_fn(reference.coords(), |i, _| {
+                q[3 * (i / (3 * n)) + i % 3] / n as f64
+            })
+        };
+        let energy = |q: &DVector<f64>| {
+            let mut kl = lumped.kinematics(&[]);
+            kl.update(q, None);
+            let qr = share(q);
+            let mut kr = reference.kinematics(&[]);
+            kr.update(&qr, None);
+            reference.gravity_energy(&kr) - lumped.gravity_energy(&kl)
+        };
+        let q = DVector::from_vec(vec![0.27, 0.35, -0.2, 0.26, -0.5, 0.15]);
+        let h = 1e-6;
+        let gradient = DVector::from_fn(6, |i, _| {
+            let (mut up, mut down) = (q.clone(), q.clone());
+            up[i] += h;
+            down[i] -= h;
+            (energy(&up) - energy(&down)) / (2.0 * h)
+        });
+        let mut bias = LumpingBias::new(&lumped, &a).expect("one segment per section");
+        let b = bias.pressures(&q).expect("finite");
+        let force = lumped.pressure_matrix() * &b;
+        for (f, g) in force.iter().zip(gradient.iter()) {
+            approx::assert_relative_eq!(*f, *g, epsilon = 1e-6, max_relative = 1e-5);
+        }
+        assert!(
+            gradient.amax() > 0.1,
+            "a bent arm's bias is not small: {gradient}"
+        );
+    }
+
+    /// No bias for a model of fitted tip masses, for a finer model, or for bad input.
+    #[test]
+    fn no_bias_where_it_does_not_apply() {
+        let mut a = arm();
+        let lumped = ArmModel::controller(&a);
+        let mut bias = LumpingBias::new(&lumped, &a).expect("one segment per section");
+        assert!(bias.pressures(&DVector::zeros(3)).is_none());
+        let mut nan = lumped.straight(0.5);
+        nan[1] = f64::NAN;
+        assert!(bias.pressures(&nan).is_none());
+        assert!(LumpingBias::new(&ArmModel::controller_with_segments(&a, 2), &a).is_none());
+        a.controller_model = Some(crate::config::ControllerModelParams {
+            mass_fractions: Some(vec![0.8, 0.2]),
+            ..Default::default()
+        });
+        assert!(LumpingBias::new(&ArmModel::controller(&a), &a).is_none());
     }
 }

@@ -166,6 +166,13 @@ impl ArmModel {
         )
     }
 
+    /// The arm with its mass spread along the backbone: `per_section` segments per section,
+    /// `points` equal point masses per segment at arc fractions (k - 1/2)/points, the
+    /// datasheet's modulus (no `[arm.controller_model]`).
+    pub fn distributed(arm: &ArmParams, per_section: usize, points: usize) -> Self {
+        Self::build(arm, per_section.max(1), Some(points.max(1)))
+    }
+
     /// Number of generalised coordinates 3n.
     pub fn coords(&self) -> usize {
         COORDS_PER_SEGMENT * self.segments

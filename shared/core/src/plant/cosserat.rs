@@ -217,6 +217,25 @@ struct JointSections {
     parts: [(usize, f64); 2],
 }
 
+/// Share of the explicit step's stability limit that [`stable_step_s`] allows.
+pub const STABILITY_FRACTION: f64 = 0.8;
+
+/// The longest step the explicit translational update stays stable at, with a margin: the
+/// stiffest element spring (shear, `k = shear_to_axial 3 E A_s / l`) between two node masses
+/// `m` gives the chain's highest frequency `2 sqrt(k / m)`, and velocity Verlet is stable below
+/// `2 / omega`, so `STABILITY_FRACTION sqrt(m / k)` (shared/docs/model.md, section 6). At the
+/// nominal arm that is 2.55e-4 s, above the default 2.5e-4 s; a stiffer or lighter arm (the
+/// robustness sweep's E x1.3 with mass x0.8: 2.0e-4 s) gets a shorter step instead of a
+/// diverging one.
+pub fn stable_step_s(node_mass_kg: f64, spring_n_per_m: f64) -> f64 {
+    let limit = STABILITY_FRACTION * (node_mass_kg / spring_n_per_m).sqrt();
+    if limit.is_finite() && limit > 0.0 {
+        limit
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// The Cosserat-rod plant (module docs give the model and the scheme).
 #[derive(Debug)]
 pub struct CosseratPlant {
@@ -370,7 +389,9 @@ impl CosseratPlant {
                 cp.damping_bending_time_s * ei,
                 cp.damping_torsion_time_s * gj,
             ),
-            dt_s: cp.dt_s,
+            dt_s: cp
+                .dt_s
+                .min(stable_step_s(m_e, cp.shear_to_axial * ea / l_ref)),
             contact: params.contact.clone(),
             obstacles: Vec::new(),
             disturbance: None,
@@ -778,6 +799,12 @@ impl CosseratPlant {
             && self.v[self.n].iter().all(|c| c.is_finite())
             && self.w.iter().all(|w| w.iter().all(|c| c.is_finite()));
         if finite { Ok(()) } else { Err(diverged) }
+    }
+
+    /// The longest integration step, s: `[plant.cosserat] dt_s`, or less where the arm's
+    /// stiffness and mass need it ([`stable_step_s`]).
+    pub fn step_s(&self) -> f64 {
+        self.dt_s
     }
 
     /// The number and length of the equal steps that make up `dt`.
@@ -1636,5 +1663,39 @@ mod tests {
             Err(PlantError::Diverged { t_s }) => assert!(t_s > 0.0 && t_s < 2.1),
             other => panic!("expected a divergence, got {other:?}"),
         }
+    }
+
+    /// A stiff, light arm (E x1.3, mass x0.8, the corner of the robustness sweep's family)
+    /// diverges at the default 2.5e-4 s step within a second of a step in pressure; the step
+    /// the plant takes by itself is below its stability limit and holds. The nominal arm keeps
+    /// the configured step.
+    #[test]
+    fn a_stiff_light_arm_gets_a_stable_step() {
+        let nominal = Params::default_arm();
+        let rod = CosseratPlant::settled(&nominal, &[1.5e5; 6]).expect("settles");
+        assert_eq!(rod.step_s(), nominal.plant.cosserat.dt_s);
+        let mut params = nominal.clone();
+        params.arm.elastic_modulus_pa *= 1.3;
+        params.arm.mass_kg *= 0.8;
+        let run = |fixed: Option<f64>| {
+            let mut rod = CosseratPlant::settled(&params, &[1.5e5; 6]).expect("settles");
+            if let Some(dt) = fixed {
+                rod.set_step(dt);
+            }
+            let step = rod.step_s();
+            let result = (0..1000).try_for_each(|_| {
+                rod.step(&[3.0e5, 0.0, 0.0, 0.0, 3.0e5, 0.0], 1e-3)
+                    .map(|_| ())
+            });
+            (step, result)
+        };
+        let (step, result) = run(None);
+        assert!(step < 0.85 * nominal.plant.cosserat.dt_s, "{step}");
+        assert!(result.is_ok(), "{result:?}");
+        let (_, result) = run(Some(nominal.plant.cosserat.dt_s));
+        assert!(
+            matches!(result, Err(PlantError::Diverged { .. })),
+            "the configured step was expected to diverge: {result:?}"
+        );
     }
 }
