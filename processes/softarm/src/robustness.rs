@@ -1223,4 +1223,26 @@ mod tests {
             }
         }
     }
+
+    /// Draw 194 of the default sweep, a soft and lightly damped rod (E x0.77, damping x0.56,
+    /// 35 ms valves, a 73 Hz camera 15 ms late): its second bending mode sits below the
+    /// notch's configured centre, and `track` diverges with the notch held there; with the
+    /// notch following the elastic scale (the default) it holds (shared/docs/model.md,
+    /// section 9.7).
+    #[test]
+    fn a_soft_lightly_damped_rod_holds_with_the_notch_following_the_scale() {
+        let nominal = Params::default_arm();
+        let scenario = Scenario::load_named("track").expect("scenario");
+        let draw = Draw::new(DEFAULT_SEED, 194);
+        let control = ControlConfig::default_control();
+        let follows = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        assert!(follows.failures().is_empty(), "{follows:?}");
+        assert!(follows.mean_abs_m.is_some_and(|m| m < 0.005), "{follows:?}");
+        let mut fixed = control.clone();
+        if let Some(e) = &mut fixed.elastic_scale {
+            e.notch_follows = false;
+        }
+        let held = run_case(&nominal, &fixed, &scenario, &draw, PlantModel::Cosserat);
+        assert!(!held.failures().is_empty(), "{held:?}");
+    }
 }

@@ -346,6 +346,9 @@ impl Controller {
                 }
                 es.learn(&static_pa, e_ff, dt_s);
             }
+            if es.notch_follows() {
+                self.smc.scale_notch(es.scale().sqrt().min(1.0));
+            }
         }
         let pressures_pa = match &mut self.hysteresis {
             Some(h) => h.command(&pressures_pa, self.p_min, self.p_max),

@@ -24,9 +24,9 @@
 //! integral also takes up the loop's lag, which is not a modulus. At the straight start pose
 //! `e_ff` is the sections' axial load, so `theta` would also take up whatever else the model
 //! misses there along it. One such miss is known: the model lumps each section's mass at its
-//! tip (paper eq. 8), and a real arm's mass is spread along it, so the upper part of each
-//! section carries less of the weight than the model says and the arm needs more pressure to
-//! stretch (measured: `theta` +0.04 on both plants, whatever the modulus). [`LumpingBias`]
+//! tip (paper eq. 8), and a real arm's mass is spread along it, so gravity helps a section's
+//! stretch less than the model says (its own mass moves only partly with it) and the arm needs
+//! more pressure to stretch (measured: `theta` +0.04 on both plants, whatever the modulus). [`LumpingBias`]
 //! computes those pressures from the model's own parameters, and the estimate learns from
 //! `p_s - b` instead of `p_s`.
 
@@ -47,6 +47,10 @@ pub struct ElasticScaleParams {
     pub min_scale: f64,
     /// Largest scale, in [1, 10].
     pub max_scale: f64,
+    /// True: the loop shaping's notch (`[loop_shaping] notch_hz`) moves to `sqrt(theta)` times
+    /// its centre, with the arm's modes (shared/docs/model.md, section 9.7); absent: false.
+    #[serde(default)]
+    pub notch_follows: bool,
 }
 
 impl ElasticScaleParams {
@@ -84,6 +88,11 @@ impl ElasticScale {
     /// `theta`.
     pub fn scale(&self) -> f64 {
         self.theta
+    }
+
+    /// Whether the loop shaping's notch follows the scale (`notch_follows`).
+    pub fn notch_follows(&self) -> bool {
+        self.params.notch_follows
     }
 
     /// True once the setpoint has moved (theta no longer changes).
@@ -229,6 +238,7 @@ mod tests {
             rate_per_s: 3.0,
             min_scale: 0.5,
             max_scale: 1.5,
+            notch_follows: true,
         }
     }
 

@@ -102,6 +102,31 @@ pub struct LoopShaping {
     sections: Vec<Coefficients<f64>>,
     /// Per chamber, one filter per section; empty until the first input.
     filters: Vec<Vec<DirectForm2Transposed<f64>>>,
+    /// The notch's place among the sections, its design and the scale on its frequency.
+    notch: Option<NotchDesign>,
+}
+
+/// The notch of `[loop_shaping]` and the factor its centre is moved by.
+#[derive(Debug, Clone, Copy)]
+struct NotchDesign {
+    index: usize,
+    hz: f64,
+    zeta_zero: f64,
+    zeta_pole: f64,
+    scale: f64,
+}
+
+impl NotchDesign {
+    /// The discrete section at `scale * hz`, prewarped so that it is centred there exactly.
+    fn coefficients(&self, dt_s: f64) -> Coefficients<f64> {
+        let w = 2.0 * PI * self.hz * self.scale;
+        let kw = w / (w * dt_s / 2.0).tan();
+        bilinear(
+            [1.0, 2.0 * self.zeta_zero * w, w * w],
+            [1.0, 2.0 * self.zeta_pole * w, w * w],
+            kw,
+        )
+    }
 }
 
 impl LoopShaping {
@@ -118,20 +143,50 @@ impl LoopShaping {
                 k,
             ));
         }
-        if params.notch_hz > 0.0 {
-            let w = 2.0 * PI * params.notch_hz;
-            // Prewarped: the discrete notch is centred at w exactly.
-            let kw = w / (w * dt_s / 2.0).tan();
-            sections.push(bilinear(
-                [1.0, 2.0 * params.notch_zeta_zero * w, w * w],
-                [1.0, 2.0 * params.notch_zeta_pole * w, w * w],
-                kw,
-            ));
+        let notch = (params.notch_hz > 0.0).then(|| NotchDesign {
+            index: sections.len(),
+            hz: params.notch_hz,
+            zeta_zero: params.notch_zeta_zero,
+            zeta_pole: params.notch_zeta_pole,
+            scale: 1.0,
+        });
+        if let Some(n) = &notch {
+            sections.push(n.coefficients(dt_s));
         }
         Self {
             dt_s,
             sections,
             filters: Vec::new(),
+            notch,
+        }
+    }
+
+    /// The notch's centre, Hz (None without a notch).
+    pub fn notch_hz(&self) -> Option<f64> {
+        self.notch.map(|n| n.hz * n.scale)
+    }
+
+    /// Moves the notch's centre to `scale` times `notch_hz` (its depth and width stay), keeping
+    /// the sections' state: the arm's modes scale with the square root of its stiffness, and
+    /// the controller moves the notch with the elastic scale it measures
+    /// (shared/docs/model.md, section 9.7). Changes below 0.1 % and scales outside
+    /// [0.25, 4] or not finite are ignored.
+    pub fn scale_notch(&mut self, scale: f64) {
+        let Some(n) = &mut self.notch else {
+            return;
+        };
+        if !(scale.is_finite() && (0.25..=4.0).contains(&scale))
+            || (scale / n.scale - 1.0).abs() < 1e-3
+        {
+            return;
+        }
+        n.scale = scale;
+        let c = n.coefficients(self.dt_s);
+        self.sections[n.index] = c;
+        for chain in &mut self.filters {
+            if let Some(f) = chain.get_mut(n.index) {
+                f.update_coefficients(c);
+            }
         }
     }
 
@@ -378,5 +433,78 @@ mod tests {
             let e = bad.validate().expect_err(key).to_string();
             assert!(e.contains(key), "{e}");
         }
+    }
+
+    /// A moved notch is the notch designed at the new centre: the same response at every
+    /// frequency as a shaping built there, its depth at the new centre; no notch, bad scales
+    /// and tiny changes leave it where it is.
+    #[test]
+    fn a_moved_notch_is_the_notch_designed_there() {
+        let p = params();
+        let (tau, dt) = (0.03, 1e-3);
+        let mut moved = LoopShaping::new(&p, tau, dt);
+        moved.scale_notch(0.8);
+        assert!((moved.notch_hz().expect("a notch") - 0.8 * p.notch_hz).abs() < 1e-12);
+        let fresh = LoopShaping::new(
+            &LoopShapingParams {
+                notch_hz: 0.8 * p.notch_hz,
+                ..p.clone()
+            },
+            tau,
+            dt,
+        );
+        for f in [0.5, 2.0, 4.4, 5.5, 8.0, 20.0] {
+            assert!((moved.response(f) - fresh.response(f)).norm() < 1e-12, "{f} Hz");
+        }
+        let notch_only = |hz: f64| {
+            let mut n = LoopShaping::new(
+                &LoopShapingParams {
+                    lag_lead_ratio: 1.0,
+                    ..p.clone()
+                },
+                tau,
+                dt,
+            );
+            n.scale_notch(hz / p.notch_hz);
+            n
+        };
+        let depth = p.notch_zeta_zero / p.notch_zeta_pole;
+        let at = notch_only(4.4).response(4.4).norm();
+        assert!((at - depth).abs() < 1e-9, "{at} against {depth}");
+        for bad in [f64::NAN, 0.0, -1.0, 10.0, 1.0005] {
+            let mut s = LoopShaping::new(&p, tau, dt);
+            s.scale_notch(bad);
+            assert_eq!(s.notch_hz(), Some(p.notch_hz), "{bad}");
+        }
+        let mut none = LoopShaping::new(
+            &LoopShapingParams {
+                notch_hz: 0.0,
+                ..p.clone()
+            },
+            tau,
+            dt,
+        );
+        none.scale_notch(0.8);
+        assert_eq!(none.notch_hz(), None);
+    }
+
+    /// Moving the notch slowly under a held input (as the elastic scale moves it in the first
+    /// hold: 20 % over a second) keeps the output at the input within 1 % (0.7 % measured: the
+    /// sections' state is kept, not re-solved for the new coefficients).
+    #[test]
+    fn moving_the_notch_under_a_held_input_is_bumpless() {
+        let (tau, dt) = (0.03, 1e-3);
+        let mut s = LoopShaping::new(&params(), tau, dt);
+        let x = 1.0e5;
+        let mut worst: f64 = 0.0;
+        for i in 0..2000 {
+            let scale = 1.0 - 0.2 * (f64::from(i) / 1000.0).min(1.0);
+            s.scale_notch(scale);
+            let mut v = DVector::from_element(2, x);
+            s.apply(&mut v);
+            worst = worst.max((v[0] - x).abs()).max((v[1] - x).abs());
+        }
+        assert!(worst < 1e-2 * x, "worst deviation {worst} Pa");
+        assert!((s.notch_hz().expect("a notch") - 0.8 * params().notch_hz).abs() < 0.01);
     }
 }

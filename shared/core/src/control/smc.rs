@@ -216,6 +216,14 @@ impl SlidingModeController {
         self
     }
 
+    /// Moves the loop shaping's notch to `scale` times its configured centre
+    /// ([`LoopShaping::scale_notch`]); nothing without one.
+    pub fn scale_notch(&mut self, scale: f64) {
+        if let Some(shaping) = &mut self.shaping {
+            shaping.scale_notch(scale);
+        }
+    }
+
     /// The gains.
     pub fn gains(&self) -> &SmcGains {
         &self.gains
