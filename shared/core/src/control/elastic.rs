@@ -47,8 +47,9 @@ pub struct ElasticScaleParams {
     pub min_scale: f64,
     /// Largest scale, in [1, 10].
     pub max_scale: f64,
-    /// True: the loop shaping's notch (`[loop_shaping] notch_hz`) moves to `sqrt(theta)` times
-    /// its centre, with the arm's modes (shared/docs/model.md, section 9.7); absent: false.
+    /// True: on a soft arm the loop shaping's notch (`[loop_shaping] notch_hz`) moves down
+    /// with its modes, to `min(1, sqrt(theta))` times its centre (shared/docs/model.md,
+    /// section 9.7); absent: false.
     #[serde(default)]
     pub notch_follows: bool,
 }

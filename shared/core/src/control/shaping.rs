@@ -143,7 +143,7 @@ impl LoopShaping {
                 k,
             ));
         }
-        let notch = (params.notch_hz > 0.0).then(|| NotchDesign {
+        let notch = (params.notch_hz > 0.0).then_some(NotchDesign {
             index: sections.len(),
             hz: params.notch_hz,
             zeta_zero: params.notch_zeta_zero,
@@ -454,7 +454,10 @@ mod tests {
             dt,
         );
         for f in [0.5, 2.0, 4.4, 5.5, 8.0, 20.0] {
-            assert!((moved.response(f) - fresh.response(f)).norm() < 1e-12, "{f} Hz");
+            assert!(
+                (moved.response(f) - fresh.response(f)).norm() < 1e-12,
+                "{f} Hz"
+            );
         }
         let notch_only = |hz: f64| {
             let mut n = LoopShaping::new(
