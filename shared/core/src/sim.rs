@@ -760,22 +760,36 @@ mod tests {
     /// controller does not know: on PCC plants 10 % softer and 10 % stiffer than the
     /// controller's model, `track` with the camera. Measured: without it x 3.4 / 3.2 mm mean
     /// (z settled 4.2 mm on the stiffer arm, the static integral at its bound), with it 1.2 /
-    /// 1.1 mm. Asserted: at most half the unadapted error in x and at most 2 mm in every axis.
+    /// 1.1 mm. Asserted: at most half the unadapted error in x and at most 2 mm in every axis,
+    /// with the elastic scale (section 9.7) off, which takes up the same modulus in the first
+    /// hold (with both on, the default, the unadapted error is already 0.66 mm at E x0.9); and
+    /// at most 2 mm in every axis with both.
     #[test]
     fn the_feedforward_adaptation_takes_up_a_wrong_modulus() {
         for factor in [0.9, 1.1] {
             let mut plant = Params::default_arm();
             plant.arm.elastic_modulus_pa *= factor;
-            let run = |adapt: bool| {
+            let run = |adapt: bool, scale: bool| {
                 let sc = Scenario::load_named("track").expect("scenario");
                 let mut spec = default_spec(sc, Sensing::Camera, "default");
                 spec.params = spec.params.with_plant(Some(plant.clone()), None);
                 if !adapt {
                     spec.control.feedforward_adaptation = None;
                 }
+                if !scale {
+                    spec.control.elastic_scale = None;
+                }
                 run_traced(&spec, false).expect("run").0.metrics
             };
-            let (fixed, adapted) = (run(false), run(true));
+            let both = run(true, true);
+            for a in [&both.whole.x, &both.whole.y, &both.whole.z] {
+                assert!(
+                    a.mean_abs <= 0.002,
+                    "E x{factor}, default: {:?}",
+                    both.whole
+                );
+            }
+            let (fixed, adapted) = (run(false, false), run(true, false));
             assert!(
                 adapted.whole.x.mean_abs <= 0.5 * fixed.whole.x.mean_abs,
                 "E x{factor}: adapted {:?} vs fixed {:?}",

@@ -173,13 +173,16 @@ pub struct LumpingBias {
 impl LumpingBias {
     /// The bias of `lumped` (one segment per section, the controller's model) against the arm
     /// of `arm` with its mass spread. None for a model of more than one segment per section,
-    /// and for a model whose tip masses were fitted (`[arm.controller_model] mass_fractions`,
-    /// e.g. by `softarm identify`): such a model is already fitted to the arm's statics.
+    /// and for a model whose tip masses were fitted (`[arm.controller_model] mass_fractions`
+    /// other than the equal split, e.g. from `softarm identify`): such a model is already
+    /// fitted to the arm's statics.
     pub fn new(lumped: &ArmModel, arm: &ArmParams) -> Option<Self> {
+        let equal = 1.0 / arm.sections.max(1) as f64;
         let fitted = arm
             .controller_model
             .as_ref()
-            .is_some_and(|c| c.mass_fractions.is_some());
+            .and_then(|c| c.mass_fractions.as_ref())
+            .is_some_and(|f| f.iter().any(|v| (v - equal).abs() > 1e-12));
         if fitted || lumped.coords() != COORDS_PER_SEGMENT * lumped.sections() {
             return None;
         }
@@ -425,6 +428,14 @@ mod tests {
         nan[1] = f64::NAN;
         assert!(bias.pressures(&nan).is_none());
         assert!(LumpingBias::new(&ArmModel::controller_with_segments(&a, 2), &a).is_none());
+        a.controller_model = Some(crate::config::ControllerModelParams {
+            mass_fractions: Some(vec![0.5, 0.5]),
+            ..Default::default()
+        });
+        assert!(
+            LumpingBias::new(&ArmModel::controller(&a), &a).is_some(),
+            "the equal split is the paper's lumping"
+        );
         a.controller_model = Some(crate::config::ControllerModelParams {
             mass_fractions: Some(vec![0.8, 0.2]),
             ..Default::default()
