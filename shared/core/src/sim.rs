@@ -756,6 +756,20 @@ mod tests {
         }
     }
 
+    /// The metrics of scenario `name` with the camera and the `default` preset on the PCC
+    /// plant `plant`, the controller's settings changed by `change`.
+    fn camera_run_on(
+        name: &str,
+        plant: &Params,
+        change: impl FnOnce(&mut ControlConfig),
+    ) -> Metrics {
+        let sc = Scenario::load_named(name).expect("scenario");
+        let mut spec = default_spec(sc, Sensing::Camera, "default");
+        spec.params = spec.params.with_plant(Some(plant.clone()), None);
+        change(&mut spec.control);
+        run_traced(&spec, false).expect("run").0.metrics
+    }
+
     /// The feedforward adaptation (shared/core/src/control/adapt.rs) takes up a modulus the
     /// controller does not know: on PCC plants 10 % softer and 10 % stiffer than the
     /// controller's model, `track` with the camera. Measured: without it x 3.4 / 3.2 mm mean
@@ -770,16 +784,14 @@ mod tests {
             let mut plant = Params::default_arm();
             plant.arm.elastic_modulus_pa *= factor;
             let run = |adapt: bool, scale: bool| {
-                let sc = Scenario::load_named("track").expect("scenario");
-                let mut spec = default_spec(sc, Sensing::Camera, "default");
-                spec.params = spec.params.with_plant(Some(plant.clone()), None);
-                if !adapt {
-                    spec.control.feedforward_adaptation = None;
-                }
-                if !scale {
-                    spec.control.elastic_scale = None;
-                }
-                run_traced(&spec, false).expect("run").0.metrics
+                camera_run_on("track", &plant, |c| {
+                    if !adapt {
+                        c.feedforward_adaptation = None;
+                    }
+                    if !scale {
+                        c.elastic_scale = None;
+                    }
+                })
             };
             let both = run(true, true);
             for a in [&both.whole.x, &both.whole.y, &both.whole.z] {
@@ -810,13 +822,11 @@ mod tests {
             let mut plant = Params::default_arm();
             plant.arm.elastic_modulus_pa *= factor;
             let run = |scaled: bool| {
-                let sc = Scenario::load_named("swing").expect("scenario");
-                let mut spec = default_spec(sc, Sensing::Camera, "default");
-                spec.params = spec.params.with_plant(Some(plant.clone()), None);
-                if !scaled {
-                    spec.control.elastic_scale = None;
-                }
-                run_traced(&spec, false).expect("run").0.metrics
+                camera_run_on("swing", &plant, |c| {
+                    if !scaled {
+                        c.elastic_scale = None;
+                    }
+                })
             };
             let (model, scaled) = (run(false), run(true));
             assert!(
