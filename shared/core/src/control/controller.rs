@@ -337,7 +337,7 @@ impl Controller {
         if let (Some(es), Some(e_ff)) = (&mut self.elastic, &e_ff) {
             if sp.velocity_m_s.norm() > 0.0 {
                 es.freeze();
-            } else if which == 0 && !saturated {
+            } else if which == 0 && !saturated && !es.frozen() {
                 let jt_f =
                     self.projector.statics().tip_jacobian().transpose() * self.smc.static_force();
                 let mut static_pa = self.projector.model().holding_pressures(&jt_f);
