@@ -65,12 +65,18 @@
 //!   the finite-difference velocity of the next frame too).
 //!
 //! So that a real jump of the tip (a knock, a marker re-detected elsewhere) is not rejected
-//! forever, after [`TipFilterParams::reinit_after_rejections`] consecutive gated frames (`N`)
-//! the next frame that fails the gate re-initialises the filter instead of being rejected
-//! ([`InitCause::AfterRejections`]; one that passes is fused as usual):
-//! the estimate is back on the new track at the `N + 1`-th frame after the jump (6 frames,
-//! 50 ms at 120 Hz by default), within about the measurement noise, and its velocity settles
-//! over the next few frames. Non-finite, out-of-order and stale frames neither count towards
+//! forever, a frame that fails the gate re-initialises the filter instead of being rejected
+//! ([`InitCause::AfterRejections`]; one that passes is fused as usual) once
+//! [`TipFilterParams::reinit_after_rejections`] frames in a row were gated before it (`N`), or
+//! once at least one was and the last accepted frame is [`TipFilterParams::reinit_after_s`] or
+//! more older than it: the estimate is back on the new track within about the measurement
+//! noise at the `min(N, M) + 1`-th frame after the jump, `M` the frames that make up
+//! `reinit_after_s` (by default 4 frames, 33 ms, at 120 Hz; 2 frames, 33 ms, at 60 Hz; 6 frames,
+//! 25 ms, at 240 Hz), and its velocity settles over the next few frames. The time bound keeps a
+//! slow camera's recovery inside the estimator's prediction across gaps (50 ms,
+//! `node::estimator::MAX_PREDICTION`): with the count alone a 60-95 Hz camera re-initialised
+//! only after 53-83 ms, the estimate went stale first and the chain fell into its safe state
+//! (shared/docs/model.md, section 9.8). Non-finite, out-of-order and stale frames neither count towards
 //! `N` nor reset the count; an accepted frame resets it. A frame that comes more than
 //! `stale_after_s` after the last accepted one re-initialises too ([`InitCause::AfterGap`]):
 //! after such a gap the prediction is too uncertain to gate against. Re-initialisation sets the
@@ -155,6 +161,11 @@ pub struct TipFilterParams {
     /// the filter (5).
     /// Range [1, 1000].
     pub reinit_after_rejections: usize,
+    /// Age of the last accepted frame, s, from which a frame that fails the gate after at
+    /// least one gated frame re-initialises the filter, whatever the count (0.03: within the
+    /// estimator's 50 ms prediction across gaps at any camera rate from 60 Hz). Range
+    /// [1e-3, 10].
+    pub reinit_after_s: f64,
     /// Age of the last accepted frame beyond which the estimate is stale, s (0.1: 12 frames at
     /// 120 Hz). Range [1e-3, 10].
     pub stale_after_s: f64,
@@ -170,6 +181,7 @@ impl Default for TipFilterParams {
             velocity_noise_m_per_s: 0.085,
             gate_chi2: 16.27,
             reinit_after_rejections: 5,
+            reinit_after_s: 0.03,
             stale_after_s: 0.1,
         }
     }
@@ -206,6 +218,7 @@ impl TipFilterParams {
             1,
             1000,
         )?;
+        v.within("reinit_after_s", self.reinit_after_s, 1e-3, 10.0)?;
         v.within("stale_after_s", self.stale_after_s, 1e-3, 10.0)?;
         Ok(())
     }
@@ -233,7 +246,8 @@ pub enum RejectReason {
 pub enum InitCause {
     /// The first usable frame.
     First,
-    /// The frame failed the gate after `reinit_after_rejections` consecutive gated frames.
+    /// The frame failed the gate after `reinit_after_rejections` consecutive gated frames, or
+    /// after at least one with the last accepted frame `reinit_after_s` old.
     AfterRejections,
     /// The last accepted frame was more than `stale_after_s` older than this one.
     AfterGap,
@@ -373,7 +387,9 @@ impl TipFilter {
         // Finite: the innovation is bounded and the denominator is at least sigma^2 > 0.
         let mahalanobis_sq = innovation.norm_squared() / (prior.covariance[(0, 0)] + sigma2);
         if mahalanobis_sq > self.params.gate_chi2 {
-            if self.consecutive_gated >= self.params.reinit_after_rejections {
+            let long_gated = self.consecutive_gated >= 1
+                && t_capture - state.t >= self.params.reinit_after_s;
+            if self.consecutive_gated >= self.params.reinit_after_rejections || long_gated {
                 return self.initialise(t_capture, position, velocity, InitCause::AfterRejections);
             }
             self.consecutive_gated += 1;
@@ -909,12 +925,63 @@ mod tests {
         }
     }
 
-    /// A burst of outliers as long as the re-initialisation count does not throw away the
+    /// How many frames in a row at `rate_hz`, the first one period after the last accepted
+    /// frame, are gated before the next one that fails the gate re-initialises: the count
+    /// `reinit_after_rejections`, or fewer when `reinit_after_s` passes first.
+    fn gated_before_reinit(params: &TipFilterParams, rate_hz: f64) -> usize {
+        (1..params.reinit_after_rejections)
+            .find(|&k| (k + 1) as f64 / rate_hz >= params.reinit_after_s)
+            .unwrap_or(params.reinit_after_rejections)
+    }
+
+    /// The time bound re-initialises within the estimator's prediction across gaps (50 ms)
+    /// at every camera rate of the robustness family (60-240 Hz) and at the default 120 Hz
+    /// after 4 frames; the count still rules at 240 Hz.
+    #[test]
+    fn reinitialisation_comes_within_the_prediction_limit_at_every_camera_rate() {
+        let limit = crate::node::estimator::MAX_PREDICTION.as_secs_f64();
+        for (which, params) in settings() {
+            for rate in [60.0, 77.0, 95.0, 120.0, 144.0, 240.0] {
+                let k = gated_before_reinit(&params, rate);
+                let at = (k + 1) as f64 / rate;
+                assert!(at < limit, "{which}, {rate} Hz: re-initialised at {at} s");
+            }
+            assert_eq!(gated_before_reinit(&params, 120.0), 3, "{which}");
+            assert_eq!(gated_before_reinit(&params, 60.0), 1, "{which}");
+            assert_eq!(gated_before_reinit(&params, 240.0), 5, "{which}");
+        }
+    }
+
+    /// At 60 Hz the second gated frame re-initialises (the count alone waited for the sixth,
+    /// 100 ms after the last accepted frame).
+    #[test]
+    fn a_slow_camera_reinitialises_on_time_not_by_the_count() {
+        for (which, params) in settings() {
+            let at = Vector3::new(0.1, 0.0, 0.5);
+            let mut filter = TipFilter::new(params);
+            for k in 0..30 {
+                assert!(filter.update(f64::from(k) / 60.0, at, None).is_accepted());
+            }
+            let jumped = at + Vector3::new(0.05, 0.0, 0.0);
+            let first = filter.update(30.0 / 60.0, jumped, None);
+            assert!(
+                matches!(first, UpdateOutcome::Rejected(RejectReason::Gated { .. })),
+                "{which}: {first:?}"
+            );
+            assert_eq!(
+                filter.update(31.0 / 60.0, jumped, None),
+                UpdateOutcome::Initialised(InitCause::AfterRejections),
+                "{which}"
+            );
+        }
+    }
+
+    /// A burst of outliers shorter than the re-initialisation does not throw away the
     /// state: the good frame after it passes the gate and is fused.
     #[test]
     fn good_frame_after_an_outlier_burst_is_fused_not_reinitialised_on() {
         for (which, params) in settings() {
-            let n = params.reinit_after_rejections;
+            let n = gated_before_reinit(&params, 120.0);
             let at = Vector3::new(0.1, 0.0, 0.5);
             let (mut filter, t) = settled_filter(params, at);
             for k in 0..n {
@@ -932,19 +999,21 @@ mod tests {
         }
     }
 
-    /// After a real jump the first `reinit_after_rejections` frames are rejected and the next
-    /// one re-initialises the filter: back on the new track within N + 1 frames.
+    /// After a real jump the first frames are rejected and the next one re-initialises the
+    /// filter, by the count or by the time bound, whichever comes first: back on the new track
+    /// within `min(N, M) + 1` frames.
     #[test]
     fn real_step_change_recovers_within_the_documented_frames() {
         for (which, params) in settings() {
-            let n = params.reinit_after_rejections;
             let q = params.acceleration_noise_m2_s3;
             let mut camera = Camera::new(&camera_params(), 16).expect("a valid camera");
-            let mut filter = TipFilter::new(params);
+            let mut filter = TipFilter::new(params.clone());
             let before = Vector3::new(0.05, 0.0, 0.55);
             let after = before + Vector3::new(0.05, -0.02, 0.01);
             let t_jump = 1.0;
             let mut after_jump = Vec::new();
+            let mut captures = Vec::new();
+            let mut last_accepted = f64::NAN;
             for k in 0..4000 {
                 let t = k as f64 * SIM_DT;
                 let truth = if t < t_jump { before } else { after };
@@ -954,11 +1023,21 @@ mod tests {
                     if frame.t_capture >= t_jump {
                         let error = filter.predict_at(t).map(|e| (e.position - after).norm());
                         after_jump.push((outcome, error));
+                        captures.push(frame.t_capture);
                     } else {
                         assert!(outcome.is_accepted(), "{which}: {outcome:?}");
+                        last_accepted = frame.t_capture;
                     }
                 }
             }
+            // The frame that re-initialises, from the frames' own capture times (a lost
+            // frame lengthens the span).
+            let n = (1..=params.reinit_after_rejections)
+                .find(|&i| {
+                    i == params.reinit_after_rejections
+                        || captures[i] - last_accepted >= params.reinit_after_s
+                })
+                .expect("the count ends the search");
             for (outcome, _) in &after_jump[..n] {
                 assert!(
                     matches!(outcome, UpdateOutcome::Rejected(RejectReason::Gated { .. })),
