@@ -1242,7 +1242,52 @@ mod tests {
         if let Some(e) = &mut fixed.elastic_scale {
             e.notch_follows = false;
         }
+        // The resonance watch off too: it would move the notch down on its own.
+        fixed.resonance_watch = None;
         let held = run_case(&nominal, &fixed, &scenario, &draw, PlantModel::Cosserat);
         assert!(!held.failures().is_empty(), "{held:?}");
+    }
+
+    /// Draw 41 of the default sweep: a rod with 0.90 of the modulus and 1.07 of the mass
+    /// (modes at 0.92 of the nominal ones; the elastic scale sees the modulus only), damping
+    /// x0.59, 38 ms valves and a 77 Hz camera 18 ms late: it oscillates at about 5 Hz from
+    /// the pre-roll on, below the notch, and `reach` diverges; the resonance watch moves the
+    /// notch onto the oscillation in the pre-roll's hold and the run holds
+    /// (shared/docs/model.md, section 9.8).
+    #[test]
+    fn a_heavy_slow_rod_holds_with_the_resonance_watch() {
+        let nominal = Params::default_arm();
+        let scenario = Scenario::load_named("reach").expect("scenario");
+        let draw = Draw::new(DEFAULT_SEED, 41);
+        let control = ControlConfig::default_control();
+        assert!(control.resonance_watch.is_some());
+        let watched = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        assert!(watched.failures().is_empty(), "{watched:?}");
+        assert!(watched.mean_abs_m.is_some_and(|m| m < 0.003), "{watched:?}");
+        let mut unwatched = control.clone();
+        unwatched.resonance_watch = None;
+        let lost = run_case(&nominal, &unwatched, &scenario, &draw, PlantModel::Cosserat);
+        assert!(!lost.failures().is_empty(), "{lost:?}");
+    }
+
+    /// Draw 75 of the default sweep: a 95 Hz camera with 0.87 mm of noise on a soft, lightly
+    /// damped rod. Frames are gated in a fast move; by the count alone the tip filter
+    /// re-initialised at the sixth, 63 ms after the last accepted one, past the estimator's
+    /// 50 ms prediction across gaps, and the chain went to its safe state for 12 ticks; with
+    /// the time bound it re-initialises at 32 ms and no tick is safe
+    /// (shared/docs/model.md, section 9.8).
+    #[test]
+    fn a_slow_camera_reinitialises_the_tip_filter_before_the_estimate_goes_stale() {
+        let nominal = Params::default_arm();
+        let scenario = Scenario::load_named("reach").expect("scenario");
+        let draw = Draw::new(DEFAULT_SEED, 75);
+        let control = ControlConfig::default_control();
+        let timed = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        assert!(timed.failures().is_empty(), "{timed:?}");
+        assert_eq!(timed.safe_ticks, 0, "{timed:?}");
+        let mut counted = control.clone();
+        counted.tip_filter.reinit_after_s = 10.0;
+        let safe = run_case(&nominal, &counted, &scenario, &draw, PlantModel::Cosserat);
+        assert!(safe.safe_episodes > 0, "{safe:?}");
     }
 }

@@ -18,6 +18,7 @@ use super::adapt::FeedforwardAdaptation;
 use super::elastic::{ElasticScale, LumpingBias};
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
+use super::resonance::ResonanceWatch;
 use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
 use super::shaping::LoopShaping;
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
@@ -102,6 +103,7 @@ pub struct Controller {
     adaptation: Option<FeedforwardAdaptation>,
     elastic: Option<ElasticScale>,
     lumping: Option<LumpingBias>,
+    resonance: Option<ResonanceWatch>,
     p_min: f64,
     p_max: f64,
 }
@@ -126,6 +128,7 @@ impl Controller {
             adaptation: None,
             elastic: None,
             lumping: None,
+            resonance: None,
             p_min: params.arm.p_min_pa,
             p_max: params.arm.p_max_pa,
         }
@@ -164,8 +167,14 @@ impl Controller {
             .loop_shaping
             .as_ref()
             .map(|l| LoopShaping::new(l, params.actuator.lag_s, 1.0 / control.rate_hz));
+        let resonance = control
+            .resonance_watch
+            .as_ref()
+            .filter(|_| shaping.as_ref().and_then(LoopShaping::notch_hz).is_some())
+            .and_then(|r| ResonanceWatch::new(r.clone(), 1.0 / control.rate_hz));
         let mut ctrl = Self::new(params, gains, mode);
         ctrl.smc = ctrl.smc.with_shaping(shaping);
+        ctrl.resonance = resonance;
         ctrl.adaptation = control
             .feedforward_adaptation
             .as_ref()
@@ -188,6 +197,41 @@ impl Controller {
             .with_contact_gains(contact_gains)
             .with_authority_schedule(schedule, blocked_gains)
             .with_hysteresis_compensation(hysteresis))
+    }
+
+    /// Places the loop shaping's notch for this tick: at `sqrt(theta)` of its configured centre
+    /// while the elastic scale says the arm is softer (`notch_follows`), and lower still on an
+    /// oscillation the resonance watch finds in a hold ([`ResonanceWatch::observe`], fed the
+    /// tip's error `error_m` at every tick on the run's own gains, `which == 0`: not in
+    /// contact nor with the lost-authority preset); the lower of the two.
+    fn place_notch(&mut self, which: u8, error_m: &Vector3<f64>, holding: bool) {
+        let Some((design, now)) = self
+            .smc
+            .shaping()
+            .and_then(|s| s.design_notch_hz().zip(s.notch_hz()))
+        else {
+            return;
+        };
+        let mut scale: f64 = 1.0;
+        if let Some(es) = &self.elastic
+            && es.notch_follows()
+        {
+            scale = es.scale().sqrt().min(1.0);
+        }
+        if let Some(w) = &mut self.resonance {
+            if which == 0 {
+                w.observe(error_m, holding, now);
+            }
+            if let Some(f) = w.notch_hz() {
+                scale = scale.min(f / design);
+            }
+        }
+        self.smc.scale_notch(scale);
+    }
+
+    /// The resonance watch, if the controller has one.
+    pub fn resonance_watch(&self) -> Option<&ResonanceWatch> {
+        self.resonance.as_ref()
     }
 
     /// Gains used while the setpoint reports contact (gain scheduling on the contact state of
@@ -346,10 +390,8 @@ impl Controller {
                 }
                 es.learn(&static_pa, e_ff, dt_s);
             }
-            if es.notch_follows() {
-                self.smc.scale_notch(es.scale().sqrt().min(1.0));
-            }
         }
+        self.place_notch(which, &(tip - sp.position_m), sp.velocity_m_s.norm() == 0.0);
         let pressures_pa = match &mut self.hysteresis {
             Some(h) => h.command(&pressures_pa, self.p_min, self.p_max),
             None => pressures_pa,

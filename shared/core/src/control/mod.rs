@@ -6,6 +6,7 @@ pub mod controller;
 pub mod elastic;
 pub mod feedforward;
 pub mod hysteresis;
+pub mod resonance;
 pub mod schedule;
 pub mod shaping;
 pub mod smc;
@@ -54,6 +55,11 @@ pub struct ControlConfig {
     /// model's modulus. Never applied with the `paper` preset.
     #[serde(default)]
     pub elastic_scale: Option<elastic::ElasticScaleParams>,
+    /// The resonance watch, which moves the loop shaping's notch onto an oscillation it does
+    /// not cover ([`resonance`]); none: the notch stays where the shaping and the elastic
+    /// scale put it. Only with the loop shaping; never with the `paper` preset.
+    #[serde(default)]
+    pub resonance_watch: Option<resonance::ResonanceWatchParams>,
     /// The tip estimator.
     pub tip_filter: TipFilterParams,
 }
@@ -135,6 +141,9 @@ impl ControlConfig {
         }
         if let Some(e) = &c.elastic_scale {
             e.validate()?;
+        }
+        if let Some(r) = &c.resonance_watch {
+            r.validate()?;
         }
         c.tip_filter.validate()?;
         Ok(())

@@ -166,6 +166,12 @@ impl LoopShaping {
         self.notch.map(|n| n.hz * n.scale)
     }
 
+    /// The notch's configured centre (`notch_hz` of `[loop_shaping]`), Hz, wherever it was
+    /// moved since (None without a notch).
+    pub fn design_notch_hz(&self) -> Option<f64> {
+        self.notch.map(|n| n.hz)
+    }
+
     /// Moves the notch's centre to `scale` times `notch_hz` (its depth and width stay), keeping
     /// the sections' state: the arm's modes scale with the square root of its stiffness, and
     /// the controller moves the notch with the elastic scale it measures

@@ -224,6 +224,11 @@ impl SlidingModeController {
         }
     }
 
+    /// The loop shaping of the feedback, if any.
+    pub fn shaping(&self) -> Option<&LoopShaping> {
+        self.shaping.as_ref()
+    }
+
     /// The gains.
     pub fn gains(&self) -> &SmcGains {
         &self.gains

@@ -1,0 +1,291 @@
+//! The resonance watch: moves the loop shaping's notch onto an oscillation it does not cover
+//! (`[resonance_watch]` of `launch/control.toml`; shared/docs/model.md, section 9.8).
+//!
+//! The notch of [`super::shaping`] sits at 6 Hz, on the falling side of the rod's second
+//! bending modes (4.4 Hz), and moves down with the elastic scale ([`super::elastic`]). An arm
+//! whose modes are lower still (a heavier arm: the scale measures the modulus, not the mass),
+//! or whose camera and valves are slower than the controller's settings, can lose its upper
+//! crossover there: the loop then oscillates at the frequency where its phase reaches
+//! -180 deg, below the notch, and the oscillation grows from the first hold on. Measured on
+//! the robustness sweep's failing draws: 4-5 Hz, already several millimetres at the end of the
+//! pre-roll; the same draws hold with the notch at 4.5-5 Hz.
+//!
+//! The watch band-passes the tip's error (the estimate at the tick less the setpoint; a
+//! second-order band-pass at [`BAND_HZ`], quality [`BAND_Q`], per axis) and keeps the means
+//! of its square `P` and of its derivative's square `D`, summed over the axes (two exponential
+//! means in cascade, time constant [`AVERAGE_S`] each: one alone leaves a ripple at twice the
+//! oscillation's frequency of +-7 % on `P` at 4 Hz, two 0.5 %). For a band dominated by one oscillation its amplitude is
+//! `sqrt(2 P)` and its frequency `sqrt(D / P) / (2 pi)` (the mean-square frequency, Rice).
+//! While the setpoint holds still, an oscillation above `trigger_m` at a frequency between
+//! `min_hz` and the notch's own is one the notch does not cover: the watch moves the notch to
+//! [`NOTCH_BELOW`] of it (it never moves it up, nor below `min_hz`). During a move the tracking error has
+//! content in the band of its own (the sweep's nominal `swing`: up to 7 mm at 5 Hz), so the
+//! watch only acts in holds; the ringing that follows a move on a healthy arm lies above the
+//! notch (6.5-14 Hz, at most 2.9 mm, measured on the sweep's passing draws).
+
+use biquad::{Biquad, Coefficients, DirectForm2Transposed, ToHertz, Type};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{RangeResult, Validator};
+
+/// Centre of the watch's band-pass, Hz: between the loop's crossover (about 2 Hz) and the
+/// rod's second bending modes (4-5 Hz) and the notch (6 Hz).
+pub const BAND_HZ: f64 = 5.0;
+
+/// Quality of the band-pass (-3 dB from about 2.5 to 9.5 Hz).
+pub const BAND_Q: f64 = 0.7;
+
+/// Time constant of each of the two cascaded means of the band's power, s: together about
+/// two periods of a 5 Hz oscillation.
+pub const AVERAGE_S: f64 = 0.2;
+
+/// Where the watch puts the notch's centre, as a fraction of the oscillation's frequency: 10 %
+/// below it the notch (`[loop_shaping]` depth 0.375, width 0.8) still takes 8.1 dB off the
+/// loop's gain at the oscillation (8.5 at its centre) and adds 12 deg of phase lead there.
+pub const NOTCH_BELOW: f64 = 0.9;
+
+/// `[resonance_watch]` of `launch/control.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResonanceWatchParams {
+    /// Amplitude of the band-passed tip error, m, from which an oscillation in a hold moves
+    /// the notch, in (0, 0.1].
+    pub trigger_m: f64,
+    /// Lowest frequency, Hz, the notch is moved to; slower oscillations are not the notch's
+    /// to cover. In [1, 50].
+    pub min_hz: f64,
+}
+
+impl ResonanceWatchParams {
+    /// Checks the ranges.
+    pub fn validate(&self) -> RangeResult<()> {
+        let v = Validator::new("resonance_watch");
+        v.within("trigger_m", self.trigger_m, 0.0, 0.1)?;
+        v.require("trigger_m", self.trigger_m > 0.0, self.trigger_m, "> 0")?;
+        v.within("min_hz", self.min_hz, 1.0, 50.0)?;
+        Ok(())
+    }
+}
+
+/// The watch (see the module docs).
+#[derive(Debug, Clone)]
+pub struct ResonanceWatch {
+    params: ResonanceWatchParams,
+    dt_s: f64,
+    band: [DirectForm2Transposed<f64>; 3],
+    previous: Vector3<f64>,
+    /// The cascaded means of the band's power: first stage, second stage.
+    power: [f64; 2],
+    /// The same of its derivative's.
+    derivative_power: [f64; 2],
+    /// The lowest frequency the watch moved the notch to, Hz.
+    moved_to_hz: Option<f64>,
+}
+
+impl ResonanceWatch {
+    /// A watch for a controller that ticks every `dt_s`; `None` if the band-pass cannot be
+    /// sampled at that rate (its centre above a quarter of the rate).
+    pub fn new(params: ResonanceWatchParams, dt_s: f64) -> Option<Self> {
+        let fs = 1.0 / dt_s;
+        if !(fs.is_finite() && fs > 4.0 * BAND_HZ) {
+            return None;
+        }
+        let c = Coefficients::<f64>::from_params(Type::BandPass, fs.hz(), BAND_HZ.hz(), BAND_Q)
+            .ok()?;
+        let f = DirectForm2Transposed::<f64>::new(c);
+        Some(Self {
+            params,
+            dt_s,
+            band: [f, f, f],
+            previous: Vector3::zeros(),
+            power: [0.0; 2],
+            derivative_power: [0.0; 2],
+            moved_to_hz: None,
+        })
+    }
+
+    /// The band's amplitude, m: `sqrt(2 P)`.
+    pub fn amplitude_m(&self) -> f64 {
+        (2.0 * self.power[1]).sqrt()
+    }
+
+    /// The band's mean-square frequency, Hz (`None` while the band is empty).
+    pub fn frequency_hz(&self) -> Option<f64> {
+        let [_, p] = self.power;
+        let [_, d] = self.derivative_power;
+        (p > 0.0)
+            .then(|| (d / p).sqrt() / std::f64::consts::TAU)
+            .filter(|f| f.is_finite())
+    }
+
+    /// The notch's centre the watch asks for, Hz (`None`: it has not moved it).
+    pub fn notch_hz(&self) -> Option<f64> {
+        self.moved_to_hz
+    }
+
+    /// Takes one tick's tip error `error_m` (estimate less setpoint, m); `holding`: the
+    /// setpoint holds still; `notch_hz`: where the notch is now. Returns the notch's new
+    /// centre when the watch moves it. A non-finite error is skipped.
+    pub fn observe(&mut self, error_m: &Vector3<f64>, holding: bool, notch_hz: f64) -> Option<f64> {
+        if !error_m.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        let mut band = Vector3::zeros();
+        for (axis, f) in self.band.iter_mut().enumerate() {
+            band[axis] = f.run(error_m[axis]);
+        }
+        let derivative = (band - self.previous) / self.dt_s;
+        self.previous = band;
+        let a = (self.dt_s / AVERAGE_S).min(1.0);
+        let mean = |m: &mut [f64; 2], x: f64| {
+            m[0] += a * (x - m[0]);
+            m[1] += a * (m[0] - m[1]);
+        };
+        mean(&mut self.power, band.norm_squared());
+        mean(&mut self.derivative_power, derivative.norm_squared());
+        if !holding || self.amplitude_m() < self.params.trigger_m {
+            return None;
+        }
+        let f = self.frequency_hz()?;
+        let target = (NOTCH_BELOW * f).max(self.params.min_hz);
+        if f < notch_hz && f >= self.params.min_hz && target < notch_hz * (1.0 - 1e-3) {
+            self.moved_to_hz = Some(target);
+            return Some(target);
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    const DT: f64 = 1e-3;
+
+    fn params() -> ResonanceWatchParams {
+        ResonanceWatchParams {
+            trigger_m: 0.002,
+            min_hz: 3.5,
+        }
+    }
+
+    /// Feeds `seconds` of `x(t)` along x and y; returns the last centre asked for.
+    fn feed(
+        w: &mut ResonanceWatch,
+        seconds: f64,
+        holding: bool,
+        x: impl Fn(f64) -> f64,
+    ) -> Option<f64> {
+        let mut asked = None;
+        let n = (seconds / DT) as usize;
+        for k in 0..n {
+            let t = k as f64 * DT;
+            let e = Vector3::new(x(t), -x(t), 0.0);
+            if let Some(f) = w.observe(&e, holding, asked.unwrap_or(6.0)) {
+                asked = Some(f);
+            }
+        }
+        asked
+    }
+
+    /// The amplitude and frequency of a sustained sinusoid in the band are measured to a few
+    /// per cent (the band-pass's gain is 1 at its centre, and near it for 4-6 Hz).
+    #[test]
+    fn a_sinusoid_in_the_band_is_measured() {
+        for f in [4.0, 4.5, 5.0, 6.0] {
+            let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+            // 1 mm per axis on x and y: sqrt(2) mm of amplitude over the axes.
+            feed(&mut w, 3.0, false, |t| 1e-3 * (TAU * f * t).sin());
+            let amp = w.amplitude_m();
+            let gain = {
+                let c = Coefficients::<f64>::from_params(
+                    Type::BandPass,
+                    (1.0 / DT).hz(),
+                    BAND_HZ.hz(),
+                    BAND_Q,
+                )
+                .expect("band");
+                let z = nalgebra::Complex::from_polar(1.0, -TAU * f * DT);
+                ((z * c.b1 + z * z * c.b2 + c.b0) / (z * c.a1 + z * z * c.a2 + 1.0)).norm()
+            };
+            let expected = 2f64.sqrt() * 1e-3 * gain;
+            assert!(
+                (amp / expected - 1.0).abs() < 0.05,
+                "{f} Hz: amplitude {amp} against {expected}"
+            );
+            let measured = w.frequency_hz().expect("a frequency");
+            assert!(
+                (measured / f - 1.0).abs() < 0.03,
+                "{f} Hz: measured {measured}"
+            );
+        }
+    }
+
+    /// A 4.5 Hz oscillation of 3 mm in a hold moves the notch to 0.9 of it; the same during a move,
+    /// one above the notch (the ringing of a healthy arm), one below `min_hz` or one under
+    /// the trigger leaves it.
+    #[test]
+    fn only_an_uncovered_oscillation_in_a_hold_moves_the_notch() {
+        let osc = |f: f64, a: f64| move |t: f64| a * (TAU * f * t).sin();
+        let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        let asked = feed(&mut w, 2.0, true, osc(4.5, 3e-3)).expect("moved");
+        assert!((asked / (NOTCH_BELOW * 4.5) - 1.0).abs() < 0.03, "{asked}");
+        assert_eq!(w.notch_hz(), Some(asked));
+
+        for (what, holding, f, a) in [
+            ("during a move", false, 4.5, 3e-3),
+            ("above the notch", true, 8.0, 3e-3),
+            ("below min_hz", true, 2.0, 10e-3),
+            ("under the trigger", true, 4.5, 0.8e-3),
+        ] {
+            let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+            assert_eq!(feed(&mut w, 3.0, holding, osc(f, a)), None, "{what}");
+            assert_eq!(w.notch_hz(), None, "{what}");
+        }
+    }
+
+    /// White noise of the camera's size (1 mm per axis, the sweep's worst) through the watch
+    /// in a hold never moves the notch: its band lies mostly above it.
+    #[test]
+    fn the_cameras_noise_does_not_move_the_notch() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        let mut moved = None;
+        for _ in 0..20_000 {
+            let e = Vector3::from_fn(|_, _| 1e-3 * (rng.random::<f64>() * 2.0 - 1.0) * 3f64.sqrt());
+            if let Some(f) = w.observe(&e, true, 6.0) {
+                moved = Some(f);
+            }
+        }
+        assert_eq!(moved, None, "amplitude {}", w.amplitude_m());
+    }
+
+    #[test]
+    fn bad_settings_and_rates_are_refused() {
+        assert!(
+            ResonanceWatchParams {
+                trigger_m: 0.0,
+                ..params()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            ResonanceWatchParams {
+                min_hz: 0.5,
+                ..params()
+            }
+            .validate()
+            .is_err()
+        );
+        params().validate().expect("valid");
+        assert!(ResonanceWatch::new(params(), 0.1).is_none());
+        // Non-finite errors are skipped.
+        let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        assert_eq!(w.observe(&Vector3::repeat(f64::NAN), true, 6.0), None);
+        assert_eq!(w.amplitude_m(), 0.0);
+    }
+}
