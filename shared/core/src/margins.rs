@@ -640,6 +640,10 @@ pub struct LoopSetup {
 impl LoopSetup {
     /// The loop of `direction` on `plant` at the pose where scenario `pose` ends, with the
     /// controller settings `control` and `preset`, `sensing` and `seed` (default: the scenario's).
+    /// The resonance watch (`[resonance_watch]`) is off: the injected sine is an oscillation
+    /// in a hold, which it would take for the arm's and answer by moving the notch, so the
+    /// loop is measured as it runs on an arm that does not oscillate (shared/docs/model.md,
+    /// section 9.8).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         params: &Params,
@@ -663,7 +667,10 @@ impl LoopSetup {
                 seed: seed.unwrap_or(scenario.seed),
                 scenario,
                 params,
-                control: control.clone(),
+                control: ControlConfig {
+                    resonance_watch: None,
+                    ..control.clone()
+                },
                 preset: preset.clone(),
                 sensing,
                 vented_start: false,

@@ -91,8 +91,8 @@ impl ResonanceWatch {
         if !(fs.is_finite() && fs > 4.0 * BAND_HZ) {
             return None;
         }
-        let c = Coefficients::<f64>::from_params(Type::BandPass, fs.hz(), BAND_HZ.hz(), BAND_Q)
-            .ok()?;
+        let c =
+            Coefficients::<f64>::from_params(Type::BandPass, fs.hz(), BAND_HZ.hz(), BAND_Q).ok()?;
         let f = DirectForm2Transposed::<f64>::new(c);
         Some(Self {
             params,

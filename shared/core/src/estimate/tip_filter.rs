@@ -387,8 +387,8 @@ impl TipFilter {
         // Finite: the innovation is bounded and the denominator is at least sigma^2 > 0.
         let mahalanobis_sq = innovation.norm_squared() / (prior.covariance[(0, 0)] + sigma2);
         if mahalanobis_sq > self.params.gate_chi2 {
-            let long_gated = self.consecutive_gated >= 1
-                && t_capture - state.t >= self.params.reinit_after_s;
+            let long_gated =
+                self.consecutive_gated >= 1 && t_capture - state.t >= self.params.reinit_after_s;
             if self.consecutive_gated >= self.params.reinit_after_rejections || long_gated {
                 return self.initialise(t_capture, position, velocity, InitCause::AfterRejections);
             }
