@@ -1778,7 +1778,7 @@ impl DampingResiduals<'_> {
     }
 
     /// alpha and beta of `x`, within [`DAMPING_RANGE`] (the plant's step stays stable: the
-    /// residuals are flat beyond, and a bound reached shows as an undetermined parameter).
+    /// residuals are flat beyond, and a bound reached is named as such, the parameter kept).
     fn values(&self, x: &[f64]) -> [f64; 2] {
         let f = self.full(x);
         let [(a0, a1), (b0, b1)] = DAMPING_RANGE;
@@ -1786,6 +1786,17 @@ impl DampingResiduals<'_> {
             (self.start[0] * f[0].exp()).clamp(a0, a1),
             (self.start[1] * f[1].exp()).clamp(b0, b1),
         ]
+    }
+
+    /// Whether alpha and beta of `x` lie at or beyond the bounds of [`DAMPING_RANGE`] (where
+    /// [`Self::values`] clamps them and the residuals no longer depend on them).
+    fn at_range_bound(&self, x: &[f64]) -> [bool; 2] {
+        let f = self.full(x);
+        std::array::from_fn(|k| {
+            let (lo, hi) = DAMPING_RANGE[k];
+            let v = self.start[k] * f[k].exp();
+            !(v > lo && v < hi)
+        })
     }
 
     fn plant_params(&self, x: &[f64]) -> Params {
@@ -1850,8 +1861,10 @@ pub struct DampingFit {
 /// ([`dynamic_windows`] after `holds`): each segment is replayed from rest at its hold on the
 /// PCC plant of `params` (the identified statics, offsets and actuator: the recorded commands
 /// pass through the identified lag and rate limit), and the tip's motion is compared with the
-/// measured one. A parameter the segments do not determine (rank-deficient, or a 95 %
-/// interval beyond a factor 1.65 either way) is kept at `params`' value and reported.
+/// measured one. Alpha is fitted alone first (at the given beta), and both from there. A
+/// parameter the segments do not determine (rank-deficient, a 95 % interval beyond a factor
+/// 1.65 either way, or run to a bound of [`DAMPING_RANGE`]) is kept at `params`' value and
+/// reported.
 pub fn fit_damping(
     params: &Params,
     runs: &[(String, Vec<TickRecord>)],
@@ -1863,10 +1876,11 @@ pub fn fit_damping(
         params.plant.damping_stiffness_time_s,
     ];
     // A zero start cannot be scaled: start from a light damping instead.
-    let start = [
+    let given_start = [
         if given[0] > 0.0 { given[0] } else { 1.0 },
         if given[1] > 0.0 { given[1] } else { 1.0e-3 },
     ];
+    let mut start = given_start;
     let mut free = [true; 2];
     let mut why = Vec::new();
     if windows.is_empty() {
@@ -1876,6 +1890,26 @@ pub fn fit_damping(
             DAMPING_KEYS.join(", "),
             DYNAMIC_RATE_PA_PER_S * 1e-6
         ));
+    } else {
+        // The joint fit starts from alpha fitted alone at the given beta. Alpha's column of
+        // the Jacobian is the strong one (the pendulum mode's decay: ~20 times beta's on the
+        // full identify.toml), and the solver's first steps from a distant start follow the
+        // column-scaled gradient, in which beta's weak column weighs as much as alpha's: from
+        // the given pair that step carried beta past the range's ceiling (x 3.2 on the full
+        // run's segment, steps only), where the clamped replay is flat in beta and beta read
+        // as not determined. From alpha's own optimum the gradient in alpha is zero and the
+        // first step is beta's Gauss-Newton step.
+        let alone = DampingResiduals {
+            params,
+            windows: &windows,
+            free: [true, false],
+            start,
+        };
+        if let Ok(solved) = solve("damping", &alone, &[0.0])
+            && !alone.at_range_bound(&solved.x)[0]
+        {
+            start[0] = alone.values(&solved.x)[0];
+        }
     }
     let mut result: Option<(Vec<f64>, Vec<f64>)> = None;
     while free.contains(&true) {
@@ -1890,6 +1924,7 @@ pub fn fit_damping(
             .map(|k| DAMPING_KEYS[k].to_string())
             .collect();
         let solved = solve("damping", &res, &vec![0.0; names.len()])?;
+        let bound = res.at_range_bound(&solved.x);
         let checked = intervals(&solved, &names).and_then(|(ci, _)| {
             let vague: Vec<String> = names
                 .iter()
@@ -1899,21 +1934,51 @@ pub fn fit_damping(
                 .collect();
             if vague.is_empty() { Ok(ci) } else { Err(vague) }
         });
+        // A parameter at a bound of the range: the replay does not depend on it there, so
+        // its interval says nothing; it is not determined either way.
+        let checked = checked.and_then(|ci| {
+            let out: Vec<String> = (0..2)
+                .filter(|&k| free[k] && bound[k])
+                .map(|k| DAMPING_KEYS[k].to_string())
+                .collect();
+            if out.is_empty() { Ok(ci) } else { Err(out) }
+        });
         match checked {
             Ok(ci) => {
                 result = Some((solved.x.clone(), ci));
                 break;
             }
             Err(bad) => {
-                for (k, f) in free.iter_mut().enumerate() {
-                    if bad.iter().any(|b| b == DAMPING_KEYS[k]) {
-                        *f = false;
-                    }
+                let (at_bound, vague): (Vec<usize>, Vec<usize>) = (0..2)
+                    .filter(|&k| free[k] && bad.iter().any(|b| b == DAMPING_KEYS[k]))
+                    .partition(|&k| bound[k]);
+                for &k in at_bound.iter().chain(&vague) {
+                    free[k] = false;
+                    // Kept at the given value: the others are fitted with it.
+                    start[k] = given_start[k];
                 }
-                why.push(format!(
-                    "{}: the dynamic segments do not determine it (kept at the given value)",
-                    bad.join(", ")
-                ));
+                for &k in &at_bound {
+                    let (lo, hi) = DAMPING_RANGE[k];
+                    let upper = res.start[k] * res.full(&solved.x)[k].exp() >= hi;
+                    let (unit, scale) = if k == 0 { ("1/s", 1.0) } else { ("ms", 1e3) };
+                    why.push(format!(
+                        "{}: the fit ran to the {} bound of its searched range ({}-{} {unit}; the PCC plant's step is not evaluated beyond): these segments ask for a value outside it (kept at the given value)",
+                        DAMPING_KEYS[k],
+                        if upper { "upper" } else { "lower" },
+                        lo * scale,
+                        hi * scale
+                    ));
+                }
+                if !vague.is_empty() {
+                    why.push(format!(
+                        "{}: the dynamic segments do not determine it (kept at the given value)",
+                        vague
+                            .iter()
+                            .map(|&k| DAMPING_KEYS[k])
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ));
+                }
             }
         }
     }
@@ -2393,6 +2458,70 @@ mod tests {
             why.contains("no dynamic segment") && DAMPING_KEYS.iter().all(|k| why.contains(k)),
             "{why}"
         );
+    }
+
+    /// The ticks of the PCC plant of `truth` (1 ms): 3 s at rest under 150 kPa (a settled
+    /// hold), then a step of 0.1 MPa of each of the first `chambers` chambers, 1 s up and 1 s
+    /// back (steps only: no chirp). Tick k records command k and the state it follows from.
+    fn step_run(truth: &Params, chambers: usize) -> Vec<TickRecord> {
+        let dt = 1e-3;
+        let mut commands: Vec<[f64; 6]> = std::iter::repeat_n([1.5e5; 6], 3000).collect();
+        for j in 0..chambers {
+            let mut p = [1.5e5; 6];
+            p[j] += 1e5;
+            commands.extend(std::iter::repeat_n(p, 1000));
+            commands.extend(std::iter::repeat_n([1.5e5; 6], 1000));
+        }
+        let mut plant = crate::plant::start(truth, &[1.5e5; 6]).expect("the plant starts");
+        let tick = |k: usize, st: &crate::plant::PlantState| TickRecord {
+            t_s: k as f64 * dt,
+            desired_m: [0.0, 0.0, 0.56],
+            tip_m: st.tip_m.into(),
+            estimate_m: st.tip_m.into(),
+            command_pa: commands[k],
+            feedforward_pa: commands[k],
+            chamber_pa: std::array::from_fn(|j| st.chamber_pa[j]),
+            q_plant: st.q.iter().copied().collect(),
+            saturated: false,
+            contact: false,
+            contact_force_n: [0.0; 3],
+        };
+        let mut ticks = vec![tick(0, &plant.state())];
+        for k in 1..commands.len() {
+            let st = plant.step(&commands[k - 1], dt).expect("the plant steps");
+            ticks.push(tick(k, &st));
+        }
+        ticks
+    }
+
+    /// A dynamic segment of steps alone (as the full identify.toml's: no chirp in its 12 s)
+    /// through 45 ms valves determines both alpha and beta: from the given 5 1/s and 6 ms, the
+    /// true 7.5 1/s and 4.5 ms are recovered (noiseless: within 0.1 %). Started from the given
+    /// pair, the solver's first joint step carried beta past [`DAMPING_RANGE`]'s ceiling, where
+    /// the clamped replay no longer depends on it, and beta was kept as not determined.
+    #[test]
+    fn steps_alone_determine_alpha_and_beta() {
+        let mut given = Params::default_arm();
+        given.actuator.lag_s = 0.045;
+        let mut truth = given.clone();
+        truth.plant.damping_mass_rate_per_s = 7.5;
+        truth.plant.damping_stiffness_time_s = 0.0045;
+        let ticks = step_run(&truth, 3);
+        let (holds, _) = find_holds(0, &ticks);
+        assert_eq!(holds.len(), 1, "{holds:?}");
+        let runs = vec![("steps.log".to_string(), ticks)];
+        let fit = fit_damping(&given, &runs, &holds).expect("fit");
+        assert_eq!(fit.windows.len(), 1);
+        assert!(
+            fit.not_identifiable.is_empty(),
+            "{:?}",
+            fit.not_identifiable
+        );
+        for (e, t) in fit.params.iter().zip([7.5, 0.0045]) {
+            assert!(e.identified, "{e:?}");
+            assert!((e.value - t).abs() < 1e-3 * t, "{e:?} against {t}");
+        }
+        assert!(fit.rms_m.0 < 1e-6 && fit.rms_m.1 > 1e-3, "{:?}", fit.rms_m);
     }
 
     #[test]
