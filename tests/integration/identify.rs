@@ -391,6 +391,84 @@ fn identify_recovers_damping_and_chamber_offsets_on_the_pcc_plant() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The full excitation, launch/scenarios/identify.toml, on the same arm as
+/// [`identify_recovers_damping_and_chamber_offsets_on_the_pcc_plant`]: its one dynamic
+/// segment (the 12 s after the last settled hold: the return to 150 kPa and nine 0.1 MPa
+/// steps, no chirp) determines both alpha and beta, within 2 % (noiseless: 0.005 % and
+/// 0.23 %), and the identified damping replays the tip's motion far closer than the given.
+/// Both used to be fitted from the given pair at once, and the solver's first step took beta
+/// past the searched range, where it was kept as not determined (alpha -1.1 %).
+#[test]
+fn identify_determines_beta_on_the_full_excitation_run() {
+    let dir = temp_dir("damping-full");
+    let real = damped_offset_plant(&dir);
+    let log = dir.join("excite-full.log");
+    let scenario = workspace_root().join("launch/scenarios/identify.toml");
+    softarm_ok([
+        "simulate",
+        "--scenario",
+        &s(&scenario),
+        "--plant-config",
+        &s(&real),
+        "--log",
+        &s(&log),
+    ]);
+    let json = dir.join("identified.json");
+    softarm_ok([
+        "identify",
+        &s(&log),
+        "--out",
+        &s(&dir.join("identified.toml")),
+        "--json",
+        &s(&json),
+        "--mass-kg",
+        "2.5",
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let damping = &v["damping"];
+    assert_eq!(
+        damping["windows"].as_array().map(Vec::len),
+        Some(1),
+        "{damping}"
+    );
+    assert_eq!(
+        damping["not_identifiable"].as_array().map(Vec::len),
+        Some(0),
+        "{damping}"
+    );
+    for (key, truth) in [
+        ("plant.damping_mass_rate_per_s", 7.5),
+        ("plant.damping_stiffness_time_s", 0.0045),
+    ] {
+        let e = damping["params"]
+            .as_array()
+            .and_then(|p| p.iter().find(|e| e["key"] == key))
+            .unwrap_or_else(|| panic!("{key} missing in {damping}"));
+        assert_eq!(e["identified"], true, "{e}");
+        let got = value(&v, "damping", key);
+        assert!(
+            ((got - truth) / truth).abs() < 0.02,
+            "{key}: {got} against {truth}"
+        );
+    }
+    let rms = |k: usize| damping["rms_m"][k].as_f64().expect("rms");
+    assert!(rms(0) < 0.05 * rms(1), "{damping}");
+    // The offsets are still recovered beside them.
+    for (j, truth) in TRUE_OFFSETS_PA.iter().enumerate() {
+        let o = value(
+            &v,
+            "statics",
+            &format!("arm.controller_model.pressure_offsets_pa[{j}]"),
+        );
+        assert!(
+            (o - truth).abs() < 1.0e3,
+            "offset {j}: {o} Pa against {truth}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// On the independent rod (the Cosserat plant) with the same mismatch: the identified
 /// file's controller model predicts the held-out holds within 5 mm and reach-ff, the
 /// feedforward alone, misses by at most 10 mm (the nominal file: more than 30 mm).
@@ -419,6 +497,13 @@ fn identified_file_brings_reach_ff_within_10_mm_on_the_rod() {
     assert!(
         id_max < 5e-3 && physical_max > 1e-2,
         "{id_max} {physical_max}"
+    );
+    // The PCC plant's beta fitted to the rod's motion (not a motion of the PCC plant) runs to
+    // the top of its searched range: kept, and named as such.
+    let why = v["damping"]["not_identifiable"].to_string();
+    assert!(
+        why.contains("plant.damping_stiffness_time_s") && why.contains("upper bound"),
+        "{why}"
     );
     assert_reach_ff_within_10_mm(&out_toml, &real, "cosserat");
     let _ = std::fs::remove_dir_all(&dir);
