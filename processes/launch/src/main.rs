@@ -113,6 +113,20 @@ struct Cli {
         value_name = "semaphore|socket"
     )]
     events: softarm::services::Events,
+    /// How the critical path's stages (estimator, smc, pressure-io) wait for their input in
+    /// real time, handed to them: `block` sleeps in the kernel until a sample or the stage's
+    /// deadline; `window` polls the listener, yielding the CPU between polls, in a window
+    /// around each camera frame's expected arrival (--wait-window-us) and sleeps as `block`
+    /// outside it: the receiver is awake when the frame comes, for a few per cent of a core
+    /// (`softarm bench --only pipeline` measures both). Deadlines stay exact. Ignored in
+    /// lockstep.
+    #[arg(long, value_enum, default_value = "block", value_name = "block|window")]
+    wait: softarm::pipeline::window::WaitMode,
+    /// The window of `--wait window`, microseconds: BEFORE:AFTER each frame's expected arrival
+    /// (a frame period after the last frame), or one value for both, each at most 5000; the
+    /// whole window at most half the frame period. Handed on.
+    #[arg(long, default_value = "200:200", value_name = "BEFORE:AFTER")]
+    wait_window_us: softarm::pipeline::window::SpinWindow,
     /// The plant model ("pcc" or "cosserat"), overriding `[plant] model`; handed on.
     #[arg(long, value_enum, value_name = "MODEL")]
     plant: Option<softarm::config::PlantModel>,

@@ -234,6 +234,8 @@ fn common_args(cli: &Cli, prefix: &str, vented_start: bool) -> pipeline::CommonA
         cpus: None,
         vented_start,
         events: cli.events,
+        wait: cli.wait,
+        wait_window_us: cli.wait_window_us,
     }
 }
 

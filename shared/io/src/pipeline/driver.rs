@@ -40,6 +40,12 @@
 //! With `--events socket` the same code runs on socket events, so the two mechanisms differ
 //! only in the event. The other stages (recorder, feedforward, rig-sim) keep their WaitSets
 //! and socket events.
+//!
+//! Waits. With `--wait window` (real time; default `block`) the three stages' inputs poll in a
+//! window around each frame's expected arrival ([`super::window`]): each stage tells its input
+//! the frame of every sample it takes (the estimator every marker, the smc every estimate,
+//! pressure-io every command: a timer tick's command repeats its frame and changes nothing).
+//! The stages' loops are the same in both modes.
 
 use std::time::Duration;
 
@@ -57,7 +63,7 @@ use crate::node::{
 };
 use crate::services::{
     AppliedService, Bus, CommandService, GoalService, GoalStatusService, HeartbeatService,
-    MarkerService, RigService, SetpointService, StateService,
+    MarkerService, RigService, ServiceSpec, SetpointService, StateService,
 };
 use crate::time::Clock;
 
@@ -128,6 +134,13 @@ impl<'a> Driver<'a> {
     /// The node name of the stage's alarm thread.
     fn alarm_name(&self) -> String {
         format!("{}-alarm", self.setup.name)
+    }
+
+    /// The stage's one input `S` with its alarm, waiting as the run says
+    /// ([`RunSetup::input_wait`]).
+    fn input<S: ServiceSpec>(&self) -> Result<Input<S>> {
+        Ok(Input::open(self.bus, &self.alarm_name())?
+            .with_wait(self.setup.input_wait(), self.setup.frame_period()))
     }
 
     /// Runs the rig: the run's clock in lockstep, a periodic step in real time.
@@ -331,7 +344,7 @@ impl<'a> Driver<'a> {
     /// per missed frame deadline while tripped, with the deferred work when quiet.
     pub fn estimator(&self, node: &mut EstimatorNode) -> Result<()> {
         let plan = self.setup.plan;
-        let markers = Input::<MarkerService>::open(self.bus, &self.alarm_name())?;
+        let markers = self.input::<MarkerService>()?;
         let state = self.bus.open_sender::<StateService>()?;
         ready(self.setup.name);
         if self.lockstep() {
@@ -363,6 +376,7 @@ impl<'a> Driver<'a> {
                 let mut acted = false;
                 while let Some(m) = markers.receiver().try_receive()? {
                     acted = true;
+                    markers.saw_frame(m.frame_seq, monotonic_ns());
                     let _span = crate::tick_span!("estimator", frame_seq = m.frame_seq).entered();
                     if let Some(s) = node.on_marker(&m, monotonic_ns()) {
                         send(s)?;
@@ -461,7 +475,7 @@ impl<'a> Driver<'a> {
     /// estimate; in real time on its timer and at once on a new estimate.
     pub fn smc(&self, node: &mut SmcNode) -> Result<()> {
         let plan = self.setup.plan;
-        let states = Input::<StateService>::open(self.bus, &self.alarm_name())?;
+        let states = self.input::<StateService>()?;
         // Setpoints come ahead of their time: waited for in lockstep, read at every wake-up in
         // real time (their notifications wake nobody there).
         let (setpoints, polled) = if self.lockstep() {
@@ -541,6 +555,7 @@ impl<'a> Driver<'a> {
             // A new estimate is taken at every wake-up, also the timer's: it must not wait
             // behind a timer tick computed from the old one.
             if let Some(s) = states.receiver().latest()? {
+                states.saw_frame(s.frame_seq, monotonic_ns());
                 state_deadline = now + timeout;
                 node.on_state(&s, monotonic_ns());
                 fire = true;
@@ -578,7 +593,7 @@ impl<'a> Driver<'a> {
         launcher_heartbeat: Option<Duration>,
     ) -> Result<()> {
         let plan = self.setup.plan;
-        let commands = Input::<CommandService>::open(self.bus, &self.alarm_name())?;
+        let commands = self.input::<CommandService>()?;
         let heartbeat = match launcher_heartbeat {
             Some(t) if !self.lockstep() => {
                 Some((self.bus.open_subscription::<HeartbeatService>()?, t))
@@ -682,6 +697,7 @@ impl<'a> Driver<'a> {
                 got = true;
                 let _span = crate::tick_span!("pressure-io", frame_seq = c.frame_seq).entered();
                 let now = monotonic_ns();
+                commands.saw_frame(c.frame_seq, now);
                 let (a, written) = node.on_command(&c, now);
                 if let Some(a) = a {
                     out.send(a)?;

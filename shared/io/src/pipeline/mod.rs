@@ -29,6 +29,7 @@ pub mod driver;
 pub mod replay;
 pub mod supervision;
 pub mod timer;
+pub mod window;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -178,6 +179,18 @@ pub struct CommonArgs {
         value_name = "semaphore|socket"
     )]
     pub events: crate::services::Events,
+    /// How the critical path's stages (estimator, smc, pressure-io) wait for their input in real
+    /// time: `block` sleeps in the kernel until a sample or the stage's deadline; `window` polls
+    /// the listener, yielding the CPU between polls, from BEFORE ahead of each camera frame's
+    /// expected arrival (a frame period after the last frame) to AFTER past it
+    /// (--wait-window-us), and sleeps as `block` outside (`softarm bench --only pipeline`
+    /// measures both). Every deadline stays exact. Other stages and lockstep ignore it.
+    #[arg(long, value_enum, default_value = "block", value_name = "block|window")]
+    pub wait: window::WaitMode,
+    /// The window of `--wait window`, microseconds: BEFORE:AFTER the expected arrival, or one
+    /// value for both, each at most 5000; the whole window at most half the frame period.
+    #[arg(long, default_value = "200:200", value_name = "BEFORE:AFTER")]
+    pub wait_window_us: window::SpinWindow,
 }
 
 /// The range of `--camera-rate`, Hz.
@@ -272,7 +285,7 @@ pub fn ready(name: &str) {
 impl CommonArgs {
     /// The flags that give a process these arguments (parsing them gives `self` back): the
     /// scenario, the prefix, the clock, then each optional flag that is set, and the preset,
-    /// the camera rate and the CPUs when not the defaults. The launcher and `softarm bench` hand them to
+    /// the camera rate, the CPUs, the events and the wait when not the defaults. The launcher and `softarm bench` hand them to
     /// every stage.
     pub fn to_args(&self) -> Vec<String> {
         let mut a = vec!["--scenario".to_string(), self.scenario.clone()];
@@ -312,6 +325,12 @@ impl CommonArgs {
         }
         if self.events != crate::services::Events::default() {
             a.extend(["--events".into(), self.events.name().into()]);
+        }
+        if self.wait != window::WaitMode::default() {
+            a.extend(["--wait".into(), self.wait.name().into()]);
+        }
+        if self.wait_window_us != window::SpinWindow::default() {
+            a.extend(["--wait-window-us".into(), self.wait_window_us.to_string()]);
         }
         a
     }
@@ -399,6 +418,8 @@ pub struct RunSetup {
     pub run_start_ns: u64,
     /// The run starts from vented valves through the start sequence (`--vented-start`).
     pub vented_start: bool,
+    /// How the critical path's stages wait for their input (`--wait`, `--wait-window-us`).
+    pub wait: window::WaitPolicy,
 }
 
 impl RunSetup {
@@ -440,6 +461,9 @@ impl RunSetup {
             None => RunConfig::from_env()?,
         }
         .with_events(args.events);
+        let wait = window::WaitPolicy::of(args.wait, args.wait_window_us);
+        wait.check(frame_period_of(&params))
+            .map_err(PipelineError::Invalid)?;
         let plan = TickPlan::new(control.rate_hz, scenario.duration_s);
         let epoch = std::env::var(EPOCH_ENV)
             .ok()
@@ -468,7 +492,24 @@ impl RunSetup {
             clock,
             run_start_ns: epoch.unwrap_or_else(monotonic_ns),
             vented_start: args.vented_start,
+            wait,
         })
+    }
+
+    /// How a critical-path stage of this run waits for its input: `--wait` in real time,
+    /// blocking in lockstep (a lockstep stage's input comes when the clock moves, not at the
+    /// camera's rate).
+    pub fn input_wait(&self) -> window::WaitPolicy {
+        if self.clock.is_lockstep() {
+            window::WaitPolicy::Block
+        } else {
+            self.wait
+        }
+    }
+
+    /// The configured camera frame period (`[camera] rate_hz`, `--camera-rate`).
+    pub fn frame_period(&self) -> Duration {
+        frame_period_of(&self.params)
     }
 
     /// Opens this process's iceoryx2 node.
@@ -588,6 +629,11 @@ impl RunSetup {
             Clock::Realtime { .. } => monotonic_ns(),
         }
     }
+}
+
+/// The camera frame period of `params` (`[camera] rate_hz`).
+fn frame_period_of(params: &Params) -> Duration {
+    Duration::try_from_secs_f64(1.0 / params.camera.rate_hz).unwrap_or(Duration::MAX)
 }
 
 /// What a lockstep stage waits for: the critical-path services that still lack a publisher.
@@ -907,6 +953,10 @@ mod tests {
             "0-1",
             "--events",
             "socket",
+            "--wait",
+            "window",
+            "--wait-window-us",
+            "150:80",
         ];
         let parsed = Cli::parse_from(args).common;
         let again = Cli::parse_from(std::iter::once("x".to_string()).chain(parsed.to_args()));

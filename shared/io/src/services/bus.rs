@@ -47,6 +47,15 @@ pub type ListenerOf<T = Ipc> = Listener<T>;
 /// `CLOCK_MONOTONIC` is an adaptive wait (`iceoryx2-bb-posix` `semaphore.rs` `timed_wait` ->
 /// `AdaptiveWait`): it yields in a loop, then sleeps in 100 us steps, which busy-polls the CPU.
 ///
+/// The critical path uses no WaitSet with either flavour: a WaitSet would need socket events
+/// (an epoll round and a datagram per hop, the slower wake-up), and each of its stages has one
+/// input whose deadlines the alarm delivers, so one blocking wait does. The wake-up that remains
+/// is the kernel's (futex wake, context switch, a halted CPU's return): what the figures of
+/// issue 18 did not pay, since iceoryx2's adaptive timed wait kept their receivers running.
+/// `--wait window` ([`crate::pipeline::window`]) keeps a stage running only when its input is
+/// due: in a bounded window around each camera frame's expected arrival it polls its listener
+/// with [`Listener::try_wait`] and yields between polls, and blocks as above outside it.
+///
 /// All ends of a service must use the same flavour: a port of the other flavour fails to open
 /// or is never woken. The Python bindings open `ipc::Service` only. Which services use it in
 /// a run is the run's [`Events`] (the critical path's three hops, by default); a [`Bus`] of
@@ -659,6 +668,15 @@ impl<S: ServiceSpec, T: IoxService> Receiver<S, T> {
     pub fn wait_blocking(&self, mut on_event: impl FnMut(EventId)) -> Result<u64> {
         self.listener
             .blocking_wait(&mut on_event)
+            .map_err(|e| transfer_error::<S>("wait", e))
+    }
+
+    /// Consumes pending notifications without blocking and passes their event ids to
+    /// `on_event`; returns how many there were (the poll of
+    /// [`crate::pipeline::alarm::Input`]'s wait window).
+    pub fn poll_events(&self, mut on_event: impl FnMut(EventId)) -> Result<u64> {
+        self.listener
+            .try_wait(&mut on_event)
             .map_err(|e| transfer_error::<S>("wait", e))
     }
 
