@@ -7,8 +7,12 @@ use std::time::{Duration, Instant};
 use softarm::msg::{LatencyStage, LatencySummary};
 use softarm::services::{Bus, LatencyService};
 
-use crate::harness::{Run, STAGES, assert_contains_all, lockstep_args, softarm_ok};
-use crate::launcher::{launcher_args, launcher_output, spawn_launch_script};
+use crate::harness::{
+    Run, STAGES, assert_contains_all, bin_dir, lockstep_args, softarm_ok, strip_ansi,
+};
+use crate::launcher::{
+    LAUNCH, launch_to_end, launcher_args, launcher_output, spawn_launch_script, spawn_launcher,
+};
 
 /// A lockstep run publishes summaries every 2 simulated seconds and a final one: they decode,
 /// count every command of the run, and show the camera's transport delay end to end (the
@@ -172,7 +176,14 @@ fn bench_quick_json_has_every_field() {
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&json).expect("bench.json")).expect("JSON");
     assert!(v["machine"].as_str().is_some_and(|m| !m.is_empty()), "{v}");
-    for key in ["critical_path_us", "bare_iceoryx2_us", "uds_us"] {
+    for key in [
+        "critical_path_us",
+        "critical_path_window_us",
+        "bare_iceoryx2_us",
+        "bare_semaphore_us",
+        "bare_semaphore_window_us",
+        "uds_us",
+    ] {
         for p in ["p50", "p99", "p999", "max"] {
             assert!(
                 v[key][p].as_f64().is_some_and(|x| x > 0.0),
@@ -218,10 +229,134 @@ fn bench_quick_json_has_every_field() {
         &[
             "| pipeline critical path (real time, sim backends, default events) |",
             "| bare iceoryx2 chain",
-            "| pipeline --events | --cpus |",
+            "| pipeline --events | --wait | --cpus |",
             "| Unix domain socket chain",
             "ratio p50 pipeline / bare iceoryx2",
         ],
     );
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `--wait block|window` and `--wait-window-us` of the launcher: its `--help` and every
+/// critical stage's say what they do, the flags are handed to every stage (absent at their
+/// defaults), and a bad value or a window of more than half the frame period is refused before
+/// anything starts.
+#[test]
+fn launcher_wait_window_is_handed_on_and_validated() {
+    let launcher = |args: &[&str]| {
+        std::process::Command::new(bin_dir().join("softarm-launch"))
+            .arg("--bin-dir")
+            .arg(bin_dir())
+            .args(args)
+            .output()
+            .expect("running softarm-launch")
+    };
+    let help = String::from_utf8_lossy(&launcher(&["--help"]).stdout).to_string();
+    assert_contains_all(
+        &help,
+        &[
+            "--wait <block|window>",
+            "--wait-window-us <BEFORE:AFTER>",
+            "[default: block]",
+            "[default: 200:200]",
+            "polls the listener, yielding the CPU between polls",
+        ],
+    );
+    for stage in ["estimator", "smc", "pressure-io"] {
+        let out = std::process::Command::new(bin_dir().join(stage))
+            .arg("--help")
+            .output()
+            .expect("running the stage");
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            help.contains("--wait <block|window>") && help.contains("--wait-window-us"),
+            "{stage}:\n{help}"
+        );
+    }
+    let mut run = Run::new("wwin");
+    let log = run.dir.join("never.log");
+    let a = launcher_args(
+        &run,
+        &log,
+        &[
+            "--wait",
+            "window",
+            "--wait-window-us",
+            "150:80",
+            "--dry-run",
+        ],
+    );
+    let out = launch_to_end(&mut run, &a);
+    for stage in ["camera", "estimator", "smc", "pressure-io", "rig-sim"] {
+        let line = out
+            .lines()
+            .find(|l| l.contains(&format!(". {stage}: ")))
+            .unwrap_or_else(|| panic!("no {stage} line in:\n{out}"));
+        assert!(
+            line.contains("--wait window --wait-window-us 150:80"),
+            "{line}"
+        );
+    }
+    let default = launcher(&["--dry-run"]);
+    assert!(default.status.success());
+    assert!(
+        !String::from_utf8_lossy(&default.stdout).contains("--wait"),
+        "the default is handed on as no flag"
+    );
+    for (bad, why) in [
+        (&["--wait", "spin"][..], "invalid value 'spin'"),
+        (&["--wait-window-us", "6000"], "more than the 5000 us"),
+        (&["--wait-window-us", "1:x"], "not a whole number"),
+        (
+            &["--wait", "window", "--wait-window-us", "3000:2000"],
+            "at most half the camera's frame period",
+        ),
+    ] {
+        let mut a = bad.to_vec();
+        a.push("--dry-run");
+        let out = launcher(&a);
+        assert!(!out.status.success(), "{bad:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(why) && !err.contains("panicked"),
+            "{bad:?}: {err}"
+        );
+    }
+}
+
+/// A real-time launcher run with `--wait window` completes, prints the latency table, and each
+/// critical stage reports its window's polls at exit, with samples taken in them.
+#[test]
+fn a_realtime_run_with_the_wait_window_completes() {
+    let mut run = Run::new("wrun");
+    let log = run.dir.join("run.log");
+    let args = launcher_args(
+        &run,
+        &log,
+        &["--scenario", "reach", "--duration", "1", "--wait", "window"],
+    );
+    spawn_launcher(&mut run, &args);
+    let out = launcher_output(&mut run, std::time::Duration::from_secs(240));
+    assert_contains_all(
+        &out,
+        &[
+            "latency of the critical path",
+            "| camera publish -> written (critical path) |",
+            "| reach | camera | default |",
+        ],
+    );
+    let err = strip_ansi(&run.stderr(LAUNCH));
+    for service in ["softarm/marker", "softarm/state", "softarm/command"] {
+        let line = err
+            .lines()
+            .find(|l| l.contains("wait window") && l.contains(service))
+            .unwrap_or_else(|| panic!("no wait window line of {service}:\n{err}"));
+        let caught: u64 = line
+            .split("caught=")
+            .nth(1)
+            .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            .unwrap_or_else(|| panic!("{line}"));
+        assert!(caught > 0, "{line}");
+    }
+    assert_eq!(run.leftovers(), Vec::<std::path::PathBuf>::new());
 }

@@ -23,6 +23,7 @@ use softarm::model::kinematics::{BackbonePoint, Kinematics};
 use softarm::model::statics::nearest_equilibrium;
 use softarm::msg::{LatencyStage, LatencySummary, Percentiles};
 use softarm::pipeline::affinity::CpuPlan;
+use softarm::pipeline::window::{SpinWindow, WaitPolicy};
 use softarm::plant::PccPlant;
 use softarm::services::Events;
 use tracing_subscriber::Layer as _;
@@ -45,13 +46,15 @@ pub enum BenchPart {
     /// The lockstep pipeline's speed (`lockstep_realtime_factor`): simulated s per wall s of
     /// one run of `reach` through the processes, 10 s after the pre-roll (1 s with `--quick`).
     Lockstep,
-    /// The three bare chains (iceoryx2 with WaitSets, iceoryx2 with semaphore events, Unix
-    /// domain sockets), each placed by `--cpus` and left to the scheduler, with their
-    /// processes' CPU time (`chains`); 20 s each (2 s with `--quick`).
+    /// The four bare chains (iceoryx2 with WaitSets, iceoryx2 with semaphore events and
+    /// blocking waits, the same with the wait window, Unix domain sockets), each placed by
+    /// `--cpus` and left to the scheduler, with their processes' CPU time (`chains`); 20 s
+    /// each (2 s with `--quick`).
     Chains,
     /// The real-time pipeline with each event mechanism of its critical path (`--events
-    /// semaphore`, `socket`), each placed by `--cpus` and left to the scheduler, beside the
-    /// three bare chains of the same run (`pipeline_by_events`, `chains`); 20 s each (2 s
+    /// semaphore`, `socket`) and each wait (`--wait block`, `window`), each placed by `--cpus`
+    /// and left to the scheduler, with the CPU time of the critical path's processes, beside
+    /// the four bare chains of the same run (`pipeline_by_events`, `chains`); 20 s each (2 s
     /// with `--quick`).
     Pipeline,
 }
@@ -78,6 +81,10 @@ pub struct BenchArgs {
     /// With `--only load`: each run's seconds after the 3 s pre-roll, > 0.
     #[arg(long, default_value_t = 60.0, value_name = "S")]
     seconds: f64,
+    /// The wait window of the `--wait window` rows (the pipeline's and the bare chain's), us:
+    /// BEFORE:AFTER each frame's expected arrival, as `softarm-launch --wait-window-us`.
+    #[arg(long, default_value = "200:200", value_name = "BEFORE:AFTER")]
+    wait_window_us: SpinWindow,
 }
 
 /// Median and tail of one measured operation, microseconds per call.
@@ -324,11 +331,19 @@ struct Report {
     bare_iceoryx2_us: Pct,
     /// The bare chain on semaphore events (`services::Sem`), blocking listener waits.
     bare_semaphore_us: Pct,
+    /// The same chain with the wait window (`--wait window`).
+    bare_semaphore_window_us: Pct,
     uds_us: Pct,
-    /// The three bare chains with their processes' CPU time.
+    /// The critical path with `--wait window` (default events), placed as `critical_path_us`.
+    critical_path_window_us: Pct,
+    /// The same left to the scheduler; absent as `critical_path_unplaced_us`.
+    critical_path_window_unplaced_us: Option<Pct>,
+    /// The wait window of the window rows, us (`BEFORE:AFTER`).
+    wait_window_us: String,
+    /// The four bare chains with their processes' CPU time.
     chains: Vec<ChainRow>,
-    /// The pipeline's critical path per event mechanism and placement (the first row is
-    /// `critical_path_us`).
+    /// The pipeline's critical path per event mechanism, wait and placement, with its CPU
+    /// time (the first row is `critical_path_us`).
     pipeline_by_events: Vec<PipelineRow>,
     ratio_p50_vs_bare: f64,
     ratio_p50_uds_vs_bare: f64,
@@ -405,14 +420,15 @@ fn cosserat_figure(
 struct Samples {
     bare_iceoryx2: u64,
     bare_semaphore: u64,
+    bare_semaphore_window: u64,
     uds: u64,
 }
 
 /// One bare chain run (`crate::bench_chain`).
 #[derive(Debug, Clone, Serialize)]
 struct ChainRow {
-    /// `iceoryx2` (WaitSets, socket events), `semaphore` (semaphore events, blocking waits) or
-    /// `uds`.
+    /// `iceoryx2` (WaitSets, socket events), `semaphore` (semaphore events, blocking waits),
+    /// `semaphore-window` (the same with the wait window) or `uds`.
     transport: &'static str,
     /// The placement (`--cpus`).
     cpus: String,
@@ -425,15 +441,24 @@ struct ChainRow {
     involuntary_per_s: f64,
 }
 
-/// The real-time pipeline with one event mechanism and one placement.
+/// The real-time pipeline with one event mechanism, one wait and one placement.
 #[derive(Debug, Clone, Serialize)]
 struct PipelineRow {
     /// `--events`: `semaphore` or `socket`.
     events: &'static str,
+    /// `--wait`: `block` or `window`.
+    wait: &'static str,
     /// The placement (`--cpus`).
     cpus: String,
     /// Camera publish -> pressures written, us.
     critical_path_us: Pct,
+    /// CPU time of the critical path's four processes (camera-sim, estimator, smc,
+    /// pressure-io; all threads), ms per s of the run (1000: one core kept busy).
+    cpu_ms_per_s: f64,
+    /// Their involuntary context switches per s.
+    involuntary_per_s: f64,
+    /// CPU time of all seven processes, ms per s.
+    cpu_all_ms_per_s: f64,
     /// The hops and stages of that run.
     hops_us: Hops,
 }
@@ -444,38 +469,60 @@ struct PipelineReport {
     machine: String,
     load_before: String,
     load_after: String,
+    /// The wait window of the window rows, us (`BEFORE:AFTER`).
+    wait_window_us: String,
     pipeline_by_events: Vec<PipelineRow>,
     chains: Vec<ChainRow>,
 }
 
-/// The event mechanisms of the pipeline's critical path, the default first.
-const EVENTS: [Events; 2] = [Events::Semaphore, Events::Socket];
+/// The event mechanisms and waits of the pipeline's critical path, the default first.
+const RUNS: [(Events, bool); 4] = [
+    (Events::Semaphore, false),
+    (Events::Socket, false),
+    (Events::Semaphore, true),
+    (Events::Socket, true),
+];
 
 fn pipeline_row(
     run_s: f64,
     plan: &CpuPlan,
     events: Events,
+    wait: WaitPolicy,
 ) -> anyhow::Result<(PipelineRow, LatencySummary)> {
+    let wait_name = match wait {
+        WaitPolicy::Block => "block",
+        WaitPolicy::Window(_) => "window",
+    };
     eprintln!(
-        "softarm bench: the pipeline in real time, --events {} --cpus {plan} ({run_s} s after \
-         the 3 s pre-roll)",
+        "softarm bench: the pipeline in real time, --events {} --wait {wait_name} --cpus {plan} \
+         ({run_s} s after the 3 s pre-roll)",
         events.name()
     );
-    let s = crate::bench_pipeline::realtime(run_s, false, plan, events)?;
+    let r = crate::bench_pipeline::realtime(run_s, false, plan, events, wait)?;
+    let s = r.summary;
     Ok((
         PipelineRow {
             events: events.name(),
+            wait: wait_name,
             cpus: plan.to_string(),
             critical_path_us: s.stage(LatencyStage::CriticalPath).into(),
+            cpu_ms_per_s: r.cpu_ms_per_s,
+            involuntary_per_s: r.involuntary_per_s,
+            cpu_all_ms_per_s: r.cpu_all_ms_per_s,
             hops_us: Hops::from(&s),
         },
         s,
     ))
 }
 
-/// The pipeline with each event mechanism, placed by `plan` and (if that is a placement) left
-/// to the scheduler: rows in [`EVENTS`] order per placement, and the first run's summary.
-fn pipeline_rows(run_s: f64, plan: &CpuPlan) -> anyhow::Result<(Vec<PipelineRow>, LatencySummary)> {
+/// The pipeline with each event mechanism and wait (`window` with `window`), placed by `plan`
+/// and (if that is a placement) left to the scheduler: rows in [`RUNS`] order per placement,
+/// and the first run's summary.
+fn pipeline_rows(
+    run_s: f64,
+    plan: &CpuPlan,
+    window: SpinWindow,
+) -> anyhow::Result<(Vec<PipelineRow>, LatencySummary)> {
     let mut plans = vec![plan.clone()];
     if *plan != CpuPlan::Off {
         plans.push(CpuPlan::Off);
@@ -483,8 +530,13 @@ fn pipeline_rows(run_s: f64, plan: &CpuPlan) -> anyhow::Result<(Vec<PipelineRow>
     let mut rows = Vec::new();
     let mut first = None;
     for p in &plans {
-        for e in EVENTS {
-            let (row, s) = pipeline_row(run_s, p, e)?;
+        for (e, windowed) in RUNS {
+            let wait = if windowed {
+                WaitPolicy::Window(window)
+            } else {
+                WaitPolicy::Block
+            };
+            let (row, s) = pipeline_row(run_s, p, e, wait)?;
             rows.push(row);
             first.get_or_insert(s);
         }
@@ -495,24 +547,42 @@ fn pipeline_rows(run_s: f64, plan: &CpuPlan) -> anyhow::Result<(Vec<PipelineRow>
 
 fn pipeline_table(rows: &[PipelineRow]) -> String {
     let mut t = String::from(
-        "| pipeline --events | --cpus | p50 (us) | p99 (us) | p99.9 (us) | max (us) | commands | missed deadlines |\n\
-         |---|---|---:|---:|---:|---:|---:|---:|\n",
+        "| pipeline --events | --wait | --cpus | p50 (us) | p99 (us) | p99.9 (us) | max (us) | commands | missed deadlines | CPU (ms/s) | involuntary switches/s | CPU, all 7 (ms/s) |\n\
+         |---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         let p = &r.critical_path_us;
         t.push_str(&format!(
-            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {:.1} | {:.1} | {:.1} |\n",
             r.events,
+            r.wait,
             r.cpus,
             p.p50,
             p.p99,
             p.p999,
             p.max,
             r.hops_us.commands,
-            r.hops_us.missed_deadlines
+            r.hops_us.missed_deadlines,
+            r.cpu_ms_per_s,
+            r.involuntary_per_s,
+            r.cpu_all_ms_per_s
         ));
     }
     t
+}
+
+/// The row of `rows` with `events`, `wait` and a placement (`placed`: not `off`), if any.
+fn find_row<'a>(
+    rows: &'a [PipelineRow],
+    events: Events,
+    wait: &str,
+    placed: bool,
+) -> Option<&'a PipelineRow> {
+    rows.iter().find(|r| {
+        r.events == events.name()
+            && r.wait == wait
+            && (r.cpus != CpuPlan::Off.to_string()) == placed
+    })
 }
 
 /// The report of `softarm bench --only chains`.
@@ -525,9 +595,10 @@ struct ChainsReport {
     chains: Vec<ChainRow>,
 }
 
-const TRANSPORTS: [crate::bench_chain::Transport; 3] = [
+const TRANSPORTS: [crate::bench_chain::Transport; 4] = [
     crate::bench_chain::Transport::Iceoryx2,
     crate::bench_chain::Transport::Semaphore,
+    crate::bench_chain::Transport::SemaphoreWindow,
     crate::bench_chain::Transport::Uds,
 ];
 
@@ -536,12 +607,13 @@ fn chain_row(
     count: u64,
     rate_hz: f64,
     plan: &CpuPlan,
+    window: SpinWindow,
 ) -> anyhow::Result<ChainRow> {
     eprintln!(
         "softarm bench: the bare {} chain ({count} samples at {rate_hz} Hz, --cpus {plan})",
         transport.name()
     );
-    let r = crate::bench_chain::run_chain(transport, count, rate_hz, plan)?;
+    let r = crate::bench_chain::run_chain(transport, count, rate_hz, plan, window)?;
     Ok(ChainRow {
         transport: transport.name(),
         cpus: plan.to_string(),
@@ -683,7 +755,7 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         let mut chains = Vec::new();
         for p in &plans {
             for t in TRANSPORTS {
-                chains.push(chain_row(t, count, rate, p)?);
+                chains.push(chain_row(t, count, rate, p, args.wait_window_us)?);
             }
         }
         let report = ChainsReport {
@@ -717,7 +789,7 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         let count = (run_s * rate).round().max(10.0) as u64;
         let plan = args.cpus.resolve(true);
         let load_before = loadavg();
-        let (pipeline_by_events, _) = pipeline_rows(run_s, &plan)?;
+        let (pipeline_by_events, _) = pipeline_rows(run_s, &plan, args.wait_window_us)?;
         let mut chains = Vec::new();
         let mut plans = vec![plan.clone()];
         if plan != CpuPlan::Off {
@@ -725,13 +797,14 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         }
         for p in &plans {
             for t in TRANSPORTS {
-                chains.push(chain_row(t, count, rate, p)?);
+                chains.push(chain_row(t, count, rate, p, args.wait_window_us)?);
             }
         }
         let report = PipelineReport {
             machine: machine(),
             load_before,
             load_after: loadavg(),
+            wait_window_us: args.wait_window_us.to_string(),
             pipeline_by_events,
             chains,
         };
@@ -740,10 +813,11 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
             Some(path) if softarm::record::is_stdout(path) => println!("{json}"),
             other => {
                 println!(
-                    "machine: {}; load average before {}, after {}\n\n{}\n{}",
+                    "machine: {}; load average before {}, after {}; wait window {} us\n\n{}\n{}",
                     report.machine,
                     report.load_before,
                     report.load_after,
+                    report.wait_window_us,
                     pipeline_table(&report.pipeline_by_events),
                     chains_table(&report.chains)
                 );
@@ -789,20 +863,32 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
     eprintln!("softarm bench: placement of the processes in real time: --cpus {plan}");
     // The pipeline with each event mechanism, placed and left to the scheduler; the first
     // (the default mechanism, placed) is the critical path of the report.
-    let (pipeline_by_events, pipeline_summary) = pipeline_rows(run_s, plan)?;
+    let window = args.wait_window_us;
+    let (pipeline_by_events, pipeline_summary) = pipeline_rows(run_s, plan, window)?;
     let chain_count = (chain_s * camera_hz).round().max(10.0) as u64;
     let mut chains = Vec::new();
     for t in TRANSPORTS {
-        chains.push(chain_row(t, chain_count, camera_hz, plan)?);
+        chains.push(chain_row(t, chain_count, camera_hz, plan, window)?);
     }
-    let (bare, sem, uds) = (&chains[0], &chains[1], &chains[2]);
+    let (bare, sem, sem_window, uds) = (&chains[0], &chains[1], &chains[2], &chains[3]);
     eprintln!("softarm bench: the pipeline with the span trace on ({trace_s} s)");
-    let traced_summary = crate::bench_pipeline::realtime(trace_s, true, plan, Events::default())?;
-    // The default mechanism left to the scheduler (a row of `pipeline_by_events`).
-    let unplaced = pipeline_by_events
-        .iter()
-        .skip(EVENTS.len())
-        .find(|r| r.events == Events::default().name())
+    let traced_summary =
+        crate::bench_pipeline::realtime(trace_s, true, plan, Events::default(), WaitPolicy::Block)?
+            .summary;
+    // The default mechanism left to the scheduler, and with the window (rows of
+    // `pipeline_by_events`).
+    let placed = *plan != CpuPlan::Off;
+    let default_events = Events::default();
+    let unplaced = placed
+        .then(|| find_row(&pipeline_by_events, default_events, "block", false))
+        .flatten()
+        .map(|r| r.critical_path_us);
+    let window_placed = find_row(&pipeline_by_events, default_events, "window", placed)
+        .map(|r| r.critical_path_us)
+        .context("no window row")?;
+    let window_unplaced = placed
+        .then(|| find_row(&pipeline_by_events, default_events, "window", false))
+        .flatten()
         .map(|r| r.critical_path_us);
     eprintln!("softarm bench: the pipeline in lockstep ({lockstep_s} s after the pre-roll)");
     let (simulated_s, lockstep_wall_s) =
@@ -964,7 +1050,11 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         critical_path_unplaced_us: unplaced,
         bare_iceoryx2_us: bare.latency_us,
         bare_semaphore_us: sem.latency_us,
+        bare_semaphore_window_us: sem_window.latency_us,
         uds_us: uds.latency_us,
+        critical_path_window_us: window_placed,
+        critical_path_window_unplaced_us: window_unplaced,
+        wait_window_us: window.to_string(),
         ratio_p50_vs_bare: path.p50_ns as f64 * 1e-3 / bare.latency_us.p50.max(1e-9),
         ratio_p50_uds_vs_bare: uds.latency_us.p50 / bare.latency_us.p50.max(1e-9),
         chains: chains.clone(),
@@ -973,6 +1063,7 @@ lockstep pipeline: {:.1} simulated s per wall s ({simulated_s:.1} s \
         samples: Samples {
             bare_iceoryx2: bare.samples,
             bare_semaphore: sem.samples,
+            bare_semaphore_window: sem_window.samples,
             uds: uds.samples,
         },
         compute_us: compute,
@@ -1034,7 +1125,15 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
             "bare iceoryx2 chain (semaphore events, blocking waits)",
             &report.bare_semaphore_us,
         ),
+        (
+            "bare iceoryx2 chain (semaphore events, wait window)",
+            &report.bare_semaphore_window_us,
+        ),
         ("Unix domain socket chain (blocking reads)", &report.uds_us),
+        (
+            "pipeline critical path, --wait window",
+            &report.critical_path_window_us,
+        ),
         (
             "pipeline with the span trace on",
             &report.tracing.critical_path_trace_on_us,
@@ -1046,6 +1145,12 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
         println!(
             "{}",
             pct_row("pipeline left to the scheduler (--cpus off)", p)
+        );
+    }
+    if let Some(p) = &report.critical_path_window_unplaced_us {
+        println!(
+            "{}",
+            pct_row("pipeline, --wait window, left to the scheduler", p)
         );
     }
     for (what, p) in [
@@ -1065,7 +1170,7 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
     println!(
         "\nratio p50 pipeline / bare iceoryx2: {:.2}; UDS / bare iceoryx2: {:.2}; {} commands, \
          {} missed deadlines, {} frames without a command; samples: bare {}, semaphore {}, \
-         UDS {}",
+         semaphore with the window {}, UDS {}; wait window {} us",
         report.ratio_p50_vs_bare,
         report.ratio_p50_uds_vs_bare,
         h.commands,
@@ -1073,10 +1178,12 @@ fn print_report(report: &Report, dt: f64, rtf: f64) {
         h.lost_frames,
         report.samples.bare_iceoryx2,
         report.samples.bare_semaphore,
-        report.samples.uds
+        report.samples.bare_semaphore_window,
+        report.samples.uds,
+        report.wait_window_us
     );
     println!(
-        "\nthe pipeline per event mechanism:\n\n{}",
+        "\nthe pipeline per event mechanism and wait:\n\n{}",
         pipeline_table(&report.pipeline_by_events)
     );
     println!(

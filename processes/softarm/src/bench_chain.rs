@@ -6,7 +6,9 @@
 //! `command`: the same payloads, sizes and QoS) in a prefix of its own, and every process waits
 //! on a WaitSet as the pipeline's do ([`Transport::Iceoryx2`], events over Unix datagram
 //! sockets), or on its one listener with a blocking `sem_wait` ([`Transport::Semaphore`], the
-//! [`Sem`] flavour; the sink's idle end is an [`Alarm`]). Over Unix domain sockets each hop is a blocking
+//! [`Sem`] flavour; the sink's idle end is an [`Alarm`]), or with the same semaphore events
+//! through the pipeline's own [`Input`] with its wait window ([`Transport::SemaphoreWindow`],
+//! `--wait window` of the stages). Over Unix domain sockets each hop is a blocking
 //! `UnixStream` carrying the same payloads encoded with bincode (fixed-size integers, the same
 //! byte counts), which is what a user would write without shared memory. Each forwarder copies
 //! the hop stamps like the real stages; the sink takes "camera publish -> received by the last
@@ -26,7 +28,8 @@ use clap::{Args, ValueEnum};
 use serde::{Serialize, de::DeserializeOwned};
 use softarm::msg::{MarkerSample, Percentiles, PressureCommand, StateEstimate};
 use softarm::pipeline::affinity::{self, CRITICAL_STAGES, CpuList, CpuPlan};
-use softarm::pipeline::alarm::{ALARM, Alarm};
+use softarm::pipeline::alarm::{ALARM, Alarm, Input};
+use softarm::pipeline::window::{SpinWindow, WaitPolicy};
 use softarm::pipeline::{self, replay};
 use softarm::services::{
     Bus, CommandService, Events, MarkerService, PREFIX_ENV, Receiver, RunConfig, Sem, ServiceSpec,
@@ -40,6 +43,10 @@ pub enum Transport {
     Iceoryx2,
     /// iceoryx2 shared memory with semaphore events ([`Sem`]), blocking listener waits.
     Semaphore,
+    /// The same semaphore events, each process waiting on an [`Input`] with the wait window of
+    /// `--wait window` around the next sample's expected arrival (a source period after the
+    /// last).
+    SemaphoreWindow,
     /// Unix domain stream sockets, blocking reads.
     Uds,
 }
@@ -50,6 +57,7 @@ impl Transport {
         match self {
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Semaphore => "semaphore",
+            Transport::SemaphoreWindow => "semaphore-window",
             Transport::Uds => "uds",
         }
     }
@@ -86,6 +94,9 @@ pub struct HopArgs {
     /// Directory of the sockets (uds).
     #[arg(long, value_name = "DIR")]
     dir: Option<PathBuf>,
+    /// The wait window (semaphore-window), us: BEFORE:AFTER.
+    #[arg(long, default_value = "200:200", value_name = "BEFORE:AFTER")]
+    wait_window_us: SpinWindow,
 }
 
 /// How long a sink waits after the last sample before it reports (the source is done).
@@ -155,6 +166,7 @@ pub fn hop(args: &HopArgs) -> anyhow::Result<()> {
     match args.transport {
         Transport::Iceoryx2 => hop_iceoryx2(args),
         Transport::Semaphore => hop_semaphore(args),
+        Transport::SemaphoreWindow => hop_window(args),
         Transport::Uds => hop_uds(args),
     }
 }
@@ -175,20 +187,7 @@ fn hop_semaphore(args: &HopArgs) -> anyhow::Result<()> {
     let cfg = RunConfig::from_env()?;
     let bus = Bus::<Sem>::create(role_name(args.role), &cfg)?;
     match args.role {
-        Role::Source => {
-            let out = bus.open_sender::<MarkerService>()?;
-            pipeline::ready("source");
-            let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
-            let start = Instant::now();
-            for seq in 0..args.count {
-                let due = start + period * (seq as u32 + 1);
-                std::thread::sleep(due.saturating_duration_since(Instant::now()));
-                if pipeline::stop_requested() {
-                    break;
-                }
-                out.send(marker(seq))?;
-            }
-        }
+        Role::Source => sem_source(&bus.open_sender::<MarkerService>()?, args)?,
         Role::First => {
             let rx = bus.open_receiver::<MarkerService>()?;
             let out = bus.open_sender::<StateService>()?;
@@ -238,6 +237,93 @@ fn hop_semaphore(args: &HopArgs) -> anyhow::Result<()> {
                 }
                 if got || idle {
                     alarm.set(pipeline::monotonic_ns() + idle_ns);
+                }
+            }
+            println!("{}", result_line(&mut lat));
+        }
+    }
+    Ok(())
+}
+
+/// The source of the semaphore chains: a marker every period, slept for.
+fn sem_source<T: iceoryx2::service::Service>(
+    out: &softarm::services::Sender<MarkerService, T>,
+    args: &HopArgs,
+) -> anyhow::Result<()> {
+    pipeline::ready("source");
+    let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
+    let start = Instant::now();
+    for seq in 0..args.count {
+        let due = start + period * (seq as u32 + 1);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        if pipeline::stop_requested() {
+            break;
+        }
+        out.send(marker(seq))?;
+    }
+    Ok(())
+}
+
+/// A forwarder of the window chain: waits on `input` with its window, sends `forward` of every
+/// sample (each a new frame) until a stop request.
+fn forward_window<S: ServiceSpec, O: ServiceSpec>(
+    input: &Input<S>,
+    out: &softarm::services::Sender<O>,
+    frame_of: impl Fn(&S::Payload) -> u64,
+    forward: impl Fn(&S::Payload, u64, u64) -> O::Payload,
+) -> anyhow::Result<()> {
+    let mut seq = 0;
+    while input.wait_until(None)?.is_some() {
+        while let Some(m) = input.receiver().try_receive()? {
+            let received = pipeline::monotonic_ns();
+            input.saw_frame(frame_of(&m), received);
+            out.send(forward(&m, seq, received))?;
+            seq += 1;
+        }
+    }
+    Ok(())
+}
+
+fn hop_window(args: &HopArgs) -> anyhow::Result<()> {
+    // A bus of the default flavour on a run with semaphore events: the critical path's
+    // services' events are semaphores, as in the pipeline.
+    let cfg = RunConfig::from_env()?.with_events(Events::Semaphore);
+    let bus = Bus::new(role_name(args.role), &cfg)?;
+    let policy = WaitPolicy::Window(args.wait_window_us);
+    let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
+    match args.role {
+        Role::Source => sem_source(&bus.open_sender::<MarkerService>()?, args)?,
+        Role::First => {
+            let rx = Input::<MarkerService>::open(&bus, "first-alarm")?.with_wait(policy, period);
+            let out = bus.open_sender::<StateService>()?;
+            pipeline::ready("first");
+            forward_window(&rx, &out, |m| m.frame_seq, forward_marker)?;
+        }
+        Role::Second => {
+            let rx = Input::<StateService>::open(&bus, "second-alarm")?.with_wait(policy, period);
+            let out = bus.open_sender::<CommandService>()?;
+            pipeline::ready("second");
+            forward_window(&rx, &out, |s| s.frame_seq, forward_state)?;
+        }
+        Role::Sink => {
+            let rx = Input::<CommandService>::open(&bus, "sink-alarm")?.with_wait(policy, period);
+            pipeline::ready("sink");
+            let idle_ns = IDLE_END.as_nanos() as u64;
+            let mut idle_at = pipeline::monotonic_ns() + idle_ns;
+            let mut lat = Vec::with_capacity(args.count as usize);
+            while let Some(woke) = rx.wait_until(Some(idle_at))? {
+                let mut got = false;
+                while let Some(c) = rx.receiver().try_receive()? {
+                    let written = pipeline::monotonic_ns();
+                    lat.push(written.saturating_sub(c.t_camera_publish_ns));
+                    rx.saw_frame(c.frame_seq, written);
+                    got = true;
+                }
+                if (lat.len() as u64) >= args.count || (woke.alarm && !got && !lat.is_empty()) {
+                    break;
+                }
+                if got || woke.alarm {
+                    idle_at = pipeline::monotonic_ns() + idle_ns;
                 }
             }
             println!("{}", result_line(&mut lat));
@@ -563,7 +649,8 @@ pub fn cpu_of(pid: u32) -> anyhow::Result<(u64, u64)> {
 }
 
 /// Runs a chain of `count` samples at `rate_hz`, every process placed on the critical path's
-/// CPUs of `plan` (as the pipeline's camera, estimator, smc and pressure-io are); returns
+/// CPUs of `plan` (as the pipeline's camera, estimator, smc and pressure-io are), the window
+/// chain's with `window`; returns
 /// "camera publish -> sink" percentiles, the number of samples the sink received and the
 /// processes' CPU time.
 pub fn run_chain(
@@ -571,6 +658,7 @@ pub fn run_chain(
     count: u64,
     rate_hz: f64,
     plan: &CpuPlan,
+    window: SpinWindow,
 ) -> anyhow::Result<ChainRun> {
     let exe = std::env::current_exe().context("the softarm executable")?;
     let cfg = RunConfig::unique("chain");
@@ -592,6 +680,8 @@ pub fn run_chain(
                 &rate_hz.to_string(),
                 "--dir",
                 &dir.display().to_string(),
+                "--wait-window-us",
+                &window.to_string(),
             ]
             .iter()
             .map(ToString::to_string)

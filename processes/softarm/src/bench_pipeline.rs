@@ -1,7 +1,8 @@
 //! The real pipeline under `softarm bench`: the seven processes (sim backends) in a prefix of
 //! their own, in real time (the critical path's latency from pressure-io's final
-//! `LatencySummary`) or in lockstep (throughput), with the critical path's events on the
-//! mechanism given (`--events` of every stage).
+//! `LatencySummary`, and the CPU time of its processes) or in lockstep (throughput), with the
+//! critical path's events on the mechanism given (`--events` of every stage) and its stages
+//! waiting as given (`--wait`, `--wait-window-us`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -10,11 +11,29 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use softarm::msg::LatencySummary;
 use softarm::pipeline::affinity::CpuPlan;
+use softarm::pipeline::window::WaitPolicy;
 use softarm::pipeline::{self, EPOCH_ENV};
 use softarm::services::{Bus, Events, LatencyService, PREFIX_ENV, RunConfig, cleanup_prefix};
 use softarm::telemetry::TRACE_DIR_ENV;
 
-use crate::bench_chain::start_ready;
+use crate::bench_chain::{cpu_of, start_ready};
+
+/// The flags of every stage for the critical path's `events` and `wait`.
+fn path_args(events: Events, wait: WaitPolicy) -> Vec<String> {
+    let mut a = vec!["--events".to_string(), events.name().to_string()];
+    if let WaitPolicy::Window(w) = wait {
+        a.extend([
+            "--wait".to_string(),
+            "window".to_string(),
+            "--wait-window-us".to_string(),
+            w.to_string(),
+        ]);
+    }
+    a
+}
+
+/// The processes of the critical path, by binary name.
+const CRITICAL_BINARIES: [&str; 4] = ["camera-sim", "estimator", "smc", "pressure-io"];
 
 struct Stages {
     children: Vec<(&'static str, Child)>,
@@ -28,7 +47,7 @@ impl Stages {
         log: &Path,
         extra_env: &[(String, String)],
         plan: &CpuPlan,
-        events: Events,
+        path: &[String],
     ) -> anyhow::Result<Self> {
         let dir = pipeline::bin_dir()?;
         let mut env = vec![
@@ -56,15 +75,15 @@ impl Stages {
                 &duration_s.to_string(),
                 "--prefix",
                 prefix,
-                "--events",
-                events.name(),
             ]
             .iter()
             .map(ToString::to_string)
             .collect();
+            args.extend_from_slice(path);
             if name == "recorder" {
                 args.extend(["--log".to_string(), log.display().to_string()]);
             }
+
             let (child, _lines) = start_ready(
                 &program,
                 &args,
@@ -100,6 +119,20 @@ impl Stages {
                 }
             }
         }
+    }
+
+    /// CPU time (ns) and involuntary context switches so far of the stages named in `names`
+    /// (all their threads; [`cpu_of`]).
+    fn cpu(&self, names: &[&str]) -> anyhow::Result<(u64, u64)> {
+        let mut total = (0, 0);
+        for (name, c) in &self.children {
+            if names.contains(name) {
+                let (ns, invol) = cpu_of(c.id())?;
+                total.0 += ns;
+                total.1 += invol;
+            }
+        }
+        Ok(total)
     }
 
     /// Waits until every stage exited by itself (a lockstep run); false on timeout.
@@ -154,15 +187,32 @@ impl Drop for Scratch {
     }
 }
 
+/// What one real-time run of the pipeline measured.
+#[derive(Debug, Clone, Copy)]
+pub struct RealtimeRun {
+    /// pressure-io's final latency summary.
+    pub summary: LatencySummary,
+    /// CPU time of the critical path's four processes (camera-sim, estimator, smc,
+    /// pressure-io; all their threads), ms per s of the run from the last READY to the stop
+    /// (1000: one core kept busy).
+    pub cpu_ms_per_s: f64,
+    /// Their involuntary context switches per s.
+    pub involuntary_per_s: f64,
+    /// CPU time of all seven processes, ms per s.
+    pub cpu_all_ms_per_s: f64,
+}
+
 /// Runs the pipeline in real time for `duration_s` after the pre-roll, its stages placed by
-/// `plan` (as the launcher does) and its critical path on `events`, and returns pressure-io's
-/// final latency summary. With `trace`, every stage writes its span trace.
+/// `plan` (as the launcher does), its critical path on `events` and its stages waiting with
+/// `wait`; returns pressure-io's final latency summary and the processes' CPU time. With
+/// `trace`, every stage writes its span trace.
 pub fn realtime(
     duration_s: f64,
     trace: bool,
     plan: &CpuPlan,
     events: Events,
-) -> anyhow::Result<LatencySummary> {
+    wait: WaitPolicy,
+) -> anyhow::Result<RealtimeRun> {
     let scratch = Scratch::new("benchrt")?;
     let mut env = Vec::new();
     if trace {
@@ -171,7 +221,7 @@ pub fn realtime(
             scratch.dir.join("spans").display().to_string(),
         ));
     }
-    let summary = {
+    let (summary, cpu, cpu_all, wall) = {
         let bus = Bus::new("bench", &scratch.cfg)?;
         let rx = bus.open_receiver::<LatencyService>()?;
         let mut stages = Stages::start(
@@ -181,18 +231,31 @@ pub fn realtime(
             &scratch.dir.join("run.log"),
             &env,
             plan,
-            events,
+            &path_args(events, wait),
         )?;
-        let end = Instant::now() + Duration::from_secs_f64(softarm::sim::PREROLL_S + duration_s);
+        let all: Vec<&str> = pipeline::STAGES.to_vec();
+        let t0 = Instant::now();
+        let cpu0 = stages.cpu(&CRITICAL_BINARIES)?;
+        let all0 = stages.cpu(&all)?;
+        let end = t0 + Duration::from_secs_f64(softarm::sim::PREROLL_S + duration_s);
         while Instant::now() < end && !pipeline::stop_requested() {
             // Keep the subscriber's buffer short; the final summary is what counts.
             let _ = rx.latest()?;
             std::thread::sleep(Duration::from_millis(100));
         }
+        let wall = t0.elapsed().as_secs_f64().max(1e-9);
+        let cpu1 = stages.cpu(&CRITICAL_BINARIES)?;
+        let all1 = stages.cpu(&all)?;
         stages.stop();
-        rx.latest()?
+        let cpu = (cpu1.0.saturating_sub(cpu0.0), cpu1.1.saturating_sub(cpu0.1));
+        (rx.latest()?, cpu, all1.0.saturating_sub(all0.0), wall)
     };
-    summary.context("pressure-io published no latency summary")
+    Ok(RealtimeRun {
+        summary: summary.context("pressure-io published no latency summary")?,
+        cpu_ms_per_s: cpu.0 as f64 / 1e6 / wall,
+        involuntary_per_s: cpu.1 as f64 / wall,
+        cpu_all_ms_per_s: cpu_all as f64 / 1e6 / wall,
+    })
 }
 
 /// Runs the pipeline in lockstep for `duration_s` after the pre-roll, placed by `plan`, on the
@@ -207,7 +270,7 @@ pub fn lockstep(duration_s: f64, plan: &CpuPlan) -> anyhow::Result<(f64, f64)> {
         &scratch.dir.join("run.log"),
         &[],
         plan,
-        Events::default(),
+        &path_args(Events::default(), WaitPolicy::Block),
     )?;
     let t0 = Instant::now();
     let simulated = softarm::sim::PREROLL_S + duration_s;
