@@ -322,7 +322,7 @@ impl<S: ServiceSpec> Input<S> {
     /// [`Self::receiver`].
     ///
     /// With [`WaitPolicy::Window`], inside the window around the next frame's expected arrival
-    /// it polls instead: a non-blocking wait on the listener, the clock, the stop latch and
+    /// it polls instead: a non-blocking wait on the listener, the clock and
     /// [`std::thread::yield_now`], until a notification, the deadline (it returns at the
     /// deadline itself, [`Woke::alarm`], not later) or the window's end; outside it, it blocks
     /// with the alarm at the deadline or the next window's start, whichever comes first.
@@ -418,7 +418,9 @@ impl<S: ServiceSpec> Input<S> {
                 self.stats.set(stats);
                 return Ok(Some(Woke { notified, alarm }));
             }
-            if now >= end || stop_requested() {
+            // No look at the stop latch here: a window is at most 10 ms (`SpinWindow::MAX_US`
+            // each side) and the caller looks after it.
+            if now >= end {
                 self.stats.set(stats);
                 return Ok(None);
             }
