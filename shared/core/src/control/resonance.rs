@@ -16,8 +16,9 @@
 //! means in cascade, time constant [`AVERAGE_S`] each: one alone leaves a ripple at twice the
 //! oscillation's frequency of +-7 % on `P` at 4 Hz, two 0.5 %). For a band dominated by one oscillation its amplitude is
 //! `sqrt(2 P)` and its frequency `sqrt(D / P) / (2 pi)` (the mean-square frequency, Rice).
-//! While the setpoint holds still, an oscillation above `trigger_m` at a frequency between
-//! `min_hz` and the notch's own is one the notch does not cover: the watch moves the notch to
+//! While the setpoint holds still, an oscillation above `trigger_m` for [`SUSTAIN_S`] that has
+//! not decayed over the last [`GROWTH_WINDOW_S`], at a frequency between `min_hz` and the
+//! notch's own, is one the notch does not cover: the watch moves the notch to
 //! [`NOTCH_BELOW`] of it (it never moves it up, nor below `min_hz`). During a move the tracking error has
 //! content in the band of its own (the sweep's nominal `swing`: up to 7 mm at 5 Hz), so the
 //! watch only acts in holds; the ringing that follows a move on a healthy arm lies above the
@@ -39,6 +40,22 @@ pub const BAND_Q: f64 = 0.7;
 /// Time constant of each of the two cascaded means of the band's power, s: together about
 /// two periods of a 5 Hz oscillation.
 pub const AVERAGE_S: f64 = 0.2;
+
+/// How long, s, an oscillation must stay above the trigger in a hold before the watch acts:
+/// the ringing after a push on the nominal rod (`reach-disturbed`) stays above 2 mm at 5.9 Hz
+/// for up to 1.2 s of the band's smoothed amplitude, but decays; see [`GROWTH_WINDOW_S`].
+pub const SUSTAIN_S: f64 = 1.0;
+
+/// The window, s, over which a sustained oscillation must not have decayed: its amplitude now
+/// at least [`NOT_DECAYED`] of what it was this long ago (a ringing that decays is the loop
+/// damping a disturbance, not a loop that has lost its margin).
+pub const GROWTH_WINDOW_S: f64 = 0.5;
+
+/// See [`GROWTH_WINDOW_S`].
+pub const NOT_DECAYED: f64 = 0.9;
+
+/// How often the amplitude is kept for the growth test, s.
+const HISTORY_STEP_S: f64 = 0.05;
 
 /// Where the watch puts the notch's centre, as a fraction of the oscillation's frequency: 10 %
 /// below it the notch (`[loop_shaping]` depth 0.375, width 0.8) still takes 8.1 dB off the
@@ -81,6 +98,12 @@ pub struct ResonanceWatch {
     derivative_power: [f64; 2],
     /// The lowest frequency the watch moved the notch to, Hz.
     moved_to_hz: Option<f64>,
+    /// Ticks in a row in a hold with the amplitude above the trigger.
+    above_ticks: u64,
+    /// The amplitude every [`HISTORY_STEP_S`] over the last [`GROWTH_WINDOW_S`], oldest
+    /// first, and the ticks since the last entry.
+    history: std::collections::VecDeque<f64>,
+    since_history: u64,
 }
 
 impl ResonanceWatch {
@@ -102,6 +125,9 @@ impl ResonanceWatch {
             power: [0.0; 2],
             derivative_power: [0.0; 2],
             moved_to_hz: None,
+            above_ticks: 0,
+            history: std::collections::VecDeque::new(),
+            since_history: 0,
         })
     }
 
@@ -144,7 +170,27 @@ impl ResonanceWatch {
         };
         mean(&mut self.power, band.norm_squared());
         mean(&mut self.derivative_power, derivative.norm_squared());
-        if !holding || self.amplitude_m() < self.params.trigger_m {
+        let amplitude = self.amplitude_m();
+        self.since_history += 1;
+        if self.since_history as f64 * self.dt_s >= HISTORY_STEP_S - 1e-9 {
+            self.since_history = 0;
+            self.history.push_back(amplitude);
+            let keep = (GROWTH_WINDOW_S / HISTORY_STEP_S).round() as usize + 1;
+            while self.history.len() > keep {
+                self.history.pop_front();
+            }
+        }
+        if !holding || amplitude < self.params.trigger_m {
+            self.above_ticks = 0;
+            return None;
+        }
+        self.above_ticks += 1;
+        let sustained = self.above_ticks as f64 * self.dt_s >= SUSTAIN_S;
+        let decayed = self
+            .history
+            .front()
+            .is_some_and(|&then| amplitude < NOT_DECAYED * then);
+        if !sustained || decayed {
             return None;
         }
         let f = self.frequency_hz()?;
@@ -223,17 +269,24 @@ mod tests {
         }
     }
 
-    /// A 4.5 Hz oscillation of 3 mm in a hold moves the notch to 0.9 of it; the same during a move,
-    /// one above the notch (the ringing of a healthy arm), one below `min_hz` or one under
-    /// the trigger leaves it.
+    /// A sustained 4.5 Hz oscillation of 3 mm in a hold moves the notch to 0.9 of it, after
+    /// [`SUSTAIN_S`]; a decaying ringing, the same oscillation during a move, one above the
+    /// notch (the ringing of a healthy arm), one below `min_hz` or one under the trigger
+    /// leaves it.
     #[test]
     fn only_an_uncovered_oscillation_in_a_hold_moves_the_notch() {
         let osc = |f: f64, a: f64| move |t: f64| a * (TAU * f * t).sin();
         let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        assert_eq!(feed(&mut w, 0.9, true, osc(4.5, 3e-3)), None, "not yet sustained");
         let asked = feed(&mut w, 2.0, true, osc(4.5, 3e-3)).expect("moved");
         assert!((asked / (NOTCH_BELOW * 4.5) - 1.0).abs() < 0.03, "{asked}");
         assert_eq!(w.notch_hz(), Some(asked));
 
+        // A ringing that decays (a push damped by the loop): 12 mm at 5.5 Hz falling with a
+        // time constant of 1 s, above the trigger for well over SUSTAIN_S.
+        let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        let ring = |t: f64| 12e-3 * (-t).exp() * (TAU * 5.5 * t).sin();
+        assert_eq!(feed(&mut w, 4.0, true, ring), None, "a decaying ringing");
         for (what, holding, f, a) in [
             ("during a move", false, 4.5, 3e-3),
             ("above the notch", true, 8.0, 3e-3),
