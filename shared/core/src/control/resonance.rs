@@ -277,7 +277,11 @@ mod tests {
     fn only_an_uncovered_oscillation_in_a_hold_moves_the_notch() {
         let osc = |f: f64, a: f64| move |t: f64| a * (TAU * f * t).sin();
         let mut w = ResonanceWatch::new(params(), DT).expect("watch");
-        assert_eq!(feed(&mut w, 0.9, true, osc(4.5, 3e-3)), None, "not yet sustained");
+        assert_eq!(
+            feed(&mut w, 0.9, true, osc(4.5, 3e-3)),
+            None,
+            "not yet sustained"
+        );
         let asked = feed(&mut w, 2.0, true, osc(4.5, 3e-3)).expect("moved");
         assert!((asked / (NOTCH_BELOW * 4.5) - 1.0).abs() < 0.03, "{asked}");
         assert_eq!(w.notch_hz(), Some(asked));
