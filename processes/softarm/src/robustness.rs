@@ -1270,6 +1270,31 @@ mod tests {
         assert!(!lost.failures().is_empty(), "{lost:?}");
     }
 
+    /// Draw 94 of the default sweep: a stiff rod (E x1.22, chamber area x1.09), damping x0.53,
+    /// 47 ms valves and a camera 17 ms late. It holds through the pre-roll, then oscillates at
+    /// 5.1-5.5 Hz once the swing moves, below the notch; at 13 mm the oscillation saturates the
+    /// command beyond the authority schedule's 15 mm gate, the schedule took the arm for a
+    /// pinned one, and under the soft lost-authority preset (no loop shaping) it diverged. With
+    /// the watch's moving trigger (10 mm) the oscillating arm is not taken for a pinned one and
+    /// the notch moves onto it; with the trigger out of reach it diverges as before
+    /// (shared/docs/model.md, section 9.8).
+    #[test]
+    fn an_oscillating_rod_is_not_taken_for_a_pinned_one() {
+        let nominal = Params::default_arm();
+        let scenario = Scenario::load_named("swing").expect("scenario");
+        let draw = Draw::new(DEFAULT_SEED, 94);
+        let control = ControlConfig::default_control();
+        let held = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        assert!(held.failures().is_empty(), "{held:?}");
+        assert!(held.mean_abs_m.is_some_and(|m| m < 0.01), "{held:?}");
+        let mut blind = control.clone();
+        if let Some(w) = &mut blind.resonance_watch {
+            w.moving_trigger_m = 0.1;
+        }
+        let lost = run_case(&nominal, &blind, &scenario, &draw, PlantModel::Cosserat);
+        assert!(!lost.failures().is_empty(), "{lost:?}");
+    }
+
     /// Draw 75 of the default sweep: a 95 Hz camera with 0.87 mm of noise on a soft, lightly
     /// damped rod. Frames are gated in a fast move; by the count alone the tip filter
     /// re-initialised at the sixth, 63 ms after the last accepted one, past the estimator's

@@ -201,9 +201,10 @@ impl Controller {
 
     /// Places the loop shaping's notch for this tick: at `sqrt(theta)` of its configured centre
     /// while the elastic scale says the arm is softer (`notch_follows`), and lower still on an
-    /// oscillation the resonance watch finds in a hold ([`ResonanceWatch::observe`], fed the
-    /// tip's error `error_m` at every tick on the run's own gains, `which == 0`: not in
-    /// contact nor with the lost-authority preset); the lower of the two.
+    /// oscillation the resonance watch finds ([`ResonanceWatch::observe`], fed the tip's
+    /// error `error_m` at every tick; it moves the notch only on the run's own gains,
+    /// `which == 0`: not in contact nor with the lost-authority preset); the lower of the
+    /// two.
     fn place_notch(&mut self, which: u8, error_m: &Vector3<f64>, holding: bool) {
         let Some((design, now)) = self
             .smc
@@ -221,6 +222,8 @@ impl Controller {
         if let Some(w) = &mut self.resonance {
             if which == 0 {
                 w.observe(error_m, holding, now);
+            } else {
+                w.measure(error_m);
             }
             if let Some(f) = w.notch_hz() {
                 scale = scale.min(f / design);
@@ -398,7 +401,17 @@ impl Controller {
         };
         self.q_hat = Some(q.clone());
         if let Some(a) = &mut self.authority {
-            a.step(saturated, (tip - sp.position_m).norm(), dt_s);
+            // An arm that oscillates is not pinned: its saturation is the oscillation's, and
+            // the soft lost-authority preset (without the loop shaping) would let it grow.
+            let oscillating = self
+                .resonance
+                .as_ref()
+                .is_some_and(ResonanceWatch::oscillating);
+            a.step(
+                saturated && !oscillating,
+                (tip - sp.position_m).norm(),
+                dt_s,
+            );
         }
         ControlOutput {
             pressures_pa,

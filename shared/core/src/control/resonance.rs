@@ -16,13 +16,15 @@
 //! means in cascade, time constant [`AVERAGE_S`] each: one alone leaves a ripple at twice the
 //! oscillation's frequency of +-7 % on `P` at 4 Hz, two 0.5 %). For a band dominated by one oscillation its amplitude is
 //! `sqrt(2 P)` and its frequency `sqrt(D / P) / (2 pi)` (the mean-square frequency, Rice).
-//! While the setpoint holds still, an oscillation above `trigger_m` for [`SUSTAIN_S`] that has
-//! not decayed over the last [`GROWTH_WINDOW_S`], at a frequency between `min_hz` and the
-//! notch's own, is one the notch does not cover: the watch moves the notch to
-//! [`NOTCH_BELOW`] of it (it never moves it up, nor below `min_hz`). During a move the tracking error has
-//! content in the band of its own (the sweep's nominal `swing`: up to 7 mm at 5 Hz), so the
-//! watch only acts in holds; the ringing that follows a move on a healthy arm lies above the
-//! notch (6.5-14 Hz, at most 2.9 mm, measured on the sweep's passing draws).
+//! An oscillation above the trigger for [`SUSTAIN_S`] that has not decayed over the last
+//! [`GROWTH_WINDOW_S`], at a frequency between `min_hz` and the notch's own, is one the notch
+//! does not cover: the watch moves the notch to [`NOTCH_BELOW`] of it (it never moves it up,
+//! nor below `min_hz`). The trigger is `trigger_m` while the setpoint holds still and
+//! `moving_trigger_m` while it moves: during a move a healthy loop's tracking error has
+//! content in the band of its own (the sweep's passing `swing` runs: up to 7.6 mm), while the
+//! draws whose loop lost its margin in motion oscillate at 4.5-5.5 Hz above 10 mm for seconds.
+//! The ringing that follows a move on a healthy arm lies above the notch (6.5-14 Hz, at most
+//! 2.9 mm, measured on the sweep's passing draws).
 
 use biquad::{Biquad, Coefficients, DirectForm2Transposed, ToHertz, Type};
 use nalgebra::Vector3;
@@ -69,6 +71,9 @@ pub struct ResonanceWatchParams {
     /// Amplitude of the band-passed tip error, m, from which an oscillation in a hold moves
     /// the notch, in (0, 0.1].
     pub trigger_m: f64,
+    /// The same while the setpoint moves, m, in [`trigger_m`](Self::trigger_m), 0.1]: a
+    /// healthy loop's tracking error has content in the band of its own then.
+    pub moving_trigger_m: f64,
     /// Lowest frequency, Hz, the notch is moved to; slower oscillations are not the notch's
     /// to cover. In [1, 50].
     pub min_hz: f64,
@@ -80,6 +85,12 @@ impl ResonanceWatchParams {
         let v = Validator::new("resonance_watch");
         v.within("trigger_m", self.trigger_m, 0.0, 0.1)?;
         v.require("trigger_m", self.trigger_m > 0.0, self.trigger_m, "> 0")?;
+        v.within(
+            "moving_trigger_m",
+            self.moving_trigger_m,
+            self.trigger_m,
+            0.1,
+        )?;
         v.within("min_hz", self.min_hz, 1.0, 50.0)?;
         Ok(())
     }
@@ -98,7 +109,7 @@ pub struct ResonanceWatch {
     derivative_power: [f64; 2],
     /// The lowest frequency the watch moved the notch to, Hz.
     moved_to_hz: Option<f64>,
-    /// Ticks in a row in a hold with the amplitude above the trigger.
+    /// Ticks in a row with the amplitude above the trigger (of a hold or of a move).
     above_ticks: u64,
     /// The amplitude every [`HISTORY_STEP_S`] over the last [`GROWTH_WINDOW_S`], oldest
     /// first, and the ticks since the last entry.
@@ -150,6 +161,21 @@ impl ResonanceWatch {
         self.moved_to_hz
     }
 
+    /// Whether the band holds an oscillation above `moving_trigger_m` now: the arm moves
+    /// back and forth, whatever the setpoint does (an arm pinned on an obstacle does not).
+    pub fn oscillating(&self) -> bool {
+        self.amplitude_m() >= self.params.moving_trigger_m
+    }
+
+    /// Takes one tick's tip error `error_m` (estimate less setpoint, m) for the measurement
+    /// alone: the notch is not moved (another preset's gains are on).
+    pub fn measure(&mut self, error_m: &Vector3<f64>) {
+        if error_m.iter().all(|x| x.is_finite()) {
+            self.update(error_m);
+            self.above_ticks = 0;
+        }
+    }
+
     /// Takes one tick's tip error `error_m` (estimate less setpoint, m); `holding`: the
     /// setpoint holds still; `notch_hz`: where the notch is now. Returns the notch's new
     /// centre when the watch moves it. A non-finite error is skipped.
@@ -157,6 +183,36 @@ impl ResonanceWatch {
         if !error_m.iter().all(|x| x.is_finite()) {
             return None;
         }
+        let amplitude = self.update(error_m);
+        let trigger = if holding {
+            self.params.trigger_m
+        } else {
+            self.params.moving_trigger_m
+        };
+        if amplitude < trigger {
+            self.above_ticks = 0;
+            return None;
+        }
+        self.above_ticks += 1;
+        let sustained = self.above_ticks as f64 * self.dt_s >= SUSTAIN_S;
+        let decayed = self
+            .history
+            .front()
+            .is_some_and(|&then| amplitude < NOT_DECAYED * then);
+        if !sustained || decayed {
+            return None;
+        }
+        let f = self.frequency_hz()?;
+        let target = (NOTCH_BELOW * f).max(self.params.min_hz);
+        if f < notch_hz && f >= self.params.min_hz && target < notch_hz * (1.0 - 1e-3) {
+            self.moved_to_hz = Some(target);
+            return Some(target);
+        }
+        None
+    }
+
+    /// The band, its means and the amplitude's history after `error_m`; the amplitude.
+    fn update(&mut self, error_m: &Vector3<f64>) -> f64 {
         let mut band = Vector3::zeros();
         for (axis, f) in self.band.iter_mut().enumerate() {
             band[axis] = f.run(error_m[axis]);
@@ -180,26 +236,7 @@ impl ResonanceWatch {
                 self.history.pop_front();
             }
         }
-        if !holding || amplitude < self.params.trigger_m {
-            self.above_ticks = 0;
-            return None;
-        }
-        self.above_ticks += 1;
-        let sustained = self.above_ticks as f64 * self.dt_s >= SUSTAIN_S;
-        let decayed = self
-            .history
-            .front()
-            .is_some_and(|&then| amplitude < NOT_DECAYED * then);
-        if !sustained || decayed {
-            return None;
-        }
-        let f = self.frequency_hz()?;
-        let target = (NOTCH_BELOW * f).max(self.params.min_hz);
-        if f < notch_hz && f >= self.params.min_hz && target < notch_hz * (1.0 - 1e-3) {
-            self.moved_to_hz = Some(target);
-            return Some(target);
-        }
-        None
+        amplitude
     }
 }
 
@@ -213,6 +250,7 @@ mod tests {
     fn params() -> ResonanceWatchParams {
         ResonanceWatchParams {
             trigger_m: 0.002,
+            moving_trigger_m: 0.010,
             min_hz: 3.5,
         }
     }
@@ -270,8 +308,8 @@ mod tests {
     }
 
     /// A sustained 4.5 Hz oscillation of 3 mm in a hold moves the notch to 0.9 of it, after
-    /// [`SUSTAIN_S`]; a decaying ringing, the same oscillation during a move, one above the
-    /// notch (the ringing of a healthy arm), one below `min_hz` or one under the trigger
+    /// [`SUSTAIN_S`], and one of 12 mm in a move; a decaying ringing, 6 mm in a move, one above
+    /// the notch (the ringing of a healthy arm), one below `min_hz` or one under the trigger
     /// leaves it.
     #[test]
     fn only_an_uncovered_oscillation_in_a_hold_moves_the_notch() {
@@ -291,8 +329,12 @@ mod tests {
         let mut w = ResonanceWatch::new(params(), DT).expect("watch");
         let ring = |t: f64| 12e-3 * (-t).exp() * (TAU * 5.5 * t).sin();
         assert_eq!(feed(&mut w, 4.0, true, ring), None, "a decaying ringing");
+        // In a move only above `moving_trigger_m`: 12 mm at 4.5 Hz, sustained.
+        let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        let asked = feed(&mut w, 3.0, false, osc(4.5, 12e-3)).expect("moved in a move");
+        assert!((asked / (NOTCH_BELOW * 4.5) - 1.0).abs() < 0.03, "{asked}");
         for (what, holding, f, a) in [
-            ("during a move", false, 4.5, 3e-3),
+            ("during a move, under the moving trigger", false, 4.5, 6e-3),
             ("above the notch", true, 8.0, 3e-3),
             ("below min_hz", true, 2.0, 10e-3),
             ("under the trigger", true, 4.5, 0.8e-3),
@@ -301,6 +343,24 @@ mod tests {
             assert_eq!(feed(&mut w, 3.0, holding, osc(f, a)), None, "{what}");
             assert_eq!(w.notch_hz(), None, "{what}");
         }
+    }
+
+    /// `measure` (another preset's gains on) tracks the band without ever moving the notch,
+    /// and `oscillating` says whether it holds more than the moving trigger.
+    #[test]
+    fn measuring_alone_never_moves_the_notch() {
+        let mut w = ResonanceWatch::new(params(), DT).expect("watch");
+        assert!(!w.oscillating());
+        for k in 0..3000 {
+            let x = 12e-3 * (TAU * 4.5 * k as f64 * DT).sin();
+            w.measure(&Vector3::new(x, -x, 0.0));
+        }
+        assert!(w.oscillating(), "amplitude {}", w.amplitude_m());
+        assert_eq!(w.notch_hz(), None);
+        for _ in 0..3000 {
+            w.measure(&Vector3::zeros());
+        }
+        assert!(!w.oscillating(), "amplitude {}", w.amplitude_m());
     }
 
     /// White noise of the camera's size (1 mm per axis, the sweep's worst) through the watch
@@ -329,6 +389,15 @@ mod tests {
             }
             .validate()
             .is_err()
+        );
+        assert!(
+            ResonanceWatchParams {
+                moving_trigger_m: 0.001,
+                ..params()
+            }
+            .validate()
+            .is_err(),
+            "a moving trigger below the hold's"
         );
         assert!(
             ResonanceWatchParams {
