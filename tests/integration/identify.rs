@@ -103,6 +103,31 @@ fn value(v: &serde_json::Value, table: &str, key: &str) -> f64 {
 }
 
 /// The tip where `softarm plant` settles under `pressures` on the arm of `config`, m.
+/// `softarm identify LOG --out OUT --json DIR/identified.json --mass-kg 2.5` and any `extra`
+/// flags; the run's output and the JSON report.
+fn identify(
+    dir: &Path,
+    log: &Path,
+    out_toml: &Path,
+    extra: &[&str],
+) -> (std::process::Output, serde_json::Value) {
+    let json = dir.join("identified.json");
+    let mut args = vec![
+        "identify".to_string(),
+        s(log),
+        "--out".into(),
+        s(out_toml),
+        "--json".into(),
+        s(&json),
+        "--mass-kg".into(),
+        "2.5".into(),
+    ];
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let out = softarm_ok(&args);
+    let v = serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    (out, v)
+}
+
 fn settled_tip(config: &Path, pressures: &str) -> [f64; 3] {
     let out = softarm_ok([
         "plant",
@@ -200,24 +225,10 @@ fn identify_recovers_a_mismatched_pcc_arm_and_the_file_plugs_into_config() {
     let real = mismatched_plant(&dir);
     let log = excite(&dir, "excite.log", Some(&real));
     let out_toml = dir.join("identified.toml");
-    let json = dir.join("identified.json");
     let report = dir.join("report");
-    let out = softarm_ok([
-        "identify",
-        &s(&log),
-        "--out",
-        &s(&out_toml),
-        "--json",
-        &s(&json),
-        "--report",
-        &s(&report),
-        "--mass-kg",
-        "2.5",
-    ]);
+    let (out, v) = identify(&dir, &log, &out_toml, &["--report", &s(&report)]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("95 % interval"), "{stdout}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
     let rel = |got: f64, truth: f64| ((got - truth) / truth).abs();
     let e = value(&v, "statics", "arm.elastic_modulus_pa");
     let a = value(&v, "statics", "arm.chamber_area_m2");
@@ -288,19 +299,7 @@ fn identify_recovers_damping_and_chamber_offsets_on_the_pcc_plant() {
     let real = damped_offset_plant(&dir);
     let log = excite(&dir, "excite.log", Some(&real));
     let out_toml = dir.join("identified.toml");
-    let json = dir.join("identified.json");
-    softarm_ok([
-        "identify",
-        &s(&log),
-        "--out",
-        &s(&out_toml),
-        "--json",
-        &s(&json),
-        "--mass-kg",
-        "2.5",
-    ]);
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let (_, v) = identify(&dir, &log, &out_toml, &[]);
     let rel = |got: f64, truth: f64| ((got - truth) / truth).abs();
     let alpha = value(&v, "damping", "plant.damping_mass_rate_per_s");
     let beta = value(&v, "damping", "plant.damping_stiffness_time_s");
@@ -413,19 +412,7 @@ fn identify_determines_beta_on_the_full_excitation_run() {
         "--log",
         &s(&log),
     ]);
-    let json = dir.join("identified.json");
-    softarm_ok([
-        "identify",
-        &s(&log),
-        "--out",
-        &s(&dir.join("identified.toml")),
-        "--json",
-        &s(&json),
-        "--mass-kg",
-        "2.5",
-    ]);
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let (_, v) = identify(&dir, &log, &dir.join("identified.toml"), &[]);
     let damping = &v["damping"];
     assert_eq!(
         damping["windows"].as_array().map(Vec::len),
@@ -478,19 +465,7 @@ fn identified_file_brings_reach_ff_within_10_mm_on_the_rod() {
     let real = mismatched_plant(&dir);
     let log = excite_on(&dir, "excite.log", Some(&real), Some("cosserat"));
     let out_toml = dir.join("identified.toml");
-    let json = dir.join("identified.json");
-    softarm_ok([
-        "identify",
-        &s(&log),
-        "--out",
-        &s(&out_toml),
-        "--json",
-        &s(&json),
-        "--mass-kg",
-        "2.5",
-    ]);
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let (_, v) = identify(&dir, &log, &out_toml, &[]);
     let held = &v["statics"]["held_out"];
     assert!(held[0]["max_m"].as_f64().expect("max") < 5e-3, "{held}");
     let (id_max, physical_max) = controller_model_held_out(&v);
@@ -554,20 +529,8 @@ fn identify_recovers_the_valves_rate_limit_and_lag_on_the_pcc_plant() {
     let rel = |got: f64, truth: f64| ((got - truth) / truth).abs();
     for (real, lag_true, rate_true) in [(&slow, 0.04, 6.0e6), (&fast, 0.03, 4.0e7)] {
         let log = excite(&dir, "excite.log", Some(real));
-        let json = dir.join("identified.json");
-        let out = softarm_ok([
-            "identify",
-            &s(&log),
-            "--out",
-            &s(&dir.join("identified.toml")),
-            "--json",
-            &s(&json),
-            "--mass-kg",
-            "2.5",
-        ]);
+        let (out, v) = identify(&dir, &log, &dir.join("identified.toml"), &[]);
         let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
         let lag = actuator_estimate(&v, "actuator.lag_s");
         let rate = actuator_estimate(&v, "actuator.rate_limit_pa_per_s");
         let num = |e: &serde_json::Value, k: &str| e[k].as_f64().unwrap_or(f64::NAN);
