@@ -87,6 +87,11 @@ struct Outcome {
 /// after the camera started: past the 3 s pre-roll, so that the run has scored ticks and an
 /// error table to print.
 fn lose_launcher(tag: &str, loss: Loss) -> Outcome {
+    lose_launcher_after(tag, loss, Duration::from_millis(4500))
+}
+
+/// [`lose_launcher`], `after` the pipeline started (its seven stages' start lines seen).
+fn lose_launcher_after(tag: &str, loss: Loss, after: Duration) -> Outcome {
     let mut run = Run::new(tag);
     let log = run.dir.join("run.log");
     let args = launcher_args(&run, &log, &["--scenario", "reach", "--duration", "30"]);
@@ -108,7 +113,7 @@ fn lose_launcher(tag: &str, loss: Loss) -> Outcome {
     }
     let pids = stage_pids(&seen);
     assert_eq!(pids.len(), 7, "seven stages: {pids:?}");
-    std::thread::sleep(Duration::from_millis(4500));
+    std::thread::sleep(after);
     let launcher = run.pid(LAUNCH);
     let t_signal_ns = monotonic_ns();
     let t_signal = Instant::now();
@@ -340,6 +345,35 @@ fn clean_stop(tag: &str, name: &'static str, number: i32, loss: Loss) {
 #[test]
 fn sigint_stops_the_run_cleanly_with_exit_130() {
     clean_stop("lint", "SIGINT", 2, Loss::Stop("INT", 2));
+}
+
+/// SIGINT in the pre-roll (0.5 s after the start; the pre-roll is 3 s): exit 130 and the safe
+/// stop as later, and the run says it has no error table, without calling that a failure.
+#[test]
+fn sigint_in_the_pre_roll_says_there_is_no_table() {
+    let o = lose_launcher_after("lpre", Loss::Stop("INT", 2), Duration::from_millis(500));
+    assert_eq!(
+        o.status.code(),
+        Some(130),
+        "{:?}\n{}\n{}",
+        o.status,
+        o.out,
+        o.err
+    );
+    assert_contains_all(
+        &o.out,
+        &[
+            "run interrupted by SIGINT after",
+            "no error table for the interrupted run",
+        ],
+    );
+    assert!(
+        !o.err.contains("report-table failed") && !o.out.contains("| reach | camera |"),
+        "{}\n{}",
+        o.out,
+        o.err
+    );
+    assert_safe_stop(&o, "SIGINT in the pre-roll");
 }
 
 /// SIGTERM: exit 143.

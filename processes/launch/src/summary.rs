@@ -65,7 +65,7 @@ pub fn summarise(
             1.0
         }
     );
-    failed |= !error_table(plan)?;
+    failed |= !error_table(plan, times.interrupted.is_some())?;
     match summary {
         Some(s) => println!("\n{}", latency::table(&s, plan.lockstep())),
         None => eprintln!("softarm-launch: pressure-io published no latency summary"),
@@ -107,8 +107,10 @@ fn report_restarts(stages: &[Running]) {
 
 /// Prints the scenario's error table from the recorder's log; returns false if there is no
 /// log, or if the table fails in the sim profile (on the rig there is no true tip, which the
-/// table needs, so its absence is no failure of the run).
-fn error_table(plan: &Plan) -> anyhow::Result<bool> {
+/// table needs, so its absence is no failure of the run). A run `interrupted` before its
+/// scenario's first tick (in its pre-roll) has no table: that is said, and is no failure
+/// either (the run exits with the signal's code).
+fn error_table(plan: &Plan, interrupted: bool) -> anyhow::Result<bool> {
     if !plan.log.exists() {
         eprintln!("softarm-launch: no log at {}", plan.log.display());
         return Ok(false);
@@ -118,6 +120,12 @@ fn error_table(plan: &Plan) -> anyhow::Result<bool> {
         .arg(&plan.log)
         .status()
         .context("running softarm report-table")?;
+    if !status.success() && interrupted {
+        println!(
+            "softarm-launch: no error table for the interrupted run (softarm report-table, above, says why)"
+        );
+        return Ok(true);
+    }
     if !status.success() && plan.cli.profile == Profile::Sim {
         eprintln!("softarm-launch: softarm report-table failed ({status})");
         return Ok(false);
