@@ -11,7 +11,8 @@ use crate::harness::{
     Run, STAGES, assert_contains_all, bin_dir, lockstep_args, softarm_ok, strip_ansi,
 };
 use crate::launcher::{
-    LAUNCH, launch_to_end, launcher_args, launcher_output, spawn_launch_script, spawn_launcher,
+    LAUNCH, assert_handed_to_every_stage, launch_to_end, launcher_args, launcher_output,
+    spawn_launch_script, spawn_launcher,
 };
 
 /// A lockstep run publishes summaries every 2 simulated seconds and a final one: they decode,
@@ -287,16 +288,7 @@ fn launcher_wait_window_is_handed_on_and_validated() {
         ],
     );
     let out = launch_to_end(&mut run, &a);
-    for stage in ["camera", "estimator", "smc", "pressure-io", "rig-sim"] {
-        let line = out
-            .lines()
-            .find(|l| l.contains(&format!(". {stage}: ")))
-            .unwrap_or_else(|| panic!("no {stage} line in:\n{out}"));
-        assert!(
-            line.contains("--wait window --wait-window-us 150:80"),
-            "{line}"
-        );
-    }
+    assert_handed_to_every_stage(&out, "--wait window --wait-window-us 150:80");
     let default = launcher(&["--dry-run"]);
     assert!(default.status.success());
     assert!(

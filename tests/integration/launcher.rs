@@ -58,6 +58,18 @@ pub fn launcher_output(run: &mut Run, timeout: Duration) -> String {
 /// Hang guard of [`launch_to_end`].
 const LAUNCH_TIMEOUT: Duration = Duration::from_secs(300);
 
+/// Asserts that the `--dry-run` line of each of the critical path's stages and rig-sim in
+/// `out` holds `flags` (the flags handed on to every stage).
+pub fn assert_handed_to_every_stage(out: &str, flags: &str) {
+    for stage in ["camera", "estimator", "smc", "pressure-io", "rig-sim"] {
+        let line = out
+            .lines()
+            .find(|l| l.contains(&format!(". {stage}: ")))
+            .unwrap_or_else(|| panic!("no {stage} line in:\n{out}"));
+        assert!(line.contains(flags), "{line}");
+    }
+}
+
 /// Runs the launcher binary with `args` ([`spawn_launcher`]) and whatever `run` already
 /// started to the end ([`launcher_output`], hang guard 300 s); the launcher's stdout.
 pub fn launch_to_end(run: &mut Run, args: &[String]) -> String {

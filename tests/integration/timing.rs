@@ -12,7 +12,7 @@ use softarm::scenario::Scenario;
 use softarm::sim::{self, Sensing, Trace};
 
 use crate::harness::{Run, bin_dir};
-use crate::launcher::{launch_to_end, launcher_args};
+use crate::launcher::{assert_handed_to_every_stage, launch_to_end, launcher_args};
 
 /// Episodes of the safe state in a run's trace: runs of ticks with a safe command (`FLAG_SAFE`)
 /// or safe pressures written (`FLAG_SAFE_STATE`); and the ticks in it.
@@ -117,13 +117,7 @@ fn launcher_camera_rate_is_handed_on_and_validated() {
     let log = run.dir.join("never.log");
     let a = launcher_args(&run, &log, &["--camera-rate", "60", "--dry-run"]);
     let out = launch_to_end(&mut run, &a);
-    for stage in ["camera", "estimator", "smc", "pressure-io", "rig-sim"] {
-        let line = out
-            .lines()
-            .find(|l| l.contains(&format!(". {stage}: ")))
-            .unwrap_or_else(|| panic!("no {stage} line in:\n{out}"));
-        assert!(line.contains("--camera-rate 60"), "{line}");
-    }
+    assert_handed_to_every_stage(&out, "--camera-rate 60");
     for bad in ["0", "1001", "fast"] {
         let out = Command::new(bin_dir().join("softarm-launch"))
             .args(["--camera-rate", bad, "--dry-run"])

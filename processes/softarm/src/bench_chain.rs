@@ -250,6 +250,17 @@ fn sem_source<T: iceoryx2::service::Service>(
     out: &softarm::services::Sender<MarkerService, T>,
     args: &HopArgs,
 ) -> anyhow::Result<()> {
+    paced_source(args, |seq| {
+        out.send(marker(seq)).map(drop).map_err(Into::into)
+    })
+}
+
+/// Tells the launcher the source is ready, then calls `send` with sequence numbers 0.. once a
+/// period (`--rate-hz`), `--count` times, sleeping between; stops early on a stop request.
+fn paced_source(
+    args: &HopArgs,
+    mut send: impl FnMut(u64) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     pipeline::ready("source");
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
     let start = Instant::now();
@@ -259,7 +270,7 @@ fn sem_source<T: iceoryx2::service::Service>(
         if pipeline::stop_requested() {
             break;
         }
-        out.send(marker(seq))?;
+        send(seq)?;
     }
     Ok(())
 }
@@ -486,14 +497,7 @@ fn hop_uds(args: &HopArgs) -> anyhow::Result<()> {
     match args.role {
         Role::Source => {
             let mut out = connect(dir, Role::First)?;
-            pipeline::ready("source");
-            let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0));
-            let start = Instant::now();
-            for seq in 0..args.count {
-                let due = start + period * (seq as u32 + 1);
-                std::thread::sleep(due.saturating_duration_since(Instant::now()));
-                write_record(&mut out, &marker(seq), &mut buf)?;
-            }
+            paced_source(args, |seq| write_record(&mut out, &marker(seq), &mut buf))?;
         }
         Role::First => {
             let mut out = connect(dir, Role::Second)?;
