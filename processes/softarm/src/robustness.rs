@@ -1295,6 +1295,35 @@ mod tests {
         assert!(!lost.failures().is_empty(), "{lost:?}");
     }
 
+    /// Draw 152 of the default sweep: a soft rod (E x0.71) with slow valves (60 ms) and a 66 Hz
+    /// camera 20 ms late. In the swing's fast moves it lags, its command saturates with the tip
+    /// 20-30 mm off at 0.3-0.6 m/s, and by saturation and error alone the authority schedule
+    /// took it for a pinned arm: under the soft lost-authority preset it lost the move (12.5 mm
+    /// mean). A fast tip whose setpoint moves is not pinned: it tracks (shared/docs/model.md,
+    /// section 9.9).
+    #[test]
+    fn a_soft_rod_lagging_the_swing_is_not_taken_for_a_pinned_one() {
+        let nominal = Params::default_arm();
+        let scenario = Scenario::load_named("swing").expect("scenario");
+        let draw = Draw::new(DEFAULT_SEED, 152);
+        let control = ControlConfig::default_control();
+        let tracked = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        assert!(tracked.failures().is_empty(), "{tracked:?}");
+        assert!(tracked.mean_abs_m.is_some_and(|m| m < 0.005), "{tracked:?}");
+        let mut speed_blind = control.clone();
+        if let Some(a) = &mut speed_blind.authority_schedule {
+            a.max_speed_m_s = None;
+        }
+        let lost = run_case(
+            &nominal,
+            &speed_blind,
+            &scenario,
+            &draw,
+            PlantModel::Cosserat,
+        );
+        assert!(lost.mean_abs_m.is_some_and(|m| m > 0.008), "{lost:?}");
+    }
+
     /// Draw 75 of the default sweep: a 95 Hz camera with 0.87 mm of noise on a soft, lightly
     /// damped rod. Frames are gated in a fast move; by the count alone the tip filter
     /// re-initialised at the sixth, 63 ms after the last accepted one, past the estimator's

@@ -19,7 +19,7 @@ use super::elastic::{ElasticScale, LumpingBias};
 use super::feedforward::Setpoint;
 use super::hysteresis::HysteresisCompensator;
 use super::resonance::ResonanceWatch;
-use super::schedule::{AuthoritySchedule, AuthorityScheduleParams};
+use super::schedule::{AuthoritySchedule, AuthorityScheduleParams, Evidence};
 use super::shaping::LoopShaping;
 use super::smc::{SlidingModeController, SmcGains, SmcOutput, SmcSetpoint, SmcState};
 use super::{ControlConfig, PresetName};
@@ -401,15 +401,17 @@ impl Controller {
         };
         self.q_hat = Some(q.clone());
         if let Some(a) = &mut self.authority {
-            // An arm that oscillates is not pinned: its saturation is the oscillation's, and
-            // the soft lost-authority preset (without the loop shaping) would let it grow.
-            let oscillating = self
-                .resonance
-                .as_ref()
-                .is_some_and(ResonanceWatch::oscillating);
             a.step(
-                saturated && !oscillating,
-                (tip - sp.position_m).norm(),
+                &Evidence {
+                    saturated,
+                    error_m: (tip - sp.position_m).norm(),
+                    speed_m_s: tip_v.norm(),
+                    setpoint_speed_m_s: sp.velocity_m_s.norm(),
+                    oscillating: self
+                        .resonance
+                        .as_ref()
+                        .is_some_and(ResonanceWatch::oscillating),
+                },
                 dt_s,
             );
         }

@@ -7,10 +7,19 @@
 //! drives the arm harder into, and around, the obstacle, where its camera-delayed loop
 //! oscillates. [`AuthoritySchedule`] switches to the softer contact gains once the command has
 //! saturated for `block_after_s` without a break, and back once it has stayed unsaturated for
-//! `release_after_s`. A saturated tick counts only with the tip at least `min_error_m` from its
-//! setpoint: a pinned arm is far from it (the obstacle's depth), a free arm that touches a
-//! pressure limit in a fast move is not (shared/docs/model.md, section 9.5). It uses no
-//! knowledge of the obstacles.
+//! `release_after_s`. A saturated tick counts only as evidence of a pinned arm
+//! ([`Evidence`]):
+//! - with the tip at least `min_error_m` from its setpoint: a pinned arm is far from it (the
+//!   obstacle's depth), a free arm that touches a pressure limit in a fast move is not
+//!   (shared/docs/model.md, section 9.5);
+//! - unless the tip is faster than `max_speed_m_s` while its setpoint moves: an obstacle holds
+//!   a pinned tip, while a free arm that lags a fast move (a soft arm in the swing) saturates
+//!   with its tip at speed (section 9.9). A fast tip with its setpoint at rest still counts:
+//!   an arm that oscillates above the loop's notch calms with the softer preset;
+//! - while the resonance watch does not see the arm oscillate: an oscillation's saturation is
+//!   not a pinned arm's (section 9.8).
+//!
+//! It uses no knowledge of the obstacles.
 
 use serde::{Deserialize, Serialize};
 
@@ -31,6 +40,40 @@ pub struct AuthorityScheduleParams {
     /// (0.015; 0: every saturated tick). Range [0, 1].
     #[serde(default)]
     pub min_error_m: f64,
+    /// A saturated tick does not count while the tip's estimated speed is at least this and
+    /// its setpoint moves, m/s (0.15; absent: it counts at any speed). Range [0.01, 10].
+    #[serde(default)]
+    pub max_speed_m_s: Option<f64>,
+}
+
+/// What one control tick tells the schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evidence {
+    /// The command saturated at this tick.
+    pub saturated: bool,
+    /// The tip's distance from its setpoint, m (non-finite: far).
+    pub error_m: f64,
+    /// The tip's estimated speed, m/s (non-finite: slow).
+    pub speed_m_s: f64,
+    /// The setpoint's speed, m/s (0: it holds).
+    pub setpoint_speed_m_s: f64,
+    /// The resonance watch sees the arm oscillate
+    /// ([`crate::control::resonance::ResonanceWatch::oscillating`]).
+    pub oscillating: bool,
+}
+
+impl Evidence {
+    /// Evidence of a saturated (`saturated`) or free tick with the tip `error_m` from its
+    /// setpoint, at rest and not oscillating.
+    pub fn at_rest(saturated: bool, error_m: f64) -> Self {
+        Self {
+            saturated,
+            error_m,
+            speed_m_s: 0.0,
+            setpoint_speed_m_s: 0.0,
+            oscillating: false,
+        }
+    }
 }
 
 impl AuthorityScheduleParams {
@@ -41,6 +84,9 @@ impl AuthorityScheduleParams {
         v.within("block_after_s", self.block_after_s, 0.0, 10.0)?;
         v.within("release_after_s", self.release_after_s, 0.0, 100.0)?;
         v.within("min_error_m", self.min_error_m, 0.0, 1.0)?;
+        if let Some(speed) = self.max_speed_m_s {
+            v.within("max_speed_m_s", speed, 0.01, 10.0)?;
+        }
         Ok(())
     }
 }
@@ -49,20 +95,21 @@ impl AuthorityScheduleParams {
 /// state.
 ///
 /// ```
-/// # use softarm_core::control::schedule::{AuthoritySchedule, AuthorityScheduleParams};
+/// # use softarm_core::control::schedule::{AuthoritySchedule, AuthorityScheduleParams, Evidence};
 /// let mut s = AuthoritySchedule::new(AuthorityScheduleParams {
 ///     preset: "blocked".parse().expect("a preset name"),
 ///     block_after_s: 0.01,
 ///     release_after_s: 0.5,
 ///     min_error_m: 0.015,
+///     max_speed_m_s: Some(0.15),
 /// });
 /// for _ in 0..10 {
-///     s.step(true, 1.0, 1e-3);
+///     s.step(&Evidence::at_rest(true, 1.0), 1e-3);
 /// }
 /// assert!(s.blocked());
 /// // A short break in the saturation does not release it.
 /// for _ in 0..100 {
-///     s.step(false, 1.0, 1e-3);
+///     s.step(&Evidence::at_rest(false, 1.0), 1e-3);
 /// }
 /// assert!(s.blocked());
 /// ```
@@ -90,13 +137,19 @@ impl AuthoritySchedule {
         self.blocked
     }
 
-    /// Records a tick of length `dt_s` (s) whose command was `saturated` or not, with the tip
-    /// `error_m` (m) from its setpoint; returns [`AuthoritySchedule::blocked`] after it. A
-    /// saturated tick with the tip nearer than `min_error_m` counts as unsaturated (a non-finite
-    /// error counts as far).
-    pub fn step(&mut self, saturated: bool, error_m: f64, dt_s: f64) -> bool {
-        let near = error_m.is_finite() && error_m < self.params.min_error_m;
-        let saturated = saturated && !near;
+    /// Records a tick of length `dt_s` (s) and what it showed; returns
+    /// [`AuthoritySchedule::blocked`] after it. A saturated tick counts as unsaturated with the
+    /// tip nearer than `min_error_m` (a non-finite error counts as far), faster than
+    /// `max_speed_m_s` while the setpoint moves (a non-finite speed counts as slow), or
+    /// oscillating.
+    pub fn step(&mut self, tick: &Evidence, dt_s: f64) -> bool {
+        let near = tick.error_m.is_finite() && tick.error_m < self.params.min_error_m;
+        let moving = self
+            .params
+            .max_speed_m_s
+            .is_some_and(|v| tick.speed_m_s.is_finite() && tick.speed_m_s >= v)
+            && tick.setpoint_speed_m_s > 0.0;
+        let saturated = tick.saturated && !near && !moving && !tick.oscillating;
         if saturated == self.saturated {
             self.held_s += dt_s.max(0.0);
         } else {
@@ -123,6 +176,7 @@ mod tests {
             block_after_s: 0.01,
             release_after_s: 0.5,
             min_error_m: 0.015,
+            max_speed_m_s: Some(0.15),
         })
     }
 
@@ -131,7 +185,10 @@ mod tests {
     fn brief_saturations_do_not_block() {
         let mut s = schedule();
         for k in 0..10_000 {
-            assert!(!s.step(k % 10 < 5, 1.0, 1e-3), "tick {k}");
+            assert!(
+                !s.step(&Evidence::at_rest(k % 10 < 5, 1.0), 1e-3),
+                "tick {k}"
+            );
         }
     }
 
@@ -140,17 +197,20 @@ mod tests {
     fn blocks_and_releases_with_hysteresis() {
         let mut s = schedule();
         for _ in 0..9 {
-            assert!(!s.step(true, 1.0, 1e-3));
+            assert!(!s.step(&Evidence::at_rest(true, 1.0), 1e-3));
         }
-        assert!(s.step(true, 1.0, 1e-3));
+        assert!(s.step(&Evidence::at_rest(true, 1.0), 1e-3));
         // Flicker keeps it blocked.
         for k in 0..5_000 {
-            assert!(s.step(k % 100 == 0, 1.0, 1e-3));
+            assert!(s.step(&Evidence::at_rest(k % 100 == 0, 1.0), 1e-3));
         }
         for _ in 0..499 {
-            s.step(false, 1.0, 1e-3);
+            s.step(&Evidence::at_rest(false, 1.0), 1e-3);
         }
-        assert!(!s.step(false, 1.0, 1e-3), "released after 0.5 s free");
+        assert!(
+            !s.step(&Evidence::at_rest(false, 1.0), 1e-3),
+            "released after 0.5 s free"
+        );
     }
 
     /// A saturated command with the tip near its setpoint (a free arm touching a pressure
@@ -159,15 +219,67 @@ mod tests {
     fn saturation_near_the_setpoint_does_not_block() {
         let mut s = schedule();
         for _ in 0..1000 {
-            assert!(!s.step(true, 0.010, 1e-3));
+            assert!(!s.step(&Evidence::at_rest(true, 0.010), 1e-3));
         }
-        assert!(!s.step(true, f64::NAN, 1e-3));
+        assert!(!s.step(&Evidence::at_rest(true, f64::NAN), 1e-3));
         for _ in 0..9 {
-            s.step(true, 0.020, 1e-3);
+            s.step(&Evidence::at_rest(true, 0.020), 1e-3);
         }
         assert!(s.blocked(), "blocked after 10 ms saturated 20 mm off");
         let mut p = s.params.clone();
         p.min_error_m = -0.1;
+        assert!(p.validate().is_err());
+    }
+
+    /// A saturated tick far from the setpoint counts only with the tip slow (held by an
+    /// obstacle) or its setpoint at rest, and not oscillating: a soft arm that lags a fast
+    /// move saturates with its tip at speed, and its saturation does not block.
+    #[test]
+    fn a_fast_or_oscillating_tip_is_not_pinned() {
+        let fast = Evidence {
+            speed_m_s: 0.3,
+            setpoint_speed_m_s: 0.2,
+            ..Evidence::at_rest(true, 0.030)
+        };
+        let oscillating = Evidence {
+            oscillating: true,
+            ..Evidence::at_rest(true, 0.030)
+        };
+        let mut s = schedule();
+        for _ in 0..1000 {
+            assert!(!s.step(&fast, 1e-3));
+            assert!(!s.step(&oscillating, 1e-3));
+        }
+        let slow = Evidence {
+            speed_m_s: 0.1,
+            ..fast
+        };
+        for _ in 0..10 {
+            s.step(&slow, 1e-3);
+        }
+        assert!(
+            s.blocked(),
+            "blocked after 10 ms saturated, slow, 30 mm off"
+        );
+        // A fast tip whose setpoint holds is not lagging a move: it counts.
+        let mut at_rest = schedule();
+        let holding = Evidence {
+            setpoint_speed_m_s: 0.0,
+            ..fast
+        };
+        for _ in 0..10 {
+            at_rest.step(&holding, 1e-3);
+        }
+        assert!(at_rest.blocked(), "blocked: fast, its setpoint at rest");
+        // Without a speed bound speed does not matter; a bound out of range is refused.
+        let mut p = s.params.clone();
+        p.max_speed_m_s = None;
+        let mut unbounded = AuthoritySchedule::new(p.clone());
+        for _ in 0..10 {
+            unbounded.step(&fast, 1e-3);
+        }
+        assert!(unbounded.blocked());
+        p.max_speed_m_s = Some(0.0);
         assert!(p.validate().is_err());
     }
 }
