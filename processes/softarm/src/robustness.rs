@@ -1224,6 +1224,19 @@ mod tests {
         }
     }
 
+    /// Draw `draw` of the default sweep (seed [`DEFAULT_SEED`]) of `scenario` on the rod, on the
+    /// nominal arm's parameters with `control`.
+    fn rod_run(scenario: &str, draw: u64, control: &ControlConfig) -> Outcome {
+        let scenario = Scenario::load_named(scenario).expect("scenario");
+        run_case(
+            &Params::default_arm(),
+            control,
+            &scenario,
+            &Draw::new(DEFAULT_SEED, draw),
+            PlantModel::Cosserat,
+        )
+    }
+
     /// Draw 194 of the default sweep, a soft and lightly damped rod (E x0.77, damping x0.56,
     /// 35 ms valves, a 73 Hz camera 15 ms late): its second bending mode sits below the
     /// notch's configured centre, and `track` diverges with the notch held there; with the
@@ -1231,11 +1244,9 @@ mod tests {
     /// section 9.7).
     #[test]
     fn a_soft_lightly_damped_rod_holds_with_the_notch_following_the_scale() {
-        let nominal = Params::default_arm();
-        let scenario = Scenario::load_named("track").expect("scenario");
-        let draw = Draw::new(DEFAULT_SEED, 194);
+        let run = |control: &ControlConfig| rod_run("track", 194, control);
         let control = ControlConfig::default_control();
-        let follows = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        let follows = run(&control);
         assert!(follows.failures().is_empty(), "{follows:?}");
         assert!(follows.mean_abs_m.is_some_and(|m| m < 0.005), "{follows:?}");
         let mut fixed = control.clone();
@@ -1244,7 +1255,7 @@ mod tests {
         }
         // The resonance watch off too: it would move the notch down on its own.
         fixed.resonance_watch = None;
-        let held = run_case(&nominal, &fixed, &scenario, &draw, PlantModel::Cosserat);
+        let held = run(&fixed);
         assert!(!held.failures().is_empty(), "{held:?}");
     }
 
@@ -1256,17 +1267,15 @@ mod tests {
     /// (shared/docs/model.md, section 9.8).
     #[test]
     fn a_heavy_slow_rod_holds_with_the_resonance_watch() {
-        let nominal = Params::default_arm();
-        let scenario = Scenario::load_named("reach").expect("scenario");
-        let draw = Draw::new(DEFAULT_SEED, 41);
+        let run = |control: &ControlConfig| rod_run("reach", 41, control);
         let control = ControlConfig::default_control();
         assert!(control.resonance_watch.is_some());
-        let watched = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        let watched = run(&control);
         assert!(watched.failures().is_empty(), "{watched:?}");
         assert!(watched.mean_abs_m.is_some_and(|m| m < 0.003), "{watched:?}");
         let mut unwatched = control.clone();
         unwatched.resonance_watch = None;
-        let lost = run_case(&nominal, &unwatched, &scenario, &draw, PlantModel::Cosserat);
+        let lost = run(&unwatched);
         assert!(!lost.failures().is_empty(), "{lost:?}");
     }
 
@@ -1280,18 +1289,16 @@ mod tests {
     /// (shared/docs/model.md, section 9.8).
     #[test]
     fn an_oscillating_rod_is_not_taken_for_a_pinned_one() {
-        let nominal = Params::default_arm();
-        let scenario = Scenario::load_named("swing").expect("scenario");
-        let draw = Draw::new(DEFAULT_SEED, 94);
+        let run = |control: &ControlConfig| rod_run("swing", 94, control);
         let control = ControlConfig::default_control();
-        let held = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        let held = run(&control);
         assert!(held.failures().is_empty(), "{held:?}");
         assert!(held.mean_abs_m.is_some_and(|m| m < 0.01), "{held:?}");
         let mut blind = control.clone();
         if let Some(w) = &mut blind.resonance_watch {
             w.moving_trigger_m = 0.1;
         }
-        let lost = run_case(&nominal, &blind, &scenario, &draw, PlantModel::Cosserat);
+        let lost = run(&blind);
         assert!(!lost.failures().is_empty(), "{lost:?}");
     }
 
@@ -1303,24 +1310,16 @@ mod tests {
     /// section 9.9).
     #[test]
     fn a_soft_rod_lagging_the_swing_is_not_taken_for_a_pinned_one() {
-        let nominal = Params::default_arm();
-        let scenario = Scenario::load_named("swing").expect("scenario");
-        let draw = Draw::new(DEFAULT_SEED, 152);
+        let run = |control: &ControlConfig| rod_run("swing", 152, control);
         let control = ControlConfig::default_control();
-        let tracked = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        let tracked = run(&control);
         assert!(tracked.failures().is_empty(), "{tracked:?}");
         assert!(tracked.mean_abs_m.is_some_and(|m| m < 0.005), "{tracked:?}");
         let mut speed_blind = control.clone();
         if let Some(a) = &mut speed_blind.authority_schedule {
             a.max_speed_m_s = None;
         }
-        let lost = run_case(
-            &nominal,
-            &speed_blind,
-            &scenario,
-            &draw,
-            PlantModel::Cosserat,
-        );
+        let lost = run(&speed_blind);
         assert!(lost.mean_abs_m.is_some_and(|m| m > 0.008), "{lost:?}");
     }
 
@@ -1332,16 +1331,14 @@ mod tests {
     /// (shared/docs/model.md, section 9.8).
     #[test]
     fn a_slow_camera_reinitialises_the_tip_filter_before_the_estimate_goes_stale() {
-        let nominal = Params::default_arm();
-        let scenario = Scenario::load_named("reach").expect("scenario");
-        let draw = Draw::new(DEFAULT_SEED, 75);
+        let run = |control: &ControlConfig| rod_run("reach", 75, control);
         let control = ControlConfig::default_control();
-        let timed = run_case(&nominal, &control, &scenario, &draw, PlantModel::Cosserat);
+        let timed = run(&control);
         assert!(timed.failures().is_empty(), "{timed:?}");
         assert_eq!(timed.safe_ticks, 0, "{timed:?}");
         let mut counted = control.clone();
         counted.tip_filter.reinit_after_s = 10.0;
-        let safe = run_case(&nominal, &counted, &scenario, &draw, PlantModel::Cosserat);
+        let safe = run(&counted);
         assert!(safe.safe_episodes > 0, "{safe:?}");
     }
 }

@@ -375,14 +375,16 @@ impl Controller {
             static_step_pa,
             ..
         } = self.smc.step(&state, &setpoint, dt_s);
+        let error = tip - sp.position_m;
+        let setpoint_speed = sp.velocity_m_s.norm();
         if let Some(a) = &mut self.adaptation
             && which == 0
-            && a.learns_at((tip - sp.position_m).norm(), sp.velocity_m_s.norm())
+            && a.learns_at(error.norm(), setpoint_speed)
         {
             a.learn(&sp.p_ff_pa, &static_step_pa);
         }
         if let (Some(es), Some(e_ff)) = (&mut self.elastic, &e_ff) {
-            if sp.velocity_m_s.norm() > 0.0 {
+            if setpoint_speed > 0.0 {
                 es.freeze();
             } else if which == 0 && !saturated && !es.frozen() {
                 let jt_f =
@@ -394,7 +396,7 @@ impl Controller {
                 es.learn(&static_pa, e_ff, dt_s);
             }
         }
-        self.place_notch(which, &(tip - sp.position_m), sp.velocity_m_s.norm() == 0.0);
+        self.place_notch(which, &error, setpoint_speed == 0.0);
         let pressures_pa = match &mut self.hysteresis {
             Some(h) => h.command(&pressures_pa, self.p_min, self.p_max),
             None => pressures_pa,
@@ -404,9 +406,9 @@ impl Controller {
             a.step(
                 &Evidence {
                     saturated,
-                    error_m: (tip - sp.position_m).norm(),
+                    error_m: error.norm(),
                     speed_m_s: tip_v.norm(),
-                    setpoint_speed_m_s: sp.velocity_m_s.norm(),
+                    setpoint_speed_m_s: setpoint_speed,
                     oscillating: self
                         .resonance
                         .as_ref()
